@@ -1,0 +1,1 @@
+"""Cloth simulation (NVIDIA Warp mass-spring model), the expert database, fitting and discovery."""

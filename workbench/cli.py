@@ -1,0 +1,107 @@
+"""The ``workbench`` command line (DESIGN §5: a public contract, keep it exact)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+from scanner_io.errors import InputError
+
+# Sub-command modules under workbench/commands, in the order ``--help`` lists them.
+COMMANDS = (
+    "measure",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one ``error: ...`` line with exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        sys.stderr.write(f"error: {message} (see '{self.prog} --help')\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="workbench",
+        description="Drape workbench: scan a Cusick drape, measure it, simulate it and fit cloth parameters.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback on failure")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name in COMMANDS:
+        module = importlib.import_module(f"workbench.commands.{name.replace('-', '_')}")
+        p = module.add_parser(sub)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _clean_nonfinite(value):
+    """JSON has no NaN/inf; write null so that other tools can read the file."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean_nonfinite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean_nonfinite(v) for v in value]
+    return value
+
+
+def write_json(result, out: str) -> None:
+    """Write ``result`` to ``out`` (``-`` is stdout) atomically: a reader never sees half a file."""
+    text = json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=_json_default))), indent=2)
+    if out == "-":
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+        return
+    path = Path(out)
+    if path.parent and not path.parent.exists():
+        raise InputError(f"cannot write {out}: folder {path.parent} does not exist")
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text + "\n")
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args._run(args)
+        out = getattr(args, "json", None)
+        if out is not None and result is not None:
+            write_json(result, out)
+        return 0
+    except InputError as exc:
+        if args.debug:
+            raise
+        sys.stderr.write(f"error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted\n")
+        return 130
+    except Exception as exc:  # a bug, not bad input: still no traceback unless asked for
+        if args.debug:
+            raise
+        sys.stderr.write(f"error: internal failure ({type(exc).__name__}: {exc}); rerun with --debug for details\n")
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
