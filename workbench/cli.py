@@ -14,7 +14,7 @@ from scanner_io.errors import InputError
 
 # Sub-command modules under workbench/commands, in the order ``--help`` lists them.
 COMMANDS = (
-    "measure",
+    "bench",
 )
 
 

@@ -1,0 +1,1 @@
+"""Benchmark suites behind ``workbench bench``; one module per suite, each with ``run(args) -> dict``."""
