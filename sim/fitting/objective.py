@@ -1,0 +1,168 @@
+"""Shape differences between a measured and a simulated drape, from per-level Fourier coefficients.
+
+A level is described as in ``workbench measure`` (DESIGN §5): ``a = [a0, a1, ..., an]`` and
+``b = [0, b1, ..., bn]`` in metres, with R(phi) = a0/2 + sum_i a_i cos(i phi) + b_i sin(i phi).
+
+Three variants are offered, all summed over levels:
+
+* :func:`fourier_difference` is the paper's Eq. 9, phase-sensitive.
+* :func:`rotation_aligned_difference` is Eq. 9 after the best rigid rotation (and optionally reflection) of
+  the simulated drape, because a real drape puts its nodes at random angles. Harmonics listed in
+  ``locked`` keep their phase: the first harmonic is tied to the pedestal centre (an off-centre sample) and
+  the second to the warp axis (bending anisotropy), so they carry physics that a rotation must not erase.
+* :func:`amplitude_difference` compares harmonic amplitudes only, a lower bound of the aligned difference.
+
+Internally a level is the complex vector ``c_i = a_i - 1j*b_i`` (i >= 1), so that R(phi) = a0/2 +
+Re(sum_i c_i exp(1j*i*phi)), and rotating the drape by theta (R(phi) -> R(phi - theta)) multiplies c_i by
+exp(-1j*i*theta).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from scanner_io.errors import InputError
+
+_ROTATION_GRID = 720  # coarse search over theta before the parabolic refinement: 0.5 degree steps
+
+
+def level_coefficients(levels: Sequence[dict], order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Stack levels into ``(half_a0 (L,), c (L, n))`` with ``c[:, i-1] = a_i - 1j*b_i``.
+
+    Levels of different order are padded with zeros (a missing harmonic has zero amplitude) or cut to
+    ``order`` when given.
+    """
+    if len(levels) == 0:
+        raise InputError("no levels to compare: the drape has no usable cross-sections")
+    n = order if order is not None else max(len(level["a"]) - 1 for level in levels)
+    half_a0 = np.empty(len(levels))
+    c = np.zeros((len(levels), n), dtype=complex)
+    for k, level in enumerate(levels):
+        a = np.asarray(level["a"], dtype=float)
+        b = np.asarray(level["b"], dtype=float)
+        if a.shape != b.shape or a.ndim != 1 or len(a) < 1:
+            raise InputError(f"level {k}: Fourier coefficients a and b must be 1-D arrays of equal length")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise InputError(f"level {k} (z = {level.get('z_m')}) has non-finite Fourier coefficients")
+        half_a0[k] = a[0] / 2.0
+        m = min(n, len(a) - 1)
+        c[k, :m] = a[1 : m + 1] - 1j * b[1 : m + 1]
+    return half_a0, c
+
+
+def _check_matching(measured: Sequence[dict], simulated: Sequence[dict]) -> None:
+    if len(measured) != len(simulated):
+        raise InputError(f"measured drape has {len(measured)} levels but the simulated one {len(simulated)}; "
+                         "slice the simulation at the measured levels")
+    for m, s in zip(measured, simulated):
+        if "z_m" in m and "z_m" in s and abs(float(m["z_m"]) - float(s["z_m"])) > 1e-6:
+            raise InputError(f"levels differ in height: measured z = {m['z_m']} m, simulated z = {s['z_m']} m")
+
+
+def _paired(measured, simulated, order):
+    _check_matching(measured, simulated)
+    if order is None:
+        order = min(max(len(l["a"]) for l in measured), max(len(l["a"]) for l in simulated)) - 1
+    hm, cm = level_coefficients(measured, order)
+    hs, cs = level_coefficients(simulated, order)
+    return hm, cm, hs, cs
+
+
+def fourier_difference(measured: Sequence[dict], simulated: Sequence[dict], order: int | None = None) -> float:
+    """Eq. 9 of the paper, summed over levels (m²): phase-sensitive squared coefficient difference."""
+    hm, cm, hs, cs = _paired(measured, simulated, order)
+    return float(np.sum((hm - hs) ** 2) + np.sum(np.abs(cm - cs) ** 2))
+
+
+def amplitude_difference(measured: Sequence[dict], simulated: Sequence[dict], order: int | None = None) -> float:
+    """Rotation- and reflection-invariant: squared difference of a0/2 and of each harmonic's amplitude (m²)."""
+    hm, cm, hs, cs = _paired(measured, simulated, order)
+    return float(np.sum((hm - hs) ** 2) + np.sum((np.abs(cm) - np.abs(cs)) ** 2))
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Best rigid alignment of a simulated drape onto a measured one."""
+
+    difference: float  # Eq. 9 after alignment, m²
+    rotation_rad: float  # the simulated drape is rotated by this angle (counter-clockwise)
+    reflected: bool  # the simulated drape was mirrored about the x (warp) axis first
+
+
+def _best_rotation(weights: np.ndarray, harmonics: np.ndarray) -> tuple[float, float]:
+    """Maximise Re(sum_i w_i exp(-1j*k_i*theta)) over theta; returns (theta, value)."""
+    if len(harmonics) == 0 or not np.any(weights):
+        return 0.0, float(np.real(weights.sum()))
+    theta = np.linspace(0.0, 2 * np.pi, _ROTATION_GRID, endpoint=False)
+    values = np.real(np.exp(-1j * np.outer(theta, harmonics)) @ weights)
+    j = int(np.argmax(values))
+    # parabolic refinement through the neighbours: the coarse grid is 0.5 degrees
+    step = theta[1] - theta[0]
+    y0, y1, y2 = values[j - 1], values[j], values[(j + 1) % len(values)]
+    denom = y0 - 2 * y1 + y2
+    offset = 0.5 * (y0 - y2) / denom if denom < 0 else 0.0
+    best = theta[j] + float(np.clip(offset, -1, 1)) * step
+    value = float(np.real(np.exp(-1j * best * harmonics) @ weights))
+    return best % (2 * np.pi), value
+
+
+def rotation_aligned_difference(
+    measured: Sequence[dict],
+    simulated: Sequence[dict],
+    order: int | None = None,
+    locked: Sequence[int] = (1, 2),
+    allow_reflection: bool = True,
+) -> Alignment:
+    """Eq. 9 after the best rotation (and reflection) of the simulated drape about the pedestal axis.
+
+    The same rigid motion applies to every level. Harmonics in ``locked`` are compared without alignment
+    (their phase is physical: placement for i = 1, the warp axis for i = 2). Reflection about the warp axis
+    maps an isotropic or warp-aligned orthotropic drape onto an equally likely one, so it is allowed by
+    default.
+    """
+    hm, cm, hs, cs = _paired(measured, simulated, order)
+    n = cm.shape[1]
+    harmonics = np.arange(1, n + 1)
+    free = np.array([k not in set(locked) for k in harmonics])
+    base = float(np.sum((hm - hs) ** 2))
+    fixed_part = float(np.sum(np.abs(cm[:, ~free] - cs[:, ~free]) ** 2))
+    best = None
+    for reflected in ((False, True) if allow_reflection else (False,)):
+        sim = np.conj(cs) if reflected else cs
+        if reflected:
+            fixed = float(np.sum(np.abs(cm[:, ~free] - sim[:, ~free]) ** 2))
+        else:
+            fixed = fixed_part
+        # |cm - cs e^{-ik theta}|^2 = |cm|^2 + |cs|^2 - 2 Re(conj(cm) cs e^{-ik theta})
+        weights = np.sum(np.conj(cm[:, free]) * sim[:, free], axis=0)
+        theta, value = _best_rotation(weights, harmonics[free])
+        energy = float(np.sum(np.abs(cm[:, free]) ** 2) + np.sum(np.abs(sim[:, free]) ** 2))
+        difference = base + fixed + max(energy - 2.0 * value, 0.0)
+        if best is None or difference < best.difference - 1e-18:
+            best = Alignment(difference, theta, reflected)
+    return best
+
+
+def rotate_levels(levels: Sequence[dict], theta: float, reflect: bool = False) -> list[dict]:
+    """Apply the rigid motion of an :class:`Alignment` to levels: mirror about x first, then rotate by theta."""
+    out = []
+    for level in levels:
+        a = np.asarray(level["a"], dtype=float)
+        b = np.asarray(level["b"], dtype=float)
+        if reflect:
+            b = -b
+        k = np.arange(len(a))
+        c = (a - 1j * b) * np.exp(-1j * k * theta)
+        out.append({**level, "a": np.real(c).tolist(), "b": (-np.imag(c)).tolist()})
+    return out
+
+
+def rms_radial_error(measured: Sequence[dict], simulated: Sequence[dict], order: int | None = None) -> float:
+    """RMS over levels and angle of R_measured(phi) - R_simulated(phi) (m), by Parseval from the coefficients."""
+    hm, cm, hs, cs = _paired(measured, simulated, order)
+    # mean over phi of (d0 + Re sum d_i e^{i i phi})^2 = d0^2 + sum |d_i|^2 / 2
+    per_level = (hm - hs) ** 2 + 0.5 * np.sum(np.abs(cm - cs) ** 2, axis=1)
+    return float(np.sqrt(np.mean(per_level)))
