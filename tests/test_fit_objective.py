@@ -120,3 +120,42 @@ def test_eq10_prefers_the_matching_drape():
     assert np.argmin(norm) == 0
     assert norm[0] == pytest.approx(2.0)  # (0+1)^3 + (0+1)^2
     assert norm[1] == pytest.approx(7.0) and norm[2] == pytest.approx(9.0) and norm[3] == pytest.approx(5.0)
+
+
+def test_expert_database_round_trip_and_lookups(tmp_path):
+    from sim.fitting.expert_db import ExpertDatabase
+
+    rng = np.random.default_rng(9)
+    stored = []
+    with ExpertDatabase(tmp_path / "expert.sqlite", create=True) as db:
+        for i, nodes in enumerate([5, 6, 7, 8, 9]):
+            levels = random_levels(rng, nodes=nodes)
+            db.add({"bending_length_m": 0.01 + 0.005 * i}, seed=i,
+                   measurement={"dc_percent": 30.0 + i, "nodes": nodes, "levels": levels})
+            stored.append(levels)
+        db.set_meta("levels_z_m", [l["z_m"] for l in stored[0]])
+        assert len(db) == 5
+    # reopen from the file, as a fresh process would
+    with ExpertDatabase(tmp_path / "expert.sqlite") as db:
+        rows = db.drapes()
+        assert [r.nodes for r in rows] == [5, 6, 7, 8, 9]
+        np.testing.assert_allclose(rows[2].levels[1]["a"], stored[2][1]["a"])
+        assert db.meta()["levels_z_m"] == [l["z_m"] for l in stored[0]]
+        # a rotated, mirrored copy of drape 3 is found by the rotation-invariant lookup
+        query = rotate_levels(stored[3], 1.1, reflect=True)
+        assert db.lookup_knn(query)[0].nodes == 8
+        assert db.lookup_eq10(8, query)[0].nodes == 8
+
+
+def test_expert_database_bad_files(tmp_path):
+    from sim.fitting.expert_db import ExpertDatabase
+
+    with pytest.raises(InputError, match="does not exist"):
+        ExpertDatabase(tmp_path / "missing.sqlite")
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"this is not sqlite" * 100)
+    with pytest.raises(InputError, match="not a readable"):
+        ExpertDatabase(junk)
+    with ExpertDatabase(tmp_path / "empty.sqlite", create=True) as db:
+        with pytest.raises(InputError, match="no converged"):
+            db.lookup_eq10(7, random_levels(np.random.default_rng(0)))
