@@ -1,0 +1,362 @@
+"""The virtual rig renderer: what each camera photographs, for a drape mesh whose truth is known.
+
+A laser-on frame shows the laser curve (the mesh cut by the laser plane at the frame height) as each camera
+sees it: parts hidden by the fabric itself are removed by a visibility test against the mesh, the visible
+part is drawn as a Gaussian stripe whose width comes from the laser sheet's thickness and the lens blur,
+modulated by laser speckle, on top of the ambient scene, with shot and read noise, and quantised (so a
+bright stripe saturates). The laser-off frame is the same ambient scene with fresh noise.
+
+Assumptions (stated, not hidden): the laser sheets light the whole curve (the rig's mirrors bring the
+sheet in from all sides, paper §2), the pedestal post is matte black, and the calibration element and
+checkerboards are rendered without the drape.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import cv2
+import numpy as np
+import trimesh
+from scipy.special import ndtr
+
+from scanner_io.errors import InputError
+from scanner_io.rig import Camera, RigDescription, corners_of_element, distort_normalized, undistort_pixels
+
+# --------------------------------------------------------------------------------------------------
+# geometry helpers
+
+
+def laser_curve(mesh: trimesh.Trimesh, z: float) -> np.ndarray:
+    """Segments (n, 2, 3) of the mesh cut by the horizontal plane at height ``z`` (the lit curve)."""
+    segs = trimesh.intersections.mesh_plane(mesh, plane_normal=[0, 0, 1], plane_origin=[0, 0, z])
+    return np.asarray(segs, float).reshape(-1, 2, 3)
+
+
+def sample_segments(segs: np.ndarray, cam: Camera, frame_z: float, spacing_px: float = 0.35):
+    """Points along the segments, spaced at most ``spacing_px`` in the image; returns (points, ds_px)."""
+    if len(segs) == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    a, b = segs[:, 0], segs[:, 1]
+    la = cam.project(a, frame_z)
+    lb = cam.project(b, frame_z)
+    length = np.linalg.norm(lb - la, axis=1)
+    length = np.where(np.isfinite(length), length, 0.0)
+    n = np.maximum(1, np.ceil(length / spacing_px).astype(int))
+    seg_id = np.repeat(np.arange(len(segs)), n)
+    # midpoints of n equal sub-intervals: each sample stands for ds = length / n pixels of curve
+    start = np.cumsum(n) - n
+    t = (np.arange(n.sum()) - np.repeat(start, n) + 0.5) / np.repeat(n, n)
+    pts = a[seg_id] + (b - a)[seg_id] * t[:, None]
+    ds = (length / n)[seg_id]
+    return pts, ds
+
+
+def visible(mesh: trimesh.Trimesh, cam: Camera, frame_z: float, points: np.ndarray,
+            tol_m: float = 3e-4) -> np.ndarray:
+    """True where a point (on the mesh) is not hidden from the camera by another part of the mesh.
+
+    A z-buffer in the camera's undistorted normalised image plane: triangles are binned on a grid, each
+    point is tested against the triangles of its cell, and it is hidden if one of them crosses its line of
+    sight more than ``tol_m`` in front of it. Exact ray-triangle tests, but vectorised (trimesh's
+    pure-Python ray caster takes ~1 ms a ray here).
+    """
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    V = cam.world_to_camera(mesh.vertices, frame_z)
+    F = np.asarray(mesh.faces)
+    front = (V[F, 2] > 1e-6).all(axis=1)
+    F = F[front]
+    q = V[:, :2] / np.maximum(V[:, 2:3], 1e-9)
+    P = cam.world_to_camera(points, frame_z)
+    p = P[:, :2] / P[:, 2:3]
+    T = q[F]  # (F, 3, 2)
+    lo, hi = T.min(axis=1), T.max(axis=1)
+    cell = max(float(np.median((hi - lo).max(axis=1))), 1e-6)
+    origin = np.minimum(lo.min(axis=0), p.min(axis=0)) - cell
+    i0 = np.floor((lo - origin) / cell).astype(np.int64)
+    i1 = np.floor((hi - origin) / cell).astype(np.int64)
+    ny = int(max(i1[:, 1].max(), np.floor((p[:, 1] - origin[1]) / cell).max())) + 2
+    # enumerate (cell, triangle) pairs; triangles span only a few cells because the cell is their size
+    spans = (i1 - i0 + 1)
+    counts = spans[:, 0] * spans[:, 1]
+    tri = np.repeat(np.arange(len(F)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    cx = i0[tri, 0] + local // spans[tri, 1]
+    cy = i0[tri, 1] + local % spans[tri, 1]
+    key = cx * ny + cy
+    order = np.argsort(key, kind="stable")
+    key, tri = key[order], tri[order]
+    pc = np.floor((p - origin) / cell).astype(np.int64)
+    pkey = pc[:, 0] * ny + pc[:, 1]
+    s = np.searchsorted(key, pkey, "left")
+    e = np.searchsorted(key, pkey, "right")
+    m = e - s
+    pt = np.repeat(np.arange(len(p)), m)
+    cand = tri[np.repeat(s, m) + (np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m))]
+    # 2-D point-in-triangle (barycentric), then the depth where the line of sight crosses the triangle
+    t0, t1, t2 = T[cand, 0], T[cand, 1], T[cand, 2]
+    pp = p[pt]
+    v0, v1, v2 = t1 - t0, t2 - t0, pp - t0
+    den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / den
+        w = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / den
+    inside = (u >= 0) & (w >= 0) & (u + w <= 1) & np.isfinite(u) & np.isfinite(w)
+    A = V[F[cand[inside], 0]]
+    B = V[F[cand[inside], 1]]
+    C = V[F[cand[inside], 2]]
+    n = np.cross(B - A, C - A)
+    d = np.c_[pp[inside], np.ones(inside.sum())]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = (n * A).sum(1) / (n * d).sum(1)  # z of the crossing (d has z = 1)
+    hides = np.isfinite(depth) & (depth > 0) & (depth < P[pt[inside], 2] - tol_m)
+    hidden = np.zeros(len(p), bool)
+    hidden[pt[inside][hides]] = True
+    return ~hidden
+
+
+# --------------------------------------------------------------------------------------------------
+# image formation
+
+
+def _seed(*parts) -> int:
+    return zlib.crc32(repr(parts).encode())
+
+
+def splat_line(shape: tuple[int, int], uv: np.ndarray, weight: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Sum of 2-D Gaussians (unit integral x weight) at sub-pixel positions ``uv`` (N, 2): a drawn stripe."""
+    h, w = shape
+    img = np.zeros(h * w, np.float64)
+    ok = np.isfinite(uv).all(axis=1)
+    uv, weight, sigma = uv[ok], weight[ok], sigma[ok]
+    r = int(np.ceil(3.5 * max(sigma.max(initial=0.5), 0.5)))
+    iu = np.rint(uv[:, 0]).astype(np.int64)
+    iv = np.rint(uv[:, 1]).astype(np.int64)
+    offs = np.arange(-r, r + 1)
+    for dy in offs:
+        for dx in offs:
+            x = iu + dx
+            y = iv + dy
+            inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            g = np.exp(-((x - uv[:, 0]) ** 2 + (y - uv[:, 1]) ** 2) / (2 * sigma ** 2)) / (2 * np.pi * sigma ** 2)
+            np.add.at(img, y[inb] * w + x[inb], (weight * g)[inb])
+    return img.reshape(h, w)
+
+
+def ambient_scene(cam: Camera, imaging: dict, seed: int) -> np.ndarray:
+    """Room light on the fabric and housing: a smooth, camera-specific field (DN)."""
+    w, h = cam.resolution
+    rng = np.random.default_rng(_seed("ambient", seed, cam.index))
+    coarse = rng.random((6, 9)).astype(np.float32)
+    field = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
+    return float(imaging.get("ambient_dn", 18)) + float(imaging.get("ambient_variation_dn", 10)) * (field - 0.5)
+
+
+def expose(scene: np.ndarray, imaging: dict, bit_depth: int, rng: np.random.Generator) -> np.ndarray:
+    """Sensor: shot noise (variance = gain x signal), read noise, quantisation with saturation."""
+    gain = float(imaging.get("shot_noise_gain", 0.08))
+    read = float(imaging.get("read_noise_dn", 1.5))
+    scene = np.maximum(scene, 0).astype(np.float32)
+    noise = rng.standard_normal(scene.shape, dtype=np.float32)
+    img = scene + noise * np.sqrt(gain * scene + read * read)
+    top = 255 if bit_depth <= 8 else 65535
+    scale = 1.0 if bit_depth <= 8 else 257.0  # DN in the rig file are 8-bit; 16-bit frames are rescaled
+    img = np.clip(np.rint(img * scale), 0, top)
+    return img.astype(np.uint8 if bit_depth <= 8 else np.uint16)
+
+
+def pixel_plane_coords(cam: Camera, plane_point: np.ndarray, plane_u: np.ndarray, plane_v: np.ndarray,
+                       step: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every pixel, where its line of sight meets a plane, in the plane's (u, v) coordinates (m).
+
+    Everything is in camera coordinates. Computed on a coarse grid and interpolated: the map is smooth,
+    so the interpolation error is far below 0.01 px. Returns (u, v, hit) images.
+    """
+    w, h = cam.resolution
+    gx = np.arange(0, w + step, step, dtype=np.float64)
+    gy = np.arange(0, h + step, step, dtype=np.float64)
+    X, Y = np.meshgrid(gx, gy)
+    pts = np.stack([X.ravel(), Y.ravel()], axis=1).reshape(-1, 1, 2)
+    xn = undistort_pixels(pts.reshape(-1, 2), cam.K, cam.dist)
+    d = np.c_[xn, np.ones(len(xn))]
+    n = np.cross(plane_u, plane_v)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (plane_point @ n) / (d @ n)
+    hit = np.isfinite(t) & (t > 0)
+    X3 = d * t[:, None] - plane_point
+    u = (X3 @ plane_u).reshape(X.shape).astype(np.float32)
+    v = (X3 @ plane_v).reshape(X.shape).astype(np.float32)
+    hit = hit.reshape(X.shape).astype(np.float32)
+    # map grid to full resolution: pixel x sits at grid coordinate x / step
+    mx, my = np.meshgrid(np.arange(w, dtype=np.float32) / step, np.arange(h, dtype=np.float32) / step)
+    up = [cv2.remap(a, mx, my, cv2.INTER_LINEAR) for a in (u, v, hit)]
+    return up[0].astype(np.float64), up[1].astype(np.float64), up[2] > 0.999
+
+
+def _edge_blend(signed_m: np.ndarray, blur_px: float) -> np.ndarray:
+    """Antialiased coverage of the region signed_m > 0: a pixel box filter plus lens blur, in pixels."""
+    gy, gx = np.gradient(signed_m)
+    foot = np.hypot(gx, gy)
+    foot = np.where(foot > 0, foot, np.inf)
+    sigma = np.sqrt(1.0 / 12.0 + blur_px ** 2)
+    return ndtr(signed_m / foot / sigma)
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+class VirtualRig:
+    """Renders every frame the real rig would take, for one drape mesh (pedestal frame, metres).
+
+    ``seed`` fixes all noise; the same call always gives the same image.
+    """
+
+    def __init__(self, rig: RigDescription, drape_mesh: trimesh.Trimesh | None, seed: int = 0):
+        self.rig = rig
+        self.mesh = drape_mesh
+        self.seed = int(seed)
+        self.imaging = dict(rig.imaging)
+        self._curves: dict[float, np.ndarray] = {}
+
+    def _camera(self, camera: int) -> Camera:
+        if not 0 <= int(camera) < len(self.rig.cameras):
+            raise InputError(f"camera {camera} does not exist (rig has {len(self.rig.cameras)})")
+        return self.rig.cameras[int(camera)]
+
+    def _curve(self, z: float) -> np.ndarray:
+        key = round(float(z), 9)
+        if key not in self._curves:
+            self._curves[key] = laser_curve(self.mesh, z) if self.mesh is not None else np.zeros((0, 2, 3))
+        return self._curves[key]
+
+    def stripe_truth(self, camera: int, frame_z: float):
+        """The visible laser-curve samples: (points (N, 3) m, pixels (N, 2) distorted, ds_px (N,))."""
+        cam = self._camera(camera)
+        pts, ds = sample_segments(self._curve(frame_z), cam, frame_z)
+        vis = visible(self.mesh, cam, frame_z, pts) if len(pts) else np.zeros(0, bool)
+        uv = cam.project(pts[vis], frame_z)
+        w, h = cam.resolution
+        inside = np.isfinite(uv).all(1) & (uv[:, 0] > -5) & (uv[:, 0] < w + 5) & (uv[:, 1] > -5) & (uv[:, 1] < h + 5)
+        return pts[vis][inside], uv[inside], ds[vis][inside]
+
+    def render_level(self, camera: int, frame_z: float, laser_on: bool = True) -> np.ndarray:
+        """The camera's frame with the frame at height ``frame_z`` (m), laser on or off."""
+        cam = self._camera(camera)
+        w, h = cam.resolution
+        im = self.imaging
+        scene = ambient_scene(cam, im, self.seed).astype(np.float64)
+        if laser_on and self.mesh is not None:
+            pts, uv, ds = self.stripe_truth(camera, frame_z)
+            if len(pts):
+                # the sheet's thickness, seen by this camera: displacement of a point moved by sigma in z
+                sheet = float(self.rig.laser.get("sheet_sigma_m", 3.5e-4))
+                up = cam.project(pts + [0, 0, sheet], frame_z)
+                sig_sheet = np.linalg.norm(up - uv, axis=1)
+                blur = float(im.get("blur_sigma_px", 0.6))
+                sigma = np.sqrt(sig_sheet ** 2 + blur ** 2 + 0.25 ** 2)
+                peak = float(self.rig.laser.get("peak_dn", 150))
+                if im.get("saturate", False):
+                    peak *= float(im.get("saturation_factor", 2.5))
+                # line density 1/px of Gaussians with this sigma has a cross-profile peak of 1/(sqrt(2 pi) sigma)
+                weight = ds * peak * np.sqrt(2 * np.pi) * sigma
+                stripe = splat_line((h, w), uv, weight, sigma)
+                rng_s = np.random.default_rng(_seed("speckle", self.seed, camera, round(frame_z, 7)))
+                grain = float(im.get("speckle_grain_px", 1.5))
+                contrast = float(im.get("speckle_contrast", 0.25))
+                sp = rng_s.standard_normal((h, w), dtype=np.float32)
+                sp = cv2.GaussianBlur(sp, (0, 0), grain)
+                sp *= contrast / max(float(sp.std()), 1e-9)
+                scene += stripe * np.maximum(1.0 + sp, 0.0)
+        rng = np.random.default_rng(_seed("noise", self.seed, camera, round(frame_z, 7), bool(laser_on)))
+        return expose(scene, im, cam.bit_depth, rng)
+
+    def render_calibration(self, camera: int, frame_z: float | None = None) -> np.ndarray:
+        """The calibration element (a bright square plate in the laser plane), without the drape.
+
+        The cameras ride with the laser plane, so the picture is the same at every frame height.
+        """
+        cam = self._camera(camera)
+        el = self.rig.calibration_element
+        R = cam.R
+        origin = -cam.position @ R.T  # laser-plane origin in camera coordinates
+        u, v, hit = pixel_plane_coords(cam, origin, R @ np.array([1.0, 0, 0]), R @ np.array([0, 1.0, 0]))
+        rot = np.deg2rad(float(el.get("rotation_deg", 0.0))) + np.pi / 4  # corners on the axes
+        c = np.asarray(el.get("centre_m", [0.0, 0.0]), float)
+        a = (u - c[0]) * np.cos(rot) + (v - c[1]) * np.sin(rot)
+        b = -(u - c[0]) * np.sin(rot) + (v - c[1]) * np.cos(rot)
+        signed = float(el["side_m"]) / 2 - np.maximum(np.abs(a), np.abs(b))  # > 0 inside
+        cover = _edge_blend(signed, float(self.imaging.get("blur_sigma_px", 0.6))) * hit
+        bg, fg = float(el.get("background_dn", 12)), float(el.get("albedo_dn", 200))
+        scene = bg + (fg - bg) * cover
+        rng = np.random.default_rng(_seed("calib", self.seed, camera))
+        return expose(scene, self.imaging, cam.bit_depth, rng)
+
+    def element_corners_px(self, camera: int, distort: bool = True) -> np.ndarray:
+        """Ground truth: the element's corners (4, 2) in the image, in corners_of_element order."""
+        cam = self._camera(camera)
+        xy = corners_of_element(self.rig.calibration_element)
+        return cam.project(np.c_[xy, np.zeros(4)], 0.0, distort=distort)
+
+    def checkerboard_pose(self, camera: int, view: int) -> tuple[np.ndarray, np.ndarray]:
+        """Board pose in camera coordinates (R (3, 3) board -> camera, origin (3,)) for a view, seeded."""
+        cb = self.rig.checkerboard
+        nx, ny = cb.get("inner_corners", [9, 6])
+        s = float(cb.get("square_m", 0.02))
+        dist = float(cb.get("distance_m", 0.42))
+        cam = self._camera(camera)
+        w, h = cam.resolution
+        rng = np.random.default_rng(_seed("board", self.seed, camera, view))
+        # the whole board (with its margin) must be in the frame; corners near the image edges are what
+        # constrain the distortion, so aim anywhere and retry until it fits
+        outline = np.array([[-2, -2], [nx + 1, -2], [nx + 1, ny + 1], [-2, ny + 1]], float) * s
+        for _ in range(200):
+            ax, ay, az = np.deg2rad(rng.uniform([-35, -35, -20], [35, 35, 20]))
+            Rb = cv2.Rodrigues(np.array([0.0, 0.0, az]))[0] @ cv2.Rodrigues(np.array([0.0, ay, 0.0]))[0] \
+                @ cv2.Rodrigues(np.array([ax, 0.0, 0.0]))[0]
+            px = rng.uniform([0.15 * w, 0.15 * h], [0.85 * w, 0.85 * h])
+            ray = np.array([(px[0] - cam.K[0, 2]) / cam.K[0, 0], (px[1] - cam.K[1, 2]) / cam.K[1, 1], 1.0])
+            centre = ray * dist * rng.uniform(0.9, 1.15)
+            origin = centre - Rb @ np.array([(nx - 1) * s / 2, (ny - 1) * s / 2, 0.0])
+            P = origin + np.c_[outline, np.zeros(4)] @ Rb.T
+            uv = distort_normalized(P[:, :2] / P[:, 2:3], cam.dist) @ cam.K[:2, :2].T + cam.K[:2, 2]
+            if (P[:, 2] > 0).all() and (uv > 2).all() and (uv[:, 0] < w - 3).all() and (uv[:, 1] < h - 3).all():
+                break
+        return Rb, origin
+
+    def checkerboard_corners_px(self, camera: int, view: int) -> np.ndarray:
+        """Ground truth inner corners (nx*ny, 2), row by row, distorted pixels."""
+        cam = self._camera(camera)
+        nx, ny = self.rig.checkerboard.get("inner_corners", [9, 6])
+        s = float(self.rig.checkerboard.get("square_m", 0.02))
+        Rb, o = self.checkerboard_pose(camera, view)
+        gx, gy = np.meshgrid(np.arange(nx) * s, np.arange(ny) * s)
+        P = o + np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], 1) @ Rb.T
+        xn = P[:, :2] / P[:, 2:3]
+        return distort_normalized(xn, cam.dist) @ cam.K[:2, :2].T + cam.K[:2, 2]
+
+    def render_checkerboard(self, camera: int, view: int) -> np.ndarray:
+        """A printed checkerboard held in front of the camera in a seeded random pose."""
+        cam = self._camera(camera)
+        cb = self.rig.checkerboard
+        nx, ny = cb.get("inner_corners", [9, 6])
+        s = float(cb.get("square_m", 0.02))
+        Rb, o = self.checkerboard_pose(camera, view)
+        u, v, hit = pixel_plane_coords(cam, o, Rb[:, 0], Rb[:, 1])
+
+        def wave(t):  # signed distance to the nearest grid line, sign alternating per square
+            m = np.mod(t, 2 * s)
+            return np.where(m < s, np.minimum(m, s - m), -np.minimum(m - s, 2 * s - m))
+
+        blur = float(self.imaging.get("blur_sigma_px", 0.6))
+        wu, wv = wave(u), wave(v)
+        # the printed squares span one square beyond the inner corners; a white margin surrounds them
+        inner = np.minimum(np.minimum(u + s, nx * s - u), np.minimum(v + s, ny * s - v))
+        board = np.minimum(np.minimum(u + 2 * s, (nx + 1) * s - u), np.minimum(v + 2 * s, (ny + 1) * s - v))
+        dark = _edge_blend(np.minimum(np.sign(wu * wv) * np.minimum(np.abs(wu), np.abs(wv)), inner), blur)
+        on_board = _edge_blend(board, blur) * hit
+        white, black, bg = 210.0, 25.0, 8.0
+        paper = white - (white - black) * dark
+        scene = bg + (paper - bg) * on_board
+        rng = np.random.default_rng(_seed("checker", self.seed, camera, view))
+        return expose(scene, self.imaging, cam.bit_depth, rng)
