@@ -15,6 +15,7 @@ from scanner_io.errors import InputError
 # Sub-command modules under workbench/commands, in the order ``--help`` lists them.
 COMMANDS = (
     "bench",
+    "serve",
 )
 
 

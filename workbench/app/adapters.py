@@ -1,0 +1,210 @@
+"""Small adapters from the controller to the rest of the pipeline (GUI-free, no viser import).
+
+Each function is a few lines around one public API of another part (scanner_io, sim, workbench.runner,
+workbench.catalogue). When that part has not been built yet, the function raises :class:`Unavailable` with
+a message naming what is missing, and the GUI shows it as a notification instead of faking a result.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from scanner_io.errors import InputError
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
+CAMERA_COLOURS = ((230, 60, 60), (60, 170, 60), (60, 110, 230), (220, 170, 30))  # cameras 0..3
+MAX_LISTED = 400
+
+
+class Unavailable(Exception):
+    """A capability another engineer has not built yet (or that is missing from this install)."""
+
+
+def need(module: str, *names: str, what: str):
+    """Import ``module`` (and check ``names`` on it) or raise :class:`Unavailable` saying ``what`` is not built.
+
+    Only a *missing* module counts as unavailable; a module that exists but fails to import is a bug and
+    its exception propagates, so it is not disguised as "not built yet".
+    """
+    try:
+        spec = importlib.util.find_spec(module)
+    except ModuleNotFoundError:
+        spec = None
+    if spec is None:
+        raise Unavailable(f"{what} is not built yet (needs {module})")
+    mod = importlib.import_module(module)
+    missing = [n for n in names if not hasattr(mod, n)]
+    if missing:
+        raise Unavailable(f"{what} is not built yet (needs {module}.{', '.join(missing)})")
+    return mod
+
+
+def default_params() -> dict:
+    """Slider start values: a medium fabric (bending length 3 cm, 0.2 kg/m2, isotropic)."""
+    return {"bending_length_m": 0.03, "areal_density_kg_m2": 0.2, "anisotropy": 1.0, "axis_deg": 0.0}
+
+
+# ------------------------------------------------------------------------------------------- files
+def list_inputs(data_dirs) -> dict[str, Path]:
+    """Every openable INPUT under the data folders (mesh files, ``*.npz`` sets, sample-set and scan folders).
+
+    Keys are ``<folder name>/<relative path>``: the browser only ever sends such a key back, never a path.
+    """
+    found: dict[str, Path] = {}
+    for root in data_dirs:
+        root = Path(root)
+        label = root.name or str(root)
+        for path in sorted(root.rglob("*")):
+            rel = path.relative_to(root)
+            if any(part.startswith(".") for part in rel.parts) or len(rel.parts) > 4:
+                continue
+            is_input = (path.is_file() and path.suffix.lower() in MESH_SUFFIXES + (".npz",)
+                        and path.name != "sections.npz") or \
+                       (path.is_dir() and ((path / "meta.json").is_file() or (path / "scan.json").is_file()))
+            if is_input and not any(parent in found.values() for parent in path.parents if (parent / "scan.json").is_file()):
+                found[f"{label}/{rel.as_posix()}"] = path
+            if len(found) >= MAX_LISTED:
+                return found
+    return found
+
+
+def list_catalogue(catalogue) -> dict[str, Path]:
+    """Scans in the SQLite catalogue, keyed by a label the browser shows and sends back."""
+    mod = need("workbench.catalogue", what="The scan catalogue")
+    if catalogue is None:
+        return {}
+    cat = mod.Catalogue(catalogue)
+    return {f"{s.id}: {s.label}": Path(s.path) for s in cat.list_scans()}
+
+
+# ------------------------------------------------------------------------------------------- measured
+def load_measured(path: Path, progress, capture: int = 0) -> dict:
+    """Load an INPUT and analyse one of its captures for the views: sections per level with their Fourier
+    series, the Bezier surface and the ``measure`` JSON of that capture (``workbench measure`` does all)."""
+    meshio = need("scanner_io.meshio", "load_sample_set", what="Opening meshes and sample sets")
+    measure = need("scanner_io.measure", "analyse_mesh", "analyse_sections", "summarise",
+                   what="Measuring drapes (DC, nodes, sections)")
+    sample_set = meshio.load_sample_set(path)
+    if not 0 <= capture < len(sample_set.captures):
+        raise InputError(f"{path.name} has captures 0..{len(sample_set.captures) - 1}, not {capture}")
+    cap = sample_set.captures[capture]
+    progress(0.3, f"{len(sample_set.captures)} capture(s) loaded; measuring {cap.name}")
+    if cap.mesh is not None:
+        analysis = measure.analyse_mesh(cap.mesh, sample_set.meta, name=cap.name, check=False)
+    else:
+        analysis = measure.analyse_sections(None, cap.sections, sample_set.meta, name=cap.name)
+    result = analysis.to_dict()
+    progress(0.9, "building the views")
+    levels = [level_view(sec, ser) for sec, ser in zip(analysis.sections, analysis.series)]
+    return {"sample_set": sample_set, "capture": capture, "levels": levels,
+            "measurement": {"source": str(path), "captures": [result], "summary": measure.summarise([result])},
+            "surface": analysis.surface.to_trimesh(), "mesh": cap.mesh}
+
+
+def level_view(section, series) -> dict:
+    """What the scene draws of one level: points (N, 3), the camera of each point (or None), Fourier a, b."""
+    xy = np.asarray(section.xy, float)
+    camera = getattr(section, "camera", None)
+    return {"z_m": float(section.z), "points": np.column_stack([xy, np.full(len(xy), section.z)]),
+            "camera": None if camera is None else np.asarray(camera, int),
+            "a": np.asarray(series.a, float), "b": np.asarray(series.b, float)}
+
+
+def fourier_curve(a, b, z: float, n: int = 180) -> np.ndarray:
+    """Closed polyline (n, 3) of R(phi) (Eq. 5) at height z, for drawing over the section points."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    phi = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    i = np.arange(1, len(a))
+    r = a[0] / 2 + np.cos(np.outer(phi, i)) @ a[1:] + np.sin(np.outer(phi, i)) @ b[1:]
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), np.full(n, z)])
+
+
+def spectrum(a, b) -> np.ndarray:
+    """Harmonic amplitudes sqrt(a_i^2 + b_i^2) for i = 1..n (metres)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return np.hypot(a[1:], b[1:])
+
+
+# ------------------------------------------------------------------------------------------- rig
+def make_rig(kind: str, seed: int = 0, **options):
+    """The frame + cameras behind Home/Jog/Laser/Capture: virtual by default, serial when asked."""
+    from workbench.app.rig import RigAdapter  # noqa: PLC0415 - keeps this module import-light
+
+    return RigAdapter.create(kind, seed=seed, **options)
+
+
+def calibrate(rig, progress) -> dict:
+    """Detect the calibration quad in every camera and fit the homographies (paper Eq. 1-4)."""
+    return rig.calibrate(progress)
+
+
+def scan(rig, out: Path, levels, ctx, seed: int = 0) -> Path:
+    """Scan every level into the scan folder ``out`` with the scan runner (progress and Stop honoured)."""
+    return rig.scan(out, levels, ctx, seed=seed)
+
+
+# ------------------------------------------------------------------------------------------- sim
+def simulate(params: dict, ctx, seed: int = 0) -> dict:
+    """Simulate a Cusick drape for ``params``, streaming intermediate meshes as ``sim`` events."""
+    from workbench.app.simulation import simulate_drape  # noqa: PLC0415
+
+    return simulate_drape(params, ctx, seed=seed)
+
+
+def residuals(levels: list[dict], sim: dict) -> dict:
+    """Per-level radial residuals (measured Fourier curve minus simulated section) in mm."""
+    from workbench.app.simulation import level_residuals  # noqa: PLC0415
+
+    return level_residuals(levels, sim)
+
+
+def fit(sample_set, ctx, on_iteration, seed: int = 0) -> dict:
+    """Fit the simulation parameters to the measured drape (the fit CLI's result dict)."""
+    mod = need("sim.fit", "fit_sample_set", what="Fit (parameter estimation)")
+    return mod.fit_sample_set(sample_set, progress=ctx.progress, on_iteration=on_iteration, seed=seed)
+
+
+def discover(sample_set, ctx, seed: int = 0) -> dict:
+    """Model discovery: which named cause explains the residual (the discover CLI's result dict)."""
+    mod = need("sim.discover", "discover_sample_set", what="Discover (model discovery)")
+    return mod.discover_sample_set(sample_set, progress=ctx.progress, seed=seed)
+
+
+# ------------------------------------------------------------------------------------------- export
+def export(session, params: dict, what: str) -> tuple[str, bytes]:
+    """(file name, bytes) of ``params`` JSON, the ``surface`` mesh (PLY) or a JSON ``report``."""
+    stem = (Path(session.name).stem if session.name else "workbench").replace(" ", "_")
+    if what == "params":
+        body = {"params": session.fit["params"] if session.fit else params,
+                "fitted": session.fit is not None, "source": session.name}
+        return f"{stem}-params.json", _json_bytes(body)
+    if what == "surface":
+        mesh = session.surface if session.surface is not None else None
+        if mesh is None:
+            raise InputError("no surface to export: open or scan a drape first (and the surface must be built)")
+        buffer = io.BytesIO()
+        mesh.export(buffer, file_type="ply")
+        return f"{stem}-surface.ply", buffer.getvalue()
+    if what == "report":
+        if session.measurement is None and session.sim is None:
+            raise InputError("nothing to report yet: open, scan or simulate a drape first")
+        body = {"source": session.name, "measure": session.measurement, "fit": session.fit,
+                "discover": session.discover,
+                "simulation": None if session.sim is None else {"metrics": session.sim["metrics"],
+                                                                "params": session.sim.get("params")},
+                "dc_history": [{"label": k, "dc_percent": v} for k, v in session.dc_history]}
+        return f"{stem}-report.json", _json_bytes(body)
+    raise InputError(f"unknown export '{what}': use params, surface or report")
+
+
+def _json_bytes(obj) -> bytes:
+    from workbench.cli import _clean_nonfinite, _json_default  # noqa: PLC0415 - same JSON rules as the CLI
+
+    return (json.dumps(_clean_nonfinite(json.loads(json.dumps(obj, default=_json_default))), indent=2)
+            + "\n").encode()
