@@ -16,6 +16,7 @@ from scanner_io.errors import InputError
 COMMANDS = (
     "bench",
     "serve",
+    "scan", "emulate-frame",
 )
 
 
