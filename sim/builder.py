@@ -1,0 +1,171 @@
+"""Build a Model: the rectilinear grid cut to the sample, per-cloth parameter rows, rest and initial
+positions (with the seeded symmetry-breaking perturbation). numpy only."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim import kernels as K
+from sim.model import MASK_ACTIVE, MASK_FIXED, Grid, Model
+from sim.params import ClothParams, _input_error
+
+DEFAULT_SPACING = 0.006  # m; 30 cm sample -> 1961 particles (see docs/simulator.md for the choice)
+DT_SAFETY = 0.9  # fraction of the symplectic-Euler stability limit 2/omega_max
+
+
+def neighbour_flags(active: np.ndarray, fixed: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """Per-node int32 flags for the step kernel (kernels.F_*): active, fixed, and which of the twelve
+    neighbours and four surrounding cells lie in the sample. Grid borders count as outside."""
+    a = np.zeros((ny + 4, nx + 4), dtype=bool)
+    a[2:-2, 2:-2] = active.reshape(ny, nx)
+
+    def at(di, dj):  # active[j + dj, i + di] for every node (i, j)
+        return a[2 + dj:2 + dj + ny, 2 + di:2 + di + nx]
+
+    bits = [((1, 0), 2), ((-1, 0), 3), ((0, 1), 4), ((0, -1), 5), ((1, 1), 6), ((-1, 1), 7), ((1, -1), 8),
+            ((-1, -1), 9), ((2, 0), 10), ((-2, 0), 11), ((0, 2), 12), ((0, -2), 13)]
+    flags = at(0, 0).astype(np.int64) * MASK_ACTIVE
+    for (di, dj), bit in bits:
+        flags |= at(di, dj).astype(np.int64) << bit
+    for (ci, cj), bit in (((-1, -1), 14), ((0, -1), 15), ((-1, 0), 16), ((0, 0), 17)):
+        cell = at(ci, cj) & at(ci + 1, cj) & at(ci, cj + 1) & at(ci + 1, cj + 1)
+        flags |= cell.astype(np.int64) << bit
+    flags = flags.reshape(-1)
+    flags[~active] = 0
+    flags[fixed & active] |= MASK_FIXED
+    # a triplet end i-2 needs i-1 too; the kernel relies on it
+    assert not np.any((flags >> 11 & 1) & ~(flags >> 3 & 1))
+    return flags.astype(np.int32)
+
+
+def disc_grid(sample_diameter: float, spacing: float = DEFAULT_SPACING) -> Grid:
+    """Cell-centred grid cut to a disc: node (i, j) is the centre of an h × h cell and belongs to the sample
+    when that centre lies inside the circle, so the cells' total area is the sample's area to O(h).
+    A margin of two inactive nodes on every side lets the mesh writer add its boundary ring."""
+    if not (spacing > 0 and math.isfinite(spacing)):
+        raise _input_error(f"grid spacing must be a positive number of metres, got {spacing}")
+    radius = 0.5 * sample_diameter
+    half = int(math.ceil(radius / spacing))
+    if half < 4:
+        raise _input_error(f"grid spacing {spacing} m is too coarse for a {sample_diameter} m sample")
+    if half > 2000:
+        raise _input_error(f"grid spacing {spacing} m is too fine (more than 16 million nodes)")
+    n = 2 * half + 5
+    c = (n - 1) / 2.0
+    j, i = np.divmod(np.arange(n * n), n)
+    u, v = (i - c) * spacing, (j - c) * spacing
+    active = u * u + v * v < radius * radius
+    mask = neighbour_flags(active, np.zeros_like(active), n, n)
+    return Grid(nx=n, ny=n, h=spacing, icx=c, icy=c, mask=mask)
+
+
+def strip_grid(length: float, width: float, spacing: float, clamped_columns: int = 2) -> Grid:
+    """A rectangular strip along +x for the cantilever test: nodes i = 0..n (x = i h), the first
+    ``clamped_columns`` columns held (zero slope at the last of them, x = (clamped_columns-1) h)."""
+    nfree = int(round(length / spacing))
+    ncols = clamped_columns + nfree
+    nrows = max(int(round(width / spacing)), 1) + 1
+    j, i = np.divmod(np.arange(nrows * ncols), ncols)
+    mask = neighbour_flags(np.ones(nrows * ncols, dtype=bool), i < clamped_columns, ncols, nrows)
+    return Grid(nx=ncols, ny=nrows, h=spacing, icx=float(clamped_columns - 1), icy=(nrows - 1) / 2.0, mask=mask)
+
+
+def stable_dt(p: ClothParams, h: float) -> float:
+    """Time step at DT_SAFETY of the stability limit of symplectic Euler, dt < 2/omega_max.
+
+    omega_max^2 = lambda_max / m with a Gershgorin-type bound on the stiffness's largest eigenvalue per
+    displacement component: axial springs give 4 k_s + 8 k_d and the three bending stencils
+    16 (c_x + c_y + c_t) / h^2 (tight for the checkerboard mode). Implicit damping adds no limit.
+    """
+    cx, cy, ct = p.stencil_weights()
+    lam = 4.0 * p.stretch_stiffness + 8.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
+    mass = p.areal_density * h * h
+    return DT_SAFETY * 2.0 * math.sqrt(mass / lam)
+
+
+def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool = True) -> np.ndarray:
+    """The kernels' parameter row (kernels.P_*) of one cloth."""
+    cx, cy, ct = p.stencil_weights()
+    row = np.zeros(K.NPARAM, dtype=np.float64)
+    row[K.P_H] = h
+    row[K.P_MASS] = p.areal_density * h * h
+    row[K.P_KS] = p.stretch_stiffness
+    row[K.P_KD] = p.shear_stiffness * p.shear_ratio
+    row[K.P_BX] = cx / h**2
+    row[K.P_BY] = cy / h**2
+    row[K.P_BT] = ct / h**2
+    row[K.P_DAMP] = p.damping
+    row[K.P_DT] = stable_dt(p, h) if dt is None else dt
+    row[K.P_MU] = p.friction
+    row[K.P_RP] = 0.5 * p.pedestal_diameter if pedestal else 0.0
+    row[K.P_RE] = p.edge_radius
+    # the upper disc of the tester clamps the flat part of the pedestal top
+    row[K.P_CLAMP] = (0.5 * p.pedestal_diameter - p.edge_radius) if (p.clamp and pedestal) else 0.0
+    row[K.P_SOFT] = p.softening * p.bending_length / h**2
+    row[K.P_G] = p.gravity
+    angle = math.radians(p.bending_axis_deg + p.grid_angle_deg)
+    row[K.P_COS], row[K.P_SIN] = math.cos(angle), math.sin(angle)
+    row[K.P_OX], row[K.P_OY] = p.offset_x, p.offset_y
+    return row
+
+
+def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
+    """(ncell, 3) flat rest positions of one cloth in the pedestal frame."""
+    uv = grid.material_coords()
+    c, s = row[K.P_COS], row[K.P_SIN]
+    xy = np.stack([c * uv[:, 0] - s * uv[:, 1] + row[K.P_OX], s * uv[:, 0] + c * uv[:, 1] + row[K.P_OY]], axis=1)
+    return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
+
+
+def perturbation(rest: np.ndarray, p: ClothParams, seed: int, max_order: int = 12) -> np.ndarray:
+    """Seeded smooth out-of-plane perturbation (m) of the overhanging part: random angular harmonics 2..12
+    with a radial ramp, scaled to amplitude ``p.perturbation``. Breaks the axial symmetry so that the
+    buckling mode (node count) is chosen by the seed, as a real drape's is by its handling."""
+    rng = np.random.default_rng(seed)
+    x, y = rest[:, 0], rest[:, 1]
+    r = np.hypot(x, y)
+    phi = np.arctan2(y, x)
+    rp, rs = 0.5 * p.pedestal_diameter, 0.5 * p.sample_diameter
+    ramp = np.clip((r - rp) / (rs - rp), 0.0, None) ** 2
+    orders = np.arange(2, max_order + 1)
+    a = rng.standard_normal(len(orders))
+    phase = rng.uniform(0, 2 * np.pi, len(orders))
+    field = (a[None, :] * np.cos(orders[None, :] * phi[:, None] + phase[None, :])).sum(axis=1) * ramp
+    peak = np.abs(field).max()
+    return field * (p.perturbation / peak) if peak > 0 else field
+
+
+def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: float = DEFAULT_SPACING,
+                      device: str = "cpu", dt: float | None = None) -> tuple[Model, np.ndarray]:
+    """B Cusick drapes on one grid. Returns the model and the (B*ncell, 3) initial positions."""
+    if not params:
+        raise _input_error("no parameter sets to simulate")
+    for p in params:
+        p.validate()
+    diameters = {p.sample_diameter for p in params}
+    if len(diameters) != 1:
+        raise _input_error("all drapes of one batch must share the sample diameter (they share a grid)")
+    grid = disc_grid(params[0].sample_diameter, spacing)
+    rows = np.stack([param_row(p, spacing, dt) for p in params])
+    rest = np.stack([rest_positions(grid, r) for r in rows])
+    init = rest.copy()
+    for b, (p, seed) in enumerate(zip(params, seeds)):
+        init[b, :, 2] += perturbation(rest[b], p, seed)
+    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device)
+    return model, init.reshape(-1, 3)
+
+
+def build_strip_model(params: list[ClothParams], length: float, width: float, spacing: float,
+                      device: str = "cpu", dt: float | None = None) -> tuple[Model, np.ndarray]:
+    """Cantilevered strips (no pedestal), clamped horizontally at x = 0, free length ``length`` + h/2
+    (the last node's cell reaches half a spacing beyond it)."""
+    for p in params:
+        p.validate()
+    grid = strip_grid(length, width, spacing)
+    rows = np.stack([param_row(p, spacing, dt, pedestal=False) for p in params])
+    rows[:, K.P_COS], rows[:, K.P_SIN], rows[:, K.P_OX], rows[:, K.P_OY] = 1.0, 0.0, 0.0, 0.0
+    rest = np.stack([rest_positions(grid, r) for r in rows])
+    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device)
+    return model, rest.reshape(-1, 3).copy()

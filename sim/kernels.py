@@ -1,0 +1,274 @@
+"""Warp kernels of the drape simulator. All of them live in this one module so Warp compiles it once
+(and caches the binary in its kernel cache across runs).
+
+Layout: every cloth of a batch is the same rectangular nx × ny grid (index ``j*nx + i``); ``mask`` holds per
+node the F_* flags: whether it belongs to the sample, is clamped, and which neighbours belong to the sample. Cloth ``b``'s nodes are
+``[b*ncell, (b+1)*ncell)`` of the state arrays, and ``prm[b, :]`` holds its parameters (``P_*`` below). The
+step kernel *gathers* each node's force from its grid neighbours (no atomics, so it is deterministic on CPU
+and CUDA) and writes the next state into a second buffer.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+# Columns of the per-cloth parameter table (float32). Kept in sync with sim/model.py.
+P_H = 0  # grid spacing (m)
+P_MASS = 1  # particle mass (kg)
+P_KS = 2  # stretch spring constant (N/m)
+P_KD = 3  # shear (diagonal) spring constant (N/m)
+P_BX = 4  # warp-line bending stencil weight c_x / h^2 (N/m)
+P_BY = 5  # weft-line bending stencil weight c_y / h^2 (N/m)
+P_BT = 6  # twist stencil weight c_t / h^2 (N/m)
+P_DAMP = 7  # mass-proportional damping (1/s)
+P_DT = 8  # time step (s)
+P_MU = 9  # friction coefficient
+P_RP = 10  # pedestal radius (m), 0 = no pedestal
+P_RE = 11  # pedestal edge rounding radius (m)
+P_CLAMP = 12  # clamp radius (m), 0 = no clamp
+P_SOFT = 13  # softening s*c/h^2 (1/m): stencil stiffness / (1 + P_SOFT*|d|)
+P_G = 14  # gravity (m/s^2)
+P_COS = 15  # grid rotation cos
+P_SIN = 16  # grid rotation sin
+P_OX = 17  # placement offset x (m)
+P_OY = 18  # placement offset y (m)
+P_FROZEN = 19  # 1 = converged or failed: hold the state
+NPARAM = 20
+
+# Columns of the per-cloth statistics written on "record" steps.
+S_RESID = 0  # max |net force| / (m g) over nodes (net force includes the contact reaction)
+S_SPEED = 1  # max |v| (m/s)
+S_BAD = 2  # 1 if a non-finite value appeared
+S_STRAIN = 3  # max |L/L0 - 1| over springs
+S_DISP = 4  # max displacement since the last check (m), from window_kernel
+NSTAT = 5
+
+
+# Neighbour bits of the per-node flags (builder.neighbour_flags): which grid neighbours belong to the
+# sample, so a node reads one int instead of probing the mask 30 times.
+F_ACTIVE = wp.constant(1)
+F_FIXED = wp.constant(2)
+F_XP = wp.constant(1 << 2)  # (i+1, j)
+F_XM = wp.constant(1 << 3)  # (i-1, j)
+F_YP = wp.constant(1 << 4)  # (i, j+1)
+F_YM = wp.constant(1 << 5)  # (i, j-1)
+F_PP = wp.constant(1 << 6)  # (i+1, j+1)
+F_MP = wp.constant(1 << 7)  # (i-1, j+1)
+F_PM = wp.constant(1 << 8)  # (i+1, j-1)
+F_MM = wp.constant(1 << 9)  # (i-1, j-1)
+F_X2P = wp.constant(1 << 10)  # (i+2, j)
+F_X2M = wp.constant(1 << 11)  # (i-2, j)
+F_Y2P = wp.constant(1 << 12)  # (i, j+2)
+F_Y2M = wp.constant(1 << 13)  # (i, j-2)
+F_CMM = wp.constant(1 << 14)  # cell with lower-left corner (i-1, j-1) has 4 sample corners
+F_CPM = wp.constant(1 << 15)  # cell (i, j-1)
+F_CMP = wp.constant(1 << 16)  # cell (i-1, j)
+F_CPP = wp.constant(1 << 17)  # cell (i, j)
+
+
+@wp.func
+def spring_force(xi: wp.vec3, xj: wp.vec3, k: float, rest: float):
+    d = xj - xi
+    length = wp.length(d)
+    if length < 1.0e-12:
+        return wp.vec3(0.0)
+    return d * (k * (length - rest) / length)
+
+
+@wp.func
+def soft_weight(k: float, soft: float, d: wp.vec3):
+    # secant stiffness of the nonlinear moment M = B*kappa/(1 + s*c*kappa); soft = 0 is the linear base model
+    if soft == 0.0:
+        return k
+    return k / (1.0 + soft * wp.length(d))
+
+
+@wp.func
+def pedestal_sdf(p: wp.vec3, rp: float, re: float):
+    """Signed distance to the pedestal (flat top at z=0, radius rp, top edge rounded with radius re, infinitely
+    deep side wall) and its outward normal, returned as vec4(nx, ny, nz, distance)."""
+    r = wp.sqrt(p[0] * p[0] + p[1] * p[1])
+    qx = r - (rp - re)
+    qz = p[2] + re
+    ox = wp.max(qx, 0.0)
+    oz = wp.max(qz, 0.0)
+    outside = wp.sqrt(ox * ox + oz * oz)
+    dist = outside + wp.min(wp.max(qx, qz), 0.0) - re
+    nr = float(0.0)
+    nz = float(1.0)
+    if outside > 1.0e-12:
+        nr = ox / outside
+        nz = oz / outside
+    elif qx > qz:
+        nr = 1.0
+        nz = 0.0
+    ux = float(1.0)
+    uy = float(0.0)
+    if r > 1.0e-9:
+        ux = p[0] / r
+        uy = p[1] / r
+    return wp.vec4(nr * ux, nr * uy, nz, dist)
+
+
+@wp.func
+def line_bend(x: wp.array(dtype=wp.vec3), fl: int, tid: int, stride: int, fm: int, fp: int, f2m: int, f2p: int,
+              xi: wp.vec3, k: float, soft: float):
+    """Force on a node from the three second-difference triplets along one grid direction (neighbour
+    ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2."""
+    f = wp.vec3(0.0)
+    xm = xi
+    xp = xi
+    if (fl & fm) != 0:
+        xm = x[tid - stride]
+    if (fl & fp) != 0:
+        xp = x[tid + stride]
+    if (fl & fm) != 0 and (fl & fp) != 0:  # centre of a triplet: coefficient -2
+        d = xm - 2.0 * xi + xp
+        f = f + 2.0 * soft_weight(k, soft, d) * d
+    if (fl & f2m) != 0:  # end of the triplet (i-2, i-1, i): coefficient 1 (f2m implies fm)
+        d = x[tid - 2 * stride] - 2.0 * xm + xi
+        f = f - soft_weight(k, soft, d) * d
+    if (fl & f2p) != 0:
+        d = xi - 2.0 * xp + x[tid + 2 * stride]
+        f = f - soft_weight(k, soft, d) * d
+    return f
+
+
+@wp.func
+def twist_cell(x: wp.array(dtype=wp.vec3), i00: int, nx: int, sign: float, k: float, soft: float):
+    """Force on one corner of cell with lower-left node i00 from its mixed difference t = x00 - x10 - x01 + x11
+    (energy k/2 |t|^2); ``sign`` is +1 on the 00/11 diagonal, -1 on 10/01."""
+    t = x[i00] - x[i00 + 1] - x[i00 + nx] + x[i00 + nx + 1]
+    return -sign * soft_weight(k, soft, t) * t
+
+
+@wp.kernel
+def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
+                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32),
+                nx: int, ny: int, ncell: int, icx: float, icy: float, record: int,
+                stats: wp.array2d(dtype=wp.float32)):
+    """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact)."""
+    tid = wp.tid()
+    b = tid // ncell
+    c = tid - b * ncell
+    m = mask[c]
+    if (m & 1) == 0:
+        return
+    xi = x[tid]
+    vi = v[tid]
+    if prm[b, P_FROZEN] > 0.5:
+        x_out[tid] = xi
+        v_out[tid] = wp.vec3(0.0)
+        return
+    h = prm[b, P_H]
+    if (m & F_FIXED) != 0:  # clamped by the test rig (cantilever clamp)
+        x_out[tid] = xi
+        v_out[tid] = wp.vec3(0.0)
+        return
+    clamp_r = prm[b, P_CLAMP]
+    if clamp_r > 0.0:
+        i = c % nx
+        j = c // nx
+        u = (float(i) - icx) * h
+        w = (float(j) - icy) * h
+        rx = prm[b, P_COS] * u - prm[b, P_SIN] * w + prm[b, P_OX]
+        ry = prm[b, P_SIN] * u + prm[b, P_COS] * w + prm[b, P_OY]
+        if rx * rx + ry * ry < clamp_r * clamp_r:  # held between the pedestal and the upper disc
+            x_out[tid] = xi
+            v_out[tid] = wp.vec3(0.0)
+            return
+
+    mass = prm[b, P_MASS]
+    ks = prm[b, P_KS]
+    kd = prm[b, P_KD]
+    diag = h * 1.41421356237
+    f = wp.vec3(0.0, 0.0, -mass * prm[b, P_G])
+    strain = float(0.0)
+    if (m & F_XP) != 0:
+        xj = x[tid + 1]
+        f = f + spring_force(xi, xj, ks, h)
+        strain = wp.max(strain, wp.abs(wp.length(xj - xi) / h - 1.0))
+    if (m & F_XM) != 0:
+        xj = x[tid - 1]
+        f = f + spring_force(xi, xj, ks, h)
+        strain = wp.max(strain, wp.abs(wp.length(xj - xi) / h - 1.0))
+    if (m & F_YP) != 0:
+        xj = x[tid + nx]
+        f = f + spring_force(xi, xj, ks, h)
+        strain = wp.max(strain, wp.abs(wp.length(xj - xi) / h - 1.0))
+    if (m & F_YM) != 0:
+        xj = x[tid - nx]
+        f = f + spring_force(xi, xj, ks, h)
+        strain = wp.max(strain, wp.abs(wp.length(xj - xi) / h - 1.0))
+    if (m & F_PP) != 0:
+        f = f + spring_force(xi, x[tid + nx + 1], kd, diag)
+    if (m & F_MP) != 0:
+        f = f + spring_force(xi, x[tid + nx - 1], kd, diag)
+    if (m & F_PM) != 0:
+        f = f + spring_force(xi, x[tid - nx + 1], kd, diag)
+    if (m & F_MM) != 0:
+        f = f + spring_force(xi, x[tid - nx - 1], kd, diag)
+    soft = prm[b, P_SOFT]
+    f = f + line_bend(x, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
+    f = f + line_bend(x, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
+    kt = prm[b, P_BT]
+    if (m & F_CMM) != 0:
+        f = f + twist_cell(x, tid - nx - 1, nx, 1.0, kt, soft)
+    if (m & F_CPM) != 0:
+        f = f + twist_cell(x, tid - nx, nx, -1.0, kt, soft)
+    if (m & F_CMP) != 0:
+        f = f + twist_cell(x, tid - 1, nx, -1.0, kt, soft)
+    if (m & F_CPP) != 0:
+        f = f + twist_cell(x, tid, nx, 1.0, kt, soft)
+
+    dt = prm[b, P_DT]
+    damp = prm[b, P_DAMP]
+    vn = (vi + f * (dt / mass)) / (1.0 + damp * dt)
+    xn = xi + vn * dt
+
+    # contact with the pedestal, inelastic with Coulomb friction (velocity level)
+    rp = prm[b, P_RP]
+    s = wp.vec4(0.0, 0.0, 1.0, 1.0)
+    if rp > 0.0:  # rp = 0: no pedestal (cantilever test)
+        s = pedestal_sdf(xn, rp, prm[b, P_RE])
+    if s[3] < 0.0:
+        n = wp.vec3(s[0], s[1], s[2])
+        xn = xn - n * s[3]
+        vnn = wp.dot(vn, n)
+        vt = vn - n * vnn
+        removed = wp.max(-vnn, 0.0)
+        vt_len = wp.length(vt)
+        vt_new = wp.vec3(0.0)
+        if vt_len > prm[b, P_MU] * removed:
+            vt_new = vt * (1.0 - prm[b, P_MU] * removed / vt_len)
+        xn = xn + (vt_new - vt) * dt
+        vn = vt_new + n * wp.max(vnn, 0.0)
+
+    x_out[tid] = xn
+    v_out[tid] = vn
+    if record != 0:
+        g = prm[b, P_G]
+        resid = wp.length((vn - vi) / dt + vn * damp) / g
+        speed = wp.length(vn)
+        ok = wp.isfinite(xn) and wp.isfinite(vn)
+        if not ok:
+            stats[b, S_BAD] = 1.0
+        else:
+            wp.atomic_max(stats, b, S_RESID, resid)
+            wp.atomic_max(stats, b, S_SPEED, speed)
+            wp.atomic_max(stats, b, S_STRAIN, strain)
+
+
+@wp.kernel
+def window_kernel(x: wp.array(dtype=wp.vec3), x_snap: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.int32),
+                  ncell: int, stats: wp.array2d(dtype=wp.float32)):
+    """Largest displacement of each cloth's nodes since the snapshot, then take a new snapshot. Averaging
+    over a window of steps filters out the float32 round-off jitter that the instantaneous speed carries."""
+    tid = wp.tid()
+    c = tid % ncell
+    if (mask[c] & 1) == 0:
+        return
+    xi = x[tid]
+    wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - x_snap[tid]))
+    x_snap[tid] = xi

@@ -1,0 +1,140 @@
+"""Material and test parameters of one simulated drape (SI units), with the model-extension hooks.
+
+The base model of the paper (§4.1, Eq. 7) is the special case ``bending_ratio=1, bias_factor=1,
+softening=0, shear_ratio=1, offset=(0, 0)``. Every extension that discovery needs is a parameter of the
+same model, so a fitted extension is always compared against its own base case.
+
+Only numpy and the standard library are imported here: the solver core must run where only numpy and
+warp are installed (the GPU benchmark machine).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+GRAVITY = 9.81  # m/s^2
+DEFAULT_DENSITY = 0.2  # kg/m^2: DESIGN §4 default areal density, used when only a bending length is given
+
+
+class ParameterError(ValueError):
+    """A parameter set the model cannot represent. Converted to InputError at the CLI."""
+
+
+def _input_error(message: str) -> Exception:
+    # scanner_io.errors has no heavy imports; fall back to ValueError where scanner_io is absent (GPU box).
+    try:
+        from scanner_io.errors import InputError
+    except ImportError:  # pragma: no cover - only on a bare numpy+warp machine
+        return ParameterError(message)
+    return InputError(message)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClothParams:
+    """One fabric on one Cusick test. All values SI.
+
+    Bending: ``bending_rigidity`` B (N·m, moment per unit width per unit curvature) is the geometric mean of
+    the warp and weft rigidities; ``bending_ratio`` = B_warp / B_weft with the warp direction at
+    ``bending_axis_deg`` (counter-clockwise from +x in the pedestal frame); the bias (45°) rigidity is
+    ``bias_factor * B``. ``softening`` s makes bending nonlinear: the moment is M = B·κ / (1 + s·c·κ) with c
+    the bending length, so s = 0 is linear and s > 0 softens at high curvature (as nearly all real fabrics
+    do, see feng2022_bending.csv).
+
+    In-plane: linear springs. ``stretch_stiffness`` (N/m) is the spring constant of the warp/weft springs
+    (tensile stiffness per unit width, E·t), ``shear_stiffness`` (N/m) that of the diagonal springs (the
+    lattice's in-plane shear modulus G·t); ``shear_ratio`` scales it (the soft-bias-shear extension).
+    Damping is mass-proportional (force −m·``damping``·v, Eq. 7's K = damping·M).
+    """
+
+    bending_rigidity: float  # N·m
+    areal_density: float = DEFAULT_DENSITY  # kg/m^2
+    bending_ratio: float = 1.0  # B_warp / B_weft (orthotropic extension)
+    bending_axis_deg: float = 0.0  # direction of the warp (stiffer for ratio > 1) in the pedestal frame
+    bias_factor: float = 1.0  # B_bias / sqrt(B_warp B_weft)
+    softening: float = 0.0  # nonlinear-bending extension, dimensionless
+    stretch_stiffness: float = 60.0  # N/m
+    shear_stiffness: float = 10.0  # N/m
+    shear_ratio: float = 1.0  # soft-bias-shear extension: multiplies shear_stiffness
+    friction: float = 0.3  # Coulomb coefficient between fabric and pedestal
+    damping: float = 12.0  # 1/s, mass-proportional
+    sample_diameter: float = 0.30  # m
+    pedestal_diameter: float = 0.18  # m
+    edge_radius: float = 0.003  # m, rounding of the pedestal's top edge
+    clamp: bool = True  # the tester's upper disc clamps the sample on the flat part of the pedestal
+    offset_x: float = 0.0  # m, placement offset of the sample centre from the pedestal axis
+    offset_y: float = 0.0  # m
+    grid_angle_deg: float = 0.0  # extra rotation of the grid (and the material axes) about the sample centre
+    perturbation: float = 5e-4  # m, amplitude of the seeded symmetry-breaking perturbation
+    gravity: float = GRAVITY
+
+    @classmethod
+    def from_bending_length(cls, bending_length: float, areal_density: float = DEFAULT_DENSITY, **kw) -> "ClothParams":
+        """B from the bending length c = (B / (w g))^(1/3) (Peirce), at the given areal density."""
+        if not (bending_length > 0 and math.isfinite(bending_length)):
+            raise _input_error(f"bending length must be a positive number of metres, got {bending_length}")
+        g = kw.get("gravity", GRAVITY)
+        return cls(bending_rigidity=areal_density * g * bending_length**3, areal_density=areal_density, **kw)
+
+    # Derived quantities -------------------------------------------------------------------------------
+    @property
+    def bending_length(self) -> float:
+        return (self.bending_rigidity / (self.areal_density * self.gravity)) ** (1.0 / 3.0)
+
+    @property
+    def bending_warp(self) -> float:
+        return self.bending_rigidity * math.sqrt(self.bending_ratio)
+
+    @property
+    def bending_weft(self) -> float:
+        return self.bending_rigidity / math.sqrt(self.bending_ratio)
+
+    @property
+    def bending_bias(self) -> float:
+        return self.bending_rigidity * self.bias_factor
+
+    def stencil_weights(self) -> tuple[float, float, float]:
+        """Weights (c_warp, c_weft, c_twist) in N·m of the three bending stencils (docs/simulator.md).
+
+        Energy per unit area ½[c_x κ_xx² + c_y κ_yy² + (c_t/1)·... ] gives D11 = c_x, D22 = c_y, D12 = 0 and
+        4·D66 = c_t, so the cylindrical-bending rigidity at 45° is (c_x + c_y + c_t)/4 = B_bias.
+        """
+        cx, cy = self.bending_warp, self.bending_weft
+        ct = 4.0 * self.bending_bias - cx - cy
+        return cx, cy, ct
+
+    def validate(self) -> "ClothParams":
+        """Raise InputError naming the offending parameter; return self for chaining."""
+        positive = ("bending_rigidity", "areal_density", "bending_ratio", "bias_factor", "stretch_stiffness",
+                    "sample_diameter", "pedestal_diameter", "gravity")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise _input_error(f"{name} must be a positive finite number, got {value!r}")
+        for name in ("shear_stiffness", "shear_ratio", "friction", "damping", "edge_radius", "softening",
+                     "perturbation"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise _input_error(f"{name} must be a finite number >= 0, got {value!r}")
+        for name in ("offset_x", "offset_y", "bending_axis_deg", "grid_angle_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise _input_error(f"{name} must be finite")
+        if self.pedestal_diameter >= self.sample_diameter:
+            raise _input_error(f"pedestal diameter {self.pedestal_diameter} m must be smaller than the sample "
+                               f"diameter {self.sample_diameter} m")
+        if self.edge_radius >= 0.5 * self.pedestal_diameter:
+            raise _input_error(f"edge radius {self.edge_radius} m must be smaller than the pedestal radius")
+        if math.hypot(self.offset_x, self.offset_y) > 0.5 * (self.sample_diameter - self.pedestal_diameter):
+            raise _input_error("placement offset is so large that the pedestal is not covered by the sample")
+        ct = self.stencil_weights()[2]
+        if ct < 0:
+            r = self.bending_ratio
+            raise _input_error(
+                f"bending anisotropy ratio {r:g} with bias factor {self.bias_factor:g} needs a negative twist "
+                f"rigidity; use 4*bias_factor >= sqrt(ratio) + 1/sqrt(ratio) (ratio <= 13.9 at bias factor 1)")
+        return self
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["bending_length"] = self.bending_length
+        return d

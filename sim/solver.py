@@ -1,0 +1,185 @@
+"""Advance a batch of cloths to static equilibrium, with a stated convergence test and instability
+detection.
+
+Integrator (Eq. 7, M q'' + K q' + S q = F): symplectic (semi-implicit) Euler with the mass-proportional
+damping term taken implicitly, v' = (v + dt F(x)/m) / (1 + c dt), x' = x + dt v', followed by the pedestal
+contact (projection, inelastic normal, Coulomb friction). Stable for dt below 2/omega_max; the builder picks
+dt at 90 % of a bound on that limit for each cloth.
+
+Convergence test, evaluated every ``check_every`` steps for every cloth: the largest node displacement over
+the window divided by the window's duration (a window-averaged speed) is below ``speed_tol`` (m/s) at two
+consecutive checks. (The instantaneous speed carries float32 round-off jitter of about omega_max times
+the position ulp, ~1e-4 m/s, which the window average removes.) With damping c, a residual force F on a node of mass m drives
+it at about F/(m c), so this bounds the residual to m c speed_tol (reported as ``residual``, the largest
+|net force| / (m g) including the contact reaction; float32 round-off alone leaves about 1e-2 of it).
+A converged cloth is frozen while the others run on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+
+from sim import kernels as K
+from sim.model import Model
+from sim.state import State
+
+BLOWUP_SPEED = 30.0  # m/s: a falling 30 cm drape never exceeds ~2 m/s
+BLOWUP_STRAIN = 0.5  # springs stretched by 50 % mean the explicit step has diverged
+
+
+class InstabilityError(RuntimeError):
+    """A cloth diverged; the message names the likely cause."""
+
+
+@dataclasses.dataclass
+class SolveResult:
+    positions: np.ndarray  # (B, ncell, 3) float64
+    steps: np.ndarray  # (B,) steps taken by each cloth
+    converged: np.ndarray  # (B,) bool
+    failure: list  # (B,) None or a message naming the cause
+    speed: np.ndarray  # (B,) max node speed at the last check (m/s)
+    residual: np.ndarray  # (B,) max |net force| / (m g) at the last check
+    strain: np.ndarray  # (B,) max stretch-spring strain at the last check
+    seconds: float  # wall time of the stepping (excludes compile)
+    compile_seconds: float  # Warp module compile (or kernel-cache load) time
+    sim_time: np.ndarray  # (B,) simulated seconds
+
+
+_COMPILED: set = set()
+
+
+def load_kernels(device: str) -> float:
+    """Compile (or load from Warp's kernel cache) the kernel module for ``device``; seconds spent."""
+    import warp as wp
+
+    if device in _COMPILED:
+        return 0.0
+    t0 = time.perf_counter()
+    wp.load_module(K, device=device)
+    _COMPILED.add(device)
+    return time.perf_counter() - t0
+
+
+def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
+    from sim.builder import DT_SAFETY, stable_dt
+
+    p = model.params[b]
+    h = model.grid.h
+    dt = float(model.prm[b, K.P_DT])
+    limit = stable_dt(p, h) / DT_SAFETY
+    head = f"drape {b} diverged after {steps} steps ({why})"
+    if dt > limit:
+        return (f"{head}: time step {dt:.3g} s is too large for stretch stiffness {p.stretch_stiffness:g} N/m, "
+                f"shear {p.shear_stiffness * p.shear_ratio:g} N/m and bending {p.bending_rigidity:.3g} N·m at "
+                f"spacing {h * 1e3:g} mm and density {p.areal_density:g} kg/m²: the stability limit is "
+                f"{limit:.3g} s; use a smaller --dt (or leave it automatic)")
+    if p.softening > 0:
+        return f"{head}: the nonlinear bending (softening {p.softening:g}) made the step unstable; lower it"
+    return (f"{head} although the time step {dt:.3g} s is within the stability limit {limit:.3g} s: "
+            f"check the contact parameters (friction {p.friction:g}, edge radius {p.edge_radius:g} m)")
+
+
+def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
+          speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
+          history: list | None = None) -> SolveResult:
+    """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
+
+    ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check."""
+    import warp as wp
+
+    device = model.device
+    compile_s = load_kernels(device)
+    if model.mask_wp is None:
+        model.upload()
+    B, g = model.n_cloths, model.grid
+    check_every = max(2, int(check_every) // 2 * 2)  # even: the ping-pong buffers end where they started
+    a = State.from_numpy(init, device)
+    b_state = State.like(a)
+    stats = wp.zeros((B, K.NSTAT), dtype=wp.float32, device=device)
+    snap = wp.clone(a.x)
+    prm = model.prm.copy()
+    prm[:, K.P_FROZEN] = 0.0
+    model.prm_wp.assign(prm)
+    dim = B * g.ncell
+
+    def chunk(n: int):
+        src, dst = a, b_state
+        for s in range(n):
+            wp.launch(K.step_kernel, dim=dim, device=device,
+                      inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, g.nx, g.ny, g.ncell,
+                              float(g.icx), float(g.icy), int(s == n - 1), stats])
+            src, dst = dst, src
+
+    graph = None
+    use_graph = wp.get_device(device).is_cuda
+    steps = np.zeros(B, dtype=np.int64)
+    quiet = np.zeros(B, dtype=np.int64)
+    converged = np.zeros(B, dtype=bool)
+    failure: list = [None] * B
+    last = np.zeros((B, K.NSTAT))
+    t0 = time.perf_counter()
+    done = 0
+    next_report = t0 + 2.0
+    while done < max_steps:
+        n = check_every if max_steps - done >= check_every else max(2, (max_steps - done) // 2 * 2)
+        stats.zero_()
+        if use_graph and n == check_every:
+            if graph is None:
+                with wp.ScopedCapture(device=device) as cap:
+                    chunk(n)
+                graph = cap.graph
+            wp.capture_launch(graph)
+        else:
+            chunk(n)
+        wp.launch(K.window_kernel, dim=dim, device=device, inputs=[a.x, snap, model.mask_wp, g.ncell, stats])
+        done += n
+        st = stats.numpy()
+        live = (prm[:, K.P_FROZEN] < 0.5)
+        if history is not None:
+            history.append((done, st[:, K.S_DISP] / (n * model.prm[:, K.P_DT]), st[:, K.S_RESID].copy()))
+        steps[live] += n
+        changed = False
+        for b in np.flatnonzero(live):
+            last[b] = st[b]
+            why = None
+            if st[b, K.S_BAD] > 0 or not np.all(np.isfinite(st[b])):
+                why = "non-finite positions"
+            elif st[b, K.S_SPEED] > BLOWUP_SPEED:
+                why = f"energy blow-up: node speed {st[b, K.S_SPEED]:.3g} m/s"
+            elif st[b, K.S_STRAIN] > BLOWUP_STRAIN:
+                why = f"energy blow-up: spring strain {st[b, K.S_STRAIN]:.2f}"
+            if why is not None:
+                failure[b] = _instability_message(model, b, int(steps[b]), why)
+                prm[b, K.P_FROZEN] = 1.0
+                changed = True
+                continue
+            window_speed = st[b, K.S_DISP] / (n * model.prm[b, K.P_DT])
+            last[b, K.S_SPEED] = window_speed
+            quiet[b] = quiet[b] + 1 if window_speed < speed_tol else 0
+            if quiet[b] >= 2:
+                converged[b] = True
+                prm[b, K.P_FROZEN] = 1.0
+                changed = True
+        if changed:
+            model.prm_wp.assign(prm)
+        if progress and time.perf_counter() > next_report:
+            next_report = time.perf_counter() + 2.0
+            sys.stderr.write(f"simulate: {done} steps, {int(converged.sum())}/{B} converged, "
+                             f"max speed {last[:, K.S_SPEED].max():.2e} m/s\n")
+        if np.all(prm[:, K.P_FROZEN] > 0.5):
+            break
+    positions = a.positions().reshape(B, g.ncell, 3)
+    seconds = time.perf_counter() - t0
+    if raise_on_failure:
+        bad = [f for f in failure if f]
+        if bad:
+            raise InstabilityError(bad[0] + (f" (and {len(bad) - 1} more drapes)" if len(bad) > 1 else ""))
+    return SolveResult(positions=positions, steps=steps, converged=converged, failure=failure,
+                       speed=last[:, K.S_SPEED].copy(), residual=last[:, K.S_RESID].copy(),
+                       strain=last[:, K.S_STRAIN].copy(), seconds=seconds, compile_seconds=compile_s,
+                       sim_time=steps * model.dt())
