@@ -35,11 +35,9 @@ from typing import Any, Callable
 
 from scanner_io.errors import InputError
 from workbench.app import adapters
-from workbench.app.adapters import Unavailable
+from workbench.app.adapters import Cancelled, Unavailable
 
-
-class Cancelled(Exception):
-    """Stop was pressed: the job ends cleanly at its next progress call."""
+__all__ = ["Busy", "Cancelled", "Controller", "Job", "JobContext", "JobRunner", "Unavailable"]
 
 
 class Busy(InputError):
@@ -308,7 +306,7 @@ class Controller:
             self.rig_status.levels_z_m = tuple(self._rig.levels_z_m())
             self.rig_status.status = "not homed"
             if self.session.mesh is not None:
-                self._rig.set_drape(self.session.mesh)
+                self._rig.set_drape(self.session.mesh, self.session.source)
         return self._rig
 
     def _rig_job(self, name: str, action: Callable[[Any, JobContext], str | None]) -> Job | None:
@@ -375,7 +373,10 @@ class Controller:
             out = self.work_dir / "scans" / time.strftime("scan-%Y%m%d-%H%M%S")
             scan_dir = adapters.scan(rig, out, levels, ctx, seed=self.seed)
             ctx.progress(0.9, "reconstructing")
-            self._load(ctx, scan_dir, name=scan_dir.name)
+            try:
+                self._load(ctx, scan_dir, name=scan_dir.name)
+            except Unavailable as exc:
+                raise Unavailable(f"frames captured into {scan_dir}, but {exc}") from None
             return f"scanned into {scan_dir}"
         return self._rig_job("Scan", action)
 
@@ -425,7 +426,7 @@ class Controller:
         if loaded.get("surface") is not None:
             ctx.emit("surface", {"mesh": loaded["surface"]})
         if self._rig is not None and loaded.get("mesh") is not None:
-            self._rig.set_drape(loaded["mesh"])  # the virtual cameras now see this drape
+            self._rig.set_drape(loaded["mesh"], path)  # the virtual cameras now see this drape
         ctx.job.message = f"opened {name}" + (f": DC {dc:.1f} %" if dc is not None else "")
         return ctx.job.message
 

@@ -22,6 +22,10 @@ CAMERA_COLOURS = ((230, 60, 60), (60, 170, 60), (60, 110, 230), (220, 170, 30)) 
 MAX_LISTED = 400
 
 
+class Cancelled(Exception):
+    """Stop was pressed: the job ends cleanly at its next progress call."""
+
+
 class Unavailable(Exception):
     """A capability another engineer has not built yet (or that is missing from this install)."""
 
@@ -90,6 +94,8 @@ def load_measured(path: Path, progress, capture: int = 0) -> dict:
     meshio = need("scanner_io.meshio", "load_sample_set", what="Opening meshes and sample sets")
     measure = need("scanner_io.measure", "analyse_mesh", "analyse_sections", "summarise",
                    what="Measuring drapes (DC, nodes, sections)")
+    if (Path(path) / "scan.json").is_file():
+        need("scanner_io.scanread", "load_scan_folder", what="Reading scan folders (sections of a scan)")
     sample_set = meshio.load_sample_set(path)
     if not 0 <= capture < len(sample_set.captures):
         raise InputError(f"{path.name} has captures 0..{len(sample_set.captures) - 1}, not {capture}")

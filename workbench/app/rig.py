@@ -23,15 +23,21 @@ class RigAdapter:
 
     def __init__(self, description, frame, cameras: str = "virtual", seed: int = 0, drape_mesh=None):
         self.description, self.frame, self.cameras, self.seed = description, frame, cameras, seed
-        self.drape_mesh = drape_mesh
+        self.drape_mesh, self.drape_path = drape_mesh, None
         self._renderer = None
+        self._preview = None
 
     @classmethod
     def create(cls, kind: str, seed: int = 0, port: str | None = None, cameras: str = "virtual",
-               rig_file: str | None = None) -> "RigAdapter":
+               rig_file: str | None = None, scale: float = 1.0) -> "RigAdapter":
         rig_mod = need("scanner_io.rig", "load_rig", what="The rig description")
         frame_mod = need("scanner_io.frame", "VirtualFrame", "GrblFrame", "FrameGeometry", what="The frame driver")
+        need("scanner_io.cameras", "open_cameras", what="The camera backends")
+        if not 0 < scale <= 1:
+            raise InputError(f"camera resolution scale must be in (0, 1], got {scale}")
         description = rig_mod.load_rig(rig_file)
+        if scale != 1.0:
+            description = description.scaled(scale)
         geometry = frame_mod.FrameGeometry.from_rig(description)
         if kind == "virtual":
             frame = frame_mod.VirtualFrame(geometry)
@@ -39,8 +45,6 @@ class RigAdapter:
             if not port:
                 raise InputError("--rig serial needs --frame-port PATH_OR_URL")
             frame = frame_mod.GrblFrame(port, geometry)
-        if cameras != "virtual":
-            need("scanner_io.cameras", what=f"Camera backend '{cameras}'")
         frame.connect()
         return cls(description, frame, cameras=cameras, seed=seed)
 
@@ -64,8 +68,7 @@ class RigAdapter:
     def jog(self, dz_m: float) -> str:
         if self.frame.position_z_m is None:
             raise InputError("the frame position is unknown: press Home first")
-        target = self.frame.position_z_m + dz_m
-        self.move_to(target)
+        self.move_to(self.frame.position_z_m + dz_m)
         return f"z = {self.frame.position_z_m * 1000:.1f} mm"
 
     def set_laser(self, on: bool) -> str:
@@ -73,56 +76,120 @@ class RigAdapter:
         return f"laser {'on' if on else 'off'}"
 
     # ------------------------------------------------------------------ cameras
-    def set_drape(self, mesh) -> None:
+    def set_drape(self, mesh, path=None) -> None:
         """The drape the virtual cameras see (the loaded measurement)."""
-        self.drape_mesh, self._renderer = mesh, None
+        self.drape_mesh, self.drape_path = mesh, path
+        self._renderer = self._preview = None
 
-    def _virtual(self):
+    def _mesh(self):
+        if self.drape_mesh is None:
+            demo = ASSETS / "demo_drape.ply"
+            if not demo.is_file():
+                raise InputError("the virtual cameras need a drape: open one in the Data tab first")
+            self.drape_mesh = need("scanner_io.meshio", "load_mesh", what="Mesh loading").load_mesh(demo)
+            self.drape_path = demo
+        return self.drape_mesh
+
+    def virtual_rig(self, preview: bool = False):
+        """The renderer at the scan resolution, or (``preview``) at a live-view resolution."""
+        render = need("scanner_io.render", "VirtualRig", what="The virtual rig renderer")
+        if preview:
+            if self._preview is None:
+                width = self.description.cameras[0].resolution[0]
+                rig = self.description.scaled(min(1.0, PREVIEW_WIDTH / width))
+                self._preview = render.VirtualRig(rig, self._mesh(), seed=self.seed)
+            return self._preview
         if self._renderer is None:
-            render = need("scanner_io.render", "VirtualRig", what="The virtual rig renderer")
-            mesh = self.drape_mesh
-            if mesh is None:
-                demo = ASSETS / "demo_drape.ply"
-                if not demo.is_file():
-                    raise InputError("the virtual cameras need a drape: open one in the Data tab first")
-                mesh = need("scanner_io.meshio", "load_mesh", what="Mesh loading").load_mesh(demo)
-            width = self.description.cameras[0].resolution[0]
-            preview = self.description.scaled(min(1.0, PREVIEW_WIDTH / width))
-            self._renderer = render.VirtualRig(preview, mesh, seed=self.seed)
+            self._renderer = render.VirtualRig(self.description, self._mesh(), seed=self.seed)
         return self._renderer
 
+    def open_cameras(self):
+        cameras = need("scanner_io.cameras", "open_cameras", what="The camera backends")
+        vr = self.virtual_rig() if "virtual" in self.cameras else None
+        return cameras.open_cameras(self.cameras, self.description, frame=self.frame, virtual_rig=vr)
+
     def capture(self) -> dict:
-        """One frame per camera at the current height, with the detected stripe where detection exists."""
+        """One frame per camera at the current height (live-view resolution), with the detected stripe."""
         if self.cameras != "virtual":
             raise InputError("live capture from real cameras is not wired into the GUI yet; use workbench scan")
         z = self.frame.position_z_m
         if z is None:
             raise InputError("the frame position is unknown: press Home first")
-        vr = self._virtual()
-        images = [vr.render_level(k, z, laser_on=self.laser_on()) for k in range(len(vr.rig.cameras))]
-        return {"images": images, "stripes": [detect_stripe(img) for img in images], "z_m": z}
+        vr = self.virtual_rig(preview=True)
+        on = self.laser_on()
+        images, stripes = [], []
+        for k in range(len(vr.rig.cameras)):
+            image = vr.render_level(k, z, laser_on=on)
+            images.append(image)
+            stripes.append(detect_stripe(image, vr.render_level(k, z, laser_on=False)) if on else None)
+        return {"images": images, "stripes": stripes, "z_m": z}
 
     def calibrate(self, progress) -> dict:
-        calibration = need("scanner_io.calibration", "calibrate_camera", what="Calibration")
-        vr = self._virtual()
-        cams = []
-        for k in range(len(vr.rig.cameras)):
-            progress(0.1 + 0.8 * k / len(vr.rig.cameras), f"camera {k}")
-            image = vr.render_calibration(k)
-            cams.append(calibration.calibrate_camera(image, vr.rig, k))
-        errors = [c["error_px"] for c in cams]
-        return {"cameras": cams, "error_px": float(np.sqrt(np.mean(np.square(errors))))}
+        """The paper's calibration (Eq. 1-4) of every camera on its image of the calibration element."""
+        calibration = need("scanner_io.calibration", "calibrate_camera", "element_edge_points",
+                           "regression_corners", what="Calibration")
+        cams = self.open_cameras()
+        out = []
+        for k, cam in enumerate(cams):
+            progress(0.05 + 0.9 * k / len(cams), f"camera {k}: detecting the element")
+            image = cam.capture_calibration()
+            if image is None:
+                raise InputError(f"camera {k} ({cam.serial}) cannot take a calibration image")
+            spec = self.description.cameras[k]
+            result = calibration.calibrate_camera(spec, self.description.calibration_element, image, method="paper")
+            x, yt, yb = calibration.element_edge_points(image)
+            corners, lines = calibration.regression_corners(x, yt, yb)
+            out.append({"image": image, "corners": np.asarray(corners), "quad": np.asarray(corners),
+                        "lines": _line_segments(lines, x), "error_px": float(result.info["edge_rms_px"]),
+                        "calibration": result.to_dict()})
+        return {"cameras": out, "error_px": float(np.sqrt(np.mean([c["error_px"] ** 2 for c in out])))}
 
     def scan(self, out: Path, levels, ctx, seed: int = 0) -> Path:
-        runner = need("workbench.runner", "run_scan", what="Scan (the scan runner)")
-        return Path(runner.run_scan(out, frame=self.frame, rig=self.description, drape_mesh=self.drape_mesh,
-                                    levels=levels, seed=seed, progress=ctx.progress, cancelled=lambda: ctx.stopped))
+        """All levels through the scan runner (the same code as ``workbench scan``), honouring Stop."""
+        runner = need("workbench.runner", "ScanRunner", "plan_levels", what="Scan (the scan runner)")
+        from workbench.app.adapters import Cancelled  # noqa: PLC0415
+
+        levels_z = runner.plan_levels(self.description, n=levels) if levels else None
+        cams = self.open_cameras()
+
+        def progress(event: dict) -> None:
+            if ctx.stopped:
+                raise _ScanStopped("stopped by the user")
+            total = event.get("total") or 1
+            ctx.progress(0.05 + 0.8 * (event.get("done") or 0) / total, event.get("message", ""))
+
+        scan = runner.ScanRunner(out, rig=self.description, frame=self.frame, cameras=cams, levels_z=levels_z,
+                                 seed=seed, progress=progress, drape_mesh=str(self.drape_path or ""),
+                                 frame_kind="virtual" if self.cameras == "virtual" else "serial")
+        try:
+            result = scan.run()
+        except _ScanStopped:
+            raise Cancelled() from None
+        finally:
+            for cam in cams:
+                cam.close()
+        return Path(result["scan_dir"])
 
 
-def detect_stripe(image):
-    """Stripe pixels (N, 2) of one laser-on frame, or None where stripe detection is not built yet."""
+class _ScanStopped(InputError):
+    """Raised inside the scan runner's progress callback: the runner records the scan as interrupted
+    (so ``workbench scan --resume`` can finish it) and the job ends as stopped."""
+
+
+def _line_segments(lines: dict, x: np.ndarray) -> list:
+    """Regression lines y = a x + b as image segments over the element's columns, for drawing."""
+    x0, x1 = float(np.min(x)), float(np.max(x))
+    return [((x0, a * x0 + b), (x1, a * x1 + b)) for a, b in lines.values()]
+
+
+def detect_stripe(on, off=None):
+    """Stripe centre pixels (N, 2) of a laser-on frame (minus its laser-off frame), or None when stripe
+    detection is not built yet or finds nothing."""
     try:
-        stripes = need("scanner_io.stripes", "detect_stripe", what="Stripe detection")
+        stripes = need("scanner_io.stripes", "stripe_points", what="Stripe detection")
     except Unavailable:  # the live view still shows the frame, without the overlay
         return None
-    return stripes.detect_stripe(image)
+    try:
+        return stripes.stripe_points(on, off).uv
+    except (InputError, stripes.FrameProblem):
+        return None

@@ -43,12 +43,14 @@ class SceneView:
         self.nodes: dict[str, object] = {}
         self._cloth_faces_n = -1
         self.scene.set_up_direction("+z")
+        camera = server.initial_camera
+        camera.position, camera.look_at = (0.0, -0.55, 0.3), (0.0, 0.0, -0.06)
         for name, x in (("measured", MEASURED_X), ("simulated", SIMULATED_X)):
             self.scene.add_frame(f"/{name}", position=(x, 0.0, 0.0), show_axes=False)
-            self.scene.add_cylinder(f"/{name}/pedestal", radius=PEDESTAL_RADIUS, height=0.3,
-                                    color=(70, 70, 75), position=(0.0, 0.0, -0.1505))
+            self.scene.add_cylinder(f"/{name}/pedestal", radius=PEDESTAL_RADIUS, height=0.15,
+                                    color=(70, 70, 75), position=(0.0, 0.0, -0.0755))
             self.scene.add_label(f"/{name}/label", name, position=(0.0, 0.0, 0.04), anchor="bottom-center")
-        self.scene.add_grid("/grid", width=1.0, height=0.6, cell_size=0.05, position=(0.0, 0.0, -0.301))
+        self.scene.add_grid("/grid", width=0.9, height=0.5, cell_size=0.05, position=(0.0, 0.0, -0.151))
 
     def _put(self, key: str, handle) -> None:
         with self._lock:

@@ -25,6 +25,9 @@ def add_parser(sub):
     p.add_argument("--camera", metavar="SPEC[,SPEC...]", default="virtual",
                    help="camera specs: virtual, folder:DIR, opencv:INDEX, gphoto2:SERIAL (default virtual)")
     p.add_argument("--rig-file", metavar="JSON", help="rig description (default: the shipped virtual rig)")
+    p.add_argument("--scale", type=float, default=0.25, metavar="F",
+                   help="virtual cameras: resolution scale for calibration and scans (default 0.25 keeps the "
+                        "workbench interactive on a CPU; 1 = full 24 MP, as workbench scan)")
     p.add_argument("--data", metavar="DIR", action="append",
                    help="folder the browser may open files from (repeatable; default: the assets folder)")
     p.add_argument("--catalogue", metavar="DB", help="scan catalogue (SQLite) to list in 'Open scan'")
@@ -51,7 +54,7 @@ def run(args):
     if args.rig == "serial" and not args.frame_port:
         raise InputError("--rig serial needs --frame-port PATH_OR_URL (the frame's serial port)")
     data = args.data or ([ASSETS] if ASSETS.is_dir() else [])
-    options = {"cameras": args.camera}
+    options = {"cameras": args.camera, "scale": args.scale}
     if args.frame_port:
         options["port"] = args.frame_port
     if args.rig_file:

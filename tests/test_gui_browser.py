@@ -1,0 +1,200 @@
+"""The workbench in a real browser: Debian's headless Chromium, driven by Playwright, against a real
+``workbench serve`` subprocess on a free localhost port.
+
+The page is checked the way a technician sees it: buttons found by their labels, the job status line,
+notifications, the scene summary and the rendered pixels of the 3D view. Where another part of the
+pipeline is not built yet, the test checks that the button says so in a notification (and fails if the
+button fakes a result instead).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+JOB_TIMEOUT_MS = 240_000
+CLOTH_RGB = (255, 140, 0)  # workbench.app.scene.CLOTH_COLOUR
+SURFACE_RGB = (90, 170, 255)  # workbench.app.scene.SURFACE_COLOUR
+
+
+def _built(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not Path(CHROMIUM).exists():
+        message = "Chromium missing: run bash tests/install_browser.sh"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory, shared_data):
+    """``workbench serve`` in a subprocess, with one real Cusick drape in its data folder."""
+    data = tmp_path_factory.mktemp("data")
+    shutil.copy(shared_data / "cusick_bdp" / "obj" / "Fabric_1_Sample_1_Capture_1.obj", data / "fabric1.obj")
+    port = _free_port()
+    log = open(tmp_path_factory.mktemp("log") / "serve.log", "w+")
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "serve", "--port", str(port), "--data", str(data),
+                             "--work-dir", str(tmp_path_factory.mktemp("work"))],
+                            cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            log.seek(0)
+            pytest.fail(f"workbench serve exited with {proc.returncode}:\n{log.read()}")
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            break
+        except OSError:
+            time.sleep(0.2)
+    yield {"url": f"http://127.0.0.1:{port}", "proc": proc, "log": log}
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+    log.close()
+
+
+def _open_page(browser, server):
+    page = browser.new_page(viewport={"width": 1500, "height": 950})
+    page.goto(server["url"])
+    page.get_by_role("button", name="Home", exact=True).wait_for(timeout=60_000)
+    return page
+
+
+def _status(page) -> str:
+    """The job status line at the top of the panel ("Running: Scan — ...", "Done: Fit — ...")."""
+    return page.evaluate("""() => {
+        const e = [...document.querySelectorAll('strong')].find(
+            e => /^(Running|Done|Failed|Stopped): /.test(e.textContent));
+        return e ? e.parentElement.textContent : '';
+    }""")
+
+
+def _run_job(page, tab: str | None, label: str, timeout_ms: int = JOB_TIMEOUT_MS) -> str:
+    """Click a job button and wait until its job has finished; returns the final status line."""
+    if tab:
+        page.get_by_role("tab", name=tab, exact=True).click()
+    page.get_by_role("button", name=label, exact=True).click()
+    finished = re.compile(rf"^(Done|Failed|Stopped): {re.escape(label)}\b")
+    page.wait_for_function(
+        """(re) => [...document.querySelectorAll('strong')].some(e => new RegExp(re).test(e.textContent))""",
+        arg=finished.pattern, timeout=timeout_ms)
+    return _status(page)
+
+
+def _notified(page, text: str, timeout_ms: int = 10_000) -> bool:
+    try:
+        page.get_by_text(text).first.wait_for(timeout=timeout_ms)
+        return True
+    except Exception:  # noqa: BLE001 - playwright TimeoutError
+        return False
+
+
+def _colour_fraction(png: bytes, rgb, tol: int = 40) -> float:
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+    close = np.all(np.abs(img - np.array(rgb)) < tol, axis=2)
+    return float(close.mean())
+
+
+def _check_job(page, status: str, label: str, module: str) -> None:
+    """A finished job either did its work, or (its module not built) said so in a notification."""
+    if _built(module):
+        assert status.startswith(f"Done: {label}"), status
+    else:
+        assert status.startswith(f"Failed: {label}"), status
+        assert "not built yet" in status
+        assert _notified(page, f"{label}: not available")
+
+
+def test_whole_measurement_in_the_browser(browser, server, tmp_path):
+    page = _open_page(browser, server)
+    shots = Path(os.environ.get("WORKBENCH_SCREENSHOTS", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+
+    status = _run_job(page, "Data", "Open")
+    assert status.startswith("Done: Open"), status
+    assert re.search(r"DC \d+\.\d %", status)
+
+    page.get_by_role("tab", name="Rig", exact=True).click()
+    assert _run_job(page, None, "Home").startswith("Done: Home")
+    _check_job(page, _run_job(page, None, "Calibrate"), "Calibrate", "scanner_io.calibration")
+    page.screenshot(path=str(shots / "calibrate.png"))
+    _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
+    page.screenshot(path=str(shots / "scan.png"))
+    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "sim.fit")
+
+    page.get_by_text("Scene", exact=True).click()  # expand the scene summary
+    scene = page.locator("text=/^Scene: /").first.inner_text()
+    assert "measured surface" in scene and "section point clouds" in scene, scene
+    png = page.screenshot(path=str(shots / "workbench.png"))
+    assert _colour_fraction(png, SURFACE_RGB) > 0.001, "the measured surface is not rendered"
+    if _built("sim.fit"):
+        assert "simulated cloth" in scene, scene
+        assert _colour_fraction(png, CLOTH_RGB) > 0.001, "the simulated cloth is not rendered"
+    assert server["proc"].poll() is None, "the server died"
+    page.close()
+
+
+def test_buttons_disable_while_running_and_stop_cancels(browser, server):
+    page = _open_page(browser, server)
+    page.get_by_role("tab", name="Data", exact=True).click()
+    page.get_by_role("button", name="Open", exact=True).click()
+    page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
+        e => e.textContent.startsWith('Running: Open'))""", timeout=20_000)
+    assert page.get_by_role("button", name="Refresh lists", exact=True).is_enabled()
+    assert page.get_by_role("button", name="Open", exact=True).is_disabled()
+    page.get_by_role("button", name="Stop", exact=True).click()
+    page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
+        e => /^(Stopped|Done): Open/.test(e.textContent))""", timeout=60_000)
+    assert page.get_by_role("button", name="Open", exact=True).is_enabled()
+    assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
+    page.close()
+
+
+def test_every_client_sees_the_same_state(browser, server):
+    first, second = _open_page(browser, server), _open_page(browser, server)
+    first.get_by_role("tab", name="Rig", exact=True).click()
+    first.get_by_role("button", name="Jog +", exact=True).click()
+    second.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
+        e => /^(Done|Failed): Jog \\+/.test(e.textContent))""", timeout=30_000)
+    assert _status(second) == _status(first)
+    first.close()
+    second.close()
