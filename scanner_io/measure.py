@@ -1,0 +1,338 @@
+"""Measuring a drape: one capture (mesh or sections) and a sample set (DESIGN §5 ``measure`` JSON).
+
+Public API::
+
+    from scanner_io.measure import measure_mesh, measure_sections, measure_sample_set, analyse_mesh,
+                                   analyse_sections, summarise
+
+``measure_mesh(mesh, meta)`` and ``measure_sections(z_levels, sections, meta)`` return one capture's JSON
+dict; ``analyse_*`` return a :class:`CaptureAnalysis` holding the same numbers plus the sections, Fourier
+series and surface (for plots and other modules). Pipeline of one capture:
+
+1. sections at the levels (mesh: sliced with the hem curtain, so all are closed; scanner: as measured);
+2. the Fourier order: ``order`` if given, else ``3 x nodes`` counted on a preliminary order-24 fit of the
+   lowest level (:func:`scanner_io.fourier.choose_order`);
+3. one regularised Fourier fit per level; the surface through them and the pedestal rim (R = pedestal
+   radius at z = 0);
+4. DC from the surface's outline (the envelope of all levels) and, for a mesh, DC from the mesh's own
+   projected shadow; nodes (prominence-filtered peaks) on the outline; drape height; drape distance
+   ratio; area check.
+
+For sections that stop above the hem (a scanner whose lowest laser level is above the hem), the surface
+is continued below the lowest level along its end tangent until its area equals the flat sample's (a
+drape keeps its area), and the shadow is the outline of that continuation (``hem_extrapolated``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scanner_io.errors import InputError
+from scanner_io.fourier import (DEFAULT_SMOOTHING, FourierSeries, choose_order, fit_fourier, fit_fourier_many,
+                               fit_residual)
+from scanner_io.meshio import SampleMeta, SampleSet, check_drape_mesh
+from scanner_io.metrics import (drape_coefficient, drape_distance_ratio, find_nodes, polar_area,
+                                shadow_area_mesh)
+from scanner_io.sections import DEFAULT_BINS, Section, choose_levels, hem_edges, slice_levels
+from scanner_io.surface import DrapeSurface, build_surface
+
+DEFAULT_LEVELS = 10
+PRELIMINARY_ORDER = 24
+SURFACE_PHI = 360  # angles per level curve for the Bezier surface (1 deg)
+ENVELOPE_PHI = 720
+
+
+@dataclass
+class CaptureAnalysis:
+    """Everything measured on one capture. ``to_dict()`` gives the capture's JSON (DESIGN §5)."""
+
+    name: str
+    meta: SampleMeta
+    sections: list[Section]
+    series: list[FourierSeries]
+    residuals_m: list[float]
+    order: int
+    surface: DrapeSurface
+    envelope_phi: np.ndarray
+    envelope_r: np.ndarray
+    nodes: list
+    dc_surface: float
+    dc_mesh: float | None = None
+    drape_height_m: float | None = None
+    mesh_area_m2: float | None = None
+    surface_area_m2: float | None = None
+    hem_top_z_m: float | None = None
+    hem_extrapolated_to_z_m: float | None = None
+    seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def dc_percent(self) -> float:
+        """The reported DC: the mesh's projected shadow when there is a mesh, else the surface's outline."""
+        return self.dc_mesh if self.dc_mesh is not None else self.dc_surface
+
+    def to_dict(self) -> dict:
+        meta = self.meta
+        shadow = polar_area(self.envelope_r)
+        mean_r = float(self.envelope_r.mean())
+        levels = []
+        for sec, ser, res in zip(self.sections, self.series, self.residuals_m):
+            levels.append({"z_m": sec.z, "a": ser.a.tolist(), "b": ser.b.tolist(),
+                           "coverage": round(sec.coverage, 4), "closed": sec.closed,
+                           "rms_residual_mm": 1000 * res,
+                           "spectrum_mm": (1000 * ser.amplitude()).tolist(),
+                           "phase_rad": ser.phase().tolist()})
+        out = {
+            "name": self.name,
+            "dc_percent": self.dc_percent,
+            "dc_percent_surface": self.dc_surface,
+            "dc_percent_mesh": self.dc_mesh,
+            "nodes": len(self.nodes),
+            "drape_height_mm": None if self.drape_height_m is None else 1000 * self.drape_height_m,
+            "shadow_area_mm2": 1e6 * shadow,
+            "mean_shadow_radius_mm": 1000 * mean_r,
+            "drape_distance_ratio_percent": drape_distance_ratio(mean_r, meta.sample_radius_m, meta.pedestal_radius_m),
+            "order": self.order,
+            "node_detail": [n.to_dict() for n in self.nodes],
+            "mean_node_amplitude_mm": float(np.mean([n.amplitude_m for n in self.nodes]) * 1000) if self.nodes else 0.0,
+            "mean_node_wavelength_mm": float(np.mean([n.wavelength_m for n in self.nodes]) * 1000) if self.nodes else None,
+            "mean_node_severity": float(np.mean([n.severity for n in self.nodes])) if self.nodes else 0.0,
+            "area_ratio_surface": None if self.surface_area_m2 is None else self.surface_area_m2 / meta.sample_area_m2,
+            "area_ratio_mesh": None if self.mesh_area_m2 is None else self.mesh_area_m2 / meta.sample_area_m2,
+            "hem_top_z_m": self.hem_top_z_m,
+            "hem_extrapolated_to_z_m": self.hem_extrapolated_to_z_m,
+            "levels": levels,
+            "seconds": self.seconds,
+        }
+        if self.dc_mesh is not None:
+            out["dc_agreement_points"] = self.dc_surface - self.dc_mesh
+        out.update(self.extra)
+        return out
+
+
+def _fit_levels(sections: list[Section], order: int | None, smoothing: float):
+    """Fit every level; with ``order=None`` pick it by the node rule on the lowest usable level."""
+    usable = [s for s in sections if len(s.phi) >= 3]
+    if not usable:
+        raise InputError("no level has section points to fit")
+    n_min = min(len(s.phi) for s in usable)
+    if order is None:
+        probe = usable[-1]
+        pre = fit_fourier(probe.phi, probe.r, min(PRELIMINARY_ORDER, max(1, (len(probe.phi) - 1) // 2)),
+                          smoothing=smoothing)
+        nodes = find_nodes(pre(_grid(ENVELOPE_PHI)))
+        order = choose_order(len(nodes), n_min)
+    elif order < 0:
+        raise InputError(f"--order must be >= 0, got {order}")
+    series: list = [None] * len(sections)
+    # sections on the same polar grid (closed mesh sections) are fitted in one solve
+    groups: dict = {}
+    for k, s in enumerate(sections):
+        if len(s.phi) < 3:
+            raise InputError(f"level z = {s.z:.4f} m has fewer than 3 section points; drop it or lower --levels")
+        groups.setdefault((len(s.phi), s.phi.tobytes()), []).append(k)
+    for members in groups.values():
+        phi = sections[members[0]].phi
+        fits = fit_fourier_many(phi, np.vstack([sections[k].r for k in members]), order, smoothing=smoothing)
+        for k, ser in zip(members, fits):
+            series[k] = ser
+    residuals = [fit_residual(ser, s.phi, s.r) for ser, s in zip(series, sections)]
+    return order, series, residuals
+
+
+def _grid(n: int) -> np.ndarray:
+    return (np.arange(n) + 0.5) * 2 * np.pi / n
+
+
+def _surface_with_rim(z_levels, series: list[FourierSeries], meta: SampleMeta) -> DrapeSurface:
+    """Bezier surface through the pedestal rim (z = 0, R = pedestal radius) and the fitted level curves."""
+    phi = np.arange(SURFACE_PHI) * 2 * np.pi / SURFACE_PHI
+    z = np.asarray(z_levels, dtype=float)
+    order = np.argsort(-z)
+    rows = [np.full(SURFACE_PHI, meta.pedestal_radius_m)] + [series[i](phi) for i in order]
+    zs = np.concatenate([[0.0], z[order]])
+    if np.any(np.diff(zs) >= 0):
+        raise InputError("levels must be distinct heights below the pedestal top (z < 0)")
+    return build_surface(zs, np.vstack(rows))
+
+
+def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, order: int | None = None,
+                 bins: int = DEFAULT_BINS, smoothing: float = DEFAULT_SMOOTHING, shadow: str = "raster",
+                 name: str = "mesh", check: bool = True) -> CaptureAnalysis:
+    """Measure one drape mesh (trimesh, pedestal frame, metres). ``levels``: a count (evenly spaced down
+    to the lowest point, :func:`scanner_io.sections.choose_levels`) or explicit heights (m, < 0)."""
+    t0 = time.perf_counter()
+    meta = meta or SampleMeta()
+    if check:
+        check_drape_mesh(mesh, meta, name=name)
+    z_levels = choose_levels(mesh, levels) if np.ndim(levels) == 0 else np.asarray(levels, dtype=float)
+    if np.any(z_levels >= 0):
+        raise InputError("levels must lie below the pedestal top (z < 0, metres)")
+    sections = slice_levels(mesh, z_levels, bins=bins, curtain=True)
+    empty = [s.z for s in sections if len(s.phi) == 0]
+    if empty:
+        raise InputError(f"level z = {empty[0]:.4f} m is below the drape (lowest point "
+                         f"{float(mesh.vertices[:, 2].min()):.4f} m); choose levels inside the drape")
+    chosen, series, residuals = _fit_levels(sections, order, smoothing)
+    surface = _surface_with_rim(z_levels, series, meta)
+    env_phi, env_r = surface.envelope(ENVELOPE_PHI)
+    dc_surface = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
+    dc_mesh = drape_coefficient(shadow_area_mesh(mesh, method=shadow), meta.sample_diameter_m,
+                                meta.pedestal_diameter_m)
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    hem = hem_edges(mesh)
+    tri = vertices[np.asarray(mesh.faces)]
+    mesh_area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+    analysis = CaptureAnalysis(
+        name=name, meta=meta, sections=sections, series=series, residuals_m=residuals, order=chosen,
+        surface=surface, envelope_phi=env_phi, envelope_r=env_r, nodes=find_nodes(env_r),
+        dc_surface=dc_surface, dc_mesh=dc_mesh, drape_height_m=float(-vertices[:, 2].min()),
+        mesh_area_m2=mesh_area, hem_top_z_m=float(vertices[np.unique(hem), 2].max()) if len(hem) else None)
+    analysis.seconds = time.perf_counter() - t0
+    return analysis
+
+
+def measure_mesh(mesh, meta: SampleMeta | None = None, **options) -> dict:
+    """One capture's ``measure`` JSON (DESIGN §5) from a drape mesh; options as :func:`analyse_mesh`."""
+    return analyse_mesh(mesh, meta, **options).to_dict()
+
+
+def _as_sections(z_levels, sections) -> list[Section]:
+    if z_levels is None:
+        z_levels = [getattr(s, "z", None) for s in sections]
+    z_levels = list(z_levels)
+    if len(z_levels) != len(sections):
+        raise InputError(f"{len(z_levels)} levels but {len(sections)} sections")
+    out = []
+    for z, s in zip(z_levels, sections):
+        if z is None or not math.isfinite(float(z)) or float(z) >= 0:
+            raise InputError(f"level heights must be finite and below the pedestal top (z < 0 m), got {z}")
+        if isinstance(s, Section):
+            out.append(Section.from_polar(float(z), s.phi, s.r) if s.segments is None else s)
+        else:
+            phi, r = s
+            out.append(Section.from_polar(float(z), phi, r))
+    return out
+
+
+def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: int | None = None,
+                     smoothing: float = DEFAULT_SMOOTHING, name: str = "sections",
+                     extrapolate_hem: bool = True) -> CaptureAnalysis:
+    """Measure a drape known only by its sections (the scanner). ``sections``: one ``(phi, r)`` pair of
+    arrays (rad, m) or :class:`Section` per level; ``z_levels`` their heights (m, < 0; None to take
+    ``Section.z``). The shadow is the outline of the surface, continued below the lowest level when
+    the surface there has less area than the flat sample (see the module notes)."""
+    t0 = time.perf_counter()
+    meta = meta or SampleMeta()
+    secs = _as_sections(z_levels, sections)
+    r_all = np.concatenate([s.r for s in secs])
+    if r_all.max() > 1.5 * meta.sample_radius_m:
+        raise InputError(f"section radii reach {r_all.max():.4g}, beyond the sample radius {meta.sample_radius_m} m: "
+                         f"give radii in metres")
+    secs.sort(key=lambda s: -s.z)
+    z_levels = np.array([s.z for s in secs])
+    chosen, series, residuals = _fit_levels(secs, order, smoothing)
+    surface = _surface_with_rim(z_levels, series, meta)
+    hem_z = None
+    area = surface.area()
+    if extrapolate_hem and area < meta.sample_area_m2:
+        surface, hem_z = _extend_to_area(surface, meta.sample_area_m2)
+        area = surface.area()
+    env_phi, env_r = surface.envelope(ENVELOPE_PHI)
+    dc = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
+    height = -float(hem_z if hem_z is not None else z_levels.min())
+    analysis = CaptureAnalysis(
+        name=name, meta=meta, sections=secs, series=series, residuals_m=residuals, order=chosen,
+        surface=surface, envelope_phi=env_phi, envelope_r=env_r, nodes=find_nodes(env_r), dc_surface=dc,
+        drape_height_m=height, surface_area_m2=area, hem_extrapolated_to_z_m=hem_z)
+    analysis.seconds = time.perf_counter() - t0
+    return analysis
+
+
+def _extend_to_area(surface: DrapeSurface, target_area: float) -> tuple[DrapeSurface, float]:
+    """Continue ``surface`` below its lowest level along the end tangent dR/dz, as a straight skirt, to
+    the depth at which its area reaches ``target_area``; returns the extended surface and that depth."""
+    z = surface.z
+    phi = np.arange(surface.n_phi) * 2 * np.pi / surface.n_phi
+    r_last = surface(phi, z[-1])
+    slope = (r_last - surface(phi, z[-1] + 0.25 * (z[-2] - z[-1]))) / (-0.25 * (z[-2] - z[-1]))  # dR/dz
+    rows = np.vstack([surface(phi[None, :], z[:, None])])
+
+    def extended(depth: float) -> DrapeSurface:
+        z_new = np.concatenate([z, [z[-1] - depth]])
+        r_new = np.vstack([rows, r_last - depth * slope])
+        return build_surface(z_new, r_new)
+
+    lo, hi = 0.0, 0.2
+    if extended(hi).area() < target_area:
+        raise InputError("the sections cannot be continued to the sample's area; are they in metres and is "
+                         "meta.json's sample_diameter_m right?")
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if extended(mid).area(n_phi=360, samples_per_cell=4) < target_area:
+            lo = mid
+        else:
+            hi = mid
+    depth = 0.5 * (lo + hi)
+    return extended(depth), float(z[-1] - depth)
+
+
+def measure_sections(z_levels, sections, meta: SampleMeta | None = None, **options) -> dict:
+    """One capture's ``measure`` JSON from sections alone; options as :func:`analyse_sections`."""
+    return analyse_sections(z_levels, sections, meta, **options).to_dict()
+
+
+def summarise(captures: list[dict]) -> dict:
+    """Repeatability over the captures of a sample set: DC mean and SD (sample SD, ddof = 1), node-count
+    distribution, DC by node count, and the mesh-vs-surface DC agreement where both exist."""
+    dc = np.array([c["dc_percent"] for c in captures], dtype=float)
+    nodes = [int(c["nodes"]) for c in captures]
+    counts: dict[str, int] = {}
+    for n in sorted(set(nodes)):
+        counts[str(n)] = nodes.count(n)
+    by_nodes = {}
+    for n in sorted(set(nodes)):
+        vals = dc[[k for k, m in enumerate(nodes) if m == n]]
+        by_nodes[str(n)] = {"captures": int(len(vals)), "dc_percent_mean": float(vals.mean()),
+                            "dc_percent_sd": float(vals.std(ddof=1)) if len(vals) > 1 else None}
+    out = {"captures": len(captures), "dc_percent_mean": float(dc.mean()),
+           "dc_percent_sd": float(dc.std(ddof=1)) if len(dc) > 1 else 0.0,
+           "nodes_counts": counts, "nodes_mean": float(np.mean(nodes)), "dc_by_nodes": by_nodes}
+    agree = [c["dc_agreement_points"] for c in captures if c.get("dc_agreement_points") is not None]
+    if agree:
+        agree = np.abs(np.array(agree))
+        out["dc_agreement"] = {"captures": int(len(agree)), "max_abs_points": float(agree.max()),
+                               "mean_abs_points": float(agree.mean()),
+                               "fraction_within_0p5": float(np.mean(agree <= 0.5))}
+    return out
+
+
+def measure_sample_set(sample_set: SampleSet, progress: bool = False, **options) -> dict:
+    """The ``measure`` JSON of a whole sample set: ``{"captures": [...], "summary": {...}, "meta": ...}``.
+
+    Captures with a mesh go through :func:`analyse_mesh`; captures with sections only (scan folders)
+    through :func:`analyse_sections`. ``progress`` prints one line per capture to stderr.
+    """
+    if not sample_set.captures:
+        raise InputError(f"{sample_set.source or 'sample set'}: no captures to measure")
+    results = []
+    t0 = time.perf_counter()
+    for k, cap in enumerate(sample_set.captures):
+        if cap.mesh is not None:
+            res = measure_mesh(cap.mesh, sample_set.meta, name=cap.name, check=False, **options)
+        elif cap.sections is not None:
+            sec_opts = {k2: v for k2, v in options.items() if k2 in ("order", "smoothing")}
+            res = measure_sections(None, cap.sections, sample_set.meta, name=cap.name, **sec_opts)
+        else:
+            raise InputError(f"capture {cap.name} has neither a mesh nor sections")
+        results.append(res)
+        if progress:
+            sys.stderr.write(f"[{k + 1}/{len(sample_set.captures)}] {cap.name}: DC {res['dc_percent']:.1f} %, "
+                             f"{res['nodes']} nodes ({time.perf_counter() - t0:.1f} s)\n")
+    return {"source": sample_set.source, "meta": sample_set.meta.to_dict(), "captures": results,
+            "summary": summarise(results)}

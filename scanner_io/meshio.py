@@ -1,0 +1,307 @@
+"""Loading drape meshes and sample sets, and checking that a mesh is a drape in the pedestal frame.
+
+Public API (other parts import these names)::
+
+    from scanner_io.meshio import load_mesh, load_sample_set, SampleSet, Capture, SampleMeta, check_drape_mesh
+
+Inputs (DESIGN §4):
+
+- a mesh file (OBJ, PLY, STL, GLB, anything trimesh reads): a sample set of one capture;
+- a sample-set folder: mesh files plus an optional ``meta.json``;
+- the shared ``fabric_NN.npz`` format of ../shared/data/cusick_bdp (every capture of one fabric);
+- a scan folder (``scan.json`` + ``sections.npz``): see :func:`load_sample_set`; it has no mesh, so its
+  captures carry sections instead (``Capture.sections``), measured by ``measure_sections``.
+
+Every mesh is in the pedestal frame, in metres: pedestal top at z = 0, z up, pedestal axis at x = y = 0.
+:func:`check_drape_mesh` refuses (``InputError``) a mesh that is plainly not: millimetres, off-centre, top
+not at z = 0, empty, NaN, several pieces, non-manifold. It never rescales or moves a mesh silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from scanner_io.errors import InputError
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
+
+# Tolerances of the frame check. A drape hangs from the pedestal top, so its highest point is the pedestal
+# top (z = 0) up to the cloth thickness / a simulator's collision margin.
+TOP_TOLERANCE_M = 0.005
+# The flat top part must be centred on the axis to within this (the scanner's centring error is ~1 mm).
+AXIS_TOLERANCE_M = 0.01
+
+
+@dataclass
+class SampleMeta:
+    """Sample description of a sample set (``meta.json``); every field may be missing, with these defaults."""
+
+    sample_diameter_m: float = 0.30
+    pedestal_diameter_m: float = 0.18
+    areal_density_kg_m2: float | None = 0.2
+    warp_angle_deg: float = 0.0
+
+    @property
+    def sample_radius_m(self) -> float:
+        return 0.5 * self.sample_diameter_m
+
+    @property
+    def pedestal_radius_m(self) -> float:
+        return 0.5 * self.pedestal_diameter_m
+
+    @property
+    def sample_area_m2(self) -> float:
+        return math.pi * self.sample_radius_m ** 2
+
+    @property
+    def pedestal_area_m2(self) -> float:
+        return math.pi * self.pedestal_radius_m ** 2
+
+    def to_dict(self) -> dict:
+        return {"sample_diameter_m": self.sample_diameter_m, "pedestal_diameter_m": self.pedestal_diameter_m,
+                "areal_density_kg_m2": self.areal_density_kg_m2, "warp_angle_deg": self.warp_angle_deg}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "meta.json") -> "SampleMeta":
+        """Validate a meta.json dictionary; unknown keys are refused so that a typo is not ignored."""
+        if not isinstance(data, dict):
+            raise InputError(f"{source}: expected a JSON object like {{\"sample_diameter_m\": 0.30}}, "
+                             f"got {type(data).__name__}")
+        known = {"sample_diameter_m", "pedestal_diameter_m", "areal_density_kg_m2", "warp_angle_deg"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"{source}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        meta = cls()
+        for key in ("sample_diameter_m", "pedestal_diameter_m", "warp_angle_deg"):
+            if key in data:
+                setattr(meta, key, _finite_number(data[key], f"{source}: {key}"))
+        if "areal_density_kg_m2" in data:
+            value = data["areal_density_kg_m2"]
+            meta.areal_density_kg_m2 = None if value is None else _finite_number(value, f"{source}: areal_density_kg_m2")
+            if meta.areal_density_kg_m2 is not None and meta.areal_density_kg_m2 <= 0:
+                raise InputError(f"{source}: areal_density_kg_m2 must be positive or null, got {value}")
+        if not 0 < meta.pedestal_diameter_m < meta.sample_diameter_m:
+            raise InputError(f"{source}: need 0 < pedestal_diameter_m < sample_diameter_m, got "
+                             f"{meta.pedestal_diameter_m} and {meta.sample_diameter_m}")
+        if meta.sample_diameter_m > 2.0:
+            raise InputError(f"{source}: sample_diameter_m = {meta.sample_diameter_m} is not in metres "
+                             f"(a Cusick sample is 0.30 m); give diameters in metres")
+        return meta
+
+
+def _finite_number(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{what} must be a finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass
+class Capture:
+    """One drape of a sample set: a mesh (pedestal frame, metres), or, from a scanner, sections only.
+
+    ``sections`` (scan folders) is a list of ``(z, phi, r)`` tuples or :class:`scanner_io.sections.Section`.
+    """
+
+    name: str
+    mesh: trimesh.Trimesh | None = None
+    sections: list | None = None
+
+
+@dataclass
+class SampleSet:
+    """Several captures (re-drapes) of one fabric and their common sample description."""
+
+    captures: list[Capture]
+    meta: SampleMeta = field(default_factory=SampleMeta)
+    source: str = ""
+
+    def __len__(self) -> int:
+        return len(self.captures)
+
+
+def read_meta(path: str | Path) -> SampleMeta:
+    """Read and validate a ``meta.json`` file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path} is not valid JSON ({exc}); expected e.g. "
+                         f"{{\"sample_diameter_m\": 0.30, \"pedestal_diameter_m\": 0.18}}") from None
+    return SampleMeta.from_dict(data, str(path))
+
+
+def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = True) -> trimesh.Trimesh:
+    """Read one drape mesh file through trimesh (a scene is merged into one mesh) and check it.
+
+    With ``check`` the mesh must be a drape in the pedestal frame (see :func:`check_drape_mesh`).
+    Vertices are kept as stored (``process=False``): merging would change the slices of odd meshes.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"mesh file {path} does not exist")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{path}: unsupported mesh format '{path.suffix}' (use one of {', '.join(MESH_SUFFIXES)})")
+    try:
+        loaded = trimesh.load(str(path), process=False, force=None)
+    except Exception as exc:  # trimesh raises many types for a corrupt file
+        raise InputError(f"cannot read mesh {path}: {type(exc).__name__}: {exc}") from None
+    if isinstance(loaded, trimesh.Scene):
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+        loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError(f"{path} holds no triangle mesh (got {type(loaded).__name__}, e.g. a point cloud)")
+    if check:
+        check_drape_mesh(loaded, meta or SampleMeta(), name=str(path))
+    return loaded
+
+
+def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name: str = "mesh") -> None:
+    """Raise ``InputError`` if ``mesh`` is not plainly a drape sheet in the pedestal frame, in metres.
+
+    Checked, in order: faces exist; coordinates are finite; the size fits the sample (millimetres are
+    caught here); the top is at z = 0; the flat top is centred on the pedestal axis; the mesh is one
+    connected sheet without non-manifold edges. A real drape is an open surface (its hem is a boundary),
+    so an open mesh is expected; a closed (watertight) solid is refused because it is not a fabric sheet.
+    """
+    meta = meta or SampleMeta()
+    v = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces)
+    if len(f) == 0 or len(v) < 3:
+        raise InputError(f"{name}: the mesh is empty (no triangles)")
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{name}: {int((~np.isfinite(v)).any(axis=1).sum())} vertices have NaN or infinite "
+                         f"coordinates; repair or re-export the mesh")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InputError(f"{name}: faces refer to vertices that do not exist")
+    used = v[np.unique(f)]
+    r = np.hypot(used[:, 0], used[:, 1])
+    r_max, rs = float(r.max()), meta.sample_radius_m
+    if r_max > 20 * rs:
+        scale = " (looks like millimetres: multiply by 0.001)" if 200 * rs < r_max < 2000 * rs else ""
+        raise InputError(f"{name}: the mesh reaches {r_max:.4g} units from the axis, but a {meta.sample_diameter_m:g} m "
+                         f"sample reaches at most {rs:g} m; meshes must be in metres{scale}")
+    if r_max > 1.5 * rs:
+        raise InputError(f"{name}: the mesh reaches {r_max:.3f} m from the pedestal axis, more than the sample radius "
+                         f"{rs:.3f} m; is it centred on the pedestal (x = y = 0) and in metres, and is meta.json's "
+                         f"sample_diameter_m right?")
+    if r_max < 0.5 * meta.pedestal_radius_m:
+        raise InputError(f"{name}: the mesh reaches only {r_max:.4g} units from the axis, smaller than the pedestal "
+                         f"({meta.pedestal_radius_m:g} m); meshes must be in metres")
+    z_top = float(used[:, 2].max())
+    if abs(z_top) > TOP_TOLERANCE_M:
+        raise InputError(f"{name}: the highest point is at z = {z_top * 1000:.1f} mm, but the pedestal top must be "
+                         f"z = 0 (pedestal frame, z up); translate the mesh by {-z_top:.4f} m in z "
+                         f"(or flip it if it hangs upwards)")
+    top = used[used[:, 2] > z_top - 0.002]
+    top_r = np.hypot(top[:, 0], top[:, 1])
+    top = top[top_r < 0.9 * meta.pedestal_radius_m]
+    if len(top) >= 3:
+        # The vertex bounding-box centre of the flat top: insensitive to how the top is meshed.
+        centre = 0.5 * (top[:, :2].min(axis=0) + top[:, :2].max(axis=0))
+        offset = float(np.hypot(*centre))
+    else:
+        centre, offset = np.zeros(2), float("inf")
+    if offset > AXIS_TOLERANCE_M:
+        if math.isinf(offset):
+            raise InputError(f"{name}: no flat part lies on the pedestal top around the axis; the mesh is not "
+                             f"centred on the pedestal axis (x = y = 0) or does not include the sample on the pedestal")
+        raise InputError(f"{name}: the part on the pedestal top is centred at ({centre[0] * 1000:.1f}, "
+                         f"{centre[1] * 1000:.1f}) mm, not on the pedestal axis; translate the mesh by "
+                         f"({-centre[0]:.4f}, {-centre[1]:.4f}, 0) m")
+    _check_topology(f, len(v), name)
+
+
+def _check_topology(faces: np.ndarray, n_vertices: int, name: str) -> None:
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    key = edges[:, 0].astype(np.int64) * n_vertices + edges[:, 1]
+    _, counts = np.unique(key, return_counts=True)
+    if (counts > 2).any():
+        raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two "
+                         f"triangles); a fabric sheet has none; repair the mesh")
+    if not (counts == 1).any():
+        raise InputError(f"{name}: the mesh is closed (no boundary), so it is a solid, not a draped fabric "
+                         f"sheet with a hem")
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    adjacency = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    used = np.unique(faces)
+    _, labels = connected_components(adjacency, directed=False)
+    n_pieces = len(np.unique(labels[used]))
+    if n_pieces > 1:
+        raise InputError(f"{name}: the mesh has {n_pieces} separate pieces; a drape is one connected sheet "
+                         f"(remove stray fragments or measure the pieces separately)")
+
+
+def mesh_from_arrays(vertices, faces) -> trimesh.Trimesh:
+    """A trimesh from arrays, without merging or reordering (float64 vertices)."""
+    return trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64), process=False)
+
+
+def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool = True) -> SampleSet:
+    """Read the shared ``fabric_NN.npz`` format (all captures of one fabric; see ../shared/data/README.md)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in ("vertices", "faces", "v_start", "f_start", "names")}
+    except KeyError as exc:
+        raise InputError(f"{path}: not a fabric npz (missing array {exc}); expected vertices, faces, v_start, "
+                         f"f_start, names") from None
+    except Exception as exc:
+        raise InputError(f"cannot read {path}: {type(exc).__name__}: {exc}") from None
+    meta = meta or SampleMeta()
+    vs, fs, names = arrays["v_start"], arrays["f_start"], arrays["names"]
+    if len(vs) != len(fs) or len(vs) != len(names) + 1:
+        raise InputError(f"{path}: v_start, f_start and names disagree on the number of captures")
+    captures = []
+    for k in range(len(names)):
+        mesh = mesh_from_arrays(arrays["vertices"][vs[k]:vs[k + 1]], arrays["faces"][fs[k]:fs[k + 1]])
+        name = str(names[k])
+        if check:
+            check_drape_mesh(mesh, meta, name=f"{path.name}:{name}")
+        captures.append(Capture(name=name, mesh=mesh))
+    return SampleSet(captures=captures, meta=meta, source=str(path))
+
+
+def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: bool = True) -> SampleSet:
+    """Read any measure INPUT as a :class:`SampleSet`.
+
+    - mesh file: one capture (meta from ``meta.json`` beside it if present, else ``meta`` or defaults);
+    - ``*.npz`` in the shared format: every capture of one fabric;
+    - folder with ``scan.json``: a scan folder, read by :func:`scanner_io.scanread.load_scan_folder`
+      (the hook for the scanner: it yields captures with sections and no mesh);
+    - other folder: every mesh file in it (sorted by name) plus ``meta.json``.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path} does not exist (expected a mesh file, a sample-set folder, a fabric_NN.npz "
+                         f"or a scan folder)")
+    if path.is_dir():
+        from scanner_io.scanfolder import is_scan_folder
+        if is_scan_folder(path):
+            from scanner_io.scanread import load_scan_folder
+            return load_scan_folder(path, meta=meta)
+        meta_path = path / "meta.json"
+        folder_meta = read_meta(meta_path) if meta_path.exists() else (meta or SampleMeta())
+        files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+        npzs = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() == ".npz")
+        if not files and npzs:
+            sets = [load_npz_set(p, folder_meta, check) for p in npzs]
+            return SampleSet([c for s in sets for c in s.captures], folder_meta, str(path))
+        if not files:
+            raise InputError(f"{path}: no mesh files ({', '.join(MESH_SUFFIXES)}) in this folder")
+        captures = [Capture(p.stem, load_mesh(p, folder_meta, check)) for p in files]
+        return SampleSet(captures=captures, meta=folder_meta, source=str(path))
+    if path.suffix.lower() == ".npz":
+        meta_path = path.parent / "meta.json"
+        return load_npz_set(path, read_meta(meta_path) if meta is None and meta_path.exists() else meta, check)
+    meta_path = path.parent / "meta.json"
+    file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta())
+    return SampleSet([Capture(path.stem, load_mesh(path, file_meta, check))], file_meta, str(path))
