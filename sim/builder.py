@@ -72,7 +72,7 @@ def strip_grid(length: float, width: float, spacing: float, clamped_columns: int
     return Grid(nx=ncols, ny=nrows, h=spacing, icx=float(clamped_columns - 1), icy=(nrows - 1) / 2.0, mask=mask)
 
 
-def stable_dt(p: ClothParams, h: float) -> float:
+def stable_dt(p: ClothParams, h: float, mass: float | None = None) -> float:
     """Time step at DT_SAFETY of the stability limit of symplectic Euler, dt < 2/omega_max.
 
     omega_max^2 = lambda_max / m with a Gershgorin-type bound on the stiffness's largest eigenvalue per
@@ -81,23 +81,25 @@ def stable_dt(p: ClothParams, h: float) -> float:
     """
     cx, cy, ct = p.stencil_weights()
     lam = 4.0 * p.stretch_stiffness + 8.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
-    mass = p.areal_density * h * h
+    mass = p.areal_density * h * h if mass is None else mass
     return DT_SAFETY * 2.0 * math.sqrt(mass / lam)
 
 
-def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool = True) -> np.ndarray:
-    """The kernels' parameter row (kernels.P_*) of one cloth."""
+def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool = True,
+              node_area: float | None = None) -> np.ndarray:
+    """The kernels' parameter row (kernels.P_*) of one cloth. ``node_area``: the sample area each node
+    carries (default h^2)."""
     cx, cy, ct = p.stencil_weights()
     row = np.zeros(K.NPARAM, dtype=np.float64)
     row[K.P_H] = h
-    row[K.P_MASS] = p.areal_density * h * h
+    row[K.P_MASS] = p.areal_density * (h * h if node_area is None else node_area)
     row[K.P_KS] = p.stretch_stiffness
     row[K.P_KD] = p.shear_stiffness * p.shear_ratio
     row[K.P_BX] = cx / h**2
     row[K.P_BY] = cy / h**2
     row[K.P_BT] = ct / h**2
     row[K.P_DAMP] = p.damping
-    row[K.P_DT] = stable_dt(p, h) if dt is None else dt
+    row[K.P_DT] = stable_dt(p, h, row[K.P_MASS]) if dt is None else dt
     row[K.P_MU] = p.friction
     row[K.P_RP] = 0.5 * p.pedestal_diameter if pedestal else 0.0
     row[K.P_RE] = p.edge_radius
@@ -148,7 +150,10 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     if len(diameters) != 1:
         raise _input_error("all drapes of one batch must share the sample diameter (they share a grid)")
     grid = disc_grid(params[0].sample_diameter, spacing)
-    rows = np.stack([param_row(p, spacing, dt) for p in params])
+    # every node is a cell centre; scale the cell mass so that the nodes carry the whole sample's weight
+    # (the cells cover the disc only to O(h): 98.9 % of it at 6 mm)
+    area_per_node = math.pi * (0.5 * params[0].sample_diameter) ** 2 / grid.n_active
+    rows = np.stack([param_row(p, spacing, dt, node_area=area_per_node) for p in params])
     rest = np.stack([rest_positions(grid, r) for r in rows])
     init = rest.copy()
     for b, (p, seed) in enumerate(zip(params, seeds)):

@@ -71,7 +71,7 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
     p = model.params[b]
     h = model.grid.h
     dt = float(model.prm[b, K.P_DT])
-    limit = stable_dt(p, h) / DT_SAFETY
+    limit = stable_dt(p, h, float(model.prm[b, K.P_MASS])) / DT_SAFETY
     head = f"drape {b} diverged after {steps} steps ({why})"
     if dt > limit:
         return (f"{head}: time step {dt:.3g} s is too large for stretch stiffness {p.stretch_stiffness:g} N/m, "

@@ -1,0 +1,122 @@
+"""Simulate the Cusick drape test for a batch of parameter sets: equilibrium meshes and their metrics.
+
+The equilibrium mesh goes through exactly the same section / Fourier / metrics code as a measured mesh
+(``scanner_io.measure.measure_mesh``), so simulated and measured drapes are comparable by construction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from sim.builder import DEFAULT_SPACING, build_drape_model
+from sim.mesh import grid_mesh
+from sim.params import ClothParams
+from sim.solver import solve
+
+DEFAULT_MAX_STEPS = 40000
+DEFAULT_SPEED_TOL = 1e-3  # m/s, window-averaged (sim/solver.py)
+
+
+@dataclasses.dataclass
+class DrapeResult:
+    params: ClothParams
+    seed: int
+    vertices: np.ndarray  # (V, 3) m, pedestal frame
+    faces: np.ndarray  # (F, 3)
+    converged: bool
+    steps: int
+    sim_time_s: float
+    speed: float  # window-averaged max node speed at the end (m/s)
+    residual: float  # max |net force| / (m g) at the end
+    strain: float  # max stretch strain at the end
+    failure: str | None
+    metrics: dict | None = None  # measure_mesh's capture dict
+
+    def trimesh(self):
+        import trimesh
+
+        return trimesh.Trimesh(vertices=self.vertices, faces=self.faces, process=False)
+
+    @property
+    def dc_percent(self) -> float | None:
+        return None if self.metrics is None else self.metrics["dc_percent"]
+
+    @property
+    def nodes(self) -> int | None:
+        return None if self.metrics is None else self.metrics["nodes"]
+
+
+@dataclasses.dataclass
+class BatchResult:
+    drapes: list[DrapeResult]
+    seconds: float  # stepping wall time of all batches
+    compile_seconds: float
+    measure_seconds: float
+    particles_per_drape: int
+    spacing: float
+    device: str
+
+    @property
+    def vertex_steps(self) -> int:
+        return int(sum(d.steps for d in self.drapes)) * self.particles_per_drape
+
+
+def sample_meta(p: ClothParams):
+    from scanner_io.meshio import SampleMeta
+
+    return SampleMeta(sample_diameter_m=p.sample_diameter, pedestal_diameter_m=p.pedestal_diameter,
+                      areal_density_kg_m2=p.areal_density, warp_angle_deg=p.bending_axis_deg)
+
+
+def measure(result: DrapeResult) -> dict:
+    """The capture JSON of one simulated drape, through the same code as a measured mesh."""
+    from scanner_io.measure import measure_mesh
+
+    return measure_mesh(result.trimesh(), sample_meta(result.params), name=f"sim_seed{result.seed}")
+
+
+def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, spacing: float = DEFAULT_SPACING,
+                    device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS, speed_tol: float = DEFAULT_SPEED_TOL,
+                    check_every: int = 200, dt: float | None = None, measure_meshes: bool = True,
+                    progress: bool = False, raise_on_failure: bool = True, batch_size: int | None = None) -> BatchResult:
+    """Drape every parameter set (with its seed) to static equilibrium, in batches of up to ``batch_size``
+    cloths per launch (default: all). Failed drapes carry ``failure`` and no metrics unless
+    ``raise_on_failure`` (the default), which raises :class:`sim.solver.InstabilityError` instead."""
+    params = list(params)
+    seeds = list(range(len(params))) if seeds is None else list(seeds)
+    if len(seeds) != len(params):
+        raise ValueError("one seed per parameter set")
+    batch_size = batch_size or len(params)
+    drapes: list[DrapeResult] = []
+    seconds = compile_s = measure_s = 0.0
+    n_particles = 0
+    for start in range(0, len(params), batch_size):
+        ps, ss = params[start:start + batch_size], seeds[start:start + batch_size]
+        model, init = build_drape_model(ps, ss, spacing=spacing, device=device, dt=dt)
+        n_particles = model.grid.n_active
+        res = solve(model, init, max_steps=max_steps, check_every=check_every, speed_tol=speed_tol,
+                    progress=progress, raise_on_failure=raise_on_failure)
+        seconds += res.seconds
+        compile_s += res.compile_seconds
+        for b, (p, seed) in enumerate(zip(ps, ss)):
+            v, f = grid_mesh(model.grid, res.positions[b], 0.5 * p.sample_diameter)
+            drapes.append(DrapeResult(params=p, seed=seed, vertices=v, faces=f, converged=bool(res.converged[b]),
+                                      steps=int(res.steps[b]), sim_time_s=float(res.sim_time[b]),
+                                      speed=float(res.speed[b]), residual=float(res.residual[b]),
+                                      strain=float(res.strain[b]), failure=res.failure[b]))
+    if measure_meshes:
+        t0 = time.perf_counter()
+        for k, d in enumerate(drapes):
+            if d.failure is None:
+                d.metrics = measure(d)
+            if progress and len(drapes) > 1:
+                sys.stderr.write(f"simulate: measured {k + 1}/{len(drapes)}\r")
+        if progress and len(drapes) > 1:
+            sys.stderr.write("\n")
+        measure_s = time.perf_counter() - t0
+    return BatchResult(drapes=drapes, seconds=seconds, compile_seconds=compile_s, measure_seconds=measure_s,
+                       particles_per_drape=n_particles, spacing=spacing, device=device)

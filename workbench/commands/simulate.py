@@ -1,0 +1,105 @@
+"""``workbench simulate``: drape one fabric on the Cusick tester in the Warp cloth simulator (DESIGN §5)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+from scanner_io.errors import InputError
+
+
+def add_parser(sub):
+    p = sub.add_parser("simulate", help="simulate a Cusick drape for given cloth parameters",
+                       description="Simulate the Cusick drape test (30 cm sample on an 18 cm pedestal by default) "
+                                   "to static equilibrium and measure the result like a scanned drape.")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--bending-length", type=float, metavar="M",
+                   help="bending length c = (B/(w g))^(1/3) in metres (density defaults to 0.2 kg/m²)")
+    g.add_argument("--bending-rigidity", type=float, metavar="NM", help="bending rigidity B in N·m (needs --density)")
+    p.add_argument("--density", type=float, metavar="KGM2", help="areal density w in kg/m²")
+    p.add_argument("--anisotropy", type=float, metavar="R", default=1.0, help="bending ratio B_warp/B_weft")
+    p.add_argument("--axis-deg", type=float, metavar="A", default=0.0, help="warp direction (degrees from +x)")
+    p.add_argument("--sample-diameter", type=float, metavar="M", default=0.30)
+    p.add_argument("--pedestal-diameter", type=float, metavar="M", default=0.18)
+    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--out", metavar="MESH", help="write the equilibrium mesh (OBJ, PLY, STL, GLB)")
+    p.add_argument("--json", metavar="OUT", required=True, help="write the result JSON here ('-' = stdout)")
+    p.add_argument("--spacing", type=float, metavar="M", default=None, help="grid spacing (default 0.006 m)")
+    p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--dt", type=float, default=None, help="time step in s (default: 90 %% of the stability limit)")
+    p.add_argument("--offset-mm", type=float, nargs=2, metavar=("DX", "DY"), default=(0.0, 0.0),
+                   help="placement offset of the sample centre from the pedestal axis")
+    p.add_argument("--softening", type=float, default=0.0, help="nonlinear-bending softening (0 = linear)")
+    p.add_argument("--shear-ratio", type=float, default=1.0, help="scale of the shear stiffness")
+    return p
+
+
+def _positive(value, name):
+    if value is None:
+        return None
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def run(args):
+    from sim.builder import DEFAULT_SPACING
+    from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
+    from sim.params import DEFAULT_DENSITY, ClothParams
+    from sim.solver import InstabilityError
+
+    common = dict(bending_ratio=_positive(args.anisotropy, "--anisotropy"), bending_axis_deg=args.axis_deg,
+                  sample_diameter=_positive(args.sample_diameter, "--sample-diameter"),
+                  pedestal_diameter=_positive(args.pedestal_diameter, "--pedestal-diameter"),
+                  offset_x=args.offset_mm[0] * 1e-3, offset_y=args.offset_mm[1] * 1e-3,
+                  softening=args.softening, shear_ratio=args.shear_ratio)
+    if args.bending_length is not None:
+        density = _positive(args.density, "--density") or DEFAULT_DENSITY
+        params = ClothParams.from_bending_length(_positive(args.bending_length, "--bending-length"), density, **common)
+    else:
+        if args.density is None:
+            raise InputError("--bending-rigidity needs --density (kg/m²); or give --bending-length instead")
+        params = ClothParams(bending_rigidity=_positive(args.bending_rigidity, "--bending-rigidity"),
+                             areal_density=_positive(args.density, "--density"), **common)
+    params.validate()
+    if args.out and not args.out.lower().endswith((".obj", ".ply", ".stl", ".glb")):
+        raise InputError(f"--out {args.out}: use a .obj, .ply, .stl or .glb file name")
+    device = args.device
+    if device.startswith("cuda"):
+        import warp as wp
+
+        if not wp.is_cuda_available():
+            raise InputError("--device cuda: no CUDA device is available here; use --device cpu")
+    elif device != "cpu":
+        raise InputError(f"--device {device}: use cpu or cuda")
+    t0 = time.perf_counter()
+    try:
+        batch = simulate_drapes([params], [args.seed], spacing=_positive(args.spacing, "--spacing") or DEFAULT_SPACING,
+                                device=device, max_steps=args.max_steps or DEFAULT_MAX_STEPS,
+                                dt=_positive(args.dt, "--dt"), progress=True)
+    except InstabilityError as exc:
+        raise InputError(str(exc)) from exc
+    drape = batch.drapes[0]
+    if args.out:
+        _write_mesh(drape.trimesh(), args.out)
+    m = drape.metrics
+    return {
+        "dc_percent": m["dc_percent"], "nodes": m["nodes"], "converged": drape.converged, "steps": drape.steps,
+        "seconds": time.perf_counter() - t0, "simulation_seconds": batch.seconds,
+        "compile_seconds": batch.compile_seconds, "measure_seconds": batch.measure_seconds,
+        "sim_time_s": drape.sim_time_s, "final_speed_m_s": drape.speed, "final_residual": drape.residual,
+        "max_strain": drape.strain, "particles": batch.particles_per_drape, "spacing_m": batch.spacing,
+        "device": device, "seed": args.seed, "params": params.to_dict(), "capture": m,
+    }
+
+
+def _write_mesh(mesh, out: str) -> None:
+    from pathlib import Path
+
+    from scanner_io.atomic import atomic_write
+
+    path = Path(out)
+    if not path.parent.exists():
+        raise InputError(f"cannot write {out}: folder {path.parent} does not exist")
+    atomic_write(path, lambda tmp: mesh.export(str(tmp), file_type=path.suffix[1:].lower()))
