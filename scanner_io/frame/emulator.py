@@ -401,11 +401,11 @@ class GrblEmulator:
         if line == "$$":
             for key in sorted(self.settings):
                 value = self.settings[key]
-                self._write(f"${key}={value:.3f}" if isinstance(value, float) else f"${key}={value}")
+                self._write(f"${key}={value:.3f}" if isinstance(value, float) else f"${key}={value}", delay=False)
             return "ok"
         if line == "$I":
-            self._write("[VER:1.1h.20190825:drape-frame-emulator]")
-            self._write(f"[OPT:V,{P.PLANNER_BLOCKS},{P.RX_BUFFER_BYTES}]")
+            self._write("[VER:1.1h.20190825:drape-frame-emulator]", delay=False)
+            self._write(f"[OPT:V,{P.PLANNER_BLOCKS},{P.RX_BUFFER_BYTES}]", delay=False)
             return "ok"
         if line == "$G":
             m = self._modal

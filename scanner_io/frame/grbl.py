@@ -14,6 +14,7 @@ Failures: a port that cannot be opened or a device that is not GRBL is bad input
 from __future__ import annotations
 
 import re
+import termios
 import time
 from typing import Callable
 
@@ -106,7 +107,7 @@ class GrblFrame:
         self._buf.clear()
         try:
             self._ser.reset_input_buffer()
-        except (serial.SerialException, OSError, AttributeError):
+        except (serial.SerialException, OSError, termios.error, AttributeError):
             pass
         self._write(P.SOFT_RESET)
         seen = self._await_banner()
@@ -137,7 +138,7 @@ class GrblFrame:
         if self._ser is not None:
             try:
                 self._ser.close()
-            except (serial.SerialException, OSError):
+            except (serial.SerialException, OSError, termios.error):
                 pass
         self._ser = None
 
@@ -166,7 +167,7 @@ class GrblFrame:
         try:
             self._ser.write(data)
             self._ser.flush()
-        except (serial.SerialException, OSError) as exc:
+        except (serial.SerialException, OSError, termios.error) as exc:
             raise FrameDisconnected(f"lost the connection to the frame at '{self.url}' ({exc}); check the "
                                     f"cable and power, then rerun with --resume", self.last_status) from None
 
@@ -185,7 +186,7 @@ class GrblFrame:
                 return None
             try:
                 chunk = self._ser.read(max(1, self._ser.in_waiting or 0))
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            except (serial.SerialException, OSError, termios.error, TypeError, AttributeError) as exc:
                 raise FrameDisconnected(f"lost the connection to the frame at '{self.url}' ({exc}); check "
                                         f"the cable and power, then rerun with --resume",
                                         self.last_status) from None
@@ -281,7 +282,7 @@ class GrblFrame:
     def _await_ok(self, line: str, long_running: bool) -> list[str] | None:
         info: list[str] = []
         deadline = time.monotonic() + self.timeout_s
-        hard_deadline = time.monotonic() + (self.motion_timeout_s if long_running else self.timeout_s)
+        hard_deadline = time.monotonic() + (self.motion_timeout_s if long_running else 10 * self.timeout_s)
         next_poll = time.monotonic() + 0.25
         while True:
             wait_until = min(deadline, next_poll) if long_running else deadline
@@ -300,6 +301,7 @@ class GrblFrame:
                         continue
                     return None
                 continue
+            deadline = max(deadline, now + self.timeout_s)   # the timeout measures silence
             if got == "ok":
                 return info
             if got.startswith("error:"):
