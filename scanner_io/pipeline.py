@@ -1,0 +1,326 @@
+"""Process a scan folder: calibration -> stripe points -> plane points -> merged sections -> Fourier
+series, surface and drape metrics (DESIGN §1, §4).
+
+``process_scan(scan_dir)`` reads what the scan runner wrote (``workbench/runner.py``)::
+
+    DIR/scan.json   {"rig": <rig description, as RigDescription.to_dict()>,
+                     "levels": [{"index": k, "z_m": z, "status": "captured", ...}, ...],
+                     "sample": {"name", "sample_diameter_m", "pedestal_diameter_m", "areal_density_kg_m2",
+                                "warp_angle_deg"},          # every field optional
+                     "checkerboard_views": N, ...}           # 0: no lens calibration possible
+    DIR/images/     L{k:02d}_cam{c}_laser-{on,off}.png, calib_cam{c}.png, checker_cam{c}_{j:02d}.png
+
+and writes, atomically, ``calibration.json`` (per camera: intrinsics, distortion, homography, reprojection
+and edge errors, for the chosen method and for the paper's method), ``sections.npz`` (see
+:func:`write_sections`), ``surface.ply`` and ``metrics.json`` (the ``measure`` capture fields plus the
+scan's coverage and warnings). It returns the metrics dict.
+
+Frames that cannot give points (black, saturated, no laser in view) are warnings that say which coverage
+was lost; a missing, corrupt or wrongly sized file, or a calibration element that cannot be found, is an
+:class:`InputError`.
+
+``render_virtual_scan(mesh, out_dir, rig, seed)`` writes a complete scan folder straight from the
+:class:`VirtualRig`, without the frame or the runner (for development, tests and the benchmark).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from scanner_io import scanfolder as sf
+from scanner_io.atomic import atomic_write, atomic_write_bytes, atomic_write_json
+from scanner_io.calibration import METHODS, CameraCalibration, calibrate_camera, calibrate_lens
+from scanner_io.errors import InputError
+from scanner_io.merge import MergedSection, curtain_profiles, merge_views
+from scanner_io.rig import RigDescription, load_rig, rig_from_dict
+from scanner_io.stripes import FrameProblem, check_frame, stripe_points
+
+Progress = Callable[[str], None] | None
+
+
+def _say(progress: Progress, message: str) -> None:
+    if progress is None:
+        sys.stderr.write(message + "\n")
+        sys.stderr.flush()
+    else:
+        try:
+            progress(message)
+        except TypeError:  # the runner passes callbacks that take an event dict
+            progress({"stage": "process", "message": message})
+
+
+# --------------------------------------------------------------------------------------------------
+# images
+
+
+def read_image(path: Path, expected_wh: tuple[int, int] | None = None) -> np.ndarray:
+    """Read a grey frame (PNG 8/16 bit; colour is converted), checking that it exists, decodes and has the
+    rig's size."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"missing image {path}")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"image {path} is corrupt or not an image file")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    if expected_wh is not None and (img.shape[1], img.shape[0]) != tuple(expected_wh):
+        raise InputError(f"image {path} is {img.shape[1]}x{img.shape[0]} px, but the rig's camera takes "
+                         f"{expected_wh[0]}x{expected_wh[1]}")
+    return img
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    ok, data = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise RuntimeError(f"could not encode {path}")
+    atomic_write_bytes(path, data.tobytes())
+
+
+# --------------------------------------------------------------------------------------------------
+# virtual scan folder
+
+
+def render_virtual_scan(mesh, out_dir, rig: RigDescription | None = None, seed: int = 0, levels_z=None,
+                        checker_views: int | None = None, progress: Progress = None, sample: dict | None = None,
+                        workers: int = 2) -> Path:
+    """Render a complete scan folder of ``mesh`` on the virtual rig (no frame, no runner)."""
+    from scanner_io.render import VirtualRig
+
+    rig = rig or load_rig()
+    if levels_z is not None:
+        rig = rig.with_levels(levels_z)
+    out = Path(out_dir)
+    (out / sf.IMAGES).mkdir(parents=True, exist_ok=True)
+    vr = VirtualRig(rig, mesh, seed=seed)
+    views = int(rig.checkerboard.get("views", 10) if checker_views is None else checker_views)
+    jobs = []
+    for c in range(len(rig.cameras)):
+        jobs.append((sf.calibration_image(out, c), lambda c=c: vr.render_calibration(c)))
+        for j in range(views):
+            jobs.append((sf.checkerboard_image(out, c, j), lambda c=c, j=j: vr.render_checkerboard(c, j)))
+    for k, z in enumerate(rig.levels_z):
+        for c in range(len(rig.cameras)):
+            for on in (False, True):
+                jobs.append((sf.level_image(out, k, c, on), lambda c=c, z=z, on=on: vr.render_level(c, z, on)))
+    for k in rig.levels_z:  # cut the mesh once per level before the threads share the cache
+        vr._curve(k)
+
+    def run(job):
+        path, render = job
+        _write_png(path, render())
+
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        for i, _ in enumerate(pool.map(run, jobs)):
+            if (i + 1) % 20 == 0 or i + 1 == len(jobs):
+                _say(progress, f"render: {i + 1}/{len(jobs)} frames ({time.perf_counter() - t0:.0f} s)")
+    meta = {"name": out.resolve().name, "sample_diameter_m": rig.sample_diameter_m,
+            "pedestal_diameter_m": rig.pedestal_diameter_m, "areal_density_kg_m2": None, "warp_angle_deg": 0.0}
+    meta.update(sample or {})
+    record = {"format": getattr(sf, "SCAN_FORMAT", "drape-scan/1"), "status": "captured", "seed": int(seed),
+              "sample": meta, "rig": rig.to_dict(),
+              "cameras": [{"index": c.index, "serial": c.serial, "spec": "virtual"} for c in rig.cameras],
+              "levels": [{"index": k, "z_m": float(z), "z_confirmed_m": float(z), "status": "captured"}
+                         for k, z in enumerate(rig.levels_z)],
+              "calibration_images": True, "checkerboard_views": views, "rendered_by": "render_virtual_scan"}
+    atomic_write_json(out / sf.SCAN_JSON, record)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# processing
+
+
+def _read_record(scan_dir: Path) -> dict:
+    path = scan_dir / sf.SCAN_JSON
+    if not path.is_file():
+        raise InputError(f"{scan_dir} is not a scan folder (no {sf.SCAN_JSON})")
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path} is not valid JSON: {exc}") from None
+    if not isinstance(record, dict) or "rig" not in record or "levels" not in record:
+        raise InputError(f"{path} lacks 'rig' or 'levels'; was it written by a scan?")
+    return record
+
+
+def calibrate_scan(scan_dir: Path, rig: RigDescription, record: dict, method: str = "improved",
+                   progress: Progress = None) -> tuple[list[CameraCalibration], dict, list[str]]:
+    """Calibrate every camera from the scan folder's calibration frames.
+
+    Returns (calibrations for ``method``, the JSON document for calibration.json, warnings). The paper's
+    method is always computed as well and stored beside it, for comparison.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown calibration method '{method}' (choose from {', '.join(METHODS)})")
+    warnings: list[str] = []
+    views = int(record.get("checkerboard_views", 0) or 0)
+    if views == 0:
+        views = len(list((scan_dir / sf.IMAGES).glob("checker_cam0_*.png")))
+    used = method
+    if method == "improved" and views < 3:
+        used = "improved_nodist"
+        warnings.append(f"only {views} checkerboard views: lens distortion is not calibrated "
+                        f"(sections may be off by up to a few mm at the image edges)")
+    calibs, doc = [], {"method": used, "cameras": []}
+    for cam in rig.cameras:
+        elem = read_image(sf.calibration_image(scan_dir, cam.index), cam.resolution)
+        lens = None
+        if used == "improved":
+            boards = [read_image(sf.checkerboard_image(scan_dir, cam.index, j), cam.resolution) for j in range(views)]
+            lens = calibrate_lens(boards, tuple(rig.checkerboard.get("inner_corners", (9, 6))),
+                                  float(rig.checkerboard.get("square_m", 0.02)), cam.resolution)
+        cal = calibrate_camera(cam, rig.calibration_element, elem, used, lens=lens)
+        paper = calibrate_camera(cam, rig.calibration_element, elem, "paper")
+        entry = cal.to_dict()
+        entry["index"] = cam.index
+        entry["resolution"] = list(cam.resolution)
+        entry["paper"] = paper.to_dict()
+        doc["cameras"].append(entry)
+        calibs.append(cal)
+        _say(progress, f"calibration: camera {cam.index} ({cam.serial}) {used}: edge rms "
+                       f"{cal.info.get('edge_rms_px', float('nan')):.3f} px"
+                       + (f", checkerboard rms {cal.info['checkerboard_rms_px']:.3f} px" if "checkerboard_rms_px" in cal.info else ""))
+    return calibs, doc, warnings
+
+
+def camera_azimuths(rig: RigDescription) -> dict[int, float]:
+    return {c.index: float(np.arctan2(c.position[1], c.position[0])) for c in rig.cameras}
+
+
+def extract_level(scan_dir: Path, rig: RigDescription, calibs: list[CameraCalibration], level: dict,
+                  workers: int = 2) -> tuple[MergedSection, list[str], dict]:
+    """Stripe points of every camera at one level, mapped into the plane and merged."""
+    k, z = int(level["index"]), float(level.get("z_confirmed_m") or level["z_m"])
+    warnings: list[str] = []
+    r_max = 0.5 * rig.sample_diameter_m + 0.01
+
+    def one(cam):
+        on = read_image(sf.level_image(scan_dir, k, cam.index, True), cam.resolution)
+        off = read_image(sf.level_image(scan_dir, k, cam.index, False), cam.resolution)
+        name = f"level {k} (z = {1000 * z:.1f} mm) camera {cam.index}"
+        try:
+            check_frame(on, name + " laser-on")  # a dark laser-off frame is normal: only the on frame
+            sp = stripe_points(on, off, name=name)
+        except FrameProblem as exc:
+            return cam.index, None, str(exc)
+        return cam.index, calibs[cam.index].image_to_plane(sp.uv), None
+
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        results = list(pool.map(one, rig.cameras))
+    views, stats = [], {}
+    for c, xy, problem in results:
+        if problem is not None:
+            warnings.append(f"{problem}; this camera's quarter of the section is lost")
+            stats[c] = 0
+            continue
+        views.append((xy, c))
+        stats[c] = len(xy)
+    merged = merge_views(views, camera_azimuths(rig), z=z, r_max=r_max)
+    return merged, warnings, stats
+
+
+def write_sections(path: Path, merged: list[MergedSection], analysis=None) -> None:
+    """sections.npz: ``z_m`` (L,), ``coverage`` (L,), ``L{k:02d}_xy`` (N, 2) m and ``L{k:02d}_camera``
+    (N,) for each level k (in the order of ``z_m``), and, when measured, ``a``/``b`` (L, n+1) Fourier
+    coefficients (Eq. 5, metres) of the levels in ``fourier_z_m``."""
+    arrays = {"z_m": np.array([m.z for m in merged]), "coverage": np.array([m.coverage for m in merged])}
+    for k, m in enumerate(merged):
+        arrays[f"L{k:02d}_xy"] = m.xy
+        arrays[f"L{k:02d}_camera"] = m.camera
+    if analysis is not None:
+        arrays["fourier_z_m"] = np.array([s.z for s in analysis.sections])
+        arrays["a"] = np.array([s.a for s in analysis.series])
+        arrays["b"] = np.array([s.b for s in analysis.series])
+
+    def write(tmp: Path):
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    atomic_write(path, write)
+
+
+def process_scan(scan_dir, progress: Progress = None, method: str = "improved", workers: int = 2) -> dict:
+    """Process a captured scan folder; writes calibration.json, sections.npz, surface.ply, metrics.json."""
+    from scanner_io.measure import analyse_sections, summarise
+    from scanner_io.meshio import SampleMeta
+
+    t0 = time.perf_counter()
+    scan_dir = Path(scan_dir)
+    record = _read_record(scan_dir)
+    rig = rig_from_dict(record["rig"], source=f"{scan_dir / sf.SCAN_JSON} rig")
+    calibs, cal_doc, warnings = calibrate_scan(scan_dir, rig, record, method, progress)
+    atomic_write_json(scan_dir / sf.CALIBRATION_JSON, cal_doc)
+    t_cal = time.perf_counter() - t0
+    levels = [lv for lv in record["levels"] if lv.get("status") == "captured"]
+    skipped = [lv for lv in record["levels"] if lv.get("status") != "captured"]
+    for lv in skipped:
+        warnings.append(f"level {lv.get('index')} (z = {1000 * float(lv.get('z_m', 0)):.1f} mm) was not captured "
+                        f"({lv.get('status')}); it is missing from the surface")
+    if not levels:
+        raise InputError(f"{scan_dir}: no captured levels to process")
+    merged: list[MergedSection] = []
+    per_level = []
+    t1 = time.perf_counter()
+    for i, lv in enumerate(levels):
+        m, warn, stats = extract_level(scan_dir, rig, calibs, lv, workers)
+        warnings.extend(warn)
+        merged.append(m)
+        per_level.append({"index": int(lv["index"]), "z_m": m.z, "points": int(len(m.xy)),
+                          "coverage": m.coverage, "coverage_deg": 360.0 * m.coverage, "points_per_camera": stats})
+        _say(progress, f"level {i + 1}/{len(levels)}: z = {1000 * m.z:.1f} mm, {len(m.xy)} points, "
+                       f"coverage {100 * m.coverage:.0f} %")
+    t_stripes = time.perf_counter() - t1
+    usable = [m for m in merged if len(m.xy) >= 20 and m.z < 0]
+    for m in merged:
+        if m not in usable:
+            warnings.append(f"level z = {1000 * m.z:.1f} mm gave no usable section ({len(m.xy)} points); "
+                            f"it is left out of the surface")
+    if len(usable) < 2:
+        raise InputError(f"{scan_dir}: only {len(usable)} level(s) gave a section; need at least 2 for a surface")
+    s = record.get("sample", {}) or {}
+    meta = SampleMeta(sample_diameter_m=float(s.get("sample_diameter_m") or rig.sample_diameter_m),
+                      pedestal_diameter_m=float(s.get("pedestal_diameter_m") or rig.pedestal_diameter_m),
+                      areal_density_kg_m2=s.get("areal_density_kg_m2"),
+                      warp_angle_deg=float(s.get("warp_angle_deg") or 0.0))
+    # open arcs below the hem are closed by the hem's curtain, as the geometry core closes mesh sections
+    phi_c, r_c, filled = curtain_profiles(usable)
+    sections = []
+    for m, rr, ff in zip(usable, r_c, filled):
+        ok = np.isfinite(rr)
+        sections.append((phi_c[ok], rr[ok]))
+        for p in per_level:
+            if abs(p["z_m"] - m.z) < 1e-9:
+                p["curtain_fraction"] = float(ff.mean())
+    analysis = analyse_sections([m.z for m in usable], sections, meta,
+                                name=str(s.get("name") or scan_dir.resolve().name))
+    write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis)
+    atomic_write(scan_dir / sf.SURFACE_PLY, lambda tmp: analysis.surface.to_trimesh().export(str(tmp), file_type="ply"))
+    capture = analysis.to_dict()
+    metrics = {"captures": [capture], "summary": summarise([capture]),
+               "scan": {"calibration_method": cal_doc["method"], "levels": per_level,
+                        "coverage_median": float(np.median([p["coverage"] for p in per_level])),
+                        "warnings": warnings,
+                        "seconds": {"calibration": t_cal, "stripes_and_merge": t_stripes,
+                                    "total": time.perf_counter() - t0}}}
+    atomic_write_json(scan_dir / sf.METRICS_JSON, json.loads(json.dumps(metrics, default=_jsonable)))
+    for w in warnings:
+        _say(progress, f"warning: {w}")
+    return metrics
+
+
+def _jsonable(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(type(v).__name__)
