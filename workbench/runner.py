@@ -316,7 +316,7 @@ class ScanRunner:
             self.log("note: scanner_io.pipeline is not available; the scan is captured but not processed")
             return None
         self._emit("process", "processing: calibration, stripes, sections, surface, metrics")
-        metrics = process_scan(self.out, progress=lambda *a, **k: None)
+        metrics = process_scan(self.out, progress=lambda message: self._emit("process", str(message)))
         self.record["status"] = sf.SCAN_PROCESSED
         self._save()
         return metrics

@@ -1,0 +1,201 @@
+"""The scan runner on the virtual rig and on the emulated frame (pty), without the command line."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from scanner_io import scanfolder as sf
+from scanner_io.cameras import open_cameras
+from scanner_io.errors import InputError
+from scanner_io.frame import FrameAlarm, FrameGeometry, GrblFrame, VirtualFrame
+from scanner_io.frame.emulator import Faults, GrblEmulator
+from scanner_io.meshio import load_mesh
+from scanner_io.render import VirtualRig
+from scanner_io.rig import load_rig
+from workbench.catalogue import Catalogue
+from workbench.runner import ScanLock, ScanRunner, plan_levels
+
+REPO = Path(__file__).resolve().parents[1]
+LEVELS = [-0.004, -0.02, -0.036]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    rig = load_rig().scaled(0.08).with_levels(LEVELS)
+    rig.checkerboard["views"] = 2          # keep the test small; the pipeline is not run here
+    mesh = load_mesh(REPO / "assets" / "demo_drape.ply")
+    return rig, mesh
+
+
+def make_runner(out, setup, frame=None, catalogue=None, **kw):
+    rig, mesh = setup
+    frame = frame or VirtualFrame(FrameGeometry.from_rig(rig))
+    vr = VirtualRig(rig, mesh, seed=0)
+    cams = open_cameras("virtual", rig, frame=frame, virtual_rig=vr)
+    return ScanRunner(out, rig=rig, frame=frame, cameras=cams, process=False, catalogue=catalogue, **kw)
+
+
+def images_of(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted((folder / sf.IMAGES).glob("*.png"))}
+
+
+@pytest.fixture(scope="module")
+def baseline(setup, tmp_path_factory):
+    out = tmp_path_factory.mktemp("baseline") / "scan"
+    events = []
+    make_runner(out, setup, progress=events.append).run()
+    return out, events
+
+
+@pytest.fixture
+def emulator():
+    made = []
+
+    def make(**faults):
+        emu = GrblEmulator(settings={132: 130.0}, faults=Faults(**faults), time_scale=50.0, start_z_mm=-20.0)
+        emu.start()
+        made.append(emu)
+        return emu
+
+    yield make
+    for emu in made:
+        emu.stop()
+
+
+def test_plan_levels(setup):
+    rig, _ = setup
+    assert plan_levels(rig) == LEVELS
+    assert plan_levels(rig, n=2) == [-0.004, -0.036]
+    with pytest.raises(InputError):
+        plan_levels(rig, n=0)
+
+
+def test_virtual_scan_completes(baseline, setup):
+    out, events = baseline
+    rig, _ = setup
+    record = sf.read_scan_json(out)
+    assert record["status"] == sf.SCAN_CAPTURED
+    assert [lv["status"] for lv in record["levels"]] == ["captured"] * 3
+    assert [lv["z_confirmed_m"] for lv in record["levels"]] == LEVELS
+    assert [c["serial"] for c in record["cameras"]] == [c.serial for c in rig.cameras]
+    names = set(images_of(out))
+    for k in range(3):
+        for c in range(4):
+            assert {f"L{k:02d}_cam{c}_laser-on.png", f"L{k:02d}_cam{c}_laser-off.png"} <= names
+    assert {f"calib_cam{c}.png" for c in range(4)} <= names and record["checkerboard_views"] == 2
+    on = cv2.imread(str(sf.level_image(out, 1, 0, True)), cv2.IMREAD_UNCHANGED)
+    off = cv2.imread(str(sf.level_image(out, 1, 0, False)), cv2.IMREAD_UNCHANGED)
+    assert on.shape == (rig.cameras[0].resolution[1], rig.cameras[0].resolution[0])
+    assert on.astype(int).sum() > off.astype(int).sum() + 1000     # the laser stripe is in the on frame
+    done = [e["done"] for e in events]
+    assert done == sorted(done) and done[-1] == 3 and events[-1]["stage"] == "done"
+    assert {"plan", "calibration", "home", "level", "done"} <= {e["stage"] for e in events}
+
+
+def test_serial_scan_equals_virtual(baseline, setup, emulator, tmp_path):
+    rig, _ = setup
+    emu = emulator()
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    out = tmp_path / "serial"
+    make_runner(out, setup, frame=frame, frame_kind="serial").run()
+    assert images_of(out) == images_of(baseline[0])
+    assert any(line.startswith("$H") for line in emu.received)
+    assert sf.read_scan_json(out)["frame"]["firmware"] == "1.1h"
+
+
+def test_alarm_mid_scan_keeps_levels_and_resume_completes(baseline, setup, emulator, tmp_path):
+    rig, _ = setup
+    # Arm the alarm on the line that starts the second level's move (a limit switch trips mid-move).
+    emu = emulator()
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    out = tmp_path / "alarm"
+    cat = Catalogue(tmp_path / "cat.sqlite")
+    runner = make_runner(out, setup, frame=frame, catalogue=cat, frame_kind="serial")
+    original = runner._capture_level
+
+    def capture(level):
+        if level["index"] == 1:
+            emu.faults.alarm_at_line = len(emu.received) + 1   # the next line is this level's move
+        original(level)
+
+    runner._capture_level = capture
+    with pytest.raises(FrameAlarm) as info:
+        runner.run()
+    assert info.value.code == 1
+    record = sf.read_scan_json(out)
+    assert record["status"] == sf.SCAN_INTERRUPTED
+    assert [lv["status"] for lv in record["levels"]] == ["captured", "pending", "pending"]
+    err = record["last_error"]
+    assert err["level"] == 1 and err["frame_state"]["state"] == "Alarm" and "ALARM:1" in err["message"]
+    assert cat.get(record["id"])["levels_captured"] == 1
+    # Resume on the same (still alarmed) frame: reset, re-home, capture the rest.
+    frame2 = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    make_runner(out, setup, frame=frame2, catalogue=cat, resume=True, frame_kind="serial").run()
+    record = sf.read_scan_json(out)
+    assert record["status"] == sf.SCAN_CAPTURED and record["last_error"] is None
+    assert images_of(out) == images_of(baseline[0])
+    row = cat.get(record["id"])
+    assert row["levels_captured"] == 3 and [lv["status"] for lv in row["levels"]] == ["captured"] * 3
+
+
+def test_levels_out_of_travel_rejected_before_motion(setup, emulator, tmp_path):
+    rig, _ = setup
+    emu = emulator()
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig))
+    runner = make_runner(tmp_path / "x", setup, frame=frame, levels_z=[-0.02, -0.2])
+    with pytest.raises(InputError, match="outside the frame's travel"):
+        runner.run()
+    assert emu.received == []
+
+
+def test_lock_and_folder_rules(baseline, setup, tmp_path):
+    out = tmp_path / "locked"
+    with ScanLock(out / ".scan.lock", f"scan folder {out}"):
+        with pytest.raises(InputError, match="another scan is already running"):
+            make_runner(out, setup).run()
+    with pytest.raises(InputError, match="already holds a scan"):
+        make_runner(baseline[0], setup).run()
+    with pytest.raises(InputError, match="nothing to resume"):
+        make_runner(tmp_path / "empty", setup, resume=True).run()
+    with pytest.raises(InputError, match="same seed"):
+        make_runner(baseline[0], setup, resume=True, seed=5).run()
+
+
+def test_reader_never_sees_half_written_files(setup, tmp_path):
+    out = tmp_path / "watched"
+    stop = threading.Event()
+    seen = {"json": 0, "png": 0, "bad": []}
+
+    def watch():
+        while not stop.is_set():
+            try:
+                text = (out / sf.SCAN_JSON).read_text()
+            except FileNotFoundError:
+                text = None
+            if text is not None:
+                try:
+                    json.loads(text)
+                    seen["json"] += 1
+                except ValueError as exc:
+                    seen["bad"].append(f"scan.json: {exc}")
+            for png in list((out / sf.IMAGES).glob("*.png")) if (out / sf.IMAGES).is_dir() else []:
+                data = np.frombuffer(png.read_bytes(), np.uint8)
+                if cv2.imdecode(data, cv2.IMREAD_UNCHANGED) is None:
+                    seen["bad"].append(png.name)
+                seen["png"] += 1
+
+    thread = threading.Thread(target=watch)
+    thread.start()
+    try:
+        make_runner(out, setup).run()
+    finally:
+        stop.set()
+        thread.join()
+    assert seen["bad"] == []
+    assert seen["json"] > 3 and seen["png"] > 10
