@@ -13,8 +13,9 @@ The fit is least squares (Eq. 6) with two additions that make it stable on scann
   residual over phi;
 - a Tikhonov roughness penalty ``smoothing * integral(R''(phi)^2 dphi)`` (= smoothing * pi * sum i^4
   (a_i^2 + b_i^2)). Over an angular gap the data say nothing, and without it the high harmonics swing
-  freely there; with it the curve bridges the gap with the least-bent continuation. The default is tiny
-  (1e-9: harmonic 30 is damped by 0.08 %), so covered stretches are fitted as by plain least squares.
+  freely there; with it the curve bridges the gap with the least-bent continuation. The default is small
+  (1e-8: on a fully covered section harmonic 30 is damped by 0.8 %, harmonic 40 by 2.5 %), so covered
+  stretches are fitted almost as by plain least squares.
   ``smoothing=0`` is plain (weighted) least squares and recovers noise-free series to machine precision.
 
 Units: phi in radians, r and coefficients in metres (any unit works; the penalty scales with r).
@@ -28,7 +29,7 @@ import numpy as np
 
 from scanner_io.errors import InputError
 
-DEFAULT_SMOOTHING = 1e-9
+DEFAULT_SMOOTHING = 1e-8
 MAX_ORDER = 40
 
 
@@ -103,8 +104,9 @@ class FourierSeries:
 def angular_weights(phi: np.ndarray) -> np.ndarray:
     """The angle each sample stands for on the circle: half the gap to each neighbour (sums to 2 pi).
 
-    A gap larger than ``4 * median`` spacing is a missing stretch, not a sample's share: it is clipped so
-    that the two points at its edges do not gain the weight of the whole gap.
+    A spacing more than 3 times both neighbouring spacings is a missing stretch (an angular gap), not a
+    sample's share: it is clipped to 3 times the larger neighbour, so that the two points at its edges do
+    not gain the weight of the whole gap. Sampling that is merely sparser in one region is not clipped.
     """
     phi = np.mod(np.asarray(phi, dtype=float), 2 * np.pi)
     n = len(phi)
@@ -113,8 +115,8 @@ def angular_weights(phi: np.ndarray) -> np.ndarray:
     order = np.argsort(phi)
     ps = phi[order]
     gaps = np.diff(np.concatenate([ps, [ps[0] + 2 * np.pi]]))
-    cap = 4 * max(np.median(gaps), 1e-12)
-    gaps = np.minimum(gaps, cap)
+    if n >= 3:
+        gaps = np.minimum(gaps, 3 * np.maximum(np.roll(gaps, 1), np.roll(gaps, -1)))
     w_sorted = 0.5 * (gaps + np.roll(gaps, 1))
     w = np.empty(n)
     w[order] = w_sorted

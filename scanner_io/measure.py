@@ -19,8 +19,9 @@ series and surface (for plots and other modules). Pipeline of one capture:
    ratio; area check.
 
 For sections that stop above the hem (a scanner whose lowest laser level is above the hem), the surface
-is continued below the lowest level along its end tangent until its area equals the flat sample's (a
-drape keeps its area), and the shadow is the outline of that continuation (``hem_extrapolated``).
+is continued below the lowest level by the inextensible-meridian rule (:func:`_extend_meridians`: a
+radial thread keeps its length R_sample - R_pedestal), and the shadow is the outline of that continuation
+(``hem_extrapolated_to_z_m`` says how far it went).
 """
 
 from __future__ import annotations
@@ -225,8 +226,8 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
                      extrapolate_hem: bool = True) -> CaptureAnalysis:
     """Measure a drape known only by its sections (the scanner). ``sections``: one ``(phi, r)`` pair of
     arrays (rad, m) or :class:`Section` per level; ``z_levels`` their heights (m, < 0; None to take
-    ``Section.z``). The shadow is the outline of the surface, continued below the lowest level when
-    the surface there has less area than the flat sample (see the module notes)."""
+    ``Section.z``). The shadow is the outline of the surface, continued below the lowest level to the
+    hem by the inextensible-meridian rule when the levels stop above it (see the module notes)."""
     t0 = time.perf_counter()
     meta = meta or SampleMeta()
     secs = _as_sections(z_levels, sections)
@@ -238,14 +239,14 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
     z_levels = np.array([s.z for s in secs])
     chosen, series, residuals = _fit_levels(secs, order, smoothing)
     surface = _surface_with_rim(z_levels, series, meta)
-    hem_z = None
+    hem_z, height = None, -float(z_levels.min())
+    extended = _extend_meridians(surface, meta) if extrapolate_hem else None
+    if extended is not None:
+        surface, hem_z, lowest = extended
+        height = -lowest
     area = surface.area()
-    if extrapolate_hem and area < meta.sample_area_m2:
-        surface, hem_z = _extend_to_area(surface, meta.sample_area_m2)
-        area = surface.area()
     env_phi, env_r = surface.envelope(ENVELOPE_PHI)
     dc = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
-    height = -float(hem_z if hem_z is not None else z_levels.min())
     analysis = CaptureAnalysis(
         name=name, meta=meta, sections=secs, series=series, residuals_m=residuals, order=chosen,
         surface=surface, envelope_phi=env_phi, envelope_r=env_r, nodes=find_nodes(env_r), dc_surface=dc,
@@ -254,32 +255,31 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
     return analysis
 
 
-def _extend_to_area(surface: DrapeSurface, target_area: float) -> tuple[DrapeSurface, float]:
-    """Continue ``surface`` below its lowest level along the end tangent dR/dz, as a straight skirt, to
-    the depth at which its area reaches ``target_area``; returns the extended surface and that depth."""
+def _extend_meridians(surface: DrapeSurface, meta: SampleMeta) -> tuple[DrapeSurface, float, float] | None:
+    """Continue the surface below its lowest level by the inextensible-meridian rule.
+
+    A radial thread of the sample runs from the pedestal rim to the hem and keeps its length
+    (R_sample - R_pedestal) when it drapes. Per angle, the meridian through the rim and the level
+    curves is continued straight along its last segment until it has that length; its end is the hem.
+    The extended surface gets one more row at the mean hem height holding the hem radii. Returns the
+    surface, the mean and the lowest hem height, or None when every meridian is already long enough.
+    """
     z = surface.z
     phi = np.arange(surface.n_phi) * 2 * np.pi / surface.n_phi
-    r_last = surface(phi, z[-1])
-    slope = (r_last - surface(phi, z[-1] + 0.25 * (z[-2] - z[-1]))) / (-0.25 * (z[-2] - z[-1]))  # dR/dz
-    rows = np.vstack([surface(phi[None, :], z[:, None])])
-
-    def extended(depth: float) -> DrapeSurface:
-        z_new = np.concatenate([z, [z[-1] - depth]])
-        r_new = np.vstack([rows, r_last - depth * slope])
-        return build_surface(z_new, r_new)
-
-    lo, hi = 0.0, 0.2
-    if extended(hi).area() < target_area:
-        raise InputError("the sections cannot be continued to the sample's area; are they in metres and is "
-                         "meta.json's sample_diameter_m right?")
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if extended(mid).area(n_phi=360, samples_per_cell=4) < target_area:
-            lo = mid
-        else:
-            hi = mid
-    depth = 0.5 * (lo + hi)
-    return extended(depth), float(z[-1] - depth)
+    rows = surface(phi[None, :], z[:, None])
+    seg = np.hypot(np.diff(rows, axis=0), np.diff(z)[:, None])
+    remaining = (meta.sample_radius_m - meta.pedestal_radius_m) - seg.sum(axis=0)
+    if np.all(remaining <= 1e-6):
+        return None
+    remaining = np.maximum(remaining, 0.0)
+    dr, dz = rows[-1] - rows[-2], z[-1] - z[-2]
+    length = np.hypot(dr, dz)
+    hem_r = rows[-1] + remaining * dr / length
+    hem_z = z[-1] + remaining * dz / length
+    z_row = float(hem_z.mean())
+    if z_row >= z[-1] - 1e-6:
+        z_row = z[-1] - 1e-6
+    return build_surface(np.concatenate([z, [z_row]]), np.vstack([rows, hem_r])), z_row, float(hem_z.min())
 
 
 def measure_sections(z_levels, sections, meta: SampleMeta | None = None, **options) -> dict:

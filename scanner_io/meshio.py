@@ -142,7 +142,7 @@ def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = Tr
     """Read one drape mesh file through trimesh (a scene is merged into one mesh) and check it.
 
     With ``check`` the mesh must be a drape in the pedestal frame (see :func:`check_drape_mesh`).
-    Vertices are kept as stored (``process=False``): merging would change the slices of odd meshes.
+    Faces are kept as stored; coincident vertices are welded (STL stores every triangle separately).
     """
     path = Path(path)
     if not path.is_file():
@@ -158,6 +158,10 @@ def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = Tr
         loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{path} holds no triangle mesh (got {type(loaded).__name__}, e.g. a point cloud)")
+    if len(loaded.faces):
+        # STL (and OBJ/GLB with UV or normal seams) store coincident vertices separately; weld them so
+        # that the sheet is one connected piece. Only exact coincidences are merged.
+        loaded.merge_vertices(merge_tex=True, merge_norm=True)
     if check:
         check_drape_mesh(loaded, meta or SampleMeta(), name=str(path))
     return loaded
@@ -277,7 +281,8 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
     - ``*.npz`` in the shared format: every capture of one fabric;
     - folder with ``scan.json``: a scan folder, read by :func:`scanner_io.scanread.load_scan_folder`
       (the hook for the scanner: it yields captures with sections and no mesh);
-    - other folder: every mesh file in it (sorted by name) plus ``meta.json``.
+    - other folder: every mesh file in it (sorted by name) plus ``meta.json``, which must exist (``{}``
+      gives the defaults) so that a folder of unknown samples is not measured with guessed sizes.
     """
     path = Path(path)
     if not path.exists():
@@ -289,7 +294,14 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
             from scanner_io.scanread import load_scan_folder
             return load_scan_folder(path, meta=meta)
         meta_path = path / "meta.json"
-        folder_meta = read_meta(meta_path) if meta_path.exists() else (meta or SampleMeta())
+        if meta is not None:
+            folder_meta = meta
+        elif meta_path.exists():
+            folder_meta = read_meta(meta_path)
+        else:
+            raise InputError(f"{path}: a sample-set folder needs a meta.json (write {{}} to use the defaults "
+                             f"sample_diameter_m 0.30, pedestal_diameter_m 0.18, areal_density_kg_m2 0.2, "
+                             f"warp_angle_deg 0)")
         files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
         npzs = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() == ".npz")
         if not files and npzs:

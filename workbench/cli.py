@@ -14,9 +14,10 @@ from scanner_io.errors import InputError
 
 # Sub-command modules under workbench/commands, in the order ``--help`` lists them.
 COMMANDS = (
-    "bench",
+    "bench", "measure",
     "serve",
     "scan", "emulate-frame",
+    "simulate",
 )
 
 
