@@ -62,14 +62,21 @@ def disc_grid(sample_diameter: float, spacing: float = DEFAULT_SPACING) -> Grid:
 
 
 def strip_grid(length: float, width: float, spacing: float, clamped_columns: int = 2) -> Grid:
-    """A rectangular strip along +x for the cantilever test: nodes i = 0..n (x = i h), the first
-    ``clamped_columns`` columns held (zero slope at the last of them, x = (clamped_columns-1) h)."""
-    nfree = int(round(length / spacing))
+    """A rectangular strip along +x for the cantilever test, its first ``clamped_columns`` columns held.
+
+    The hinge at the last clamped node represents bending over the cell around it, so the continuum clamp
+    lies half a spacing before that node: material u = 0 is put there, and the free length to the tip
+    cell's edge is (free columns + 1) h = :func:`strip_free_length` (round(length/h) h)."""
+    nfree = max(int(round(length / spacing)) - 1, 2)
     ncols = clamped_columns + nfree
     nrows = max(int(round(width / spacing)), 1) + 1
     j, i = np.divmod(np.arange(nrows * ncols), ncols)
     mask = neighbour_flags(np.ones(nrows * ncols, dtype=bool), i < clamped_columns, ncols, nrows)
-    return Grid(nx=ncols, ny=nrows, h=spacing, icx=float(clamped_columns - 1), icy=(nrows - 1) / 2.0, mask=mask)
+    return Grid(nx=ncols, ny=nrows, h=spacing, icx=clamped_columns - 1.5, icy=(nrows - 1) / 2.0, mask=mask)
+
+
+def strip_free_length(grid: Grid, clamped_columns: int = 2) -> float:
+    return (grid.nx - clamped_columns + 1) * grid.h
 
 
 def stable_dt(p: ClothParams, h: float, mass: float | None = None) -> float:
@@ -164,8 +171,8 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
 
 def build_strip_model(params: list[ClothParams], length: float, width: float, spacing: float,
                       device: str = "cpu", dt: float | None = None) -> tuple[Model, np.ndarray]:
-    """Cantilevered strips (no pedestal), clamped horizontally at x = 0, free length ``length`` + h/2
-    (the last node's cell reaches half a spacing beyond it)."""
+    """Cantilevered strips (no pedestal), clamped horizontally at x = 0, free length
+    :func:`strip_free_length` (``length`` rounded to whole spacings)."""
     for p in params:
         p.validate()
     grid = strip_grid(length, width, spacing)

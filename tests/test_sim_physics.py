@@ -1,0 +1,55 @@
+"""Physics of the cloth model against analytic results: the heavy cantilever (elastica) recovers the bending
+length that the parameters say, B and w act only through B/w, and the in-plane springs stay stiff."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim import elastica
+from sim.builder import build_strip_model, strip_free_length
+from sim.params import ClothParams
+from sim.solver import solve
+
+
+def _cantilever_c(params: ClothParams, length: float, spacing: float, width: float = 0.012) -> float:
+    model, init = build_strip_model([params], length, width, spacing)
+    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
+    assert res.converged[0]
+    g = model.grid
+    pos = res.positions[0].reshape(g.ny, g.nx, 3)
+    last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
+    tip = last + 0.5 * (last - before)  # the tip cell's edge, half a spacing beyond the last node
+    drop = -tip[2]
+    return elastica.bending_length_from_tip(strip_free_length(g), drop)
+
+
+def test_elastica_reference_matches_peirce_classic_angle():
+    # Peirce's cantilever: at L = 2c the chord angle is 41.5 degrees (the standard cantilever tester's incline)
+    shape = elastica.cantilever_shape(0.04, 0.02)
+    angle = np.degrees(np.arctan2(-shape[-1, 1], shape[-1, 0]))
+    assert abs(angle - 41.5) < 0.3
+    assert elastica.bending_length_from_tip(0.05, elastica.tip_deflection(0.05, 0.017)) == pytest.approx(0.017, rel=1e-3)
+
+
+@pytest.mark.parametrize("c,length,spacing", [(0.02, 0.04, 0.004), (0.02, 0.06, 0.003), (0.01, 0.03, 0.0015)])
+def test_cantilever_recovers_bending_length(c, length, spacing):
+    p = ClothParams.from_bending_length(c, areal_density=0.15)
+    c_sim = _cantilever_c(p, length, spacing)
+    assert abs(c_sim / c - 1) < 0.03, f"cantilever bending length {c_sim * 1e3:.2f} mm vs {c * 1e3:.2f} mm"
+
+
+def test_cantilever_converges_under_refinement():
+    p = ClothParams.from_bending_length(0.02)
+    errs = [abs(_cantilever_c(p, 0.048, h) / 0.02 - 1) for h in (0.008, 0.004)]
+    assert errs[1] < 0.01
+    assert errs[1] <= errs[0] + 1e-3
+
+
+@pytest.mark.parametrize("ratio", [4.0, 0.25])
+def test_cantilever_orthotropic_warp(ratio):
+    # the strip runs along the grid's x lines (the warp): it must see B_warp = B*sqrt(ratio), whatever the
+    # twist stencil weight that the ratio implies
+    b = 0.2 * 9.81 * 0.02 ** 3
+    c_warp = _cantilever_c(ClothParams(bending_rigidity=b, areal_density=0.2, bending_ratio=ratio), 0.04, 0.004)
+    assert c_warp == pytest.approx(0.02 * ratio ** (1 / 6), rel=0.03)
