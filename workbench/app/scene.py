@@ -43,12 +43,18 @@ class SceneView:
         self.nodes: dict[str, object] = {}
         self._cloth_faces_n = -1
         self.scene.set_up_direction("+z")
+        # No image-based lighting and no shadow maps: in a browser without a GPU (software WebGL) they
+        # cost ~3x per frame, which halves the live cloth updates (see docs/gui.md, benchmark).
+        self.scene.configure_environment_map(None)
+        self.scene.configure_default_lights(True, cast_shadow=False)
+        self.scene.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 90, 100),
+                                        intensity=1.2)
         camera = server.initial_camera
-        camera.position, camera.look_at = (0.0, -0.55, 0.3), (0.0, 0.0, -0.06)
+        camera.position, camera.look_at = (0.0, -0.62, 0.32), (0.0, 0.0, -0.07)
         for name, x in (("measured", MEASURED_X), ("simulated", SIMULATED_X)):
             self.scene.add_frame(f"/{name}", position=(x, 0.0, 0.0), show_axes=False)
             self.scene.add_cylinder(f"/{name}/pedestal", radius=PEDESTAL_RADIUS, height=0.15,
-                                    color=(70, 70, 75), position=(0.0, 0.0, -0.0755))
+                                    color=(125, 125, 135), position=(0.0, 0.0, -0.0755))
             self.scene.add_label(f"/{name}/label", name, position=(0.0, 0.0, 0.04), anchor="bottom-center")
         self.scene.add_grid("/grid", width=0.9, height=0.5, cell_size=0.05, position=(0.0, 0.0, -0.151))
 
@@ -100,7 +106,7 @@ class SceneView:
     def show_surface(self, mesh) -> None:
         self._put("measured/surface", self.scene.add_mesh_simple(
             "/measured/surface", np.asarray(mesh.vertices), np.asarray(mesh.faces), color=SURFACE_COLOUR,
-            side="double"))
+            side="double", opacity=0.8))
 
     # ------------------------------------------------------------------ simulated side
     def show_cloth(self, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -114,7 +120,8 @@ class SceneView:
             return
         self._cloth_faces_n = len(faces)
         self._put("simulated/cloth", self.scene.add_mesh_simple(
-            "/simulated/cloth", vertices, np.asarray(faces, np.uint32), color=CLOTH_COLOUR, side="double"))
+            "/simulated/cloth", vertices, np.asarray(faces, np.uint32), color=CLOTH_COLOUR, side="double",
+            cast_shadow=False, receive_shadow=False))  # shadow passes triple the cost of a live update
 
     def show_residuals(self, residuals: dict) -> None:
         """Simulated section points coloured by their radial residual against the measured Fourier curve."""

@@ -1,0 +1,145 @@
+"""``workbench bench gui``: camera-frame updates/s and simulated-mesh updates/s that reach one browser.
+
+A real workbench app (viser) runs in this process and a real headless Chromium (Debian's, driven by
+Playwright) connects to it. The server pushes updates as fast as it can for a fixed time through the
+app's own paths (camera mosaic with stripe overlay and JPEG encoding; cloth vertex updates on the scene
+node). Each update carries a sequence number in a text element of the page, sent in the same atomic
+batch; the page counts the distinct numbers it applies (a MutationObserver), so an update counts only if
+it reached and was applied by the browser. Updates the browser cannot keep up with are coalesced by
+viser (latest wins) and do not count.
+
+Goals (issue 8): >= 5 frames/s and >= 10 mesh updates/s at 3k vertices.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import threading
+import time
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+FRAME_HZ = 15.0  # producer rates: a camera preview stream and the solver's live callback
+MESH_HZ = 30.0
+WARMUP_S = 2.0
+GOALS = {"frames_per_s": 5.0, "mesh_updates_per_s": 10.0}
+
+_OBSERVER_JS = """(prefix) => {
+  window.__bench = {seen: new Set(), t: []};
+  const scan = () => {
+    for (const e of document.querySelectorAll('p')) {
+      const m = e.textContent.match(new RegExp('^' + prefix + ' (\\\\d+)$'));
+      if (m && !window.__bench.seen.has(m[1])) { window.__bench.seen.add(m[1]); window.__bench.t.push(performance.now()); }
+    }
+  };
+  new MutationObserver(scan).observe(document.body, {subtree: true, childList: true, characterData: true});
+}"""
+
+
+def disc_mesh(n_vertices: int = 3000, radius: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+    """A triangulated disc (pedestal frame) with about ``n_vertices`` vertices, as a cloth stand-in."""
+    import scipy.spatial
+
+    side = int(np.ceil(np.sqrt(n_vertices * 4 / np.pi))) + 2
+    g = np.linspace(-radius, radius, side)
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    xy = xy[np.hypot(xy[:, 0], xy[:, 1]) <= radius][:n_vertices]
+    faces = scipy.spatial.Delaunay(xy).simplices
+    return np.column_stack([xy, np.zeros(len(xy))]), faces
+
+
+def _wave(xy: np.ndarray, t: float) -> np.ndarray:
+    r, phi = np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])
+    return -np.clip(r - 0.09, 0, None) * (0.8 + 0.2 * np.cos(7 * phi + t))
+
+
+def _push(duration: float, update, counter, prefix: str, server, rate_hz: float) -> int:
+    """Send updates at ``rate_hz`` (a producer such as a camera or the solver's callback) for ``duration``."""
+    n, t0 = 0, time.monotonic()
+    while time.monotonic() < t0 + duration:
+        with server.atomic():
+            update(n)
+            counter.content = f"{prefix} {n}"
+        n += 1
+        # pace the producer; a flood only fills viser's buffer (coalesced) and starves its sender thread
+        time.sleep(max(0.0005, t0 + n / rate_hz - time.monotonic()))
+    return n
+
+
+def _measure(page, server, gui, prefix: str, duration: float, update, rate_hz: float) -> dict:
+    counter = gui.add_markdown(f"{prefix} -1")
+    # Warm up first: the first updates after a page load or a new scene node compile shaders in the
+    # browser's software WebGL, which stalls it for a second or two; that is start-up, not throughput.
+    _push(WARMUP_S, update, counter, f"{prefix}warm", server, rate_hz)
+    page.evaluate(_OBSERVER_JS, prefix)
+    time.sleep(0.3)
+    sent = _push(duration, update, counter, prefix, server, rate_hz)
+    time.sleep(0.5)  # let the last updates arrive
+    t = page.evaluate("() => window.__bench.t")
+    counter.remove()
+    received = len(t)
+    span = (t[-1] - t[0]) / 1000.0 if received > 1 else duration
+    return {"producer_hz": rate_hz, "sent": sent, "received": received, "seconds": duration,
+            "per_s": (received - 1) / span if received > 1 else 0.0}
+
+
+def run(args) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    from scanner_io.errors import InputError
+    from workbench.app.server import WorkbenchApp
+    from workbench.controller import Controller
+
+    quick = getattr(args, "quick", False)
+    duration = 2.0 if quick else 5.0
+    n_vertices = 3000
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    if not os.path.exists(CHROMIUM):
+        raise InputError("the gui benchmark needs Chromium: run bash tests/install_browser.sh")
+    app = WorkbenchApp(Controller(), port=port)
+    rng = np.random.default_rng(getattr(args, "seed", 0))
+    frames = [rng.integers(0, 60, (427, 640), dtype=np.uint8) for _ in range(4)]  # preview size
+    stripe = np.column_stack([np.linspace(20, 620, 600), 200 + 40 * np.sin(np.linspace(0, 6, 600))])
+    vertices, faces = disc_mesh(n_vertices)
+    result = {"vertices": len(vertices), "duration_s": duration, "frame_px": [640 * 2, 427 * 2]}
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(f"http://127.0.0.1:{port}")
+            page.get_by_role("button", name="Home", exact=True).wait_for(timeout=60_000)
+            page.get_by_role("tab", name="Cameras", exact=True).click()  # the frames must be on screen
+
+            def frame_update(n):
+                for img in frames:
+                    img[200:210, :] = (n * 37) % 255  # a changing band so each JPEG differs
+                app._on_frames({"images": frames, "stripes": [stripe] * 4, "z_m": -0.01})
+
+            sys.stderr.write("bench gui: camera frames...\n")
+            result["frames"] = _measure(page, app.server, app.server.gui, "benchframe", duration, frame_update,
+                                        getattr(args, "frame_hz", None) or FRAME_HZ)
+            app.scene.show_cloth(vertices, faces)
+
+            def mesh_update(n):
+                v = vertices.copy()
+                v[:, 2] = _wave(vertices[:, :2], 0.2 * n)
+                app.scene.show_cloth(v, faces)
+
+            sys.stderr.write("bench gui: cloth mesh updates...\n")
+            result["mesh"] = _measure(page, app.server, app.server.gui, "benchmesh", duration, mesh_update,
+                                      getattr(args, "mesh_hz", None) or MESH_HZ)
+            browser.close()
+    finally:
+        app.stop()
+    result["frames_per_s"] = result["frames"]["per_s"]
+    result["mesh_updates_per_s"] = result["mesh"]["per_s"]
+    result["goals"] = GOALS
+    result["meets_goals"] = all(result[k] >= v for k, v in GOALS.items())
+    return result
