@@ -1,0 +1,285 @@
+"""The GUI-free controller: job runner (progress, Stop, one job at a time), rig state machine, data-folder
+security, real inputs, calibration against the virtual rig's ground truth, exports, and the serve CLI's
+input errors. No browser involved.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from workbench.controller import Busy, Cancelled, Controller, JobRunner
+
+OBJ = "obj/Fabric_1_Sample_1_Capture_1.obj"
+
+
+def _built(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+class Recorder:
+    """Collects every event a controller publishes (what a connected client would receive)."""
+
+    def __init__(self, controller):
+        self.events: list[tuple[str, object]] = []
+        controller.subscribe(lambda e, p: self.events.append((e, p)))
+
+    def of(self, name):
+        return [p for e, p in self.events if e == name]
+
+    def notes(self, level=None):
+        return [n for n in self.of("notify") if level is None or n["level"] == level]
+
+
+@pytest.fixture
+def ctl(shared_data, tmp_path):
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1})
+    yield c
+    if c.jobs.running:
+        c.stop()
+        c.wait(30)
+
+
+# ------------------------------------------------------------------------------------------ job runner
+def test_job_runner_progress_stop_and_busy():
+    events = []
+    finished = []
+    runner = JobRunner(lambda e, p: events.append((e, dict(p))), finished.append)
+    started = threading.Event()
+
+    def long_job(ctx):
+        started.set()
+        for i in range(1000):
+            ctx.progress(i / 1000, f"step {i}")
+            time.sleep(0.005)
+        return "finished"
+
+    runner.start("Long", long_job)
+    assert started.wait(5)
+    with pytest.raises(Busy):
+        runner.start("Other", lambda ctx: None)
+    time.sleep(0.05)
+    assert runner.stop()
+    job = runner.wait(10)
+    assert job.status == "cancelled" and job.progress < 0.5
+    assert finished == [job]
+    progress = [p["progress"] for e, p in events if e == "job" and p["status"] == "running"]
+    assert len(progress) > 2 and progress == sorted(progress)
+    assert not runner.running and not runner.stop()
+
+
+def test_job_failure_is_reported_not_raised():
+    runner = JobRunner(lambda e, p: None, lambda job: None)
+    runner.start("Broken", lambda ctx: 1 / 0)
+    job = runner.wait(5)
+    assert job.status == "failed" and "ZeroDivisionError" in job.error
+    runner.start("Next", lambda ctx: "ok")  # the runner survives
+    assert runner.wait(5).result == "ok"
+
+
+def test_cancelled_raised_by_check():
+    stop = threading.Event()
+    from workbench.controller import Job, JobContext
+
+    ctx = JobContext(Job("x"), stop, lambda e, p: None)
+    ctx.check()
+    stop.set()
+    with pytest.raises(Cancelled):
+        ctx.progress(0.5)
+
+
+# ------------------------------------------------------------------------------------------ data
+def test_only_files_in_the_data_folders_open(ctl, shared_data):
+    rec = Recorder(ctl)
+    files = ctl.list_files()
+    assert f"cusick_bdp/{OBJ}" in files and "cusick_bdp/fabric_01.npz" in files
+    assert all(p.resolve().is_relative_to((shared_data / "cusick_bdp").resolve()) for p in files.values())
+    for bad in ("/etc/passwd", "cusick_bdp/../../../etc/passwd", "../README.md", str(shared_data / "README.md")):
+        assert ctl.open_file(bad) is None
+    errors = rec.notes("error")
+    assert len(errors) == 4 and all("not a file in the data folders" in n["body"] for n in errors)
+    assert not ctl.jobs.running
+
+
+def test_open_real_drape_shows_sections_surface_and_metrics(ctl):
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    job = ctl.wait(120)
+    assert job.status == "done", job.error
+    measured = rec.of("measured")[0]
+    levels = measured["levels"]
+    assert len(levels) >= 3
+    for level in levels:
+        pts = level["points"]
+        assert len(pts) > 50 and np.allclose(pts[:, 2], level["z_m"])
+        r = np.hypot(pts[:, 0], pts[:, 1])
+        assert 0.085 < np.median(r) < 0.155  # between the pedestal and the sample radius
+        assert level["a"][0] / 2 == pytest.approx(np.mean(r), rel=0.05)  # a0/2 is the mean radius
+    dc = measured["metrics"]["captures"][0]["dc_percent"]
+    assert 15 < dc < 80  # the range of the real data set (shared/data/README.md)
+    surface = rec.of("surface")[0]["mesh"]
+    assert surface.vertices[:, 2].min() < levels[-1]["z_m"] + 1e-3
+    state = rec.of("state")[-1]
+    assert state["loaded"] == f"cusick_bdp/{OBJ}" and state["has"]["surface"] and not state["busy"]
+
+
+def test_exports(ctl):
+    with pytest.raises(Exception, match="nothing to report"):
+        ctl.export("report")
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    name, data = ctl.export("params")
+    assert name.endswith("-params.json") and json.loads(data)["params"]["bending_length_m"] > 0
+    name, data = ctl.export("surface")
+    mesh = trimesh.load(io.BytesIO(data), file_type="ply")
+    assert len(mesh.faces) > 100
+    report = json.loads(ctl.export("report")[1])
+    assert report["measure"]["captures"][0]["dc_percent"] > 0
+    with pytest.raises(Exception, match="unknown export"):
+        ctl.export("passwords")
+
+
+# ------------------------------------------------------------------------------------------ rig
+def test_rig_state_machine(ctl):
+    rec = Recorder(ctl)
+    ctl.go_to_level(1)
+    assert ctl.wait(30).status == "failed"
+    assert "press Home first" in rec.notes("error")[-1]["body"]
+    ctl.home()
+    assert ctl.wait(30).status == "done" and ctl.rig_status.status == "ready"
+    levels = ctl.rig_status.levels_z_m
+    ctl.go_to_level(2)
+    ctl.wait(30)
+    assert ctl.rig_status.z_m == pytest.approx(levels[2], abs=1e-6) and ctl.rig_status.level == 2
+    ctl.jog(+1, 0.004)
+    ctl.wait(30)
+    assert ctl.rig_status.z_m == pytest.approx(levels[2] + 0.004, abs=1e-6)
+    ctl.jog(-1, 0.004)
+    ctl.wait(30)
+    assert ctl.rig_status.z_m == pytest.approx(levels[2], abs=1e-6)
+    ctl.go_to_level(len(levels))
+    assert ctl.wait(30).status == "failed" and "does not exist" in rec.notes("error")[-1]["body"]
+    ctl.laser(True)
+    ctl.wait(30)
+    assert ctl.rig_status.laser_on
+    ctl.laser(False)
+    ctl.wait(30)
+    assert not ctl.rig_status.laser_on
+
+
+def test_capture_shows_four_frames_with_the_stripe(ctl):
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    ctl.wait(120)
+    for action in (ctl.home, lambda: ctl.go_to_level(1), lambda: ctl.laser(True), ctl.capture):
+        action()
+        assert ctl.wait(60).status == "done", ctl.jobs.last.error
+    frames = rec.of("frames")[-1]
+    assert len(frames["images"]) == 4
+    if _built("scanner_io.stripes"):
+        found = [s for s in frames["stripes"] if s is not None and len(s) > 20]
+        assert len(found) >= 2  # the laser line is seen by at least two cameras
+        for stripe, image in zip(frames["stripes"], frames["images"]):
+            if stripe is not None and len(stripe):
+                u, v = np.round(stripe).astype(int).T
+                ok = (u >= 0) & (v >= 0) & (u < image.shape[1]) & (v < image.shape[0])
+                # detected stripe pixels are brighter than the frame's median: the laser is there
+                assert np.median(image[v[ok], u[ok]]) > np.median(image) + 10
+
+
+def test_calibration_finds_the_element_corners(ctl):
+    rec = Recorder(ctl)
+    ctl.calibrate()
+    job = ctl.wait(120)
+    if not _built("scanner_io.calibration"):
+        assert job.status == "failed" and "not built yet" in job.error
+        return
+    assert job.status == "done", job.error
+    cal = rec.of("calibration")[0]
+    assert len(cal["cameras"]) == 4 and cal["error_px"] < 2.0
+    vr = ctl._rig.virtual_rig()
+    for k, cam in enumerate(cal["cameras"]):
+        truth = vr.element_corners_px(k)  # the renderer's own ground truth, not the calibration code
+        dist = np.linalg.norm(np.asarray(cam["corners"])[:, None, :] - truth[None, :, :], axis=2).min(axis=1)
+        assert dist.max() < 3.0, f"camera {k}: corners off by {dist.max():.1f} px"
+        assert len(cam["lines"]) == 4
+
+
+# ------------------------------------------------------------------------------------------ pipeline
+def test_fit_and_discover_need_a_measurement_first(ctl):
+    rec = Recorder(ctl)
+    assert ctl.fit() is None and ctl.discover() is None
+    assert [n["title"] for n in rec.notes("warning")] == ["Fit", "Discover"]
+
+
+@pytest.mark.parametrize("action,module", [("fit", "sim.fit"), ("discover", "sim.discover")])
+def test_missing_capabilities_say_so(ctl, action, module):
+    if _built(module):
+        pytest.skip(f"{module} exists: covered by its own test")
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    ctl.wait(120)
+    getattr(ctl, action)()
+    job = ctl.wait(30)
+    assert job.status == "failed" and "not built yet" in job.error
+    assert rec.notes("warning")[-1]["title"].endswith("not available")
+
+
+def test_slider_changes_replace_a_running_simulation(ctl, monkeypatch):
+    """A newer slider value stops the running simulation and starts one with the new value.
+
+    The simulator is replaced by a slow loop here: this tests the controller's scheduling, not physics.
+    """
+    from workbench.app import adapters
+
+    runs = []
+
+    def slow_sim(params, ctx, seed=0):
+        runs.append(dict(params))
+        for _ in range(200):
+            ctx.progress(0.5, "settling")
+            time.sleep(0.01)
+        v = np.zeros((3, 3))
+        return {"vertices": v, "faces": np.array([[0, 1, 2]]), "metrics": {"dc_percent": 50.0, "nodes": 6},
+                "params": params}
+
+    monkeypatch.setattr(adapters, "simulate", slow_sim)
+    ctl.simulate({"bending_length_m": 0.02})
+    time.sleep(0.1)
+    ctl.simulate({"bending_length_m": 0.05})
+    ctl.simulate({"bending_length_m": 0.06})  # only the newest pending value runs
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (len(runs) < 2 or ctl.jobs.running):
+        time.sleep(0.05)
+    assert [r["bending_length_m"] for r in runs] == [0.02, 0.06]
+    assert ctl.session.sim["params"]["bending_length_m"] == 0.06
+
+
+def test_every_subscriber_gets_the_same_events(ctl):
+    a, b = Recorder(ctl), Recorder(ctl)
+    ctl.home()
+    ctl.wait(30)
+    assert a.events and [e for e, _ in a.events] == [e for e, _ in b.events]
+
+
+# ------------------------------------------------------------------------------------------ serve CLI
+@pytest.mark.parametrize("argv,message", [
+    (["serve", "--data", "/no/such/folder"], "data folder /no/such/folder does not exist"),
+    (["serve", "--rig", "serial"], "--frame-port"),
+    (["serve", "--port", "70000"], "not a TCP port"),
+])
+def test_serve_input_errors(cli, argv, message):
+    result = cli(*argv, timeout=60)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], result.stderr
