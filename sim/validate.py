@@ -1,0 +1,165 @@
+"""Validation runs of the drape simulator (docs/simulator.md): the DC-versus-bending-length curve with node
+counts over seeds, mesh refinement, grid rotation, B/w invariance, and the cantilever.
+
+``python -m sim.validate --json benchmarks/results/sim_validation.json --plot docs/sim_dc_curve.png``
+(``--quick`` for fewer seeds). Progress goes to stderr. Needs the geometry core (scanner_io.measure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from sim.builder import DEFAULT_SPACING
+from sim.drape import simulate_drapes
+from sim.params import ClothParams
+
+
+def _log(msg: str) -> None:
+    sys.stderr.write(f"validate: {msg}\n")
+    sys.stderr.flush()
+
+
+def _run(params, seeds, spacing=DEFAULT_SPACING, **kw):
+    batch = simulate_drapes(params, seeds, spacing=spacing, **kw)
+    return batch, [{"bending_length_m": d.params.bending_length, "seed": d.seed, "dc_percent": d.dc_percent,
+                    "nodes": d.nodes, "steps": d.steps, "converged": d.converged} for d in batch.drapes]
+
+
+def dc_curve(lengths, seeds, spacing=DEFAULT_SPACING) -> dict:
+    params = [ClothParams.from_bending_length(c) for c in lengths for _ in seeds]
+    batch, rows = _run(params, [s for _ in lengths for s in seeds], spacing)
+    per_drape = batch.seconds / len(rows)
+    summary = []
+    for c in lengths:
+        sel = [r for r in rows if abs(r["bending_length_m"] - c) < 1e-12]
+        dcs = np.array([r["dc_percent"] for r in sel])
+        nodes = [r["nodes"] for r in sel]
+        summary.append({"bending_length_m": c, "dc_mean": float(dcs.mean()), "dc_sd": float(dcs.std(ddof=1)) if len(dcs) > 1 else 0.0,
+                        "nodes": {str(n): nodes.count(n) for n in sorted(set(nodes))},
+                        "steps_mean": float(np.mean([r["steps"] for r in sel]))})
+    return {"spacing_m": spacing, "seeds": list(seeds), "drapes": rows, "summary": summary,
+            "stepping_seconds_per_drape": per_drape, "particles": batch.particles_per_drape}
+
+
+def mean_dc_pair(c, seeds, a: dict, b: dict) -> dict:
+    """Mean DC over seeds for two variants (keyword sets of ClothParams / spacing)."""
+    out = {}
+    for name, kw in (("a", a), ("b", b)):
+        kw = dict(kw)
+        spacing = kw.pop("spacing", DEFAULT_SPACING)
+        density = kw.pop("areal_density", 0.2)
+        params = [ClothParams.from_bending_length(c, density, **kw) for _ in seeds]
+        _, rows = _run(params, list(seeds), spacing)
+        out[name] = {"settings": {"spacing": spacing, "areal_density": density, **kw},
+                     "dc": [r["dc_percent"] for r in rows], "nodes": [r["nodes"] for r in rows],
+                     "dc_mean": float(np.mean([r["dc_percent"] for r in rows]))}
+    out["difference_points"] = out["b"]["dc_mean"] - out["a"]["dc_mean"]
+    return out
+
+
+def cantilever_table(cases) -> list[dict]:
+    from sim import elastica
+    from sim.builder import build_strip_model, strip_free_length
+    from sim.solver import solve
+
+    rows = []
+    for c, length, h in cases:
+        p = ClothParams.from_bending_length(c)
+        model, init = build_strip_model([p], length, 0.012, h)
+        res = solve(model, init, max_steps=200000, speed_tol=2e-5)
+        g = model.grid
+        pos = res.positions[0].reshape(g.ny, g.nx, 3)
+        tip = pos[:, -1].mean(0) + 0.5 * (pos[:, -1].mean(0) - pos[:, -2].mean(0))
+        L = strip_free_length(g)
+        c_el = elastica.bending_length_from_tip(L, -tip[2])
+        c_pe = elastica.peirce_bending_length(L, tip[0], -tip[2])
+        rows.append({"bending_length_m": c, "free_length_m": L, "spacing_m": h, "tip_drop_m": float(-tip[2]),
+                     "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
+                     "c_peirce_m": c_pe, "peirce_error_percent": 100 * (c_pe / c - 1),
+                     "converged": bool(res.converged[0])})
+        _log(f"cantilever c={c * 1e3:.0f} mm L={L * 1e3:.0f} mm h={h * 1e3:.1f} mm: "
+             f"c_sim={c_el * 1e3:.2f} mm ({rows[-1]['error_percent']:+.2f} %)")
+    return rows
+
+
+def plot_curve(curve: dict, path: str, real_range=(15.0, 77.0)) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    rows = curve["drapes"]
+    c = np.array([r["bending_length_m"] for r in rows]) * 100
+    dc = np.array([r["dc_percent"] for r in rows])
+    nodes = np.array([r["nodes"] for r in rows])
+    ax[0].scatter(c, dc, s=14, alpha=0.6, label="each seed")
+    s = curve["summary"]
+    ax[0].plot([r["bending_length_m"] * 100 for r in s], [r["dc_mean"] for r in s], "k-", label="mean")
+    ax[0].axhspan(*real_range, color="0.9", zorder=0, label="real fabrics (cusick_bdp)")
+    ax[0].set_xlabel("bending length c (cm)")
+    ax[0].set_ylabel("drape coefficient (%)")
+    ax[0].legend(loc="lower right")
+    jitter = np.random.default_rng(0).uniform(-0.04, 0.04, len(c))
+    ax[1].scatter(c + jitter, nodes, s=14, alpha=0.6)
+    ax[1].set_xlabel("bending length c (cm)")
+    ax[1].set_ylabel("nodes")
+    ax[1].set_title(f"{len(curve['seeds'])} seeds per c")
+    fig.suptitle(f"Simulated Cusick drape (30/18 cm, grid {curve['spacing_m'] * 1e3:g} mm, "
+                 f"{curve['particles']} particles)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--json", required=True)
+    ap.add_argument("--plot")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="subset of: curve refinement rotation density cantilever")
+    args = ap.parse_args(argv)
+    seeds = list(range(3 if args.quick else 6))
+    parts = args.only or ["curve", "refinement", "rotation", "density", "cantilever"]
+    out: dict = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    try:
+        with open(args.json) as fh:
+            out.update(json.load(fh))
+    except (OSError, ValueError):
+        pass
+    t0 = time.perf_counter()
+    if "curve" in parts:
+        lengths = [0.008, 0.01, 0.012, 0.015, 0.02, 0.025, 0.03, 0.035, 0.04]
+        _log(f"DC curve: {len(lengths)} bending lengths x {len(seeds)} seeds")
+        out["dc_curve"] = dc_curve(lengths, seeds)
+        if args.plot:
+            plot_curve(out["dc_curve"], args.plot)
+    if "refinement" in parts:
+        out["refinement"] = {}
+        for c in (0.012, 0.02, 0.03):
+            _log(f"refinement at c = {c * 100:g} cm: 6 mm vs 3 mm")
+            out["refinement"][str(c)] = mean_dc_pair(c, seeds, {"spacing": 0.006}, {"spacing": 0.003})
+    if "rotation" in parts:
+        out["grid_rotation_45"] = {}
+        for c in (0.012, 0.02, 0.03):
+            _log(f"grid rotation at c = {c * 100:g} cm: 0 vs 45 deg")
+            out["grid_rotation_45"][str(c)] = mean_dc_pair(c, seeds, {}, {"grid_angle_deg": 45.0})
+    if "density" in parts:
+        _log("B/w invariance at c = 2 cm: w = 0.1 vs 0.3 kg/m²")
+        out["density_invariance"] = mean_dc_pair(0.02, seeds, {"areal_density": 0.1}, {"areal_density": 0.3})
+    if "cantilever" in parts:
+        out["cantilever"] = cantilever_table([(0.02, 0.04, 0.004), (0.02, 0.04, 0.002), (0.02, 0.06, 0.003),
+                                              (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004)])
+    out["seconds"] = time.perf_counter() - t0
+    with open(args.json, "w") as fh:
+        json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""Solver behaviour: determinism, batching without cross-talk, seeds that matter, instability reported
+with its cause, parameter validation, and the mesh's boundary ring."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from scanner_io.errors import InputError
+from sim.builder import build_drape_model, disc_grid
+from sim.mesh import grid_mesh
+from sim.params import ClothParams
+from sim.solver import InstabilityError, solve
+
+COARSE = 0.01  # m: small grids keep these tests fast
+
+
+def _solve(params, seeds, steps=1200, **kw):
+    model, init = build_drape_model(params, seeds, spacing=COARSE)
+    return model, solve(model, init, max_steps=steps, speed_tol=kw.pop("speed_tol", 0.0), **kw)
+
+
+def test_same_seed_same_result_and_seeds_differ():
+    p = ClothParams.from_bending_length(0.015)
+    _, a = _solve([p], [3])
+    _, b = _solve([p], [3])
+    _, c = _solve([p], [4])
+    assert np.array_equal(a.positions, b.positions)
+    assert np.abs(a.positions - c.positions).max() > 1e-4
+
+
+def test_batch_has_no_cross_talk():
+    # a cloth's result must not depend on which other cloths share its launch
+    p1, p2 = ClothParams.from_bending_length(0.015), ClothParams.from_bending_length(0.03, areal_density=0.1)
+    _, alone = _solve([p1], [7])
+    _, batch = _solve([p2, p1, p2], [1, 7, 2])
+    assert np.array_equal(alone.positions[0], batch.positions[1])
+    assert not np.array_equal(batch.positions[0], batch.positions[2])  # different seeds
+
+
+def test_converges_and_freezes_each_cloth():
+    p = ClothParams.from_bending_length(0.03)
+    model, res = _solve([p, p], [0, 1], steps=30000, speed_tol=1e-3)
+    assert res.converged.all()
+    assert (res.steps < 30000).all()
+    assert res.speed.max() < 1e-3
+    assert np.isfinite(res.positions).all()
+    active = model.grid.active
+    z = res.positions[0][active, 2]
+    assert z.min() < -0.02  # it drapes
+    assert z.max() <= 1e-6  # nothing rises above the pedestal top
+
+
+def test_unconverged_is_reported():
+    p = ClothParams.from_bending_length(0.02)
+    _, res = _solve([p], [0], steps=200, speed_tol=1e-3)
+    assert not res.converged[0]
+    assert res.steps[0] == 200
+
+
+def test_too_large_time_step_names_the_cause():
+    p = ClothParams.from_bending_length(0.02)
+    with pytest.raises(InstabilityError, match="time step .* too large for stretch stiffness"):
+        model, init = build_drape_model([p], [0], spacing=COARSE, dt=0.003)
+        solve(model, init, max_steps=4000)
+
+
+def test_failed_cloth_in_batch_does_not_spoil_the_others():
+    p = ClothParams.from_bending_length(0.02)
+    model, init = build_drape_model([p, p], [0, 0], spacing=COARSE)
+    model.prm[1, 8] = 0.003  # kernels.P_DT: only cloth 1 gets an unstable step
+    res = solve(model, init, max_steps=2000, raise_on_failure=False)
+    assert res.failure[0] is None and "too large" in res.failure[1]
+    assert np.isfinite(res.positions[0]).all()
+
+
+@pytest.mark.parametrize("bad", [dict(bending_rigidity=-1.0), dict(bending_rigidity=1e-5, areal_density=0.0),
+                                 dict(bending_rigidity=1e-5, bending_ratio=20.0),
+                                 dict(bending_rigidity=1e-5, pedestal_diameter=0.4),
+                                 dict(bending_rigidity=1e-5, offset_x=0.08),
+                                 dict(bending_rigidity=float("nan"))])
+def test_invalid_parameters_are_input_errors(bad):
+    with pytest.raises(InputError):
+        ClothParams(**bad).validate()
+
+
+def test_bending_length_definition():
+    p = ClothParams.from_bending_length(0.025, areal_density=0.15)
+    assert p.bending_rigidity == pytest.approx(0.15 * 9.81 * 0.025 ** 3)
+    assert p.bending_length == pytest.approx(0.025)
+    cx, cy, ct = ClothParams(bending_rigidity=1e-5, bending_ratio=4.0).stencil_weights()
+    assert (cx, cy) == pytest.approx((2e-5, 0.5e-5))
+    assert (cx + cy + ct) / 4 == pytest.approx(1e-5)  # cylindrical rigidity at 45 deg = bias rigidity
+
+
+@pytest.mark.parametrize("spacing", [0.01, 0.006, 0.004])
+def test_mesh_ring_restores_the_sample_area(spacing):
+    grid = disc_grid(0.30, spacing)
+    model, _ = build_drape_model([ClothParams.from_bending_length(0.02)], [0], spacing=spacing)
+    v, f = grid_mesh(grid, model.rest[0], 0.15)
+    tri = v[f]
+    area = 0.5 * np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]).sum()
+    assert area == pytest.approx(math.pi * 0.15 ** 2, rel=2e-3)
+    assert np.hypot(v[:, 0], v[:, 1]).max() <= 0.15 + 1e-9

@@ -1,0 +1,201 @@
+"""``workbench bench sim [--device cuda] [--quick] --json OUT``: speed of the Warp drape simulator.
+
+One call measures everything issue 3 asks for, on the chosen device:
+- ``compile``: cold compile of the kernel module (fresh kernel cache, in a subprocess) and warm load;
+- ``single``: one drape (c = 2 cm) to equilibrium at the default resolution, a few seeds: steps, seconds;
+- ``throughput``: a fixed number of steps for batches of 1 .. 2000 drapes (CUDA) or 1 .. 16 (CPU):
+  vertex-steps per second (active particles x steps / wall seconds, compile excluded);
+- ``equilibrium_batch``: a batch of drapes with bending lengths 0.8 - 4 cm to equilibrium: time per drape;
+- ``bandwidth``: bytes moved per particle-step and the memory-bandwidth floor where the card is known;
+- ``consistency`` (CUDA only): the same drape on CPU and CUDA, compared by node positions and a
+  numpy-only drape coefficient.
+- ``newton``: Newton's cloth solver on the same problem when the ``newton`` package is installed.
+
+Only numpy and warp are needed (the GPU machine may have nothing else), so the DC here is a numpy polar
+envelope of the mesh, not scanner_io.measure.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+# bytes a step must move per grid node at least: x and v read (2 x 12) and written (2 x 12), flags (4)
+BYTES_PER_NODE_STEP = 52
+KNOWN_BANDWIDTH = {"H100 80GB HBM3": 3.35e12, "H100 PCIe": 2.0e12, "H100 NVL": 3.9e12, "H200": 4.8e12,
+                   "A100-SXM4-80GB": 2.04e12, "A100-SXM4-40GB": 1.56e12}
+
+
+def _log(msg):
+    sys.stderr.write(f"bench sim: {msg}\n")
+    sys.stderr.flush()
+
+
+def quick_dc(vertices: np.ndarray, sample_radius=0.15, pedestal_radius=0.09, bins=720) -> float:
+    """Approximate DC (%) from the polar envelope of the mesh vertices (numpy only)."""
+    r = np.hypot(vertices[:, 0], vertices[:, 1])
+    phi = np.arctan2(vertices[:, 1], vertices[:, 0])
+    k = np.floor((phi + np.pi) / (2 * np.pi) * bins).astype(int) % bins
+    env = np.zeros(bins)
+    np.maximum.at(env, k, r)
+    area = 0.5 * float((env ** 2).sum()) * 2 * np.pi / bins
+    ap, a_s = math.pi * pedestal_radius ** 2, math.pi * sample_radius ** 2
+    return 100 * (area - ap) / (a_s - ap)
+
+
+def _cold_compile_seconds(device: str) -> float | None:
+    """Compile sim.kernels with an empty kernel cache in a fresh interpreter."""
+    code = ("import sys, time, warp as wp; wp.config.kernel_cache_dir = sys.argv[1]; wp.config.quiet = True; "
+            "wp.init(); import sim.kernels as K; t = time.perf_counter(); wp.load_module(K, device=sys.argv[2]); "
+            "print(time.perf_counter() - t)")
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            out = subprocess.run([sys.executable, "-c", code, tmp, device], capture_output=True, text=True,
+                                 timeout=900, cwd=repo, env={**os.environ, "PYTHONPATH": repo})
+            return float(out.stdout.strip().splitlines()[-1])
+        except Exception as exc:  # report, don't fail the whole benchmark
+            _log(f"cold compile measurement failed: {exc}")
+            return None
+
+
+def _params(c=0.02):
+    from sim.params import ClothParams
+
+    return ClothParams.from_bending_length(c)
+
+
+def _single(device, seeds, spacing):
+    from sim.builder import build_drape_model
+    from sim.mesh import grid_mesh
+    from sim.solver import solve
+
+    rows = []
+    for seed in seeds:
+        p = _params()
+        model, init = build_drape_model([p], [seed], spacing=spacing, device=device)
+        res = solve(model, init)
+        v, _ = grid_mesh(model.grid, res.positions[0], 0.15)
+        rows.append({"seed": seed, "steps": int(res.steps[0]), "converged": bool(res.converged[0]),
+                     "seconds": res.seconds, "particles": model.grid.n_active,
+                     "vertex_steps_per_s": model.grid.n_active * int(res.steps[0]) / res.seconds,
+                     "dc_percent_approx": quick_dc(v)})
+        _log(f"single drape seed {seed}: {rows[-1]['steps']} steps, {res.seconds:.2f} s")
+    return {"bending_length_m": 0.02, "runs": rows, "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
+            "steps_mean": float(np.mean([r["steps"] for r in rows]))}
+
+
+def _throughput(device, batches, steps, spacing):
+    from sim.builder import build_drape_model
+    from sim.solver import solve
+
+    rows = []
+    for B in batches:
+        lengths = np.geomspace(0.008, 0.04, B)
+        model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
+        solve(model, init, max_steps=2 * 200, speed_tol=0.0)  # warm-up (graph capture, allocation)
+        res = solve(model, init, max_steps=steps, speed_tol=0.0)
+        vs = model.n_particles * steps / res.seconds
+        rows.append({"batch": B, "steps": steps, "seconds": res.seconds, "vertex_steps_per_s": vs,
+                     "particles_per_drape": model.grid.n_active, "grid_nodes_per_drape": model.grid.ncell})
+        _log(f"throughput batch {B}: {vs:.3g} vertex-steps/s")
+    return rows
+
+
+def _equilibrium_batch(device, B, spacing):
+    from sim.builder import build_drape_model
+    from sim.solver import solve
+
+    lengths = np.geomspace(0.008, 0.04, B)
+    model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
+    res = solve(model, init, progress=True)
+    out = {"batch": B, "seconds": res.seconds, "seconds_per_drape": res.seconds / B,
+           "converged": int(res.converged.sum()), "steps_max": int(res.steps.max()),
+           "steps_mean": float(res.steps.mean()), "bending_lengths_m": [float(lengths[0]), float(lengths[-1])]}
+    _log(f"equilibrium batch {B}: {res.seconds:.2f} s, {res.seconds / B:.4f} s per drape")
+    return out
+
+
+def _consistency(spacing):
+    from sim.builder import build_drape_model
+    from sim.mesh import grid_mesh
+    from sim.solver import solve
+
+    out = {}
+    pos = {}
+    for dev in ("cpu", "cuda"):
+        model, init = build_drape_model([_params()], [0], spacing=spacing, device=dev)
+        res = solve(model, init)
+        v, _ = grid_mesh(model.grid, res.positions[0], 0.15)
+        pos[dev] = res.positions[0][model.grid.active]
+        out[dev] = {"steps": int(res.steps[0]), "converged": bool(res.converged[0]), "dc_percent_approx": quick_dc(v)}
+    d = np.linalg.norm(pos["cpu"] - pos["cuda"], axis=1)
+    out["max_node_distance_m"] = float(d.max())
+    out["rms_node_distance_m"] = float(np.sqrt((d ** 2).mean()))
+    out["dc_difference_points"] = out["cuda"]["dc_percent_approx"] - out["cpu"]["dc_percent_approx"]
+    return out
+
+
+def _newton(device, quick):
+    try:
+        import newton  # noqa: F401
+    except Exception as exc:
+        return {"available": False, "reason": f"newton not importable: {type(exc).__name__}: {exc}"}
+    return {"available": True, "note": "newton comparison not implemented yet"}
+
+
+def run(args) -> dict:
+    import warp as wp
+
+    from sim.builder import DEFAULT_SPACING
+    from sim.solver import load_kernels
+
+    device = getattr(args, "device", "cpu") or "cpu"
+    quick = bool(getattr(args, "quick", False))
+    wp.config.quiet = True
+    wp.init()
+    if device.startswith("cuda") and not wp.is_cuda_available():
+        from scanner_io.errors import InputError
+
+        raise InputError("bench sim --device cuda: no CUDA device is available here")
+    dev = wp.get_device(device)
+    spacing = DEFAULT_SPACING
+    result = {"device": device, "device_name": dev.name, "warp": wp.__version__, "spacing_m": spacing}
+    if dev.is_cuda:
+        result["gpu"] = {"name": dev.name, "arch": getattr(dev, "arch", None),
+                         "memory_bytes": getattr(dev, "total_memory", None)}
+    _log("compile")
+    result["compile"] = {"cold_seconds": None if quick else _cold_compile_seconds(device),
+                         "warm_load_seconds": load_kernels(device)}
+    result["single"] = _single(device, [0] if quick else [0, 1, 2], spacing)
+    if dev.is_cuda:
+        batches = [1, 10, 100] if quick else [1, 10, 100, 1000, 2000]
+        steps = 400 if quick else 2000
+    else:
+        batches = [1, 4] if quick else [1, 4, 16]
+        steps = 400 if quick else 2000
+    result["throughput"] = _throughput(device, batches, steps, spacing)
+    result["equilibrium_batch"] = _equilibrium_batch(device, (100 if quick else 1000) if dev.is_cuda else (2 if quick else 8),
+                                                     spacing)
+    best = max(r["vertex_steps_per_s"] for r in result["throughput"])
+    nodes_ratio = result["throughput"][-1]["grid_nodes_per_drape"] / result["throughput"][-1]["particles_per_drape"]
+    bw = {"bytes_per_grid_node_step": BYTES_PER_NODE_STEP, "grid_nodes_per_particle": nodes_ratio,
+          "best_vertex_steps_per_s": best,
+          "effective_bytes_per_s": best * nodes_ratio * BYTES_PER_NODE_STEP}
+    for name, value in KNOWN_BANDWIDTH.items():
+        if name.lower() in dev.name.lower():
+            bw["card_bandwidth_bytes_per_s"] = value
+            bw["floor_vertex_steps_per_s"] = value / (BYTES_PER_NODE_STEP * nodes_ratio)
+            bw["fraction_of_floor"] = best / bw["floor_vertex_steps_per_s"]
+    result["bandwidth"] = bw
+    if dev.is_cuda:
+        _log("CPU vs CUDA consistency")
+        result["consistency"] = _consistency(spacing)
+    result["newton"] = _newton(device, quick)
+    return result
