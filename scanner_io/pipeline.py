@@ -293,7 +293,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                       areal_density_kg_m2=s.get("areal_density_kg_m2"),
                       warp_angle_deg=float(s.get("warp_angle_deg") or 0.0))
     # open arcs below the hem are closed by the hem's curtain, as the geometry core closes mesh sections
-    phi_c, r_c, filled = curtain_profiles(usable)
+    phi_c, r_c, filled = curtain_profiles(usable, hem_extrapolation="measured")
     sections = []
     for m, rr, ff in zip(usable, r_c, filled):
         ok = np.isfinite(rr)
@@ -306,6 +306,19 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis)
     atomic_write(scan_dir / sf.SURFACE_PLY, lambda tmp: analysis.surface.to_trimesh().export(str(tmp), file_type="ply"))
     capture = analysis.to_dict()
+    # The shadow straight from the measured levels: the envelope of their outer profiles, closed at the
+    # hem (merge.curtain_profiles). The surface's outline (the geometry core's dc) adds the ripple of
+    # the Fourier fits of the near-identical curtain levels (+0.2..0.9 points on the cusick_bdp drapes
+    # with 10 levels); the envelope does not, so it is the scan's dc_percent.
+    from scanner_io.metrics import drape_coefficient, polar_area
+    envelope = np.nanmax(r_c, axis=0)
+    capture["dc_percent_surface"] = capture["dc_percent"]
+    if np.all(np.isfinite(envelope)):
+        capture["dc_percent"] = drape_coefficient(polar_area(envelope), meta.sample_diameter_m,
+                                                  meta.pedestal_diameter_m)
+    else:
+        warnings.append(f"the levels cover only {100 * np.isfinite(envelope).mean():.0f} % of the turn; "
+                        f"dc_percent is the surface's, which interpolates the rest")
     metrics = {"captures": [capture], "summary": summarise([capture]),
                "scan": {"calibration_method": cal_doc["method"], "levels": per_level,
                         "coverage_median": float(np.median([p["coverage"] for p in per_level])),
