@@ -161,7 +161,7 @@ def fit_fourier(phi, r, order: int, weights=None, smoothing: float = DEFAULT_SMO
         raise InputError("weights must be finite, non-negative and one per point")
     lhs, n_pen = _system(phi, w, order, smoothing)
     rhs = np.concatenate([r * np.sqrt(w), np.zeros(n_pen)])
-    coef, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    coef = _solve(lhs, rhs)
     a = np.concatenate([[coef[0]], coef[1::2]])
     b = np.concatenate([[0.0], coef[2::2]])
     return FourierSeries(a, b)
@@ -182,8 +182,42 @@ def fit_fourier_many(phi, rs, order: int, weights=None, smoothing: float = DEFAU
     w = angular_weights(phi) if weights is None else np.asarray(weights, dtype=float).ravel()
     lhs, n_pen = _system(phi, w, order, smoothing)
     rhs = np.vstack([rs.T * np.sqrt(w)[:, None], np.zeros((n_pen, rs.shape[0]))])
-    coef, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    coef = _solve(lhs, rhs)
     return [FourierSeries(np.concatenate([[c[0]], c[1::2]]), np.concatenate([[0.0], c[2::2]])) for c in coef.T]
+
+
+def fit_fourier_uniform(rs, order: int, smoothing: float = DEFAULT_SMOOTHING) -> list[FourierSeries]:
+    """The same fit as :func:`fit_fourier` for curves ``rs`` (L, N) sampled on the uniform bin grid
+    phi_k = (k + 1/2) 2 pi / N (a closed :class:`scanner_io.sections.Section`), by FFT.
+
+    On that grid the columns of Eq. 6 are exactly orthogonal for order < N / 2, so least squares is a
+    projection: a_i = (2 / N) sum r_k cos(i phi_k), damped by the penalty as 1 / (1 + smoothing i^4).
+    """
+    rs = np.atleast_2d(np.asarray(rs, dtype=float))
+    n = rs.shape[1]
+    order = int(order)
+    if not 0 <= order < n / 2:
+        raise InputError(f"order {order} needs more than {2 * order} samples per curve, got {n}")
+    if not np.all(np.isfinite(rs)):
+        raise InputError("section points contain NaN or infinite values")
+    i = np.arange(order + 1)
+    y = np.fft.rfft(rs, axis=1)[:, : order + 1] * np.exp(-1j * np.pi * i / n)
+    damp = 1.0 / (1.0 + smoothing * i.astype(float) ** 4)
+    a = (2.0 / n) * y.real * damp
+    b = -(2.0 / n) * y.imag * damp
+    b[:, 0] = 0.0
+    return [FourierSeries(a[k], b[k]) for k in range(len(rs))]
+
+
+def sample_uniform(series: FourierSeries, n: int, offset: float = 0.5) -> np.ndarray:
+    """R at phi_k = (k + offset) 2 pi / n by inverse FFT (offset 1/2: the grid of :func:`fit_fourier_uniform`)."""
+    if series.order >= n / 2:
+        return series((np.arange(n) + offset) * 2 * np.pi / n)
+    i = np.arange(series.order + 1)
+    spec = np.zeros(n // 2 + 1, dtype=complex)
+    spec[: series.order + 1] = (series.a - 1j * series.b) * np.exp(2j * np.pi * i * offset / n) * (n / 2.0)
+    spec[0] = series.a[0] * n / 2.0  # the mean a0/2, times n
+    return np.fft.irfft(spec, n)
 
 
 def _system(phi, w, order, smoothing):
@@ -194,6 +228,29 @@ def _system(phi, w, order, smoothing):
     pen[1::2] = pen[2::2] = np.pi * i ** 4 * smoothing * (w.sum() / (2 * np.pi))
     rows = np.diag(np.sqrt(pen))[pen > 0]
     return np.vstack([m * np.sqrt(w)[:, None], rows]), len(rows)
+
+
+def _solve(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Least squares by Cholesky on the normal equations plus one refinement step.
+
+    The Fourier design matrix is well conditioned (near-orthogonal columns, and the penalty bounds the
+    rest), so this is as accurate as an SVD solve here and ~5-50x faster; an SVD-based ``lstsq``
+    (which threads badly on a busy machine) is the fallback when the system is numerically singular.
+    """
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    gram = lhs.T @ lhs
+    try:
+        factor = cho_factor(gram)
+        coef = cho_solve(factor, lhs.T @ rhs)
+        coef = coef + cho_solve(factor, lhs.T @ (rhs - lhs @ coef))
+        diag = np.diag(factor[0])
+        if np.min(diag) > 1e-7 * np.max(diag):
+            return coef
+    except LinAlgError:
+        pass
+    coef, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    return coef
 
 
 def choose_order(nodes: int, n_points: int | None = None, factor: int = 3, minimum: int = 6,

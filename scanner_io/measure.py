@@ -35,7 +35,7 @@ import numpy as np
 
 from scanner_io.errors import InputError
 from scanner_io.fourier import (DEFAULT_SMOOTHING, FourierSeries, choose_order, fit_fourier, fit_fourier_many,
-                               fit_residual)
+                               fit_fourier_uniform, fit_residual, sample_uniform)
 from scanner_io.meshio import SampleMeta, SampleSet, check_drape_mesh
 from scanner_io.metrics import (drape_coefficient, drape_distance_ratio, find_nodes, polar_area,
                                 shadow_area_mesh)
@@ -124,9 +124,12 @@ def _fit_levels(sections: list[Section], order: int | None, smoothing: float):
     n_min = min(len(s.phi) for s in usable)
     if order is None:
         probe = usable[-1]
-        pre = fit_fourier(probe.phi, probe.r, min(PRELIMINARY_ORDER, max(1, (len(probe.phi) - 1) // 2)),
-                          smoothing=smoothing)
-        nodes = find_nodes(pre(_grid(ENVELOPE_PHI)))
+        pre_order = min(PRELIMINARY_ORDER, max(1, (len(probe.phi) - 1) // 2))
+        if len(probe.phi) == ENVELOPE_PHI and probe.closed:
+            pre = fit_fourier_uniform(probe.r, pre_order, smoothing=smoothing)[0]
+        else:
+            pre = fit_fourier(probe.phi, probe.r, pre_order, smoothing=smoothing)
+        nodes = find_nodes(sample_uniform(pre, ENVELOPE_PHI))
         order = choose_order(len(nodes), n_min)
     elif order < 0:
         raise InputError(f"--order must be >= 0, got {order}")
@@ -137,12 +140,21 @@ def _fit_levels(sections: list[Section], order: int | None, smoothing: float):
         if len(s.phi) < 3:
             raise InputError(f"level z = {s.z:.4f} m has fewer than 3 section points; drop it or lower --levels")
         groups.setdefault((len(s.phi), s.phi.tobytes()), []).append(k)
+    residuals: list = [None] * len(sections)
     for members in groups.values():
         phi = sections[members[0]].phi
-        fits = fit_fourier_many(phi, np.vstack([sections[k].r for k in members]), order, smoothing=smoothing)
+        rs = np.vstack([sections[k].r for k in members])
+        n = len(phi)
+        if order < n / 2 and np.allclose(phi, (np.arange(n) + 0.5) * 2 * np.pi / n, rtol=0, atol=1e-12):
+            fits = fit_fourier_uniform(rs, order, smoothing=smoothing)  # closed bin-grid sections: FFT
+            for k, ser, r in zip(members, fits, rs):
+                series[k] = ser
+                residuals[k] = float(np.sqrt(np.mean((r - sample_uniform(ser, n)) ** 2)))
+            continue
+        fits = fit_fourier_many(phi, rs, order, smoothing=smoothing)
         for k, ser in zip(members, fits):
             series[k] = ser
-    residuals = [fit_residual(ser, s.phi, s.r) for ser, s in zip(series, sections)]
+            residuals[k] = fit_residual(ser, sections[k].phi, sections[k].r)
     return order, series, residuals
 
 
@@ -152,10 +164,9 @@ def _grid(n: int) -> np.ndarray:
 
 def _surface_with_rim(z_levels, series: list[FourierSeries], meta: SampleMeta) -> DrapeSurface:
     """Bezier surface through the pedestal rim (z = 0, R = pedestal radius) and the fitted level curves."""
-    phi = np.arange(SURFACE_PHI) * 2 * np.pi / SURFACE_PHI
     z = np.asarray(z_levels, dtype=float)
     order = np.argsort(-z)
-    rows = [np.full(SURFACE_PHI, meta.pedestal_radius_m)] + [series[i](phi) for i in order]
+    rows = [np.full(SURFACE_PHI, meta.pedestal_radius_m)] + [sample_uniform(series[i], SURFACE_PHI, 0.0) for i in order]
     zs = np.concatenate([[0.0], z[order]])
     if np.any(np.diff(zs) >= 0):
         raise InputError("levels must be distinct heights below the pedestal top (z < 0)")

@@ -46,7 +46,8 @@ def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 2e-4) -> flo
     ``method="exact"``: shapely union of the projected triangles (slow: ~0.1-0.5 s per capture).
     ``method="raster"``: fill the projected triangles into a grid of ``pixel_m`` and 2 x ``pixel_m`` pixels
     and extrapolate to zero pixel size (the edge bias of a fill is proportional to the pixel size);
-    within 0.02 DC points of the exact union on the real captures (tests/test_metrics.py), ~10 ms.
+    within 0.1 DC points of the exact union on the real captures (benchmarks/results/cusick_measure.md
+    gives the measured distribution), ~10 ms.
     """
     tri = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces)][:, :, :2]
     if method == "exact":

@@ -61,7 +61,7 @@ class DrapeSurface:
         v = (zz - zs[j]) / (zs[j + 1] - zs[j])
         bu, bv = _bernstein(u), _bernstein(v)
         net = self.nets[j, k]
-        return np.einsum("...a,...ab,...b->...", bv, net, bu)
+        return np.sum(np.sum(net * bu[..., None, :], axis=-1) * bv, axis=-1)
 
     def envelope(self, n_phi: int = 720, samples_per_cell: int = 4) -> tuple[np.ndarray, np.ndarray]:
         """The outline of the surface seen from above: max over z of R(phi, z), at phi_k = (k + 1/2) 2pi/n_phi."""
