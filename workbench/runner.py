@@ -203,20 +203,39 @@ class ScanRunner:
 
     # ----------------------------------------------------------------- the scan
     def run(self) -> dict:
+        created = not self.out.exists()
         self.out.mkdir(parents=True, exist_ok=True)
         held = []
         try:
             for lock in self.locks:
                 held.append(lock.acquire())
             return self._run_locked()
+        except InputError:
+            if created and self.record is None:     # rejected before anything was stored: leave no trace
+                (self.out / ".scan.lock").unlink(missing_ok=True)
+                try:
+                    self.out.rmdir()
+                except OSError:
+                    pass
+            raise
         finally:
             for lock in held:
                 lock.release()
 
     def _run_locked(self) -> dict:
-        self.record = self._prepare()
-        levels = self.record["levels"]
+        record = self._prepare()
+        levels = record["levels"]
         self.geometry.check_levels([lv["z_m"] for lv in levels])
+        # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
+        # fail before anything is written, so connect and check first.
+        self.frame.connect()
+        try:
+            self.geometry.check_levels([lv["z_m"] for lv in levels], getattr(self.frame, "travel_m", None))
+        except InputError:
+            self.frame.close()
+            raise
+        self.record = record
+        self.record["frame"]["firmware"] = getattr(self.frame, "version", None)
         self._emit("plan", f"{len(levels)} levels, {len(sf.pending_levels(self.record))} to capture, "
                            f"{len(self.cameras)} cameras")
         self.record["status"] = sf.SCAN_SCANNING
@@ -225,10 +244,6 @@ class ScanRunner:
         current = None
         try:
             self._capture_calibration()
-            self.frame.connect()
-            self.record["frame"]["firmware"] = getattr(self.frame, "version", None)
-            # The controller's own travel ($132) may be shorter than the rig says.
-            self.geometry.check_levels([lv["z_m"] for lv in levels], getattr(self.frame, "travel_m", None))
             self._emit("home", "homing the frame")
             self.frame.home()
             for level in levels:

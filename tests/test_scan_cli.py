@@ -1,0 +1,230 @@
+"""``workbench scan`` end to end, against ``workbench emulate-frame`` on a real pty (both real processes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scanner_io import scanfolder as sf
+from conftest import REPO, run_cli
+
+SMALL = ["--levels", "3", "--scale", "0.1", "--quiet"]
+# Driver lines per session: $$, $H, G90, G21, G4 P0, then 8 per level (G0, G4 P0, M5, G4 P0, M3, G4 P0, M5,
+# G4 P0): line 14 is the move to the second level.
+SECOND_LEVEL_MOVE = 14
+
+
+# One copy of the rig description for the whole module, so that scans compared with each other share it.
+RIG_COPY: list[Path] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def rig_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rig") / "rig.json"
+    rig = json.loads((REPO / "assets" / "rig_virtual.json").read_text())
+    rig.setdefault("checkerboard", {})["views"] = 3      # fewer lens-calibration views: a smaller test
+    path.write_text(json.dumps(rig))
+    RIG_COPY[:] = [path]
+    yield path
+    RIG_COPY.clear()
+
+
+class Emulator:
+    def __init__(self, tmp: Path, *flags: str, time_scale: float = 50.0):
+        self.port = str(tmp / f"frame{len(list(tmp.glob('frame*')))}")
+        self.proc = subprocess.Popen([sys.executable, "-m", "workbench", "emulate-frame", "--link", self.port,
+                                      "--time-scale", str(time_scale), "--rig-file", str(RIG_COPY[0]), *flags],
+                                     cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert self.proc.stdout.readline().strip() == self.port
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    made = []
+
+    def make(*flags, **kw):
+        emu = Emulator(tmp_path, *flags, **kw)
+        made.append(emu)
+        return emu
+
+    yield make
+    for emu in made:
+        emu.stop()
+
+
+def scan(out, *args, cat=None):
+    cat = cat or Path(out).parent / "catalogue.sqlite"
+    rig = [] if "--resume" in args else ["--rig-file", str(RIG_COPY[0])]
+    return run_cli("scan", "--out", str(out), "--catalogue", str(cat), *rig, *args, timeout=300)
+
+
+def images_of(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted((Path(folder) / sf.IMAGES).glob("*.png"))}
+
+
+def one_error_line(proc) -> str:
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in proc.stderr
+    errors = [ln for ln in lines if ln.startswith("error: ")]
+    assert len(errors) == 1, proc.stderr
+    return errors[0]
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "virtual"
+    proc = scan(out, *SMALL, "--no-process", "--json", "-")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["status"] == "captured" and len(result["levels"]) == 3
+    return out
+
+
+@pytest.mark.slow
+def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
+    virtual = tmp_path / "v"
+    proc = scan(virtual, *SMALL, "--json", str(tmp_path / "v.json"))
+    assert proc.returncode == 0, proc.stderr
+    emu = emulator()
+    serial = tmp_path / "s"
+    proc = scan(serial, *SMALL, "--rig", "serial", "--port", emu.port, "--camera", "virtual",
+                "--json", str(tmp_path / "s.json"))
+    assert proc.returncode == 0, proc.stderr
+    a, b = np.load(virtual / sf.SECTIONS_NPZ), np.load(serial / sf.SECTIONS_NPZ)
+    assert sorted(a.files) == sorted(b.files) and "a" in a.files
+    for key in a.files:
+        assert np.array_equal(a[key], b[key]), key
+    mv = json.loads((tmp_path / "v.json").read_text())["metrics"]["captures"][0]
+    ms = json.loads((tmp_path / "s.json").read_text())["metrics"]["captures"][0]
+    assert mv["dc_percent"] == ms["dc_percent"] and mv["nodes"] == ms["nodes"]
+    assert sf.read_scan_json(serial)["status"] == "processed"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--rig", "serial", "--port", "/dev/no-such-tty", "--camera", "virtual"], "cannot open frame port"),
+    (["--rig", "serial", "--port", "loop://", "--camera", "virtual"], "not a GRBL frame"),
+    (["--levels-z=-0.01,-0.5"], "outside the frame's travel"),
+    (["--levels", "3", "--levels-z=-0.01"], "not both"),
+    (["--camera", "webcam"], "unknown camera spec 'webcam'"),
+    (["--rig", "serial", "--camera", "virtual"], "needs --port"),
+    (["--levels", "0"], "at least 1"),
+    (["--scale", "2"], "--scale must be in (0, 1]"),
+])
+def test_bad_input_exit_2(tmp_path, args, message):
+    proc = scan(tmp_path / "bad", "--scale", "0.1", "--quiet", "--no-process", *args)
+    assert proc.returncode == 2, proc.stderr
+    assert message in one_error_line(proc)
+    assert not (tmp_path / "bad" / sf.SCAN_JSON).exists()
+
+
+def test_short_controller_travel_exit_2(tmp_path, emulator):
+    emu = emulator("--travel-mm", "60")      # the controller's $132 is shorter than the rig's levels need
+    proc = scan(tmp_path / "b", *SMALL, "--no-process", "--rig", "serial", "--port", emu.port, "--camera", "virtual")
+    assert proc.returncode == 2 and "outside the frame's travel" in one_error_line(proc)
+    assert not (tmp_path / "b").exists()            # bad input leaves nothing behind
+
+
+def test_lost_response_retried(tmp_path, emulator, baseline):
+    emu = emulator("--drop-response", str(SECOND_LEVEL_MOVE))
+    out = tmp_path / "retry"
+    proc = scan(out, *SMALL, "--no-process", "--rig", "serial", "--port", emu.port, "--camera", "virtual",
+                "--timeout", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    assert "retrying (2/3)" in proc.stderr
+    assert images_of(out) == images_of(baseline)
+
+
+def test_lost_responses_then_timeout_exit_3(tmp_path, emulator):
+    lines = ",".join(str(SECOND_LEVEL_MOVE + i) for i in range(3))
+    emu = emulator("--drop-response", lines)
+    out = tmp_path / "timeout"
+    proc = scan(out, *SMALL, "--no-process", "--rig", "serial", "--port", emu.port, "--camera", "virtual",
+                "--timeout", "0.5")
+    assert proc.returncode == 3, proc.stderr
+    line = one_error_line(proc)
+    assert "no response from the frame to 'G0 Z" in line and "after 3 tries" in line and "1/3 levels kept" in line
+    record = sf.read_scan_json(out)
+    assert record["status"] == "interrupted" and record["last_error"]["type"] == "FrameTimeout"
+
+
+def test_alarm_mid_scan_then_resume(tmp_path, emulator, baseline):
+    emu = emulator("--alarm-at-line", str(SECOND_LEVEL_MOVE))
+    out = tmp_path / "alarm"
+    common = [*SMALL, "--no-process", "--rig", "serial", "--port", emu.port, "--camera", "virtual"]
+    proc = scan(out, *common, "--json", str(tmp_path / "alarm.json"))
+    assert proc.returncode == 3, proc.stderr
+    line = one_error_line(proc)
+    assert "ALARM:1" in line and "hard limit" in line and "frame state Alarm" in line
+    assert "1/3 levels kept" in line and "--resume" in line
+    result = json.loads((tmp_path / "alarm.json").read_text())
+    assert result["frame_state"]["state"] == "Alarm" and result["levels_captured"] == 1
+    record = sf.read_scan_json(out)
+    assert [lv["status"] for lv in record["levels"]] == ["captured", "pending", "pending"]
+    proc = scan(out, "--rig", "serial", "--port", emu.port, "--camera", "virtual", "--resume", "--no-process",
+                "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert sf.read_scan_json(out)["status"] == "captured"
+    assert images_of(out) == images_of(baseline)
+
+
+def test_disconnect_is_clear_error(tmp_path, emulator):
+    emu = emulator("--disconnect-at-line", str(SECOND_LEVEL_MOVE))
+    out = tmp_path / "unplugged"
+    proc = scan(out, *SMALL, "--no-process", "--rig", "serial", "--port", emu.port, "--camera", "virtual")
+    assert proc.returncode == 3, proc.stderr
+    assert "lost the connection to the frame" in one_error_line(proc)
+    assert [lv["status"] for lv in sf.read_scan_json(out)["levels"]] == ["captured", "pending", "pending"]
+
+
+@pytest.mark.slow
+def test_sigkill_mid_scan_then_resume_is_identical(tmp_path, emulator, baseline):
+    emu = emulator(time_scale=4.0)          # slow enough to be killed between levels
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "workbench", "scan", "--out", str(out), "--catalogue",
+           str(tmp_path / "c.sqlite"), "--rig-file", str(RIG_COPY[0]), *SMALL, "--no-process", "--rig", "serial", "--port", emu.port,
+           "--camera", "virtual"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline:
+            try:
+                levels = sf.read_scan_json(out)["levels"]
+            except Exception:
+                levels = []
+            if any(lv["status"] == "captured" for lv in levels):
+                break
+            time.sleep(0.02)
+        else:
+            pytest.fail("the scan never captured a level")
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    record = sf.read_scan_json(out)        # still a whole, valid file
+    assert record["status"] == "scanning" and sf.pending_levels(record)
+    resumed = run_cli("scan", "--out", str(out), "--catalogue", str(tmp_path / "c.sqlite"), "--rig", "serial",
+                      "--port", emu.port, "--camera", "virtual", "--resume", "--no-process", "--quiet",
+                      "--json", "-", timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout)["status"] == "captured"
+    assert images_of(out) == images_of(baseline)
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_existing_scan_needs_resume(baseline, tmp_path):
+    proc = scan(baseline, *SMALL, "--no-process", cat=tmp_path / "c.sqlite")
+    assert proc.returncode == 2 and "--resume" in one_error_line(proc)
+    proc = scan(tmp_path / "none", "--resume", "--no-process", "--quiet")
+    assert proc.returncode == 2 and "nothing to resume" in one_error_line(proc)
