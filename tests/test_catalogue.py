@@ -63,3 +63,11 @@ def test_concurrent_reader_sees_committed_rows(tmp_path):
 def test_default_path_env(monkeypatch, tmp_path):
     monkeypatch.setenv("WORKBENCH_CATALOGUE", str(tmp_path / "x.sqlite"))
     assert default_path() == tmp_path / "x.sqlite"
+
+
+def test_list_scans_entries(tmp_path):
+    with Catalogue(tmp_path / "c.sqlite") as cat:
+        cat.record(tmp_path / "a", record())
+        (entry,) = cat.list_scans()
+        assert entry.id == "s1" and entry.path == str((tmp_path / "a").resolve())
+        assert "wool" in entry.label and "1/2 levels" in entry.label

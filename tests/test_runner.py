@@ -199,3 +199,16 @@ def test_reader_never_sees_half_written_files(setup, tmp_path):
         thread.join()
     assert seen["bad"] == []
     assert seen["json"] > 3 and seen["png"] > 10
+
+
+def test_a_connected_frame_stays_connected(setup, emulator, tmp_path):
+    """The GUI connects the frame itself; a scan must not close it (nor open the port twice)."""
+    rig, _ = setup
+    emu = emulator()
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0).connect()
+    make_runner(tmp_path / "gui", setup, frame=frame, frame_kind="serial").run()
+    assert frame.connected
+    frame.move_to(0.0)
+    frame.wait_idle()
+    assert frame.position_z_m == 0.0
+    frame.close()

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
+from dataclasses import dataclass
 from pathlib import Path
 
 from scanner_io import scanfolder
@@ -41,6 +42,24 @@ def default_path() -> Path:
         return Path(env).expanduser()
     base = Path(os.environ.get("XDG_DATA_HOME", Path.home() / ".local" / "share"))
     return base / "drape-workbench" / "catalogue.sqlite"
+
+
+@dataclass(frozen=True)
+class ScanEntry:
+    """One catalogue row, as the GUI lists it."""
+
+    id: str
+    path: str
+    sample: str | None
+    created: str | None
+    status: str | None
+    levels_captured: int
+    levels_total: int
+
+    @property
+    def label(self) -> str:
+        return (f"{self.sample or '?'} {self.created or ''} ({self.status}, "
+                f"{self.levels_captured}/{self.levels_total} levels)")
 
 
 class Catalogue:
@@ -119,6 +138,11 @@ class Catalogue:
             query += " WHERE sample = ?"
             args = (sample,)
         return [dict(r) for r in self._db.execute(query + " ORDER BY created DESC", args)]
+
+    def list_scans(self, sample: str | None = None) -> list[ScanEntry]:
+        """:meth:`scans` as :class:`ScanEntry` objects (``id``, ``path``, ``label``, ...)."""
+        return [ScanEntry(r["id"], r["path"], r["sample"], r["created"], r["status"], r["levels_captured"] or 0,
+                          r["levels_total"] or 0) for r in self.scans(sample)]
 
     def remove(self, scan_id: str) -> None:
         with self._db:

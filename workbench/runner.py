@@ -228,11 +228,15 @@ class ScanRunner:
         self.geometry.check_levels([lv["z_m"] for lv in levels])
         # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
         # fail before anything is written, so connect and check first.
-        self.frame.connect()
+        # A frame the caller already connected (the GUI's) stays connected after the scan.
+        self._own_connection = not getattr(self.frame, "connected", False)
+        if self._own_connection:
+            self.frame.connect()
         try:
             self.geometry.check_levels([lv["z_m"] for lv in levels], getattr(self.frame, "travel_m", None))
         except InputError:
-            self.frame.close()
+            if self._own_connection:
+                self.frame.close()
             raise
         self.record = record
         self.record["frame"]["firmware"] = getattr(self.frame, "version", None)
@@ -257,10 +261,11 @@ class ScanRunner:
             self._interrupted(exc, current)
             raise
         finally:
-            try:
-                self.frame.close()
-            except Exception:  # closing a dead port must not hide the real error
-                pass
+            if self._own_connection:
+                try:
+                    self.frame.close()
+                except Exception:  # closing a dead port must not hide the real error
+                    pass
         self.record["status"] = sf.SCAN_CAPTURED
         self._save()
         result = {"scan_dir": str(self.out), "id": self.record["id"], "status": self.record["status"],

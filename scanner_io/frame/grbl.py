@@ -98,6 +98,7 @@ class GrblFrame:
     # ----------------------------------------------------------------- connection
     def connect(self) -> "GrblFrame":
         """Open the port, soft-reset, check the banner and read the settings ($$)."""
+        self.close()
         try:
             self._ser = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.02,
                                               write_timeout=self.timeout_s)
@@ -127,6 +128,10 @@ class GrblFrame:
                      f"{self.geometry.travel_m * 1000:g} mm; using the frame's")
         self.status()
         return self
+
+    @property
+    def connected(self) -> bool:
+        return self._ser is not None
 
     @property
     def travel_m(self) -> float:

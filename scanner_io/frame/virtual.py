@@ -23,16 +23,18 @@ class VirtualFrame:
         self._target_mm = 0.0
         self._mpos_mm = 0.0
         self.last_status: Status | None = None
+        self.connected = False
 
     @property
     def travel_m(self) -> float:
         return self.geometry.travel_m
 
     def connect(self) -> "VirtualFrame":
+        self.connected = True
         return self
 
     def close(self) -> None:
-        pass
+        self.connected = False
 
     def __enter__(self):
         return self.connect()
