@@ -34,7 +34,7 @@ MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 # Tolerances of the frame check. A drape hangs from the pedestal top, so its highest point is the pedestal
 # top (z = 0) up to the cloth thickness / a simulator's collision margin.
 TOP_TOLERANCE_M = 0.005
-# The flat top part must be centred on the axis to within this (the scanner's centring error is ~1 mm).
+# The pedestal must be on the axis to within this (the scanner's centring error is ~1 mm).
 AXIS_TOLERANCE_M = 0.01
 
 
@@ -171,8 +171,9 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
     """Raise ``InputError`` if ``mesh`` is not plainly a drape sheet in the pedestal frame, in metres.
 
     Checked, in order: faces exist; coordinates are finite; the size fits the sample (millimetres are
-    caught here); the top is at z = 0; the flat top is centred on the pedestal axis; the mesh is one
-    connected sheet without non-manifold edges. A real drape is an open surface (its hem is a boundary),
+    caught here); the part lying on the pedestal (near the axis) is at z = 0 and the rest hangs below it;
+    the flat top is centred on the pedestal axis; the mesh is one connected sheet without non-manifold
+    edges. A real drape is an open surface (its hem is a boundary),
     so an open mesh is expected; a closed (watertight) solid is refused because it is not a fabric sheet.
     """
     meta = meta or SampleMeta()
@@ -199,28 +200,47 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
     if r_max < 0.5 * meta.pedestal_radius_m:
         raise InputError(f"{name}: the mesh reaches only {r_max:.4g} units from the axis, smaller than the pedestal "
                          f"({meta.pedestal_radius_m:g} m); meshes must be in metres")
-    z_top = float(used[:, 2].max())
-    if abs(z_top) > TOP_TOLERANCE_M:
-        raise InputError(f"{name}: the highest point is at z = {z_top * 1000:.1f} mm, but the pedestal top must be "
-                         f"z = 0 (pedestal frame, z up); translate the mesh by {-z_top:.4f} m in z "
-                         f"(or flip it if it hangs upwards)")
-    top = used[used[:, 2] > z_top - 0.002]
-    top_r = np.hypot(top[:, 0], top[:, 1])
-    top = top[top_r < 0.9 * meta.pedestal_radius_m]
-    if len(top) >= 3:
-        # The vertex bounding-box centre of the flat top: insensitive to how the top is meshed.
-        centre = 0.5 * (top[:, :2].min(axis=0) + top[:, :2].max(axis=0))
-        offset = float(np.hypot(*centre))
-    else:
-        centre, offset = np.zeros(2), float("inf")
-    if offset > AXIS_TOLERANCE_M:
-        if math.isinf(offset):
-            raise InputError(f"{name}: no flat part lies on the pedestal top around the axis; the mesh is not "
-                             f"centred on the pedestal axis (x = y = 0) or does not include the sample on the pedestal")
-        raise InputError(f"{name}: the part on the pedestal top is centred at ({centre[0] * 1000:.1f}, "
-                         f"{centre[1] * 1000:.1f}) mm, not on the pedestal axis; translate the mesh by "
-                         f"({-centre[0]:.4f}, {-centre[1]:.4f}, 0) m")
+    # The pedestal-top plane: where the sample lies on the pedestal, near the axis. Not the highest
+    # point: a real fold can turn up above the pedestal plane (fabric 8 of the Cusick data has one).
+    near_axis = used[r < 0.5 * meta.pedestal_radius_m]
+    if len(near_axis) == 0:
+        raise InputError(f"{name}: no part of the mesh lies over the middle of the pedestal; the mesh is not "
+                         f"centred on the pedestal axis (x = y = 0) or does not include the sample on the pedestal")
+    z_plane = float(np.median(near_axis[:, 2]))
+    if abs(z_plane) > TOP_TOLERANCE_M:
+        raise InputError(f"{name}: the part on the pedestal lies at z = {z_plane * 1000:.1f} mm, but the pedestal "
+                         f"top must be z = 0 (pedestal frame, z up); translate the mesh by {-z_plane:.4f} m in z")
+    outer = used[r > 1.1 * meta.pedestal_radius_m]
+    if len(outer) and float(np.median(outer[:, 2])) > 0:
+        raise InputError(f"{name}: the drape hangs upwards (z up, pedestal top at z = 0, cloth below it); "
+                         f"flip the mesh (z -> -z)")
+    # Centring: the pedestal is a solid cylinder, so no cloth hangs inside its radius. On all 480 real
+    # captures the hanging part (z < -5 mm) stays outside 0.0897 m of the axis (pedestal radius 0.09 m);
+    # a mesh off the axis by d puts hanging cloth at about R_pedestal - d.
+    hanging = used[used[:, 2] < z_plane - 0.005]
+    if len(hanging):
+        r_hang = np.hypot(hanging[:, 0], hanging[:, 1])
+        if float(r_hang.min()) < meta.pedestal_radius_m - AXIS_TOLERANCE_M:
+            cx, cy = _inner_circle_centre(hanging)
+            raise InputError(f"{name}: cloth hangs {1000 * (meta.pedestal_radius_m - float(r_hang.min())):.0f} mm "
+                             f"inside the pedestal radius, so the mesh is not centred on the pedestal axis "
+                             f"(x = y = 0): its pedestal centre looks like ({1000 * cx:.1f}, {1000 * cy:.1f}) mm; "
+                             f"translate the mesh by ({-cx:.4f}, {-cy:.4f}, 0) m")
     _check_topology(f, len(v), name)
+
+
+def _inner_circle_centre(points: np.ndarray, bins: int = 72) -> tuple[float, float]:
+    """Centre of the circle through the innermost hanging point per angular bin (the pedestal edge the
+    cloth hangs from), by an algebraic least-squares circle fit. Only used to suggest a fix."""
+    ang = np.arctan2(points[:, 1], points[:, 0])
+    k = np.floor((ang + np.pi) / (2 * np.pi) * bins).astype(int) % bins
+    r = np.hypot(points[:, 0], points[:, 1])
+    order = np.lexsort((r, k))
+    first = order[np.concatenate([[True], np.diff(k[order]) != 0])]
+    x, y = points[first, 0], points[first, 1]
+    a = np.column_stack([x, y, np.ones_like(x)])
+    sol, *_ = np.linalg.lstsq(a, -(x ** 2 + y ** 2), rcond=None)
+    return float(-sol[0] / 2), float(-sol[1] / 2)
 
 
 def _check_topology(faces: np.ndarray, n_vertices: int, name: str) -> None:

@@ -24,6 +24,10 @@ def test_real_obj_and_npz_load(shared_data, real_mesh):
     # the OBJ file and the npz hold the same capture
     obj3 = load_mesh(shared_data / "cusick_bdp" / "obj" / "Fabric_3_Sample_1_Capture_1.obj")
     assert np.allclose(obj3.vertices, ss.captures[0].mesh.vertices, atol=1e-6)
+    # real oddities pass the frame check: a fold that turns up 21 mm above the pedestal plane (fabric 8),
+    # stiff cloth lying nearly flat beyond the rim (fabric 6), fan-and-strip meshes (fabric 9)
+    for fabric in ("fabric_06.npz", "fabric_08.npz", "fabric_09.npz"):
+        assert len(load_sample_set(shared_data / "cusick_bdp" / fabric)) == 48
 
 
 @pytest.mark.parametrize("suffix", ["ply", "stl", "glb", "obj"])
@@ -69,13 +73,15 @@ def broken_meshes(real):
         "millimetres": (transformed(real, 1000.0), "millimetres"),
         "off_centre": (transformed(real, 1.0, (0.03, 0.0, 0.0)), "pedestal axis|centred"),
         "top_not_zero": (transformed(real, 1.0, (0.0, 0.0, 0.02)), "z = 0"),
+        "upside_down": (mesh_from_arrays(v * [1, 1, -1], f), "hangs upwards"),
         "non_manifold": (mesh_from_arrays(flap_v, flap_f), "non-manifold"),
         "pieces": (mesh_from_arrays(stray_v, stray_f), "separate pieces"),
         "closed_solid": (sphere, "closed"),
     }
 
 
-@pytest.mark.parametrize("case", ["empty", "nan", "millimetres", "off_centre", "top_not_zero", "non_manifold",
+@pytest.mark.parametrize("case", ["empty", "nan", "millimetres", "off_centre", "top_not_zero", "upside_down",
+                                  "non_manifold",
                                   "pieces", "closed_solid"])
 def test_bad_meshes_are_refused_with_a_reason(real_mesh, case):
     mesh, message = broken_meshes(real_mesh)[case]
