@@ -277,10 +277,13 @@ class ScanRunner:
         return result
 
     def _interrupted(self, exc: BaseException, level: dict | None) -> None:
-        try:
-            self.frame.laser(False)
-        except Exception:  # the frame may be in alarm or gone; the laser output drops with it
-            pass
+        # After a frame fault GRBL has already cut the spindle (laser) output, or the frame is gone;
+        # otherwise (camera failure, Stop) switch the laser off ourselves.
+        if not isinstance(exc, FrameError):
+            try:
+                self.frame.laser(False)
+            except Exception:  # noqa: BLE001 - best effort; the original error is what gets reported
+                pass
         state = self.frame.state_dict() if hasattr(self.frame, "state_dict") else None
         self.record["status"] = sf.SCAN_INTERRUPTED
         self.record["last_error"] = {"message": str(exc) or type(exc).__name__, "type": type(exc).__name__,
