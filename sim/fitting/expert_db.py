@@ -28,6 +28,7 @@ from sim.fitting.features import Eq10Features, eq10_features, eq10_norm
 from sim.fitting.objective import level_coefficients
 
 SCHEMA_VERSION = 1
+DEFAULT_DATABASE = Path(__file__).resolve().parents[2] / "assets" / "expert_db.sqlite"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -169,3 +170,29 @@ class ExpertDatabase:
         if not rows:
             raise InputError(f"expert database {self.path} holds no converged simulations")
         return rows
+
+
+def database_summary(path: str | Path) -> dict:
+    """What ``workbench db info`` prints: size, build settings and the parameter ranges covered."""
+    with ExpertDatabase(path) as db:
+        rows = db.drapes()
+        meta = db.meta()
+        n_all = len(db)
+    out = {"database": str(path), "drapes": n_all, "converged": len(rows), "meta": meta,
+           "size_bytes": Path(path).stat().st_size}
+    if rows:
+        c = np.array([r.params["bending_length_m"] for r in rows])
+        ratio = np.array([r.params.get("bending_ratio", 1.0) for r in rows])
+        soft = np.array([r.params.get("softening", 0.0) for r in rows])
+        dc = np.array([r.dc_percent for r in rows])
+        nodes = np.array([r.nodes for r in rows])
+        out.update({
+            "parameter_sets": len({json.dumps(r.params, sort_keys=True) for r in rows}),
+            "bending_length_m": {"min": float(c.min()), "max": float(c.max())},
+            "bending_ratio": {"min": float(ratio.min()), "max": float(ratio.max())},
+            "softening": {"min": float(soft.min()), "max": float(soft.max()),
+                          "nonzero": int(np.count_nonzero(soft))},
+            "dc_percent": {"min": float(dc.min()), "max": float(dc.max())},
+            "nodes_counts": {str(k): int(v) for k, v in zip(*np.unique(nodes, return_counts=True))},
+        })
+    return out

@@ -166,3 +166,59 @@ def rms_radial_error(measured: Sequence[dict], simulated: Sequence[dict], order:
     # mean over phi of (d0 + Re sum d_i e^{i i phi})^2 = d0^2 + sum |d_i|^2 / 2
     per_level = (hm - hs) ** 2 + 0.5 * np.sum(np.abs(cm - cs) ** 2, axis=1)
     return float(np.sqrt(np.mean(per_level)))
+
+
+def _stack(captures: Sequence[Sequence[dict]], order: int) -> tuple[np.ndarray, np.ndarray]:
+    pairs = [level_coefficients(levels, order) for levels in captures]
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],
+                      variant: str = "aligned", order: int | None = None, locked: Sequence[int] = (1, 2),
+                      allow_reflection: bool = True) -> np.ndarray:
+    """Shape differences (m²) between every measured drape and every simulated one, shape (M, S).
+
+    ``variant``: ``"eq9"`` (:func:`fourier_difference`), ``"amplitude"`` (:func:`amplitude_difference`) or
+    ``"aligned"`` (:func:`rotation_aligned_difference` with ``locked`` harmonics). Vectorised over all pairs
+    so that a whole database can be screened against every capture of a fabric at once; every drape must
+    be sliced at the same levels (checked on the first of each).
+    """
+    if not measured or not simulated:
+        raise InputError("no drapes to compare")
+    _check_matching(measured[0], simulated[0])
+    if order is None:
+        order = min(max(len(l["a"]) for l in measured[0]), max(len(l["a"]) for l in simulated[0])) - 1
+    hm, cm = _stack(measured, order)  # (M, L), (M, L, n)
+    hs, cs = _stack(simulated, order)
+    if hm.shape[1] != hs.shape[1]:
+        raise InputError("measured and simulated drapes have different numbers of levels")
+    base = ((hm[:, None, :] - hs[None, :, :]) ** 2).sum(axis=2)
+    if variant == "eq9":
+        return base + (np.abs(cm[:, None] - cs[None]) ** 2).sum(axis=(2, 3))
+    if variant == "amplitude":
+        return base + ((np.abs(cm)[:, None] - np.abs(cs)[None]) ** 2).sum(axis=(2, 3))
+    if variant != "aligned":
+        raise InputError(f"unknown objective variant {variant!r}; use eq9, amplitude or aligned")
+    harmonics = np.arange(1, order + 1)
+    free = np.array([k not in set(locked) for k in harmonics])
+    energy = (np.abs(cm[:, :, free]) ** 2).sum(axis=(1, 2))[:, None] + (np.abs(cs[:, :, free]) ** 2).sum(axis=(1, 2))[None]
+    theta = np.linspace(0.0, 2 * np.pi, _ROTATION_GRID, endpoint=False)
+    rot = np.exp(-1j * np.outer(harmonics[free], theta))  # (n_free, T)
+    best = None
+    for reflected in ((False, True) if allow_reflection else (False,)):
+        sim = np.conj(cs) if reflected else cs
+        fixed = (np.abs(cm[:, None][..., ~free] - sim[None][..., ~free]) ** 2).sum(axis=(2, 3))
+        weights = np.einsum("mlk,slk->msk", np.conj(cm[:, :, free]), sim[:, :, free])
+        values = np.real(weights @ rot)  # (M, S, T)
+        j = values.argmax(axis=2)
+        # parabolic refinement of the grid maximum, as in _best_rotation
+        y1 = np.take_along_axis(values, j[..., None], 2)[..., 0]
+        y0 = np.take_along_axis(values, ((j - 1) % len(theta))[..., None], 2)[..., 0]
+        y2 = np.take_along_axis(values, ((j + 1) % len(theta))[..., None], 2)[..., 0]
+        denom = y0 - 2 * y1 + y2
+        offset = np.where(denom < 0, 0.5 * (y0 - y2) / np.where(denom < 0, denom, -1.0), 0.0)
+        t = theta[j] + np.clip(offset, -1, 1) * (theta[1] - theta[0])
+        value = np.real(np.einsum("msk,msk->ms", weights, np.exp(-1j * t[..., None] * harmonics[free])))
+        diff = base + fixed + np.maximum(energy - 2.0 * value, 0.0)
+        best = diff if best is None else np.minimum(best, diff)
+    return best

@@ -1,0 +1,328 @@
+"""Iterative fitting of the cloth parameters to all captures of one fabric (paper §4.2, Eq. 8–9).
+
+Unknowns: x = (log bending length c, log warp/weft ratio r), the ratio only for the orthotropic model.
+The static drape fixes B/w, not B and w apart, so all simulations use one density (0.2 kg/m², as the
+database) and B is reported only for a known density (docs/fitting.md, identifiability).
+
+Objective of a candidate p, jointly over the M captures (re-drapes) of the fabric:
+``J(p) = mean_m min_s D(m, sim(p, seed_s))`` with D the rotation/reflection-aligned Eq. 9 with harmonics 1
+and 2 locked (:func:`sim.fitting.objective.difference_matrix`). The node count of a drape is a random
+label, so every candidate is draped with several seeds and each capture is compared with the seed that
+matches it best; the seeds are the same for every candidate (common random numbers), which keeps J smooth
+in p.
+
+Optimiser (derivative-free, batched): a star design around the current point (centre and ±h along every
+fitted coordinate), all of it simulated in ONE Warp launch (candidates x seeds), then the vertex of a
+least-squares quadratic through every point evaluated so far; h shrinks by 3 each round. With the
+database start (:mod:`sim.fitting.start`) two rounds suffice; docs/fitting.md compares it with a
+sequential Brent line search by measurement (``optimiser="brent"``).
+
+Uncertainty (:func:`parameter_uncertainty`): per-capture optima from the same evaluations (the
+capture-to-capture spread) and a bootstrap over captures of the joint optimum (the standard error).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from scanner_io.errors import InputError
+from sim.fitting.objective import difference_matrix, rms_radial_error, rotate_levels, rotation_aligned_difference
+from sim.fitting.plan import PLAN_DENSITY
+from sim.fitting.start import quadratic_vertex
+
+LOG_C_BOUNDS = (math.log(0.004), math.log(0.08))
+LOG_R_BOUNDS = (-math.log(5.0), math.log(5.0))
+
+
+@dataclass
+class FitOptions:
+    seeds_per_candidate: int = 2
+    final_seeds: int = 4
+    rounds: int = 2
+    step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
+    shrink: float = 1.0 / 3.0
+    variant: str = "aligned"
+    optimiser: str = "star"  # or "brent" (sequential, isotropic only)
+    spacing: float | None = None
+    max_steps: int | None = None
+    device: str = "cpu"
+    seed: int = 0
+    progress: bool = True
+
+
+@dataclass
+class Evaluation:
+    x: np.ndarray  # (log c, log r)
+    seeds: list
+    sims: list  # capture dicts of the simulated drapes (one per seed; None where a drape failed)
+    d: np.ndarray  # (M, S) differences
+    converged: list
+
+    @property
+    def per_capture(self) -> np.ndarray:
+        return self.d.min(axis=1)
+
+    @property
+    def j(self) -> float:
+        return float(self.per_capture.mean())
+
+
+@dataclass
+class Evaluator:
+    """Simulates candidates (batched: every candidate x seed of a call in one Warp launch) and scores them."""
+
+    captures: Sequence[dict]  # in the material frame (warp along +x)
+    levels_z_m: Sequence[float]
+    meta: object
+    options: FitOptions
+    history: list = field(default_factory=list)
+    simulations: int = 0
+    sim_seconds: float = 0.0
+
+    def params(self, x: np.ndarray):
+        from sim.params import ClothParams
+
+        c, r = math.exp(x[0]), math.exp(x[1])
+        return ClothParams.from_bending_length(c, PLAN_DENSITY, bending_ratio=r,
+                                               sample_diameter=self.meta.sample_diameter_m,
+                                               pedestal_diameter=self.meta.pedestal_diameter_m).validate()
+
+    def evaluate(self, xs: Sequence[np.ndarray], seeds: Sequence[int]) -> list[Evaluation]:
+        from scanner_io.meshio import mesh_from_arrays
+        from sim.builder import DEFAULT_SPACING
+        from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
+        from sim.fitting.capture import measure_at_levels
+
+        xs = [np.clip(np.asarray(x, dtype=float), [LOG_C_BOUNDS[0], LOG_R_BOUNDS[0]],
+                      [LOG_C_BOUNDS[1], LOG_R_BOUNDS[1]]) for x in xs]
+        params = [self.params(x) for x in xs for _ in seeds]
+        all_seeds = [s for _ in xs for s in seeds]
+        t0 = time.perf_counter()
+        if self.options.progress:
+            sys.stderr.write(f"fit: simulating {len(xs)} candidates x {len(seeds)} seeds in one batch\n")
+        batch = simulate_drapes(params, all_seeds, spacing=self.options.spacing or DEFAULT_SPACING,
+                                device=self.options.device, max_steps=self.options.max_steps or DEFAULT_MAX_STEPS,
+                                measure_meshes=False, raise_on_failure=False)
+        sims = []
+        for d in batch.drapes:
+            if d.failure is not None:
+                sims.append(None)
+                continue
+            sims.append(measure_at_levels(mesh_from_arrays(d.vertices, d.faces), self.meta, self.levels_z_m,
+                                          name=f"sim_seed{d.seed}", check=False))
+        self.simulations += len(params)
+        self.sim_seconds += time.perf_counter() - t0
+        out = []
+        measured = [c["levels"] for c in self.captures]
+        for k, x in enumerate(xs):
+            group = sims[k * len(seeds):(k + 1) * len(seeds)]
+            ok = [s for s in group if s is not None]
+            if ok:
+                d = np.full((len(measured), len(group)), np.inf)
+                cols = [i for i, s in enumerate(group) if s is not None]
+                d[:, cols] = difference_matrix(measured, [s["levels"] for s in ok], self.options.variant)
+            else:
+                d = np.full((len(measured), len(group)), np.inf)
+            drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
+            e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes])
+            self.history.append(e)
+            out.append(e)
+        return out
+
+
+def _star(x0: np.ndarray, h: np.ndarray, active: Sequence[bool]) -> list[np.ndarray]:
+    pts = [x0.copy()]
+    for i, a in enumerate(active):
+        if a:
+            for sign in (-1.0, 1.0):
+                p = x0.copy()
+                p[i] += sign * h[i]
+                pts.append(p)
+    return pts
+
+
+def _vertex(history: Sequence[Evaluation], active) -> np.ndarray:
+    xs = np.array([e.x for e in history])
+    ys = np.array([e.j for e in history])
+    finite = np.isfinite(ys)
+    # the vertex may step up to half the bracket past it: the start can be off by more than one step
+    return quadratic_vertex(xs[finite], ys[finite], active, extrapolate=0.5)
+
+
+def _new_points(points: Sequence[np.ndarray], history: Sequence[Evaluation], tol: float = 1e-4) -> list:
+    """Drop the points already simulated (same seeds): a repeat costs simulations and adds nothing."""
+    done = [e.x for e in history]
+    return [p for p in points if all(np.max(np.abs(p - q)) > tol for q in done)]
+
+
+def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool]) -> np.ndarray:
+    opts = ev.options
+    seeds = [opts.seed * 1000 + k for k in range(opts.seeds_per_candidate)]
+    h = np.array(opts.step, dtype=float)
+    x = np.array(x0, dtype=float)
+    for round_ in range(opts.rounds):
+        points = _new_points(_star(x, h, active), ev.history)
+        if points:
+            ev.evaluate(points, seeds)
+        x = _vertex(ev.history, active)
+        if opts.progress:
+            sys.stderr.write(f"fit: round {round_ + 1}: c = {1000 * math.exp(x[0]):.2f} mm, "
+                             f"ratio = {math.exp(x[1]):.3f}\n")
+        h = h * opts.shrink
+    return x
+
+
+def optimise_brent(ev: Evaluator, x0: np.ndarray, active: Sequence[bool], xtol: float = 0.01,
+                   max_evals: int = 12) -> np.ndarray:
+    """Sequential bounded Brent line search over log c (for comparison with the batched star)."""
+    from scipy.optimize import minimize_scalar
+
+    opts = ev.options
+    seeds = [opts.seed * 1000 + k for k in range(opts.seeds_per_candidate)]
+    x = np.array(x0, dtype=float)
+    lo, hi = x[0] - 2 * opts.step[0], x[0] + 2 * opts.step[0]
+
+    def f(u):
+        return ev.evaluate([np.array([u, x[1]])], seeds)[0].j
+
+    res = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": xtol, "maxiter": max_evals})
+    return np.array([res.x, x[1]])
+
+
+def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 200, seed: int = 0) -> dict:
+    """Capture-to-capture spread (per-capture optima) and bootstrap standard error of the joint optimum,
+    both from the evaluations already made (no extra simulation)."""
+    xs = np.array([e.x for e in history])
+    per = np.array([e.per_capture for e in history])  # (E, M)
+    ok = np.all(np.isfinite(per), axis=1)
+    xs, per = xs[ok], per[ok]
+    m = per.shape[1]
+    per_capture = np.array([quadratic_vertex(xs, per[:, k], active, extrapolate=0.5) for k in range(m)])
+    rng = np.random.default_rng(seed)
+    boot = np.array([quadratic_vertex(xs, per[:, rng.integers(0, m, m)].mean(axis=1), active, extrapolate=0.5)
+                     for _ in range(n_boot)])
+    out = {}
+    for i, name in enumerate(("bending_length_m", "bending_ratio")):
+        if not active[i]:
+            continue
+        v_cap, v_boot = np.exp(per_capture[:, i]), np.exp(boot[:, i])
+        out[name] = {"capture_spread_sd": float(np.std(v_cap, ddof=1)) if m > 1 else None,
+                     "capture_p16": float(np.percentile(v_cap, 16)), "capture_p84": float(np.percentile(v_cap, 84)),
+                     "standard_error": float(np.std(v_boot, ddof=1)),
+                     "boot_p16": float(np.percentile(v_boot, 16)), "boot_p84": float(np.percentile(v_boot, 84)),
+                     "per_capture": v_cap.tolist()}
+    return out
+
+
+def warp_axis_from_captures(captures: Sequence[dict]) -> tuple[float, float]:
+    """Direction (rad, in [0, pi)) of the capture-averaged, phase-locked second harmonic, and its
+    significance (|mean c2| / its standard error; inf for a single capture). A stiffer warp makes the
+    drape reach further along the warp, so R(phi) peaks there."""
+    from sim.fitting.objective import level_coefficients
+
+    c2 = np.array([level_coefficients(c["levels"], 2)[1][:, 1].mean() for c in captures])
+    mean = c2.mean()
+    # R ~ Re(c2 e^{2i phi}) peaks at phi = -arg(c2) / 2
+    axis = (-np.angle(mean) / 2.0) % np.pi
+    if len(c2) < 2:
+        return float(axis), float("inf")
+    se = np.sqrt(np.mean(np.abs(c2 - mean) ** 2) / (len(c2) - 1))
+    return float(axis), float(abs(mean) / se) if se > 0 else float("inf")
+
+
+def to_material_frame(captures: Sequence[dict], axis_rad: float) -> list[dict]:
+    """Rotate captures by -axis so that the warp lies along +x, as in every stored and fitted simulation."""
+    return [{**c, "levels": rotate_levels(c["levels"], -axis_rad)} for c in captures]
+
+
+def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
+    """rms radial error (best-aligned seed per capture), DC and node counts, measured versus simulated."""
+    sims = [s for s in evaluation.sims if s is not None]
+    if not sims:
+        raise InputError("every simulation of the fitted parameters failed; the fit has no result")
+    rms = []
+    for k, c in enumerate(captures):
+        j = int(np.argmin(evaluation.d[k]))
+        sim = evaluation.sims[j]
+        al = rotation_aligned_difference(c["levels"], sim["levels"])
+        rms.append(rms_radial_error(c["levels"], rotate_levels(sim["levels"], al.rotation_rad, al.reflected)))
+    dc_m = np.array([c["dc_percent"] for c in captures])
+    dc_s = np.array([s["dc_percent"] for s in sims])
+    n_m = [int(c["nodes"]) for c in captures]
+    n_s = [int(s["nodes"]) for s in sims]
+    return {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": [1000 * r for r in rms],
+            "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
+            "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
+            "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
+            "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
+            "objective": evaluation.j}
+
+
+def _mode(values: Sequence[int]) -> int:
+    v, n = np.unique(values, return_counts=True)
+    return int(v[np.argmax(n)])
+
+
+def _counts(values: Sequence[int]) -> dict:
+    v, n = np.unique(values, return_counts=True)
+    return {str(int(a)): int(b) for a, b in zip(v, n)}
+
+
+def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions | None = None, model: str = "auto",
+                 start_method: str = "surrogate", axis_deg: float | None = None) -> dict:
+    """Fit the fabric behind ``captures`` (capture dicts at common levels). ``sets`` are the database's
+    parameter sets (:func:`sim.fitting.start.group_sets`) at the same levels, or None (start from a
+    Peirce-type guess from the DC). Returns the fit dict (DESIGN §5 fit fields and more)."""
+    from sim.fitting.capture import same_levels
+    from sim.fitting.start import start_point
+
+    options = options or FitOptions()
+    t0 = time.perf_counter()
+    levels_z = same_levels(captures)
+    if model not in ("auto", "isotropic", "orthotropic"):
+        raise InputError(f"unknown model {model!r}; use auto, isotropic or orthotropic")
+    axis_est, significance = warp_axis_from_captures(captures)
+    if model == "auto":
+        model = "orthotropic" if significance > 3.0 else "isotropic"
+    active = (True, model == "orthotropic")
+    axis = math.radians(axis_deg) if axis_deg is not None else (axis_est if active[1] else 0.0)
+    frame = to_material_frame(captures, axis)
+    if sets:
+        x0 = start_point(sets, frame, start_method, fit_ratio=active[1])
+    else:
+        x0 = np.array([math.log(0.02), 0.0])
+    if options.progress:
+        sys.stderr.write(f"fit: {len(captures)} captures, model {model}, start c = {1000 * math.exp(x0[0]):.2f} mm, "
+                         f"ratio = {math.exp(x0[1]):.3f} ({start_method})\n")
+    ev = Evaluator(frame, levels_z, meta, options)
+    if options.optimiser == "star":
+        x = optimise_star(ev, x0, active)
+    elif options.optimiser == "brent":
+        x = optimise_brent(ev, x0, active)
+    else:
+        raise InputError(f"unknown optimiser {options.optimiser!r}; use star or brent")
+    final_seeds = [options.seed * 1000 + k for k in range(options.final_seeds)]
+    final = ev.evaluate([x], final_seeds)[0]
+    ev.history.pop()  # the verification batch uses other seeds: keep it out of the regression
+    unc = parameter_uncertainty(ev.history, active, seed=options.seed)
+    c, r = math.exp(final.x[0]), math.exp(final.x[1])
+    axis_out = math.degrees(axis) % 180.0
+    if r < 1.0:  # report the stiffer direction as the warp
+        r, axis_out = 1.0 / r, (axis_out + 90.0) % 180.0
+    density = getattr(meta, "areal_density_kg_m2", None)
+    params = {"bending_length_m": c, "bending_ratio": r if active[1] else 1.0,
+              "bending_axis_deg": axis_out if active[1] else 0.0}
+    return {"model": model, "params": params, "start": {"method": start_method, "bending_length_m": math.exp(x0[0]),
+                                                          "bending_ratio": math.exp(x0[1])},
+            "uncertainty": unc, "quality": quality(frame, final),
+            "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance},
+            "simulations": ev.simulations, "simulation_seconds": ev.sim_seconds,
+            "seconds": time.perf_counter() - t0, "density_used_kg_m2": density,
+            "evaluations": [{"bending_length_m": math.exp(e.x[0]), "bending_ratio": math.exp(e.x[1]),
+                             "objective_m2": e.j} for e in ev.history]}
