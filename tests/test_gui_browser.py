@@ -126,12 +126,29 @@ def _notified(page, text: str, timeout_ms: int = 10_000) -> bool:
         return False
 
 
-def _colour_fraction(png: bytes, rgb, tol: int = 40) -> float:
+def _hue_fraction(png: bytes, hue_deg: float, side: str, tol_deg: float = 12.0) -> float:
+    """Fraction of saturated pixels of one hue in the left or right half of the page.
+
+    The measured drape stands left of the page centre, the simulated one right of it (scene layout), so
+    the halves tell the measured surface (blue) and the simulated cloth (orange) apart. The halves also
+    hold other things (the notifications left, the panel right) but none in these hues where checked.
+    """
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
-    close = np.all(np.abs(img - np.array(rgb)) < tol, axis=2)
-    return float(close.mean())
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    half = img[:, : img.shape[1] // 2] if side == "left" else img[:, img.shape[1] // 2:]
+    if side == "left":
+        half = half[:, 320:]  # skip the notification column
+    hsv = cv2.cvtColor(half, cv2.COLOR_BGR2HSV).astype(int)
+    dh = np.abs(hsv[:, :, 0] * 2 - hue_deg)
+    dh = np.minimum(dh, 360 - dh)
+    return float(np.mean((dh < tol_deg) & (hsv[:, :, 1] > 90) & (hsv[:, :, 2] > 90)))
+
+
+def _hue(rgb) -> float:
+    import colorsys
+
+    return 360.0 * colorsys.rgb_to_hsv(*(c / 255 for c in rgb))[0]
 
 
 def _check_job(page, status: str, label: str, module: str) -> None:
@@ -159,33 +176,36 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page.screenshot(path=str(shots / "calibrate.png"))
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
-    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "sim.fit")
+    status = _run_job(page, "Simulate", "Simulate")
+    assert status.startswith("Done: Simulate") and re.search(r"DC \d+\.\d %", status), status
+    _check_job(page, _run_job(page, None, "Fit"), "Fit", "sim.fit")
 
     page.get_by_text("Scene", exact=True).click()  # expand the scene summary
     scene = page.locator("text=/^Scene: /").first.inner_text()
     assert "measured surface" in scene and "section point clouds" in scene, scene
     png = page.screenshot(path=str(shots / "workbench.png"))
-    assert _colour_fraction(png, SURFACE_RGB) > 0.001, "the measured surface is not rendered"
-    if _built("sim.fit"):
-        assert "simulated cloth" in scene, scene
-        assert _colour_fraction(png, CLOTH_RGB) > 0.001, "the simulated cloth is not rendered"
+    assert _hue_fraction(png, _hue(SURFACE_RGB), "left") > 0.005, "the measured surface is not rendered"
+    assert "simulated cloth" in scene, scene
+    assert _hue_fraction(png, _hue(CLOTH_RGB), "right") > 0.002, "the simulated cloth is not rendered"
     assert server["proc"].poll() is None, "the server died"
     page.close()
 
 
 def test_buttons_disable_while_running_and_stop_cancels(browser, server):
     page = _open_page(browser, server)
-    page.get_by_role("tab", name="Data", exact=True).click()
-    page.get_by_role("button", name="Open", exact=True).click()
+    page.get_by_role("tab", name="Simulate", exact=True).click()
+    page.get_by_role("button", name="Simulate", exact=True).click()  # a simulation takes seconds
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
-        e => e.textContent.startsWith('Running: Open'))""", timeout=20_000)
-    assert page.get_by_role("button", name="Refresh lists", exact=True).is_enabled()
-    assert page.get_by_role("button", name="Open", exact=True).is_disabled()
+        e => e.textContent.startsWith('Running: Simulate'))""", timeout=30_000)
+    for label in ("Simulate", "Fit", "Discover"):
+        assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
     page.get_by_role("button", name="Stop", exact=True).click()
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
-        e => /^(Stopped|Done): Open/.test(e.textContent))""", timeout=60_000)
-    assert page.get_by_role("button", name="Open", exact=True).is_enabled()
+        e => /^(Stopped|Done): Simulate/.test(e.textContent))""", timeout=60_000)
+    assert _status(page).startswith("Stopped: Simulate"), _status(page)
+    assert page.get_by_role("button", name="Simulate", exact=True).is_enabled()
     assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
+    assert server["proc"].poll() is None
     page.close()
 
 

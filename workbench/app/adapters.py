@@ -18,7 +18,7 @@ import numpy as np
 from scanner_io.errors import InputError
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
-CAMERA_COLOURS = ((230, 60, 60), (60, 170, 60), (60, 110, 230), (220, 170, 30))  # cameras 0..3
+CAMERA_COLOURS = ((230, 60, 60), (60, 170, 60), (50, 60, 225), (220, 170, 30))  # cameras 0..3
 MAX_LISTED = 400
 
 
@@ -108,6 +108,8 @@ def load_measured(path: Path, progress, capture: int = 0) -> dict:
     result = analysis.to_dict()
     progress(0.9, "building the views")
     levels = [level_view(sec, ser) for sec, ser in zip(analysis.sections, analysis.series)]
+    if (Path(path) / "sections.npz").is_file():
+        _camera_points(Path(path) / "sections.npz", levels)
     return {"sample_set": sample_set, "capture": capture, "levels": levels,
             "measurement": {"source": str(path), "captures": [result], "summary": measure.summarise([result])},
             "surface": analysis.surface.to_trimesh(), "mesh": cap.mesh}
@@ -120,6 +122,22 @@ def level_view(section, series) -> dict:
     return {"z_m": float(section.z), "points": np.column_stack([xy, np.full(len(xy), section.z)]),
             "camera": None if camera is None else np.asarray(camera, int),
             "a": np.asarray(series.a, float), "b": np.asarray(series.b, float)}
+
+
+def _camera_points(npz: Path, levels: list[dict]) -> None:
+    """Replace each scanned level's points by the scan's own, with the camera that saw each point
+    (``L{k}_xy`` / ``L{k}_camera`` in sections.npz), so the point clouds can be coloured by camera."""
+    with np.load(npz, allow_pickle=False) as data:
+        if "z_m" not in data.files:
+            return
+        by_z = {round(float(z), 6): k for k, z in enumerate(data["z_m"])}
+        for level in levels:
+            k = by_z.get(round(level["z_m"], 6))
+            if k is None or f"L{k:02d}_xy" not in data.files or f"L{k:02d}_camera" not in data.files:
+                continue
+            xy = np.asarray(data[f"L{k:02d}_xy"], float)
+            level["points"] = np.column_stack([xy, np.full(len(xy), level["z_m"])])
+            level["camera"] = np.asarray(data[f"L{k:02d}_camera"], int)
 
 
 def fourier_curve(a, b, z: float, n: int = 180) -> np.ndarray:

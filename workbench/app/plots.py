@@ -63,7 +63,7 @@ class Plots:
 
     def show_residuals(self, residuals: dict) -> None:
         """RMS radial residual (mm) of the simulated drape against the measured one, per level."""
-        levels = residuals["levels"]
+        levels = [lv for lv in residuals["levels"] if np.isfinite(lv["rms_mm"])]  # levels below the sim drape
         if not levels:
             return
         x = np.array([lv["z_m"] * 1000.0 for lv in levels])

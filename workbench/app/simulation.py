@@ -4,8 +4,12 @@ residuals. GUI-free: the controller calls these on its job thread.
 
 from __future__ import annotations
 
+import sys
+import time
+
 import numpy as np
 
+from scanner_io.errors import InputError
 from workbench.app.adapters import need
 
 
@@ -17,25 +21,80 @@ def cloth_params(params: dict):
         bending_ratio=params["anisotropy"], bending_axis_deg=params["axis_deg"])
 
 
-def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
-    """Simulate a Cusick drape to equilibrium; intermediate meshes go out as ``sim`` events (live view).
+class _SolverHook(list):
+    """The ``history`` list handed to :func:`sim.solver.solve`: solve appends one entry per convergence
+    check, which gives this module progress, Stop (raising from ``append`` ends the solve) and the live
+    cloth. Temporary bridge for the live cloth: solve has no intermediate-state callback yet, so the
+    positions are read from the solver's current state in its frame (``a``, a ``sim.state.State``); if
+    that ever changes, the live view simply stops updating (final mesh only), nothing breaks."""
 
-    Returns ``{"vertices", "faces", "metrics": {"dc_percent", "nodes", "converged", "steps", "seconds"},
-    "params"}``. Stop cancels between solver chunks.
+    def __init__(self, ctx, model, radius: float, max_steps: int, speed_tol: float, every_s: float = 0.04):
+        super().__init__()
+        self.ctx, self.model, self.radius = ctx, model, radius
+        self.max_steps, self.speed_tol, self.every_s = max_steps, speed_tol, every_s
+        self._last = 0.0
+        self.updates = 0
+
+    def append(self, entry) -> None:
+        super().append(entry)
+        done, speed, _ = entry
+        speed = float(np.max(speed))
+        # progress: speed falls roughly exponentially to the tolerance; show the larger of steps and speed
+        by_speed = np.clip(np.log(max(speed, 1e-12) / 0.5) / np.log(self.speed_tol / 0.5), 0, 0.95)
+        self.ctx.progress(max(done / self.max_steps, by_speed) * 0.85,
+                          f"settling: {done} steps, max speed {speed * 1000:.2f} mm/s")
+        now = time.monotonic()
+        if now - self._last >= self.every_s:
+            self._last = now
+            positions = _solver_positions(sys._getframe(1))
+            if positions is not None:
+                from sim.mesh import grid_mesh  # noqa: PLC0415
+
+                v, f = grid_mesh(self.model.grid, positions.reshape(self.model.n_cloths, -1, 3)[0], self.radius)
+                self.ctx.emit("sim", {"vertices": v, "faces": f, "step": done, "final": False})
+                self.updates += 1
+
+
+def _solver_positions(frame) -> np.ndarray | None:
+    state = frame.f_locals.get("a") if frame is not None else None
+    if state is None or type(state).__name__ != "State" or not hasattr(state, "positions"):
+        return None
+    return state.positions()
+
+
+def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
+    """Simulate a Cusick drape to equilibrium (the ``workbench simulate`` path: same builder, solver, mesh
+    and measurement), streaming the settling cloth as ``sim`` events. Stop cancels at the next check.
+
+    Returns ``{"vertices", "faces", "mesh", "metrics": {"dc_percent", "nodes", "converged", "steps",
+    "seconds"}, "params"}``.
     """
-    drape = need("sim.drape", "simulate_drape", what="The cloth simulator's drape function")
+    builder = need("sim.builder", "build_drape_model", what="The cloth simulator")
+    solver = need("sim.solver", "solve", "InstabilityError", what="The cloth simulator")
+    drape = need("sim.drape", "DEFAULT_MAX_STEPS", "DEFAULT_SPEED_TOL", "sample_meta", what="The cloth simulator")
+    sim_mesh = need("sim.mesh", "grid_mesh", what="The cloth simulator")
+    measure = need("scanner_io.measure", "measure_mesh", what="Measuring drapes")
     p = cloth_params(params)
     ctx.progress(0.02, "building the cloth")
+    t0 = time.perf_counter()
+    model, init = builder.build_drape_model([p], [seed], device="cpu")
+    hook = _SolverHook(ctx, model, 0.5 * p.sample_diameter, drape.DEFAULT_MAX_STEPS, drape.DEFAULT_SPEED_TOL)
+    try:
+        res = solver.solve(model, init, max_steps=drape.DEFAULT_MAX_STEPS, check_every=200,
+                           speed_tol=drape.DEFAULT_SPEED_TOL, history=hook)
+    except solver.InstabilityError as exc:
+        raise InputError(f"the simulation diverged for these parameters: {exc}") from None
+    v, f = sim_mesh.grid_mesh(model.grid, res.positions[0], 0.5 * p.sample_diameter)
+    import trimesh  # noqa: PLC0415
 
-    def live(vertices, faces, step, fraction):
-        ctx.emit("sim", {"vertices": vertices, "faces": faces, "step": step, "final": False})
-        ctx.progress(fraction, f"settling (step {step})")
-
-    result = drape.simulate_drape(p, seed=seed, callback=live)
-    mesh = result["mesh"]
-    metrics = {k: result.get(k) for k in ("dc_percent", "nodes", "converged", "steps", "seconds")}
-    return {"vertices": np.asarray(mesh.vertices), "faces": np.asarray(mesh.faces), "mesh": mesh,
-            "metrics": metrics, "params": dict(params)}
+    mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
+    ctx.progress(0.9, "measuring the simulated drape")
+    measured = measure.measure_mesh(mesh, drape.sample_meta(p), name=f"sim_seed{seed}")
+    metrics = {"dc_percent": measured["dc_percent"], "nodes": measured["nodes"],
+               "converged": bool(res.converged[0]), "steps": int(res.steps[0]),
+               "seconds": time.perf_counter() - t0, "live_updates": hook.updates}
+    return {"vertices": v, "faces": f, "mesh": mesh, "metrics": metrics, "measured": measured,
+            "params": dict(params)}
 
 
 def level_residuals(levels: list[dict], sim: dict) -> dict:
