@@ -111,12 +111,35 @@ def distance_to_segments(points: np.ndarray, segments: np.ndarray, chunk: int = 
 
 
 def outer_profile(phi: np.ndarray, r: np.ndarray, bins: int = 720) -> np.ndarray:
-    """Largest radius per angular bin (bins,), NaN where the bin holds no point (the shadow's view of a
-    section, as :mod:`scanner_io.sections` defines it)."""
-    out = np.full(bins, -np.inf)
-    b = np.floor(np.mod(phi, TWO_PI) / TWO_PI * bins).astype(int) % bins
-    np.maximum.at(out, b, r)
-    return np.where(np.isfinite(out), out, np.nan)
+    """The outer profile R(phi_k) at the bin centres phi_k = (k + 1/2) 2 pi / bins: NaN where the bin holds
+    no point (the shadow's view of a section, as :mod:`scanner_io.sections` defines it).
+
+    Each bin's outermost point is kept at its own angle and the profile is interpolated from those to the
+    bin centres; taking the bin's maximum as its value would bias the enclosed area upwards (by 0.2-0.4
+    DC points at 720 bins on real drapes, whose fold flanks are steep in phi).
+    """
+    phi = np.mod(np.asarray(phi, float), TWO_PI)
+    r = np.asarray(r, float)
+    out = np.full(bins, np.nan)
+    if len(r) == 0:
+        return out
+    b = np.floor(phi / TWO_PI * bins).astype(int) % bins
+    order = np.lexsort((r, b))  # by bin, then radius: the last of each bin is its outermost point
+    last = np.r_[b[order][1:] != b[order][:-1], True]
+    pick = order[last]
+    pb, pphi, pr = b[pick], phi[pick], r[pick]
+    if len(pick) == 1:
+        out[pb] = pr
+        return out
+    centres = (pb + 0.5) * TWO_PI / bins
+    xp = np.r_[pphi[-1] - TWO_PI, pphi, pphi[0] + TWO_PI]
+    fp = np.r_[pr[-1], pr, pr[0]]
+    val = np.interp(centres, xp, fp)
+    # interpolate only between neighbouring bins; next to a gap keep the bin's own outermost point
+    nb = np.r_[pb[-1] - bins, pb, pb[0] + bins]
+    lonely = ((nb[1:-1] - nb[:-2]) > 1) | ((nb[2:] - nb[1:-1]) > 1)
+    out[pb] = np.where(lonely, pr, val)
+    return out
 
 
 def _runs(mask: np.ndarray):
