@@ -201,3 +201,19 @@ def test_emergency_stop_loses_position(rig):
     assert frame.position_z_m is None and not frame.homed
     time.sleep(0.2)
     assert emu.state() == "Alarm"
+
+
+def test_character_counting_stream_never_overflows(rig):
+    """A naive burst overflows GRBL's 128-byte receive buffer; character counting never does."""
+    program = [f"G1 Z-{1 + (i % 5)}.000 F3000" for i in range(40)]
+    emu, frame, logs = rig(time_scale=5.0)
+    frame.connect().home()
+    frame.stream(program)
+    frame.wait_idle()
+    assert emu.rx_overflows == 0
+    assert emu.received[-41:-1] == program                       # every line arrived whole, in order
+    assert frame.position_z_m == pytest.approx(GEOM.to_pedestal_m(-5.0))
+    # The same burst written at once loses bytes, which is what the counting prevents.
+    frame._write("".join(line + "\n" for line in program).encode())
+    time.sleep(0.3)
+    assert emu.rx_overflows > 0

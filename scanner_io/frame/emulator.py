@@ -103,6 +103,9 @@ class GrblEmulator:
         self._feed = 0.0
         self._modal = {"motion": 0, "absolute": True, "feed": None, "s": 0.0}
         self._lines: queue.Queue = queue.Queue()
+        self._rx_lock = threading.Lock()
+        self._rx_used = 0
+        self.rx_overflows = 0
         self._line_buf = bytearray()
         self._line_no = 0
         self._write_lock = threading.Lock()
@@ -287,13 +290,21 @@ class GrblEmulator:
                     self._state = "Run" if self._blocks else "Idle"
         elif byte == P.SOFT_RESET[0]:
             self.soft_reset()
-        elif byte in (0x0A, 0x0D):
-            if self._line_buf or byte == 0x0A:
+        else:
+            # The 128-byte serial receive buffer: bytes wait there until the protocol loop reads their
+            # line. GRBL's serial interrupt drops what does not fit, which is why senders count characters.
+            with self._rx_lock:
+                if self._rx_used >= P.RX_BUFFER_BYTES:
+                    self.rx_overflows += 1
+                    return
+                self._rx_used += 1
+            if byte in (0x0A, 0x0D):
+                # Both end a line; an empty line is answered 'ok' too (so "\r\n" gets two answers, as in GRBL).
                 line = self._line_buf.decode(errors="replace")
                 self._line_buf.clear()
                 self._lines.put(line)
-        elif len(self._line_buf) < 256:
-            self._line_buf.append(byte)
+            else:
+                self._line_buf.append(byte)
 
     def soft_reset(self) -> None:
         """Ctrl-X: stop at once. Position is lost if the frame was moving (ALARM:3)."""
@@ -311,6 +322,8 @@ class GrblEmulator:
                 except queue.Empty:
                     break
             self._line_buf.clear()
+            with self._rx_lock:
+                self._rx_used = 0
             if moving:
                 self._homed = False
                 self._state = "Alarm"
@@ -348,6 +361,8 @@ class GrblEmulator:
             line = self._lines.get()
             if line is None:
                 return
+            with self._rx_lock:
+                self._rx_used = max(0, self._rx_used - len(line) - 1)
             try:
                 self._execute(line)
             except Exception as exc:  # the emulator must never die silently on a malformed line

@@ -327,6 +327,31 @@ class GrblFrame:
             if got.startswith("[MSG"):
                 info.append(got)
 
+    def stream(self, lines) -> None:
+        """Send many lines with character counting: keep at most 127 unacknowledged bytes in GRBL's
+        128-byte receive buffer, so the planner stays full without overflowing the serial buffer.
+
+        Faster than :meth:`send` for long programs; a lost ``ok`` cannot be retried here (which line it
+        belonged to is unknown), so it ends in :class:`FrameTimeout`.
+        """
+        in_flight: list[tuple[str, int]] = []
+        for raw in lines:
+            line = raw.strip()
+            size = len(line) + 1
+            if size > P.RX_BUFFER_BYTES - 1:
+                raise InputError(f"G-code line too long for GRBL's {P.RX_BUFFER_BYTES}-byte buffer: '{line[:40]}...'")
+            while in_flight and sum(n for _, n in in_flight) + size > P.RX_BUFFER_BYTES - 1:
+                self._ack(in_flight.pop(0)[0])
+            self._write(line.encode() + b"\n")
+            in_flight.append((line, size))
+        while in_flight:
+            self._ack(in_flight.pop(0)[0])
+
+    def _ack(self, line: str) -> None:
+        if self._await_ok(line, long_running=True) is None:
+            raise FrameTimeout(f"no response from the frame to streamed line '{line}' within {self.timeout_s:g} s",
+                               self.last_status)
+
     def _read_settings(self) -> dict[int, float]:
         settings = {}
         for item in self.send("$$"):
