@@ -109,7 +109,15 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
     mv = json.loads((tmp_path / "v.json").read_text())["metrics"]["captures"][0]
     ms = json.loads((tmp_path / "s.json").read_text())["metrics"]["captures"][0]
     assert mv["dc_percent"] == ms["dc_percent"] and mv["nodes"] == ms["nodes"]
-    assert sf.read_scan_json(serial)["status"] == "processed"
+    record = sf.read_scan_json(serial)
+    assert record["status"] == "processed"
+    from workbench.catalogue import Catalogue
+
+    with Catalogue(tmp_path / "catalogue.sqlite") as cat:        # both scans, with their metrics
+        row = cat.get(record["id"])
+        assert row["status"] == "processed" and row["levels_captured"] == 3
+        assert row["metrics"]["captures"][0]["dc_percent"] == ms["dc_percent"]
+        assert len(cat.scans()) == 2
 
 
 @pytest.mark.parametrize("args, message", [

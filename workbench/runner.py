@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import fcntl
 import hashlib
+import json
 import os
 import uuid
 from pathlib import Path
@@ -146,7 +147,6 @@ class ScanRunner:
         if self.catalogue is not None:
             metrics = None
             if (self.out / sf.METRICS_JSON).is_file() and self.record["status"] == sf.SCAN_PROCESSED:
-                import json
                 metrics = json.loads((self.out / sf.METRICS_JSON).read_text())
             self.catalogue.record(self.out, self.record, metrics)
 

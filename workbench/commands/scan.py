@@ -9,6 +9,7 @@ disconnect, camera): the finished levels are kept and ``--resume`` continues the
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -20,7 +21,7 @@ DEFAULT_DRAPE = Path(__file__).resolve().parents[2] / "assets" / "demo_drape.ply
 
 def add_parser(sub):
     p = sub.add_parser("scan", help="scan a drape on the virtual rig or a real/emulated frame",
-                       description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, metavar="DIR", help="scan folder to create (or to resume)")
     p.add_argument("--rig", choices=("virtual", "serial"), default="virtual",
                    help="virtual: in-process frame and virtual cameras; serial: a GRBL frame on --port")
