@@ -212,3 +212,28 @@ def test_a_connected_frame_stays_connected(setup, emulator, tmp_path):
     frame.wait_idle()
     assert frame.position_z_m == 0.0
     frame.close()
+
+
+def test_folder_playback_rescan_is_identical(baseline, setup, tmp_path):
+    """Playback cameras (folder:DIR) behind the frame reproduce a stored scan exactly."""
+    rig, _ = setup
+    frame = VirtualFrame(FrameGeometry.from_rig(rig))
+    cams = open_cameras(f"folder:{baseline[0]}", rig, frame=frame)
+    out = tmp_path / "replay"
+    ScanRunner(out, rig=rig, frame=frame, cameras=cams, process=False).run()
+    assert images_of(out) == images_of(baseline[0])
+
+
+def test_one_scan_per_frame(setup, emulator, tmp_path):
+    from workbench.runner import frame_lock_path
+
+    rig, _ = setup
+    emu = emulator()
+    lock_path = frame_lock_path(emu.port, tmp_path)
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    with ScanLock(lock_path, f"frame {emu.port}"):
+        runner = make_runner(tmp_path / "second", setup, frame=frame,
+                             extra_locks=[ScanLock(lock_path, f"frame {emu.port}")])
+        with pytest.raises(InputError, match=f"another scan is already running on frame {emu.port}"):
+            runner.run()
+    assert emu.received == []                       # refused before touching the frame

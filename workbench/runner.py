@@ -279,7 +279,13 @@ class ScanRunner:
     def _interrupted(self, exc: BaseException, level: dict | None) -> None:
         # After a frame fault GRBL has already cut the spindle (laser) output, or the frame is gone;
         # otherwise (camera failure, Stop) switch the laser off ourselves.
-        if not isinstance(exc, FrameError):
+        if isinstance(exc, KeyboardInterrupt):
+            # Ctrl-C on a moving frame: stop it now (feed hold + reset); the resumed scan re-homes anyway.
+            try:
+                self.frame.emergency_stop()
+            except Exception:  # noqa: BLE001 - best effort; the interrupt is what gets reported
+                pass
+        elif not isinstance(exc, FrameError):
             try:
                 self.frame.laser(False)
             except Exception:  # noqa: BLE001 - best effort; the original error is what gets reported
