@@ -69,20 +69,18 @@ def estimate_noise(diff: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2)) + 1e-6
 
 
-def estimate_width(diff: np.ndarray, thr: float) -> float:
-    """Gaussian sigma (px) of the stripe profile, from the second moment of bright column profiles."""
+def _profile_width(diff: np.ndarray, thr: float) -> float:
+    """Median second-moment width (px) of the stripe's profile along the columns of ``diff``."""
     ys, xs = np.nonzero(diff > thr)
     if len(xs) == 0:
-        return 1.5
-    # columns whose bright pixels form one short run: the stripe crosses them once, not along them
+        return np.inf
     cols = np.unique(xs)
-    rng = np.random.default_rng(0)
-    cols = rng.choice(cols, size=min(200, len(cols)), replace=False)
-    sig = []
+    cols = np.random.default_rng(0).choice(cols, size=min(200, len(cols)), replace=False)
     h = diff.shape[0]
+    sig = []
     for c in cols:
         y = ys[xs == c]
-        if y.max() - y.min() > 40:
+        if y.max() - y.min() > 40:  # the stripe runs along this column, or crosses it twice
             continue
         peak = int(y[np.argmax(diff[y, c])])
         lo, hi = max(peak - 15, 0), min(peak + 16, h)
@@ -93,7 +91,20 @@ def estimate_width(diff: np.ndarray, thr: float) -> float:
         yy = np.arange(lo, hi)
         m = (p * yy).sum() / p.sum()
         sig.append(np.sqrt((p * (yy - m) ** 2).sum() / p.sum()))
-    return float(np.median(sig)) if sig else 1.5
+    return float(np.median(sig)) if len(sig) >= 5 else np.inf
+
+
+def estimate_width(diff: np.ndarray, thr: float) -> float:
+    """Gaussian sigma (px) of the stripe profile across the stripe.
+
+    A stripe at angle theta has column profiles sigma/|cos theta| wide and row profiles sigma/|sin theta|
+    wide, so 1/sigma^2 = 1/sigma_col^2 + 1/sigma_row^2 whatever the direction.
+    """
+    sc = _profile_width(diff, thr)
+    sr = _profile_width(diff.T, thr)
+    if not np.isfinite(sc) and not np.isfinite(sr):
+        return 1.5
+    return float(1.0 / np.sqrt(1.0 / sc ** 2 + 1.0 / sr ** 2))
 
 
 def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | None = None,
@@ -150,7 +161,7 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
         t = -(gx * nx + gy * ny) / lam
     ox, oy = t * nx, t * ny
     # a line, not a blob: curvature across much stronger than along
-    keep = (lam < 0) & (np.abs(ox) <= 0.5) & (np.abs(oy) <= 0.5) & (lam < -2.0 * np.abs(lam2)) & np.isfinite(t)
+    keep = (lam < 0) & (np.abs(ox) <= 0.5 + 1e-9) & (np.abs(oy) <= 0.5 + 1e-9) & (lam < -2.0 * np.abs(lam2)) & np.isfinite(t)
     uv = np.c_[xx[keep] + ox[keep], yy[keep] + oy[keep]]
     strength = c[keep] - 0.5 * lam[keep] * t[keep] ** 2  # peak value of the Taylor model
     normal = np.c_[nx[keep], ny[keep]]
@@ -160,13 +171,22 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
     return StripePoints(uv, strength.astype(np.float64), normal, float(sigma), float(noise))
 
 
-def _reject_isolated(uv, strength, normal, radius: float = 2.0, min_neighbours: int = 3):
-    """Drop centres with fewer than ``min_neighbours`` others within ``radius`` px (specks, not a line)."""
-    if len(uv) < min_neighbours + 1:
-        return uv[:0], strength[:0], normal[:0]
-    from scipy.spatial import cKDTree
+def _reject_isolated(uv, strength, normal, min_length: float = 10.0):
+    """Drop centres that do not belong to a stretch of stripe at least ``min_length`` px long.
 
-    tree = cKDTree(uv)
-    counts = np.array([len(n) for n in tree.query_ball_point(uv, radius)]) - 1
-    ok = counts >= min_neighbours
+    Centres are drawn into a mask, joined across one-pixel gaps, and grouped into connected pieces; a hot
+    pixel, a speck of dust or a glint gives a compact piece, the laser curve a long one.
+    """
+    if len(uv) == 0:
+        return uv, strength, normal
+    ij = np.rint(uv).astype(np.int64)
+    lo = ij.min(axis=0) - 2
+    ij -= lo
+    w, h = ij.max(axis=0) + 3
+    mask = np.zeros((h, w), np.uint8)
+    mask[ij[:, 1], ij[:, 0]] = 1
+    mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    extent = np.hypot(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) - 2
+    ok = extent[lab[ij[:, 1], ij[:, 0]]] >= min_length
     return uv[ok], strength[ok], normal[ok]
