@@ -145,3 +145,23 @@ def test_cli_demo_and_report(cli, tmp_path):
     assert (report / "summary.png").exists()
     proc = cli("measure", "assets/demo_drape.ply", "--levels", "1")
     assert proc.returncode == 2 and proc.stderr.startswith("error: --levels")
+
+
+def test_scan_folder_input(cli, tmp_path, synthetic):
+    """A processed scan folder (scan.json + sections.npz as scanner_io.pipeline writes it) is an INPUT."""
+    levels = [-0.01, -0.02, -0.03, -0.04]
+    secs = slice_levels(synthetic, levels, curtain=False)
+    arrays = {"z_m": np.array(levels), "coverage": np.array([s.coverage for s in secs])}
+    for k, s in enumerate(secs):
+        arrays[f"L{k:02d}_xy"] = s.xy
+    np.savez(tmp_path / "sections.npz", **arrays)
+    (tmp_path / "scan.json").write_text(json.dumps({"sample": {"name": "synthetic scan", "pedestal_diameter_m": 0.18}}))
+    proc = cli("measure", str(tmp_path), "--json", "-")
+    assert proc.returncode == 0, proc.stderr
+    cap = json.loads(proc.stdout)["captures"][0]
+    assert cap["name"] == "synthetic scan" and len(cap["levels"]) == 4 and cap["nodes"] == 6
+    truth = drape_coefficient(synthetic_shadow_area(hem_r, 720))
+    assert abs(cap["dc_percent"] - truth) < 3.0  # the hem below -40 mm is continued, not measured
+    (tmp_path / "sections.npz").unlink()
+    proc = cli("measure", str(tmp_path), "--json", "-")
+    assert proc.returncode == 2 and "process the scan first" in proc.stderr
