@@ -91,7 +91,7 @@ def _profile_width(diff: np.ndarray, thr: float) -> float:
         yy = np.arange(lo, hi)
         m = (p * yy).sum() / p.sum()
         sig.append(np.sqrt((p * (yy - m) ** 2).sum() / p.sum()))
-    return float(np.median(sig)) if len(sig) >= 5 else np.inf
+    return max(float(np.median(sig)), 0.3) if len(sig) >= 5 else np.inf
 
 
 def estimate_width(diff: np.ndarray, thr: float) -> float:
@@ -107,36 +107,45 @@ def estimate_width(diff: np.ndarray, thr: float) -> float:
     return float(1.0 / np.sqrt(1.0 / sc ** 2 + 1.0 / sr ** 2))
 
 
-def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | None = None,
-                  min_snr: float = 8.0, min_rel: float = 0.12, name: str = "frame") -> StripePoints:
-    """Sub-pixel stripe centres of a laser-on frame minus its laser-off frame (Steger's method).
-
-    ``sigma``: smoothing in px (default: matched to the measured stripe width). A candidate must exceed
-    ``min_snr`` noise sigmas and ``min_rel`` of the brightest stripe's contrast.
-    """
-    if off is not None and off.shape != on.shape:
-        raise InputError(f"{name}: laser-on and laser-off frames differ in size ({on.shape} vs {off.shape})")
-    scale = 255.0 / _full_scale(on)
-    diff = on.astype(np.float32)
+def stripe_regions(on: np.ndarray, off: np.ndarray | None, tile: int = 64, factor: int = 8,
+                   min_snr: float = 5.0) -> list[tuple[int, int, int, int]]:
+    """Boxes ``(y0, y1, x0, x1)`` that hold the stripe: runs of ``tile``-pixel tiles, per tile row, whose
+    block means (``factor`` x ``factor``) stand out of the noise. On a 24-MP frame the stripe covers a
+    few per cent of the pixels, so the sub-pixel work is done only there."""
+    h, w = on.shape
+    hc, wc = h // factor, w // factor
+    if hc < 2 or wc < 2:
+        return [(0, h, 0, w)]
+    con = cv2.resize(on[: hc * factor, : wc * factor], (wc, hc), interpolation=cv2.INTER_AREA).astype(np.float32)
     if off is not None:
-        diff -= off.astype(np.float32)
-    if scale != 1.0:
-        diff *= scale
-    noise = estimate_noise(diff)
-    coarse_thr = max(min_snr * noise, 5.0)
-    if sigma is None:
-        sigma = float(np.clip(0.8 * estimate_width(diff, coarse_thr), 1.0, 6.0))
-    g = cv2.GaussianBlur(diff, (0, 0), sigma)
-    # the smoothed stripe's peak is lower than the raw one; smoothed noise is lower too
-    g_noise = noise / (2 * np.sqrt(np.pi) * sigma)
-    top = float(np.percentile(g[g > max(min_snr * g_noise, 1.0)], 99)) if np.any(g > max(min_snr * g_noise, 1.0)) else 0.0
-    if top <= 0:
-        raise FrameProblem(f"{name}: no laser stripe found (the camera sees no laser)")
-    thr = max(min_snr * g_noise, min_rel * top)
+        con -= cv2.resize(off[: hc * factor, : wc * factor], (wc, hc), interpolation=cv2.INTER_AREA).astype(np.float32)
+    con *= 255.0 / _full_scale(on)
+    active = con > max(min_snr * estimate_noise(con), 1.0)
+    k = max(1, tile // factor)
+    th, tw = -(-hc // k), -(-wc // k)
+    pad = np.zeros((th * k, tw * k), bool)
+    pad[:hc, :wc] = active
+    tiles = pad.reshape(th, k, tw, k).any(axis=(1, 3)).astype(np.uint8)
+    tiles = cv2.dilate(tiles, np.ones((3, 3), np.uint8))  # a weak stripe end can sit in the next tile
+    boxes = []
+    for r in range(th):
+        row = tiles[r].astype(bool)
+        if not row.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.r_[0, row.astype(np.int8), 0]))
+        for c0, c1 in zip(edges[::2], edges[1::2]):
+            boxes.append((r * tile, min(h, (r + 1) * tile), c0 * tile, min(w, c1 * tile)))
+    return boxes
+
+
+def _centres(g: np.ndarray, thr: float, core: tuple[int, int, int, int]):
+    """Steger centres in the ``core`` box (y0, y1, x0, x1; local coordinates, >= 1 px from g's border)
+    of a smoothed image g: returns (x, y, strength, nx, ny) arrays in g's coordinates."""
+    y0, y1, x0, x1 = core
     h, w = g.shape
-    cand = np.flatnonzero(g[1:-1, 1:-1] > thr)
-    yy = cand // (w - 2) + 1
-    xx = cand % (w - 2) + 1
+    sub = g[y0:y1, x0:x1]
+    ly, lx = np.nonzero(sub > thr)
+    yy, xx = ly + y0, lx + x0
     idx = yy * w + xx
     G = g.ravel()
     c = G[idx]
@@ -160,11 +169,60 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -(gx * nx + gy * ny) / lam
     ox, oy = t * nx, t * ny
-    # a line, not a blob: curvature across much stronger than along
-    keep = (lam < 0) & (np.abs(ox) <= 0.5 + 1e-9) & (np.abs(oy) <= 0.5 + 1e-9) & (lam < -2.0 * np.abs(lam2)) & np.isfinite(t)
-    uv = np.c_[xx[keep] + ox[keep], yy[keep] + oy[keep]]
-    strength = c[keep] - 0.5 * lam[keep] * t[keep] ** 2  # peak value of the Taylor model
-    normal = np.c_[nx[keep], ny[keep]]
+    # a line, not a blob: curvature across much stronger than along; the centre inside this pixel
+    keep = (lam < 0) & (np.abs(ox) <= 0.5 + 1e-9) & (np.abs(oy) <= 0.5 + 1e-9) & (lam < -2.0 * np.abs(lam2)) \
+        & np.isfinite(t)
+    strength = c - 0.5 * lam * t * t  # peak value of the Taylor model
+    return xx[keep] + ox[keep], yy[keep] + oy[keep], strength[keep], nx[keep], ny[keep]
+
+
+def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | None = None,
+                  min_snr: float = 8.0, min_rel: float = 0.12, name: str = "frame") -> StripePoints:
+    """Sub-pixel stripe centres of a laser-on frame minus its laser-off frame (Steger's method).
+
+    ``sigma``: smoothing in px (default: matched to the measured stripe width). A candidate must exceed
+    ``min_snr`` noise sigmas and ``min_rel`` of the brightest stripe's contrast. Only the regions that
+    hold the stripe (:func:`stripe_regions`) are processed at full resolution.
+    """
+    if off is not None and off.shape != on.shape:
+        raise InputError(f"{name}: laser-on and laser-off frames differ in size ({on.shape} vs {off.shape})")
+    scale = np.float32(255.0 / _full_scale(on))
+    h, w = on.shape
+    sub = on[::8, ::8].astype(np.float32) - (off[::8, ::8].astype(np.float32) if off is not None else 0)
+    noise = estimate_noise(sub * scale)
+    boxes = stripe_regions(on, off)
+    if not boxes:
+        raise FrameProblem(f"{name}: no laser stripe found (the camera sees no laser)")
+    margin = 32  # > 4 sigma of the widest smoothing (sigma <= 6) plus the Hessian's pixel
+    crops = []
+    for y0, y1, x0, x1 in boxes:
+        Y0, Y1, X0, X1 = max(0, y0 - margin), min(h, y1 + margin), max(0, x0 - margin), min(w, x1 + margin)
+        d = on[Y0:Y1, X0:X1].astype(np.float32)
+        if off is not None:
+            d -= off[Y0:Y1, X0:X1]
+        if scale != 1:
+            d *= scale
+        core = (max(y0, 1) - Y0, min(y1, h - 1) - Y0, max(x0, 1) - X0, min(x1, w - 1) - X0)
+        crops.append(((Y0, X0), core, d))
+    if sigma is None:
+        biggest = sorted(crops, key=lambda c: -c[2].size)[:8]
+        widths = [estimate_width(c[2], max(min_snr * noise, 5.0)) for c in biggest]
+        sigma = float(np.clip(0.8 * np.median(widths), 1.0, 6.0))
+    # the smoothed stripe's peak is lower than the raw one; smoothed noise is lower too
+    g_noise = noise / (2 * np.sqrt(np.pi) * sigma)
+    floor = max(min_snr * g_noise, 1.0)
+    blurred = [cv2.GaussianBlur(d, (0, 0), sigma) for _, _, d in crops]
+    bright = np.concatenate([g[c[0]:c[1], c[2]:c[3]][g[c[0]:c[1], c[2]:c[3]] > floor]
+                             for g, (_, c, _) in zip(blurred, crops)])
+    if bright.size == 0:
+        raise FrameProblem(f"{name}: no laser stripe found (the camera sees no laser)")
+    thr = max(floor, min_rel * float(np.percentile(bright, 99)))
+    parts = []
+    for g, ((Y0, X0), core, _) in zip(blurred, crops):
+        x, y, st, nx, ny = _centres(g, thr, core)
+        parts.append(np.c_[x + X0, y + Y0, st, nx, ny])
+    allp = np.concatenate(parts)
+    uv, strength, normal = allp[:, :2], allp[:, 2], allp[:, 3:5]
     uv, strength, normal = _reject_isolated(uv, strength, normal)
     if len(uv) == 0:
         raise FrameProblem(f"{name}: no laser stripe found (the camera sees no laser)")
