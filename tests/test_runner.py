@@ -237,3 +237,16 @@ def test_one_scan_per_frame(setup, emulator, tmp_path):
         with pytest.raises(InputError, match=f"another scan is already running on frame {emu.port}"):
             runner.run()
     assert emu.received == []                       # refused before touching the frame
+
+
+def test_resume_of_a_complete_scan_needs_no_frame(baseline, setup, emulator, tmp_path):
+    import shutil
+
+    rig, _ = setup
+    out = tmp_path / "copy"
+    shutil.copytree(baseline[0], out)
+    emu = emulator()
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    result = make_runner(out, setup, frame=frame, resume=True).run()
+    assert result["status"] == sf.SCAN_CAPTURED
+    assert emu.received == []

@@ -60,6 +60,23 @@ def plan_levels(rig, n: int | None = None, levels_z=None) -> list[float]:
     return [round(float(v), 6) for v in z]
 
 
+def check_out_folder(out: Path, resume: bool) -> None:
+    """InputError unless ``out`` can take a new scan (or, with ``resume``, holds one to continue)."""
+    out = Path(out)
+    existing = (out / sf.SCAN_JSON).is_file()
+    if resume:
+        if not existing:
+            raise InputError(f"nothing to resume: {out} has no {sf.SCAN_JSON}; start the scan without --resume")
+        return
+    if existing:
+        old = sf.read_scan_json(out)
+        done = sum(1 for lv in old["levels"] if lv.get("status") == sf.LEVEL_CAPTURED)
+        raise InputError(f"{out} already holds a scan ({old.get('status')}, {done}/{len(old['levels'])} "
+                         f"levels); pass --resume to continue it, or choose another --out")
+    if out.exists() and (not out.is_dir() or any(p.name != ".scan.lock" for p in out.iterdir())):
+        raise InputError(f"--out {out} exists and is not an empty folder; choose a new folder")
+
+
 class ScanLock:
     """An exclusive, non-blocking ``flock`` on a file; the kernel drops it if the process dies."""
 
@@ -171,11 +188,8 @@ class ScanRunner:
         }
 
     def _prepare(self) -> dict:
-        existing = (self.out / sf.SCAN_JSON).is_file()
+        check_out_folder(self.out, self.resume)
         if self.resume:
-            if not existing:
-                raise InputError(f"nothing to resume: {self.out} has no {sf.SCAN_JSON}; start the scan without "
-                                 f"--resume")
             record = sf.read_scan_json(self.out)
             planned = [lv["z_m"] for lv in record["levels"]]
             if self.levels_z is not None and [round(z, 6) for z in self.levels_z] != planned:
@@ -192,13 +206,6 @@ class ScanRunner:
             if removed:
                 self.log(f"removed {removed} temporary file(s) left by the interrupted run")
             return record
-        if existing:
-            old = sf.read_scan_json(self.out)
-            done = sum(1 for lv in old["levels"] if lv.get("status") == sf.LEVEL_CAPTURED)
-            raise InputError(f"{self.out} already holds a scan ({old.get('status')}, {done}/{len(old['levels'])} "
-                             f"levels); pass --resume to continue it, or choose another --out")
-        if self.out.exists() and any(p for p in self.out.iterdir() if p.name != ".scan.lock"):
-            raise InputError(f"--out {self.out} exists and is not empty; choose a new folder")
         return self._new_record(plan_levels(self.rig, levels_z=self.levels_z))
 
     # ----------------------------------------------------------------- the scan
@@ -228,6 +235,8 @@ class ScanRunner:
         self.geometry.check_levels([lv["z_m"] for lv in levels])
         # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
         # fail before anything is written, so connect and check first.
+        if not sf.pending_levels(record):
+            return self._finish_without_frame(record)
         # A frame the caller already connected (the GUI's) stays connected after the scan.
         self._own_connection = not getattr(self.frame, "connected", False)
         if self._own_connection:
@@ -274,6 +283,25 @@ class ScanRunner:
             result["metrics"] = self._process()
         self._emit("done", f"scan {self.record['id']} {self.record['status']}")
         result["status"] = self.record["status"]
+        return result
+
+    def _finish_without_frame(self, record: dict) -> dict:
+        """Resume of a scan whose levels are all captured (it stopped while processing): process only."""
+        self.record = record
+        self._emit("plan", "every level is captured; nothing to move")
+        result = {"scan_dir": str(self.out), "id": record["id"],
+                  "levels": [{"index": lv["index"], "z_m": lv["z_m"], "status": lv["status"]}
+                             for lv in record["levels"]]}
+        if record["status"] != sf.SCAN_PROCESSED:
+            record["status"] = sf.SCAN_CAPTURED
+            record["last_error"] = None
+            self._save()
+            if self.process:
+                result["metrics"] = self._process()
+        elif self.process:
+            result["metrics"] = json.loads((self.out / sf.METRICS_JSON).read_text())
+        result["status"] = record["status"]
+        self._emit("done", f"scan {record['id']} {record['status']}")
         return result
 
     def _interrupted(self, exc: BaseException, level: dict | None) -> None:

@@ -112,7 +112,8 @@ def run(args):
     if args.levels is not None and levels_z is not None:
         raise InputError("give --levels or --levels-z, not both")
 
-    previous = sf.read_scan_json(out) if args.resume and sf.is_scan_folder(out) else None
+    runner_mod.check_out_folder(out, args.resume)     # before anything slow (mesh, cameras, frame)
+    previous = sf.read_scan_json(out) if args.resume else None
     if previous is not None:
         # Resume with exactly what the scan started with: its rig (resolution included), mesh and seed.
         rig = rig_from_dict(previous["rig"], source=f"{out / sf.SCAN_JSON} (rig)")
