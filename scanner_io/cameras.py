@@ -40,6 +40,7 @@ class Camera:
         self.serial = str(serial)
         self.spec = spec
         self.exposure_s: float | None = None
+        self.position: int | None = None     # rig position, set by open_cameras
 
     def set_exposure(self, seconds: float) -> None:
         if not seconds > 0:

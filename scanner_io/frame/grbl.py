@@ -48,10 +48,16 @@ class FrameDisconnected(FrameError):
 
 
 class FrameAlarm(FrameError):
-    def __init__(self, code: int, state: P.Status | None = None, during: str = ""):
+    """``ALARM:code`` from the frame; ``code`` is None when the frame was found in Alarm without one."""
+
+    def __init__(self, code: int | None, state: P.Status | None = None, during: str = ""):
         self.code = code
         where = f" during '{during}'" if during else ""
-        super().__init__(f"frame ALARM:{code}{where}: {P.alarm_text(code)}", state)
+        if code is None:
+            text = f"the frame is in the Alarm state{where}; home it ($H) or unlock it ($X)"
+        else:
+            text = f"frame ALARM:{code}{where}: {P.alarm_text(code)}"
+        super().__init__(text, state)
 
 
 class FrameCommandError(FrameError):
@@ -390,7 +396,7 @@ class GrblFrame:
             if status.base_state == "Idle":
                 break
             if status.base_state == "Alarm":
-                raise FrameAlarm(-1, status, "wait for Idle")
+                raise FrameAlarm(None, status, "wait for Idle")
             if time.monotonic() > deadline:
                 raise FrameTimeout(f"the frame did not become Idle within {self.motion_timeout_s:g} s", status)
             time.sleep(0.02)
