@@ -182,10 +182,16 @@ def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, or
     meta = meta or SampleMeta()
     if check:
         check_drape_mesh(mesh, meta, name=name)
-    z_levels = choose_levels(mesh, levels) if np.ndim(levels) == 0 else np.asarray(levels, dtype=float)
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    hem = hem_edges(mesh)
+    hem_top = float(vertices[np.unique(hem), 2].max()) if len(hem) else None
+    if np.ndim(levels) == 0:
+        z_levels = choose_levels(float(vertices[:, 2].min()), int(levels), hem_top=hem_top)
+    else:
+        z_levels = np.asarray(levels, dtype=float)
     if np.any(z_levels >= 0):
         raise InputError("levels must lie below the pedestal top (z < 0, metres)")
-    sections = slice_levels(mesh, z_levels, bins=bins, curtain=True)
+    sections = slice_levels(mesh, z_levels, bins=bins, curtain=True, hem=hem)
     empty = [s.z for s in sections if len(s.phi) == 0]
     if empty:
         raise InputError(f"level z = {empty[0]:.4f} m is below the drape (lowest point "
@@ -194,17 +200,15 @@ def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, or
     surface = _surface_with_rim(z_levels, series, meta)
     env_phi, env_r = surface.envelope(ENVELOPE_PHI)
     dc_surface = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
-    dc_mesh = drape_coefficient(shadow_area_mesh(mesh, method=shadow), meta.sample_diameter_m,
-                                meta.pedestal_diameter_m)
-    vertices = np.asarray(mesh.vertices, dtype=float)
-    hem = hem_edges(mesh)
+    dc_mesh = drape_coefficient(shadow_area_mesh(mesh, method=shadow, pedestal_radius_m=meta.pedestal_radius_m),
+                                meta.sample_diameter_m, meta.pedestal_diameter_m)
     tri = vertices[np.asarray(mesh.faces)]
     mesh_area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
     analysis = CaptureAnalysis(
         name=name, meta=meta, sections=sections, series=series, residuals_m=residuals, order=chosen,
         surface=surface, envelope_phi=env_phi, envelope_r=env_r, nodes=find_nodes(env_r),
         dc_surface=dc_surface, dc_mesh=dc_mesh, drape_height_m=float(-vertices[:, 2].min()),
-        mesh_area_m2=mesh_area, hem_top_z_m=float(vertices[np.unique(hem), 2].max()) if len(hem) else None)
+        mesh_area_m2=mesh_area, hem_top_z_m=hem_top)
     analysis.seconds = time.perf_counter() - t0
     return analysis
 

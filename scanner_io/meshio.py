@@ -244,9 +244,10 @@ def _inner_circle_centre(points: np.ndarray, bins: int = 72) -> tuple[float, flo
 
 
 def _check_topology(faces: np.ndarray, n_vertices: int, name: str) -> None:
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    key = edges[:, 0].astype(np.int64) * n_vertices + edges[:, 1]
-    _, counts = np.unique(key, return_counts=True)
+    from scanner_io.sections import edge_table
+
+    table = edge_table(faces, n_vertices)
+    edges, counts = table.edges, table.counts
     if (counts > 2).any():
         raise InputError(f"{name}: {int((counts > 2).sum())} non-manifold edges (shared by more than two "
                          f"triangles); a fabric sheet has none; repair the mesh")

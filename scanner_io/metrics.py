@@ -40,42 +40,64 @@ def drape_coefficient(shadow_area_m2: float, sample_diameter_m: float = 0.30,
     return float(100.0 * (shadow_area_m2 - a_p) / (a_s - a_p))
 
 
-def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 2e-4) -> float:
+def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 1e-4,
+                     pedestal_radius_m: float | None = None) -> float:
     """Area (m^2) of the vertical projection of ``mesh`` (all faces, projected to z = 0, unioned).
 
-    ``method="exact"``: shapely union of the projected triangles (slow: ~0.1-0.5 s per capture).
-    ``method="raster"``: fill the projected triangles into a grid of ``pixel_m`` and 2 x ``pixel_m`` pixels
-    and extrapolate to zero pixel size (the edge bias of a fill is proportional to the pixel size);
-    within 0.1 DC points of the exact union on the real captures (benchmarks/results/cusick_measure.md
-    gives the measured distribution), ~10 ms.
+    ``method="exact"``: shapely union of the projected triangles (~0.1-0.6 s per capture).
+    ``method="raster"``: every projected triangle filled into grids of ``pixel_m`` and 2 x ``pixel_m``
+    pixels, extrapolated to zero pixel size (a fill's edge bias is proportional to the pixel size); within
+    0.02 DC points of the exact union on the real captures (benchmarks/results/cusick_measure.md).
+    Triangles are filled one by one: a single multi-polygon fill uses the even-odd rule and would leave
+    the overlap of a fold that covers another part of the drape empty.
+
+    ``pedestal_radius_m``: the pedestal top is shadowed whatever the mesh does there (it is under the
+    sample), so the disc of 0.98 x that radius is added and the triangles inside it are not filled one by
+    one (a third of a typical capture's triangles; on meshes that cover the pedestal top this changes
+    nothing).
     """
     tri = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces)][:, :, :2]
+    disc = None
+    if pedestal_radius_m is not None:
+        rd = 0.98 * float(pedestal_radius_m)
+        inside = np.all(tri[:, :, 0] ** 2 + tri[:, :, 1] ** 2 < rd * rd, axis=1)
+        tri = tri[~inside]
+        # circumscribed 720-gon: contains every dropped triangle; 2e-6 of the disc's area too big
+        ang = np.arange(720) * 2 * np.pi / 720
+        big = rd / np.cos(np.pi / 720)
+        disc = np.column_stack([big * np.cos(ang), big * np.sin(ang)])
     if method == "exact":
         import shapely
         from shapely.ops import unary_union
         polys = shapely.polygons(tri)
-        polys = polys[shapely.area(polys) > 0]
+        polys = list(polys[shapely.area(polys) > 0])
+        if disc is not None:
+            polys.append(shapely.Polygon(disc))
         return float(unary_union(polys).area)
     if method != "raster":
         raise InputError(f"unknown shadow method '{method}' (use 'raster' or 'exact')")
-    fine = _raster_area(tri, pixel_m)
-    coarse = _raster_area(tri, 2 * pixel_m)
+    fine = _raster_area(tri, pixel_m, disc)
+    coarse = _raster_area(tri, 2 * pixel_m, disc)
     return float(2 * fine - coarse)
 
 
-def _raster_area(tri: np.ndarray, pixel: float) -> float:
+def _raster_area(tri: np.ndarray, pixel: float, disc: np.ndarray | None = None) -> float:
     import cv2
 
-    lo = tri.reshape(-1, 2).min(axis=0) - 2 * pixel
-    hi = tri.reshape(-1, 2).max(axis=0) + 2 * pixel
+    everything = tri.reshape(-1, 2) if disc is None else np.vstack([tri.reshape(-1, 2), disc])
+    lo = everything.min(axis=0) - 2 * pixel
+    hi = everything.max(axis=0) + 2 * pixel
     shape = np.ceil((hi - lo) / pixel).astype(int) + 1
     if shape.prod() > 60_000_000:
         raise InputError(f"mesh projection too large to rasterise ({hi - lo} m); is it in metres?")
     shift = 8  # sub-pixel vertex positions (1/256 pixel)
-    pts = np.round((tri - lo) / pixel * (1 << shift)).astype(np.int32)
+    scale = float(1 << shift) / pixel
     img = np.zeros((shape[1], shape[0]), dtype=np.uint8)
-    cv2.fillPoly(img, list(pts), 1, lineType=cv2.LINE_8, shift=shift)
-    return float(img.sum()) * pixel * pixel
+    if disc is not None:
+        cv2.fillConvexPoly(img, np.round((disc - lo) * scale).astype(np.int32), 1, lineType=cv2.LINE_8, shift=shift)
+    for t in np.round((tri - lo) * scale).astype(np.int32):
+        cv2.fillConvexPoly(img, t, 1, lineType=cv2.LINE_8, shift=shift)
+    return float(np.count_nonzero(img)) * pixel * pixel
 
 
 def polar_area(r: np.ndarray) -> float:

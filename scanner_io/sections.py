@@ -81,11 +81,43 @@ class Section:
         return cls(z=float(z), phi=phi, r=r, gaps=gaps)
 
 
+@dataclass(frozen=True)
+class EdgeTable:
+    """The unique edges of a triangle mesh: ``edges`` (E, 2) vertex pairs (sorted), ``face_edges`` (F, 3)
+    the edge index of each face side, ``counts`` (E,) how many faces share each edge."""
+
+    edges: np.ndarray
+    face_edges: np.ndarray
+    counts: np.ndarray
+
+    @property
+    def boundary(self) -> np.ndarray:
+        return self.edges[self.counts == 1]
+
+
+_EDGE_CACHE: dict = {}
+
+
+def edge_table(faces: np.ndarray, n_vertices: int) -> EdgeTable:
+    """Unique edges of ``faces``, cached by topology: a simulator measures many meshes of one topology,
+    and one measurement needs the table several times (frame check, hem, slicing)."""
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    key = (faces.shape, int(n_vertices), hash(faces.tobytes()))
+    table = _EDGE_CACHE.get(key)
+    if table is None:
+        all_edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+        code = all_edges[:, 0] * n_vertices + all_edges[:, 1]
+        uniq, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+        edges = np.column_stack([uniq // n_vertices, uniq % n_vertices])
+        table = EdgeTable(edges=edges, face_edges=inverse.reshape(3, -1).T, counts=counts)
+        if len(_EDGE_CACHE) >= 8:
+            _EDGE_CACHE.pop(next(iter(_EDGE_CACHE)))
+        _EDGE_CACHE[key] = table
+    return table
+
+
 def _boundary_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    key = edges[:, 0].astype(np.int64) * n_vertices + edges[:, 1]
-    uniq, idx, counts = np.unique(key, return_index=True, return_counts=True)
-    return edges[idx[counts == 1]]
+    return edge_table(faces, n_vertices).boundary
 
 
 def hem_edges(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -108,12 +140,13 @@ def hem_edges(mesh: trimesh.Trimesh) -> np.ndarray:
     return be[loop == best]
 
 
-def add_hem_curtain(mesh: trimesh.Trimesh, bottom: float | None = None) -> trimesh.Trimesh:
-    """The mesh plus a vertical curtain hanging from its hem down to ``bottom`` (default: 1 mm below the
-    lowest vertex). The curtain does not change the shadow; see the module notes."""
+def add_hem_curtain(mesh: trimesh.Trimesh, bottom: float | None = None, hem: np.ndarray | None = None) -> trimesh.Trimesh:
+    """The mesh plus a vertical curtain hanging from its hem (``hem``: its edges, default
+    :func:`hem_edges`) down to ``bottom`` (default: 1 mm below the lowest vertex). The curtain does not
+    change the shadow; see the module notes."""
     v = np.asarray(mesh.vertices, dtype=float)
     f = np.asarray(mesh.faces)
-    hem = hem_edges(mesh)
+    hem = hem_edges(mesh) if hem is None else hem
     if len(hem) == 0:
         return mesh
     z_bottom = float(v[:, 2].min()) - 0.001 if bottom is None else float(bottom)
@@ -215,12 +248,9 @@ class _Slicer:
 
     def __init__(self, mesh: trimesh.Trimesh):
         self.vertices = np.asarray(mesh.vertices, dtype=float)
-        faces = np.asarray(mesh.faces, dtype=np.int64)
-        all_edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-        key = all_edges[:, 0] * len(self.vertices) + all_edges[:, 1]
-        uniq, inverse = np.unique(key, return_inverse=True)
-        self.edges = np.column_stack([uniq // len(self.vertices), uniq % len(self.vertices)])
-        self.face_edges = inverse.reshape(3, -1).T
+        table = edge_table(np.asarray(mesh.faces), len(self.vertices))
+        self.edges = table.edges
+        self.face_edges = table.face_edges
 
     def section(self, z: float, bins: int) -> Section:
         segments = _cut_segments(self.vertices, self.edges, self.face_edges, float(z))
@@ -236,13 +266,15 @@ def slice_mesh(mesh: trimesh.Trimesh, z: float, bins: int = DEFAULT_BINS, curtai
     return slice_levels(mesh, [z], bins=bins, curtain=curtain)[0]
 
 
-def slice_levels(mesh: trimesh.Trimesh, levels, bins: int = DEFAULT_BINS, curtain: bool = True) -> list[Section]:
-    """Sections at several heights, sharing one edge table (fast for many levels)."""
+def slice_levels(mesh: trimesh.Trimesh, levels, bins: int = DEFAULT_BINS, curtain: bool = True,
+                 hem: np.ndarray | None = None) -> list[Section]:
+    """Sections at several heights, sharing one edge table (fast for many levels). ``hem``: the hem
+    edges if already known (see :func:`add_hem_curtain`)."""
     levels = np.atleast_1d(np.asarray(levels, dtype=float))
     if not np.all(np.isfinite(levels)):
         raise InputError("levels must be finite heights in metres")
     if curtain:
-        mesh = add_hem_curtain(mesh)
+        mesh = add_hem_curtain(mesh, hem=hem)
     slicer = _Slicer(mesh)
     return [slicer.section(z, bins) for z in levels]
 

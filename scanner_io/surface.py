@@ -64,11 +64,20 @@ class DrapeSurface:
         return np.sum(np.sum(net * bu[..., None, :], axis=-1) * bv, axis=-1)
 
     def envelope(self, n_phi: int = 720, samples_per_cell: int = 4) -> tuple[np.ndarray, np.ndarray]:
-        """The outline of the surface seen from above: max over z of R(phi, z), at phi_k = (k + 1/2) 2pi/n_phi."""
+        """The outline of the surface seen from above: max over z of R(phi, z), at phi_k = (k + 1/2) 2pi/n_phi,
+        with ``samples_per_cell`` heights per patch row (and the last level)."""
         phi = (np.arange(n_phi) + 0.5) * TWO_PI / n_phi
-        z = self.sample_z(samples_per_cell)
-        r = self(phi[None, :], z[:, None])
-        return phi, r.max(axis=0)
+        if n_phi % self.n_phi:
+            z = self.sample_z(samples_per_cell)
+            return phi, self(phi[None, :], z[:, None]).max(axis=0)
+        m = n_phi // self.n_phi
+        bu = _bernstein((np.arange(m) + 0.5) / m)  # (m, 4): the rays inside one patch column
+        bv = _bernstein(np.arange(samples_per_cell) / samples_per_cell)  # (s, 4)
+        # every patch at every sample in one contraction: (rows, s, columns, m)
+        vals = np.einsum("sa,jkab,tb->jskt", bv, self.nets, bu, optimize=True)
+        last = np.einsum("a,kab,tb->kt", _bernstein(np.array(1.0))[()], self.nets[-1], bu, optimize=True)
+        env = np.maximum(vals.max(axis=(0, 1)), last)
+        return phi, env.reshape(-1)
 
     def sample_z(self, samples_per_cell: int) -> np.ndarray:
         t = np.arange(samples_per_cell) / samples_per_cell
