@@ -283,3 +283,48 @@ def test_serve_input_errors(cli, argv, message):
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], result.stderr
+
+
+@pytest.mark.slow
+def test_stop_ends_a_fit_at_once(ctl):
+    import multiprocessing
+
+    if not _built("sim.fitting.fit"):
+        pytest.skip("fitting not built")
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    ctl.fit()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and "simulating" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
+        time.sleep(0.2)
+    assert ctl.jobs.running, "the fit ended before it started simulating"
+    t0 = time.monotonic()
+    ctl.stop()
+    job = ctl.wait(30)
+    assert job.status == "cancelled" and time.monotonic() - t0 < 10
+    assert not [p for p in multiprocessing.active_children() if p.name == "workbench-fit"]
+
+
+@pytest.mark.slow
+def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
+    if not _built("sim.fitting.fit"):
+        pytest.skip("fitting not built")
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    before = dict(ctl.params)
+    ctl.fit()
+    job = ctl.wait(900)
+    assert job.status == "done", job.error
+    fit = ctl.session.fit
+    assert fit["params"]["bending_length_m"] == pytest.approx(ctl.params["bending_length_m"])
+    assert ctl.params != before
+    d = [p["D"] for p in rec.of("fit")]
+    assert len(d) >= 3 and all(np.isfinite(d))
+    sims = rec.of("sim")
+    assert any(not s.get("final") for s in sims), "no live cloth updates while it settled"
+    final = [s for s in sims if s.get("final")][-1]
+    assert final["params"]["bending_length_m"] == pytest.approx(fit["params"]["bending_length_m"])
+    residuals = rec.of("residuals")[-1]["levels"]
+    rms = [lv["rms_mm"] for lv in residuals if np.isfinite(lv["rms_mm"])]
+    assert rms and max(rms) < 60  # a fitted drape is within centimetres of the measured one, level by level

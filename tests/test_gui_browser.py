@@ -161,6 +161,7 @@ def _check_job(page, status: str, label: str, module: str) -> None:
         assert _notified(page, f"{label}: not available")
 
 
+@pytest.mark.slow
 def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page = _open_page(browser, server)
     shots = Path(os.environ.get("WORKBENCH_SCREENSHOTS", tmp_path))
@@ -176,11 +177,10 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page.screenshot(path=str(shots / "calibrate.png"))
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
-    status = _run_job(page, "Simulate", "Simulate")
-    assert status.startswith("Done: Simulate") and re.search(r"DC \d+\.\d %", status), status
-    _check_job(page, _run_job(page, None, "Fit"), "Fit", "sim.fit")
+    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "sim.fitting.fit")
+    page.get_by_role("tab", name="Plots", exact=True).click()
+    page.screenshot(path=str(shots / "plots.png"))
 
-    page.get_by_text("Scene", exact=True).click()  # expand the scene summary
     scene = page.locator("text=/^Scene: /").first.inner_text()
     assert "measured surface" in scene and "section point clouds" in scene, scene
     png = page.screenshot(path=str(shots / "workbench.png"))

@@ -476,13 +476,18 @@ class Controller:
             def iteration(i, d, params):
                 session.fit_history.append((i, d))
                 ctx.emit("fit", {"iteration": i, "D": d, "params": params})
-            result = adapters.fit(session.sample_set, ctx, iteration, seed=self.seed)
-            session.fit = result
-            self.params.update({k: v for k, v in result["params"].items() if k in self.params})
+            result = adapters.fit(session.source, dict(self.params), ctx, iteration, seed=self.seed)
+            session.fit = {k: v for k, v in result.items() if k != "sim"}
+            self.params.update({k: float(v) for k, v in result["slider_params"].items() if k in self.params})
             if result.get("sim") is not None:
                 self._set_sim(result["sim"], ctx, label="fit")
-            ctx.job.message = f"rms radial error {result['quality']['rms_radial_mm']:.1f} mm"
-            return result
+            quality = result.get("quality", {})
+            p = result["params"]
+            ctx.job.message = (f"bending length {p['bending_length_m'] * 1000:.1f} mm"
+                               + (f", ratio {p['bending_ratio']:.2f}" if p.get("bending_ratio", 1) != 1 else "")
+                               + (f"; rms radial error {quality['rms_radial_mm']:.1f} mm"
+                                  if "rms_radial_mm" in quality else ""))
+            return session.fit
         return self._start("Fit", job)
 
     def discover(self) -> Job | None:

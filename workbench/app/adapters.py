@@ -188,10 +188,14 @@ def residuals(levels: list[dict], sim: dict) -> dict:
     return level_residuals(levels, sim)
 
 
-def fit(sample_set, ctx, on_iteration, seed: int = 0) -> dict:
-    """Fit the simulation parameters to the measured drape (the fit CLI's result dict)."""
-    mod = need("sim.fit", "fit_sample_set", what="Fit (parameter estimation)")
-    return mod.fit_sample_set(sample_set, progress=ctx.progress, on_iteration=on_iteration, seed=seed)
+def fit(source, params: dict, ctx, on_iteration, seed: int = 0) -> dict:
+    """Fit the simulation parameters to the measured drape at ``source`` (the fit dict, DESIGN §5), then
+    simulate the fitted parameters (``result["sim"]``) for the side-by-side view."""
+    from workbench.app.fitting import fitted_simulation, run_fit  # noqa: PLC0415
+
+    result = run_fit(source, ctx, on_iteration, seed=seed)
+    result["sim"] = fitted_simulation(result, params, ctx, seed=seed)
+    return result
 
 
 def discover(sample_set, ctx, seed: int = 0) -> dict:

@@ -42,7 +42,7 @@ class WorkbenchApp:
             self.calib_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg", jpeg_quality=85)
             self.calib_text = gui.add_markdown("Not calibrated")
         self.plots = Plots(gui, self.panel.plots_tab)
-        with gui.add_folder("Scene", order=4, expand_by_default=False):
+        with gui.add_folder("Scene", order=4, expand_by_default=True):
             self.scene_text = gui.add_markdown("Scene: pedestals only")
         self._last_sim = 0.0
         self._sim_lock = threading.Lock()
