@@ -62,6 +62,7 @@ def emu():
 
     def make(**kw):
         kw.setdefault("time_scale", 20.0)
+        kw.setdefault("start_z_mm", -5.0)      # near the home switch: homing stays short
         e = GrblEmulator(**kw)
         port = e.start()
         made.append(e)
@@ -152,7 +153,7 @@ def test_feed_hold_and_resume(emu):
 
 
 def test_reset_while_moving_is_alarm_3(emu):
-    e, c = emu(time_scale=2.0, start_z_mm=-3.0)
+    e, c = emu(time_scale=4.0, start_z_mm=-3.0)
     c.ask("$H")
     c.ask("G0 Z-50")
     time.sleep(0.1)

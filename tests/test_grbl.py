@@ -217,3 +217,10 @@ def test_character_counting_stream_never_overflows(rig):
     frame._write("".join(line + "\n" for line in program).encode())
     time.sleep(0.3)
     assert emu.rx_overflows > 0
+
+
+def test_report_settings_corrected_on_connect(rig):
+    emu, frame, logs = rig(settings={10: 0, 13: 1})
+    frame.connect()
+    assert emu.settings[10] == 1 and emu.settings[13] == 0
+    assert any("$13=0" in m for m in logs)

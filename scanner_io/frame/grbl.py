@@ -126,8 +126,14 @@ class GrblFrame:
         if not self.version.startswith("1.1"):
             self.log(f"warning: frame firmware is Grbl {self.version}; this driver targets 1.1")
         self.settings = self._read_settings()
-        if self.settings.get(10, 1) not in (1, 3):
-            self.send("$10=1")     # status reports must carry MPos
+        # The driver reads machine positions in millimetres: status reports must carry MPos ($10 bit 0)
+        # and report mm ($13=0). Changing them writes the controller's EEPROM, so say so.
+        if int(self.settings.get(10, 1)) & 1 == 0:
+            self.log("frame: setting $10=1 (status reports with machine position)")
+            self.send("$10=1")
+        if int(self.settings.get(13, 0)) != 0:
+            self.log("frame: setting $13=0 (report millimetres, not inches)")
+            self.send("$13=0")
         device_travel = self.settings.get(132)
         if device_travel is not None and device_travel < self.geometry.travel_m * 1000 - 1e-6:
             self.log(f"note: frame's $132 = {device_travel:g} mm is less than the rig's travel "
