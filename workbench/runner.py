@@ -23,6 +23,7 @@ import hashlib
 import json
 import os
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
 
@@ -216,7 +217,9 @@ class ScanRunner:
         try:
             for lock in self.locks:
                 held.append(lock.acquire())
-            return self._run_locked()
+            with ThreadPoolExecutor(max_workers=max(1, 2 * len(self.cameras)),
+                                    thread_name_prefix="scan-capture") as self._pool:
+                return self._run_locked()
         except InputError:
             if created and self.record is None:     # rejected before anything was stored: leave no trace
                 (self.out / ".scan.lock").unlink(missing_ok=True)
@@ -330,20 +333,23 @@ class ScanRunner:
         if self.record.get("calibration_images"):
             return
         views = int(self.rig.checkerboard.get("views", 0)) if hasattr(self.rig, "checkerboard") else 0
-        stored_views = views
-        for c, cam in enumerate(self.cameras):
-            self._emit("calibration", f"calibration frames, camera {c} ({cam.serial})")
+        self._emit("calibration", f"calibration frames: element and {views} checkerboard views per camera")
+
+        def one_camera(item) -> bool:
+            c, cam = item
             image = cam.capture_calibration()
             if image is not None:
                 atomic_write_bytes(sf.calibration_image(self.out, c), encode_png(image))
             for j in range(views):
                 board = cam.capture_checkerboard(j)
                 if board is None:
-                    stored_views = 0
-                    break
+                    return False
                 atomic_write_bytes(sf.checkerboard_image(self.out, c, j), encode_png(board))
+            return True
+
+        complete = all(self._pool.map(one_camera, enumerate(self.cameras)))
         self.record["calibration_images"] = True
-        self.record["checkerboard_views"] = stored_views
+        self.record["checkerboard_views"] = views if complete else 0
         self._save()
 
     def _capture_level(self, level: dict) -> None:
@@ -352,14 +358,20 @@ class ScanRunner:
         self.frame.move_to(level["z_m"])
         self.frame.wait_idle()
         frames = {}
-        # Laser-off first, then laser-on, from every camera: a pair per camera at the same frame position.
+        # Laser-off first, then laser-on: a pair per camera at the same frame position. The cameras
+        # expose together (four cameras on the frame, paper §2), so a level costs one exposure, not four.
         for laser_on in (False, True):
             self.frame.laser(laser_on)
-            for c, cam in enumerate(self.cameras):
-                frames[(c, laser_on)] = cam.capture(level=k, laser_on=laser_on)
+            shots = self._pool.map(lambda cam: cam.capture(level=k, laser_on=laser_on), self.cameras)
+            for c, image in enumerate(shots):
+                frames[(c, laser_on)] = image
         self.frame.laser(False)
-        for (c, laser_on), image in frames.items():
+
+        def store(item) -> None:
+            (c, laser_on), image = item
             atomic_write_bytes(sf.level_image(self.out, k, c, laser_on), encode_png(image))
+
+        list(self._pool.map(store, frames.items()))
         level["z_confirmed_m"] = self.frame.position_z_m
         level["status"] = sf.LEVEL_CAPTURED
         level["captured_at"] = _now()
