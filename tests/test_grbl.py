@@ -224,3 +224,17 @@ def test_report_settings_corrected_on_connect(rig):
     frame.connect()
     assert emu.settings[10] == 1 and emu.settings[13] == 0
     assert any("$13=0" in m for m in logs)
+
+
+def test_lost_answer_to_a_barrier_is_noticed_and_retried(rig):
+    """While the frame is Idle, status polls must not keep a lost 'ok' to G4 P0 waiting forever."""
+    emu, frame, logs = rig()
+    frame.connect().home()
+    n = len(emu.received)
+    emu.faults.drop_response_lines = {n + 2}          # n+1: the move, n+2: its G4 P0 barrier
+    t0 = time.monotonic()
+    frame.move_to(-0.03)
+    frame.wait_idle()
+    assert time.monotonic() - t0 < 4 * frame.timeout_s + 1
+    assert frame.position_z_m == -0.03
+    assert any("no response to 'G4 P0'" in m for m in logs)

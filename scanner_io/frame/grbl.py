@@ -318,20 +318,22 @@ class GrblFrame:
                         continue
                     return None
                 continue
-            deadline = max(deadline, now + self.timeout_s)   # the timeout measures silence
+            if got.startswith("<"):
+                # Our own polls: they extend the wait only while the frame is still moving, so a lost
+                # answer to a barrier is still noticed once the frame is Idle.
+                try:
+                    self.last_status = P.parse_status(got)
+                except ValueError:
+                    continue
+                if long_running and self.last_status.base_state in ("Run", "Home", "Hold"):
+                    deadline = now + self.timeout_s
+                continue
+            deadline = max(deadline, now + self.timeout_s)   # otherwise the timeout measures silence
             if got == "ok":
                 return info
             if got.startswith("error:"):
                 code = int(got.split(":", 1)[1]) if got[6:].isdigit() else -1
                 raise FrameCommandError(code, line, self._try_status())
-            if got.startswith("<"):
-                try:
-                    self.last_status = P.parse_status(got)
-                except ValueError:
-                    pass
-                if long_running and self.last_status.base_state in ("Run", "Home", "Hold"):
-                    deadline = now + self.timeout_s
-                continue
             if got.startswith("$") or got.startswith("[") and not got.startswith("[MSG"):
                 info.append(got)
                 continue
