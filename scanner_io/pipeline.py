@@ -217,15 +217,19 @@ def extract_level(scan_dir: Path, rig: RigDescription, calibs: list[CameraCalibr
 
     with ThreadPoolExecutor(max(1, workers)) as pool:
         results = list(pool.map(one, rig.cameras))
-    views, stats = [], {}
+    views, stats, problems = [], {}, []
     for c, xy, problem in results:
         if problem is not None:
-            warnings.append(f"{problem}; this camera's quarter of the section is lost")
+            problems.append(problem)
             stats[c] = 0
             continue
         views.append((xy, c))
         stats[c] = len(xy)
     merged = merge_views(views, camera_azimuths(rig), z=z, r_max=r_max)
+    for problem in problems:
+        # the neighbouring cameras overlap this one's view, so say what is actually left
+        warnings.append(f"{problem}; this view is lost, the level's coverage without it is "
+                        f"{100 * merged.coverage:.0f} %")
     return merged, warnings, stats
 
 
