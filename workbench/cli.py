@@ -17,7 +17,7 @@ COMMANDS = (
     "bench", "measure",
     "serve",
     "scan", "emulate-frame",
-    "simulate", "db",
+    "simulate", "fit", "db",
 )
 
 

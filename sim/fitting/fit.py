@@ -5,8 +5,11 @@ The static drape fixes B/w, not B and w apart, so all simulations use one densit
 database) and B is reported only for a known density (docs/fitting.md, identifiability).
 
 Objective of a candidate p, jointly over the M captures (re-drapes) of the fabric:
-``J(p) = mean_m min_s D(m, sim(p, seed_s))`` with D the rotation/reflection-aligned Eq. 9 with harmonics 1
-and 2 locked (:func:`sim.fitting.objective.difference_matrix`). The node count of a drape is a random
+``J(p) = mean_m min_s D(m, sim(p, seed_s)) + L(p)`` with D the rotation/reflection-aligned Eq. 9 over the
+mean radius and the free harmonics (k >= 3) (:func:`sim.fitting.objective.difference_matrix`), and L the
+difference of the re-drape MEAN second harmonic, locked to the warp axis
+(:func:`sim.fitting.objective.locked_mean_difference`): a single drape's second harmonic is mostly where its
+nodes fell, its mean over re-drapes is the anisotropy. The first harmonic (placement) is left out. The node count of a drape is a random
 label, so every candidate is draped with several seeds and each capture is compared with the seed that
 matches it best; the seeds are the same for every candidate (common random numbers), which keeps J smooth
 in p.
@@ -32,7 +35,8 @@ from typing import Sequence
 import numpy as np
 
 from scanner_io.errors import InputError
-from sim.fitting.objective import difference_matrix, rms_radial_error, rotate_levels, rotation_aligned_difference
+from sim.fitting.objective import (difference_matrix, locked_mean_difference, rms_radial_error, rotate_levels,
+                                   rotation_aligned_difference)
 from sim.fitting.plan import PLAN_DENSITY
 from sim.fitting.start import quadratic_vertex
 
@@ -48,6 +52,7 @@ class FitOptions:
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
     shrink: float = 1.0 / 3.0
     variant: str = "aligned"
+    locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
     max_steps: int | None = None
@@ -63,10 +68,11 @@ class Evaluation:
     sims: list  # capture dicts of the simulated drapes (one per seed; None where a drape failed)
     d: np.ndarray  # (M, S) differences
     converged: list
+    locked: float = 0.0  # locked-harmonic mean term (m²), common to all captures
 
     @property
     def per_capture(self) -> np.ndarray:
-        return self.d.min(axis=1)
+        return self.d.min(axis=1) + self.locked
 
     @property
     def j(self) -> float:
@@ -123,14 +129,18 @@ class Evaluator:
         for k, x in enumerate(xs):
             group = sims[k * len(seeds):(k + 1) * len(seeds)]
             ok = [s for s in group if s is not None]
+            d = np.full((len(measured), len(group)), np.inf)
+            locked = 0.0
             if ok:
-                d = np.full((len(measured), len(group)), np.inf)
                 cols = [i for i, s in enumerate(group) if s is not None]
-                d[:, cols] = difference_matrix(measured, [s["levels"] for s in ok], self.options.variant)
-            else:
-                d = np.full((len(measured), len(group)), np.inf)
+                lw = 0.0 if self.options.locked_mean and self.options.variant == "aligned" else 1.0
+                d[:, cols] = difference_matrix(measured, [s["levels"] for s in ok], self.options.variant,
+                                               locked_weight=lw)
+                if lw == 0.0:
+                    locked = locked_mean_difference(measured, [s["levels"] for s in ok])
             drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
-            e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes])
+            e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes],
+                           locked=locked)
             self.history.append(e)
             out.append(e)
         return out

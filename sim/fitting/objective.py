@@ -175,13 +175,14 @@ def _stack(captures: Sequence[Sequence[dict]], order: int) -> tuple[np.ndarray, 
 
 def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],
                       variant: str = "aligned", order: int | None = None, locked: Sequence[int] = (1, 2),
-                      allow_reflection: bool = True) -> np.ndarray:
+                      allow_reflection: bool = True, locked_weight: float = 1.0) -> np.ndarray:
     """Shape differences (m²) between every measured drape and every simulated one, shape (M, S).
 
     ``variant``: ``"eq9"`` (:func:`fourier_difference`), ``"amplitude"`` (:func:`amplitude_difference`) or
     ``"aligned"`` (:func:`rotation_aligned_difference` with ``locked`` harmonics). Vectorised over all pairs
     so that a whole database can be screened against every capture of a fabric at once; every drape must
-    be sliced at the same levels (checked on the first of each).
+    be sliced at the same levels (checked on the first of each). ``locked_weight`` scales the locked
+    harmonics' term (0 leaves them out: :func:`locked_mean_difference` compares them over re-drapes).
     """
     if not measured or not simulated:
         raise InputError("no drapes to compare")
@@ -207,7 +208,7 @@ def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Se
     best = None
     for reflected in ((False, True) if allow_reflection else (False,)):
         sim = np.conj(cs) if reflected else cs
-        fixed = (np.abs(cm[:, None][..., ~free] - sim[None][..., ~free]) ** 2).sum(axis=(2, 3))
+        fixed = locked_weight * (np.abs(cm[:, None][..., ~free] - sim[None][..., ~free]) ** 2).sum(axis=(2, 3))
         weights = np.einsum("mlk,slk->msk", np.conj(cm[:, :, free]), sim[:, :, free])
         values = np.real(weights @ rot)  # (M, S, T)
         j = values.argmax(axis=2)
@@ -222,3 +223,18 @@ def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Se
         diff = base + fixed + np.maximum(energy - 2.0 * value, 0.0)
         best = diff if best is None else np.minimum(best, diff)
     return best
+
+
+def locked_mean_difference(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],
+                           harmonics: Sequence[int] = (2,)) -> float:
+    """Squared difference (m², summed over levels) of the re-drape MEAN of the phase-locked harmonics.
+
+    One capture's second harmonic is mostly the random placement of its nodes; its mean over re-drapes is
+    what the warp axis (bending anisotropy) locks in place. Comparing means keeps that physics and drops
+    the per-drape noise. (The first harmonic, placement, is left out by default: simulations are centred.)
+    """
+    order = max(harmonics)
+    _, cm = _stack(measured, order)
+    _, cs = _stack(simulated, order)
+    idx = [k - 1 for k in harmonics]
+    return float(np.sum(np.abs(cm[:, :, idx].mean(axis=0) - cs[:, :, idx].mean(axis=0)) ** 2))

@@ -25,7 +25,7 @@ import numpy as np
 
 from scanner_io.errors import InputError
 from sim.fitting.features import eq10_features, eq10_norm
-from sim.fitting.objective import difference_matrix
+from sim.fitting.objective import difference_matrix, locked_mean_difference
 
 METHODS = ("eq10", "knn", "surrogate")
 
@@ -65,13 +65,18 @@ def group_sets(rows, softening: float | None = 0.0) -> list[ParamSet]:
 
 
 def set_objective(sets: Sequence[ParamSet], captures: Sequence[dict], variant: str = "aligned") -> np.ndarray:
-    """J per stored set: mean over captures of the smallest difference over the set's seeds (m²)."""
+    """J per stored set, as the fit defines it (:mod:`sim.fitting.fit`): mean over captures of the smallest
+    difference over the set's seeds, plus (``aligned``) the re-drape-mean locked second harmonic term (m²)."""
     flat = [lv for s in sets for lv in s.levels]
     owner = np.concatenate([[k] * len(s.levels) for k, s in enumerate(sets)])
-    d = difference_matrix([c["levels"] for c in captures], flat, variant)  # (M, S)
+    measured = [c["levels"] for c in captures]
+    d = difference_matrix(measured, flat, variant, locked_weight=0.0 if variant == "aligned" else 1.0)  # (M, S)
     best = np.full((d.shape[0], len(sets)), np.inf)
     np.minimum.at(best.T, owner, d.T)
-    return best.mean(axis=0)
+    j = best.mean(axis=0)
+    if variant == "aligned":
+        j = j + np.array([locked_mean_difference(measured, s.levels) for s in sets])
+    return j
 
 
 def _median_x(points: np.ndarray) -> np.ndarray:
@@ -165,22 +170,43 @@ def start_point(sets: Sequence[ParamSet], captures: Sequence[dict], method: str 
     return x
 
 
+def scramble_nodes(levels: Sequence[dict], rng: np.random.Generator, free_from: int = 3) -> list[dict]:
+    """A re-drape of the same fabric as a real tester makes it: the nodes (harmonics >= ``free_from``) turned
+    by a random angle, the warp-locked harmonics 1 and 2 kept. Used to test lookups and objectives on
+    simulations the way real captures will challenge them."""
+    theta = rng.uniform(0, 2 * np.pi)
+    out = []
+    for level in levels:
+        a = np.asarray(level["a"], dtype=float)
+        b = np.asarray(level["b"], dtype=float)
+        k = np.arange(len(a))
+        c = (a - 1j * b) * np.where(k >= free_from, np.exp(-1j * k * theta), 1.0)
+        out.append({**level, "a": np.real(c).tolist(), "b": (-np.imag(c)).tolist()})
+    return out
+
+
+def _held_captures(held: ParamSet, rng, scramble: bool, n: int | None = None) -> list[dict]:
+    return [{"levels": scramble_nodes(lv, rng) if scramble else lv, "nodes": nn, "dc_percent": dc}
+            for lv, nn, dc in zip(held.levels, held.nodes, held.dc)][:n]
+
+
 def compare_starts(sets: Sequence[ParamSet], methods: Sequence[str] = METHODS, captures_per_fabric: int | None = None,
-                   variant_for_surrogate: str = "aligned") -> dict:
+                   scramble: bool = True, seed: int = 0) -> dict:
     """Leave-one-set-out comparison of the start methods: each stored set in turn is the unknown fabric
-    (its seeds are the captures), the others the database. Returns per method the median and 90th
-    percentile of |c_start / c_true - 1| and |ratio_start / ratio_true - 1| (fractions)."""
+    (its seeds are the captures, their nodes turned at random as on a real tester), the others the
+    database. Returns per method the median and 90th percentile of |c_start / c_true - 1| and
+    |ratio_start / ratio_true - 1| (fractions)."""
     errors = {m: {"c": [], "ratio": []} for m in methods}
+    rng = np.random.default_rng(seed)
     for k, held in enumerate(sets):
         others = [s for i, s in enumerate(sets) if i != k]
-        captures = [{"levels": lv, "nodes": n, "dc_percent": dc}
-                    for lv, n, dc in zip(held.levels, held.nodes, held.dc)][:captures_per_fabric]
+        captures = _held_captures(held, rng, scramble, captures_per_fabric)
         truth = held.x
         for m in methods:
             x = start_point(others, captures, m)
             errors[m]["c"].append(abs(np.exp(x[0] - truth[0]) - 1))
             errors[m]["ratio"].append(abs(np.exp(x[1] - truth[1]) - 1))
-    out = {"sets": len(sets)}
+    out = {"sets": len(sets), "scrambled": scramble}
     for m in methods:
         c, r = np.array(errors[m]["c"]), np.array(errors[m]["ratio"])
         out[m] = {"c_error_median": float(np.median(c)), "c_error_p90": float(np.percentile(c, 90)),
@@ -188,16 +214,18 @@ def compare_starts(sets: Sequence[ParamSet], methods: Sequence[str] = METHODS, c
     return out
 
 
-def compare_variants(sets: Sequence[ParamSet], variants: Sequence[str] = ("eq9", "amplitude", "aligned")) -> dict:
+def compare_variants(sets: Sequence[ParamSet], variants: Sequence[str] = ("eq9", "amplitude", "aligned"),
+                     scramble: bool = True, seed: int = 0) -> dict:
     """Leave-one-set-out comparison of the objective variants: which one picks, among the other stored
-    sets, the one nearest in parameters (|log c| error of the best set and of the regression vertex)."""
-    out = {}
+    sets, the one nearest in parameters (|c| error of the best set and of the regression vertex), with the
+    held-out captures' nodes turned at random (``scramble``) as a real tester does."""
+    out = {"scrambled": scramble}
     for variant in variants:
+        rng = np.random.default_rng(seed)
         best_err, vertex_err, ratio_err = [], [], []
         for k, held in enumerate(sets):
             others = [s for i, s in enumerate(sets) if i != k]
-            captures = [{"levels": lv, "nodes": n, "dc_percent": dc}
-                        for lv, n, dc in zip(held.levels, held.nodes, held.dc)]
+            captures = _held_captures(held, rng, scramble)
             vertex, j = start_surrogate(others, captures, variant)
             best = others[int(np.argmin(j))].x
             best_err.append(abs(np.exp(best[0] - held.x[0]) - 1))

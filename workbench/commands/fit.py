@@ -1,0 +1,169 @@
+"""``workbench fit INPUT --json OUT [--seed S]``: cloth parameters from the captures of one fabric (DESIGN §5)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from scanner_io.errors import InputError
+
+
+def add_parser(sub):
+    p = sub.add_parser("fit", help="fit cloth-simulation parameters to a measured drape (all its captures)",
+                       description="Fit the bending length (and warp/weft ratio) of a fabric to all captures of "
+                                   "its drape: expert-database start, then batched simulations. INPUT is a mesh, "
+                                   "a sample-set folder, a fabric_NN.npz, a scan folder or a 'workbench measure' "
+                                   "JSON.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("--json", metavar="OUT", required=True, help="write the fit JSON here ('-' = stdout)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulations' perturbations")
+    p.add_argument("--db", metavar="SQLITE", help="expert database (default: the shipped assets/expert_db.sqlite)")
+    p.add_argument("--model", default="auto", choices=("auto", "isotropic", "orthotropic"),
+                   help="isotropic bending, or orthotropic (warp/weft ratio); auto tests the locked 2nd harmonic")
+    p.add_argument("--density", type=float, metavar="KGM2",
+                   help="areal density, if known (then B is reported; else only the bending length)")
+    p.add_argument("--axis-deg", type=float, default=None,
+                   help="warp direction in the pedestal frame, if known (default: estimated from the drape)")
+    p.add_argument("--start", default="surrogate", choices=("surrogate", "knn", "eq10"),
+                   help="database start-point lookup (default surrogate; eq10 is the paper's)")
+    p.add_argument("--optimiser", default="star", choices=("star", "brent"))
+    p.add_argument("--seeds-per-candidate", type=int, default=2)
+    p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--max-captures", type=int, default=24,
+                   help="use at most this many captures, evenly spread (default 24; 0 = all)")
+    p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
+    p.add_argument("--export", metavar="PARAMS_JSON", help="also write the simulator parameter block here")
+    return p
+
+
+def _positive(value, name):
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def _density_known(path: Path) -> float | None:
+    """A density counts as known only where a meta.json states it (SampleMeta fills in 0.2 otherwise)."""
+    for candidate in (path / "meta.json", path.parent / "meta.json"):
+        if candidate.is_file():
+            try:
+                value = json.loads(candidate.read_text()).get("areal_density_kg_m2")
+            except (OSError, ValueError, AttributeError):
+                return None
+            return float(value) if isinstance(value, (int, float)) and value > 0 else None
+    return None
+
+
+def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool = True):
+    """(captures, meta) of INPUT: a measure JSON as given, anything else measured at the fit levels."""
+    from scanner_io.meshio import SampleMeta, load_sample_set
+    from sim.fitting.capture import check_capture, measure_at_levels
+
+    if path.suffix.lower() == ".json" and path.is_file():
+        try:
+            data = json.loads(path.read_text())
+        except ValueError as exc:
+            raise InputError(f"{path}: not valid JSON ({exc})") from None
+        caps = data.get("captures") if isinstance(data, dict) else None
+        if not isinstance(caps, list) or not caps:
+            raise InputError(f"{path}: a measure JSON needs a non-empty 'captures' list")
+        caps = [check_capture(c, c.get("name", f"capture {k}")) for k, c in enumerate(caps)]
+        return _spread(caps, max_captures), SampleMeta.from_dict(data.get("meta", {})) if "meta" in data else SampleMeta()
+    sample = load_sample_set(path)
+    captures = _spread(sample.captures, max_captures)
+    out = []
+    t0 = time.perf_counter()
+    for k, cap in enumerate(captures):
+        if cap.mesh is None:
+            raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and fit "
+                             "its JSON instead")
+        out.append(measure_at_levels(cap.mesh, sample.meta, levels_z_m, name=cap.name, check=False))
+        if progress:
+            sys.stderr.write(f"fit: measured {k + 1}/{len(captures)} captures ({time.perf_counter() - t0:.0f} s)\r")
+    if progress:
+        sys.stderr.write("\n")
+    return out, sample.meta
+
+
+def _spread(items, n: int):
+    if not n or len(items) <= n:
+        return list(items)
+    idx = sorted({round(i * (len(items) - 1) / (n - 1)) for i in range(n)})
+    return [items[i] for i in idx]
+
+
+def run(args):
+    from sim.fitting.capture import FIT_LEVELS_Z_M
+    from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
+    from sim.fitting.export import cloth_params_json
+    from sim.fitting.fit import FitOptions, fit_captures
+    from sim.fitting.start import group_sets
+
+    t0 = time.perf_counter()
+    path = Path(args.input)
+    if not path.exists():
+        raise InputError(f"{path} does not exist (expected a mesh, sample-set folder, fabric_NN.npz, scan folder "
+                         "or measure JSON)")
+    density = _positive(args.density, "--density") or _density_known(path)
+    for name in ("seeds_per_candidate", "final_seeds", "rounds"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name.replace('_', '-')} must be at least 1")
+    if args.device != "cpu":
+        import warp as wp
+
+        if not (args.device.startswith("cuda") and wp.is_cuda_available()):
+            raise InputError(f"--device {args.device}: no such Warp device here; use cpu")
+    db_path = Path(args.db) if args.db else DEFAULT_DATABASE
+    with ExpertDatabase(db_path) as db:
+        db_meta = db.meta()
+        rows = db.drapes()
+    levels = db_meta.get("levels_z_m", list(FIT_LEVELS_Z_M))
+    captures, meta = load_captures(path, levels, args.max_captures)
+    cap_levels = [float(l["z_m"]) for l in captures[0]["levels"]]
+    same = len(cap_levels) == len(levels) and max(abs(a - b) for a, b in zip(cap_levels, levels)) < 1e-6
+    sets = group_sets(rows) if same else None
+    if not same:
+        sys.stderr.write("fit: the input's levels differ from the database's; starting from a default guess\n")
+    options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
+                         rounds=args.rounds, optimiser=args.optimiser, spacing=db_meta.get("spacing_m"),
+                         max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
+    meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
+    result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
+                          axis_deg=args.axis_deg)
+    p = result["params"]
+    c = p["bending_length_m"]
+    unc = result["uncertainty"]
+    g = 9.81
+    p["bending_length_sd_m"] = unc["bending_length_m"]["capture_spread_sd"]
+    p["bending_length_se_m"] = unc["bending_length_m"]["standard_error"]
+    if "bending_ratio" in unc:
+        p["bending_ratio_sd"] = unc["bending_ratio"]["capture_spread_sd"]
+        p["bending_ratio_se"] = unc["bending_ratio"]["standard_error"]
+    p["bending_rigidity_per_density_m4_s2"] = g * c**3  # B/w, what the drape fixes
+    p["areal_density_kg_m2"] = density
+    p["bending_rigidity_Nm"] = density * g * c**3 if density is not None else None
+    result["not_measured"] = {
+        "stretch_stiffness": "a static drape of a nearly inextensible fabric does not depend on it",
+        "damping": "a static equilibrium does not depend on it",
+        **({} if density is not None else
+           {"bending_rigidity": "needs the areal density (pass --density or give it in meta.json); "
+                                "the drape fixes only B/w"}),
+    }
+    result["input"] = {"path": str(path), "captures_used": len(captures), "levels_z_m": cap_levels,
+                       "database": str(db_path), "database_drapes": len(rows)}
+    result["export"] = cloth_params_json(c, p["bending_ratio"], p["bending_axis_deg"], density,
+                                         meta.sample_diameter_m, meta.pedestal_diameter_m)
+    result["seconds"] = time.perf_counter() - t0
+    result["seed"] = args.seed
+    if args.export:
+        from scanner_io.atomic import atomic_write_json
+
+        atomic_write_json(Path(args.export), result["export"])
+    sys.stderr.write(f"fit: c = {1000 * c:.2f} mm, ratio {p['bending_ratio']:.2f}, rms {result['quality']['rms_radial_mm']:.2f} mm, "
+                     f"{result['simulations']} simulations, {result['seconds']:.0f} s\n")
+    return result
