@@ -216,3 +216,16 @@ def test_emulate_frame_command_prints_port(tmp_path):
         proc.wait(timeout=10)
     assert proc.returncode == 0
     assert not link.exists()
+
+
+def test_hold_from_idle_keeps_queued_motion_waiting(emu):
+    e, c = emu(settings={22: 0})
+    c.send(P.FEED_HOLD)
+    time.sleep(0.05)
+    assert c.status().state == "Hold:0"
+    assert c.ask("G0 Z-5") == ["ok"]                    # accepted into the planner, but not started
+    time.sleep(0.2)
+    assert c.status().mpos_mm[2] == 0.0
+    c.send(P.CYCLE_START)
+    assert c.ask("G4 P0") == ["ok"]
+    assert c.status().mpos_mm[2] == -5.0

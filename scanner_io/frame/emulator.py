@@ -280,9 +280,9 @@ class GrblEmulator:
                 self._write(self.status_line())
         elif byte == P.FEED_HOLD[0]:
             with self._lock:
-                if self._state in ("Run", "Idle") and self._blocks:
+                if self._state in ("Run", "Idle"):      # GRBL holds from Idle too (Hold:0 at once)
                     self._hold = True
-                    self._state = "Hold:1"
+                    self._state = "Hold:1" if self._blocks else "Hold:0"
         elif byte == P.CYCLE_START[0]:
             with self._lock:
                 if self._hold:
