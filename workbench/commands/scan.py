@@ -118,7 +118,7 @@ def run(args):
         # Resume with exactly what the scan started with: its rig (resolution included), mesh and seed.
         rig = rig_from_dict(previous["rig"], source=f"{out / sf.SCAN_JSON} (rig)")
         seed = previous.get("seed", 0) if args.seed is None else args.seed
-        mesh_path = args.drape_mesh or previous.get("drape_mesh")
+        mesh_path = args.drape_mesh or previous.get("drape_mesh") or None
     else:
         rig = load_rig(args.rig_file)
         if args.scale != 1.0:
