@@ -118,3 +118,25 @@ def test_gphoto2_without_extra_is_bad_input(small):
     rig, _ = small
     with pytest.raises(InputError, match=r"drape-workbench\[gphoto2\]"):
         open_cameras("gphoto2:123", rig)
+
+
+def test_opencv_backend_on_a_real_capture_stream(tmp_path, monkeypatch):
+    """OpenCVCamera through a real cv2.VideoCapture (a video file stands in for /dev/video0): queued
+    frames are dropped before the shot, colour becomes grey, and the fallback serial names the index."""
+    import scanner_io.cameras as cameras
+
+    path = tmp_path / "stream.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    assert writer.isOpened()
+    for i in range(12):
+        writer.write(np.full((48, 64, 3), 20 * i, np.uint8))      # frame i has brightness 20 i
+    writer.release()
+    real = cv2.VideoCapture
+    monkeypatch.setattr(cameras.cv2, "VideoCapture", lambda index: real(str(path)))
+    cam = cameras.OpenCVCamera(0)
+    assert cam.serial == (cameras.v4l2_serial(0) or "opencv:0")
+    image = cam.capture(level=0, laser_on=False)
+    assert image.shape == (48, 64) and image.dtype == np.uint8
+    skipped = cameras.OpenCVCamera.FLUSH_FRAMES              # frames 0..3 dropped, frame 4 taken
+    assert abs(float(image.mean()) - 20 * skipped) < 6
+    cam.close()
