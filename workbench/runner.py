@@ -236,11 +236,11 @@ class ScanRunner:
         record = self._prepare()
         levels = record["levels"]
         self.geometry.check_levels([lv["z_m"] for lv in levels])
-        # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
-        # fail before anything is written, so connect and check first.
         if not sf.pending_levels(record):
             return self._finish_without_frame(record)
-        # A frame the caller already connected (the GUI's) stays connected after the scan.
+        # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
+        # fail before anything is written, so connect and check first. A frame the caller already
+        # connected (the GUI's) stays connected after the scan.
         self._own_connection = not getattr(self.frame, "connected", False)
         if self._own_connection:
             self.frame.connect()
@@ -251,7 +251,9 @@ class ScanRunner:
                 self.frame.close()
             raise
         self.record = record
-        self.record["frame"]["firmware"] = getattr(self.frame, "version", None)
+        # A resumed scan may run on another port (the frame re-enumerated): record where it runs now.
+        self.record["frame"].update(kind=self.frame_kind, port=getattr(self.frame, "url", None),
+                                    firmware=getattr(self.frame, "version", None))
         self._emit("plan", f"{len(levels)} levels, {len(sf.pending_levels(self.record))} to capture, "
                            f"{len(self.cameras)} cameras")
         self.record["status"] = sf.SCAN_SCANNING
