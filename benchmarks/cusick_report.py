@@ -28,6 +28,7 @@ from scanner_io.measure import analyse_mesh, analyse_sections, summarise  # noqa
 from scanner_io.meshio import SampleMeta, load_sample_set  # noqa: E402
 from scanner_io.metrics import drape_coefficient, shadow_area_mesh  # noqa: E402
 from scanner_io.sections import slice_levels  # noqa: E402
+from scanner_io.surface import readable  # noqa: E402
 
 KEZIF_LEVELS = [-0.015, -0.0183, -0.0217, -0.025]
 KEZIF_AREA_MM2 = 49681.0
@@ -235,6 +236,8 @@ def main(argv=None) -> int:
     atomic_write_json(args.out / f"cusick_measure{suffix}.json", report)
     write_markdown(args.out / f"cusick_measure{suffix}.md", report, f"cusick_measure{suffix}.png")
     write_plot(args.out / f"cusick_measure{suffix}.png", rows, fabrics)
+    for ext in ("json", "md", "png"):
+        readable(args.out / f"cusick_measure{suffix}.{ext}")
     log(f"done: {len(rows)} captures, agreement within 0.5 for {100 * report['total']['fraction_within_0p5']:.1f} %")
     return 0
 

@@ -20,8 +20,9 @@ def _figure(*args, **kwargs):
 def _save(fig, plt, path: Path) -> Path:
     def write(tmp: Path):
         fig.savefig(tmp, format="png", dpi=90)
+    from scanner_io.surface import readable
     try:
-        return atomic_write(path, write)
+        return readable(atomic_write(path, write))
     finally:
         plt.close(fig)
 

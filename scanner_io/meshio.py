@@ -158,7 +158,7 @@ def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = Tr
         loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{path} holds no triangle mesh (got {type(loaded).__name__}, e.g. a point cloud)")
-    if len(loaded.faces):
+    if len(loaded.faces) and np.all(np.isfinite(loaded.vertices)):  # NaN is reported by the check below
         # STL (and OBJ/GLB with UV or normal seams) store coincident vertices separately; weld them so
         # that the sheet is one connected piece. Only exact coincidences are merged.
         loaded.merge_vertices(merge_tex=True, merge_norm=True)

@@ -29,6 +29,16 @@ from scanner_io.errors import InputError
 TWO_PI = 2 * np.pi
 
 
+def readable(path: Path) -> Path:
+    """Give a file written through a temporary file (mode 0600) the usual permissions (0666 & ~umask)."""
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
+    return Path(path)
+
+
 def _bernstein(t: np.ndarray) -> np.ndarray:
     """Cubic Bernstein basis (..., 4) at t in [0, 1]."""
     s = 1.0 - t
@@ -117,7 +127,8 @@ class DrapeSurface:
         if kind not in ("ply", "obj", "glb"):
             raise InputError(f"{path}: export the surface as .ply, .obj or .glb")
         data = self.to_trimesh(**tessellation).export(file_type=kind)
-        return atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
+        atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
+        return readable(path)
 
 
 def build_surface(z_levels, radii: np.ndarray) -> DrapeSurface:

@@ -1,6 +1,9 @@
 """Mesh and sample-set input: real files load; bad input gives InputError (API) and exit 2 (CLI)."""
 
+import contextlib
+import io
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -8,6 +11,7 @@ import trimesh
 
 from scanner_io.errors import InputError
 from scanner_io.meshio import SampleMeta, check_drape_mesh, load_mesh, load_sample_set, mesh_from_arrays
+from workbench.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -113,10 +117,27 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, real_mesh, cli):
     folder.mkdir()
     (folder / "c0.ply").write_bytes(real_mesh.export(file_type="ply"))
     (folder / "meta.json").write_text("{broken")
-    for target, needle in [(garbage, "garbage.ply"), (empty, "empty.obj"), (mm, "millimetres"),
-                           (folder, "meta.json"), (tmp_path / "missing.ply", "does not exist")]:
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv 0.1 0 nan\nv 0 0.1 -0.01\nf 1 2 3\n")
+    flap = tmp_path / "flap.ply"
+    flap.write_bytes(broken_meshes(real_mesh)["non_manifold"][0].export(file_type="ply"))
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "c0.ply").write_bytes(real_mesh.export(file_type="ply"))
+    cases = [(garbage, "garbage.ply"), (empty, "empty.obj"), (mm, "millimetres"), (folder, "meta.json"),
+             (tmp_path / "missing.ply", "does not exist"), (nan, "NaN"), (flap, "non-manifold"),
+             (bare, "needs a meta.json")]
+    # three in a real subprocess (the contract as other tools see it), the rest through the same main()
+    for target, needle in cases[:3]:
         proc = cli("measure", str(target), "--json", "-")
         assert proc.returncode == 2, (target, proc.stderr)
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], proc.stderr
         assert "Traceback" not in proc.stderr and proc.stdout == ""
+    for target, needle in cases[3:]:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.simplefilter("error")  # a warning would be a second line on stderr
+            code = main(["measure", str(target), "--json", "-"])
+        lines = err.getvalue().strip().splitlines()
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], err.getvalue()
