@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -250,3 +251,42 @@ def test_resume_of_a_complete_scan_needs_no_frame(baseline, setup, emulator, tmp
     result = make_runner(out, setup, frame=frame, resume=True).run()
     assert result["status"] == sf.SCAN_CAPTURED
     assert emu.received == []
+
+
+def test_emergency_stop_from_another_thread(baseline, setup, emulator, tmp_path):
+    """The GUI's Stop button: emergency_stop() while the runner waits on the frame ends the scan with
+    ALARM:3, keeps the finished levels, and the scan resumes to the same images."""
+    rig, _ = setup
+    emu = emulator()
+    emu.time_scale = 5.0                                 # slow moves, so the stop lands mid-move
+    frame = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    out = tmp_path / "estop"
+    errors = []
+    stopped = threading.Event()
+
+    def stop_when_moving():
+        deadline = time.monotonic() + 20
+        while emu.state() != "Run" and time.monotonic() < deadline:
+            time.sleep(0.002)
+        frame.emergency_stop()
+        stopped.set()
+
+    def progress(event):
+        if event["stage"] == "level" and event["level"] == 1 and "moving" in event["message"]:
+            threading.Thread(target=stop_when_moving).start()
+
+    def run():
+        try:
+            make_runner(out, setup, frame=frame, progress=progress, frame_kind="serial").run()
+        except Exception as exc:  # noqa: BLE001 - handed to the test thread
+            errors.append(exc)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join(timeout=60)
+    assert stopped.is_set() and errors and isinstance(errors[0], FrameAlarm) and errors[0].code == 3
+    assert [lv["status"] for lv in sf.read_scan_json(out)["levels"]] == ["captured", "pending", "pending"]
+    emu.time_scale = 50.0
+    frame2 = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)
+    make_runner(out, setup, frame=frame2, resume=True, frame_kind="serial").run()
+    assert images_of(out) == images_of(baseline[0])
