@@ -176,8 +176,12 @@ def _surface_with_rim(z_levels, series: list[FourierSeries], meta: SampleMeta) -
 def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, order: int | None = None,
                  bins: int = DEFAULT_BINS, smoothing: float = DEFAULT_SMOOTHING, shadow: str = "raster",
                  name: str = "mesh", check: bool = True) -> CaptureAnalysis:
-    """Measure one drape mesh (trimesh, pedestal frame, metres). ``levels``: a count (evenly spaced down
-    to the lowest point, :func:`scanner_io.sections.choose_levels`) or explicit heights (m, < 0)."""
+    """Measure one drape mesh (trimesh, pedestal frame, metres). ``levels``: a count (the level rule of
+    :func:`scanner_io.sections.choose_levels`) or explicit heights (m, < 0); explicit levels below the
+    drape's lowest point cut the hem curtain, i.e. they are the outline of the hem (fixed absolute levels
+    for comparing drapes of different depths, Eq. 9). ``dc_surface`` agrees with the mesh's shadow to
+    0.07 points with the level rule; explicit levels that put several sections in the hem zone raise it
+    (the envelope picks up the Fourier ripples of each; +0.4 points on the demo drape with 10 mm levels)."""
     t0 = time.perf_counter()
     meta = meta or SampleMeta()
     if check:

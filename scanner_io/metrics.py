@@ -57,6 +57,9 @@ def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 1e-4,
     nothing).
     """
     tri = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces)][:, :, :2]
+    # vertical triangles (a hem curtain) cover no area; a fill would still paint their edge pixels
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    tri = tri[np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > 1e-14]
     disc = None
     if pedestal_radius_m is not None:
         rd = 0.98 * float(pedestal_radius_m)

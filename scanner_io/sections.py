@@ -268,13 +268,15 @@ def slice_mesh(mesh: trimesh.Trimesh, z: float, bins: int = DEFAULT_BINS, curtai
 
 def slice_levels(mesh: trimesh.Trimesh, levels, bins: int = DEFAULT_BINS, curtain: bool = True,
                  hem: np.ndarray | None = None) -> list[Section]:
-    """Sections at several heights, sharing one edge table (fast for many levels). ``hem``: the hem
-    edges if already known (see :func:`add_hem_curtain`)."""
+    """Sections at several heights, sharing one edge table (fast for many levels). With ``curtain`` the
+    curtain reaches 1 mm below the lowest vertex or the lowest level, whichever is lower, so a level
+    below the drape is the outline of its hem. ``hem``: the hem edges if already known."""
     levels = np.atleast_1d(np.asarray(levels, dtype=float))
     if not np.all(np.isfinite(levels)):
         raise InputError("levels must be finite heights in metres")
     if curtain:
-        mesh = add_hem_curtain(mesh, hem=hem)
+        bottom = min(float(np.asarray(mesh.vertices)[:, 2].min()), float(levels.min())) - 0.001
+        mesh = add_hem_curtain(mesh, bottom=bottom, hem=hem)
     slicer = _Slicer(mesh)
     return [slicer.section(z, bins) for z in levels]
 
