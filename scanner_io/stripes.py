@@ -229,11 +229,14 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
     return StripePoints(uv, strength.astype(np.float64), normal, float(sigma), float(noise))
 
 
-def _reject_isolated(uv, strength, normal, min_length: float = 10.0):
-    """Drop centres that do not belong to a stretch of stripe at least ``min_length`` px long.
+def _reject_isolated(uv, strength, normal, min_length: float = 10.0, min_rel_strength: float = 0.5):
+    """Drop centres that do not belong to a stretch of stripe at least ``min_length`` px long, and centres
+    weaker than ``min_rel_strength`` of their stretch's median.
 
     Centres are drawn into a mask, joined across one-pixel gaps, and grouped into connected pieces; a hot
-    pixel, a speck of dust or a glint gives a compact piece, the laser curve a long one.
+    pixel, a speck of dust or a glint gives a compact piece, the laser curve a long one. Where the curve
+    ends (the hem, or the fabric hiding it) the blurred stripe runs on past the end with a falling
+    contrast, which is exactly half the stripe's at the true end: the strength test cuts that cap.
     """
     if len(uv) == 0:
         return uv, strength, normal
@@ -246,5 +249,11 @@ def _reject_isolated(uv, strength, normal, min_length: float = 10.0):
     mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     extent = np.hypot(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) - 2
-    ok = extent[lab[ij[:, 1], ij[:, 0]]] >= min_length
+    piece = lab[ij[:, 1], ij[:, 0]]
+    order = np.argsort(piece, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(piece, minlength=n))]
+    med = np.zeros(n)
+    for k in np.flatnonzero(np.diff(bounds) > 0):
+        med[k] = np.median(strength[order[bounds[k]:bounds[k + 1]]])
+    ok = (extent[piece] >= min_length) & (strength >= min_rel_strength * med[piece])
     return uv[ok], strength[ok], normal[ok]
