@@ -111,7 +111,8 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     row[K.P_RP] = 0.5 * p.pedestal_diameter if pedestal else 0.0
     row[K.P_RE] = p.edge_radius
     # the upper disc of the tester clamps the flat part of the pedestal top
-    row[K.P_CLAMP] = (0.5 * p.pedestal_diameter - p.edge_radius) if (p.clamp and pedestal) else 0.0
+    clamp_r = (0.5 * p.pedestal_diameter - p.edge_radius) if p.clamp_radius is None else p.clamp_radius
+    row[K.P_CLAMP] = clamp_r if (p.clamp and pedestal) else 0.0
     row[K.P_SOFT] = p.softening * p.bending_length / h**2
     row[K.P_G] = p.gravity
     angle = math.radians(p.bending_axis_deg + p.grid_angle_deg)

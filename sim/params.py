@@ -62,6 +62,7 @@ class ClothParams:
     pedestal_diameter: float = 0.18  # m
     edge_radius: float = 0.003  # m, rounding of the pedestal's top edge
     clamp: bool = True  # the tester's upper disc clamps the sample on the flat part of the pedestal
+    clamp_radius: float | None = None  # m; None: pedestal radius minus edge radius
     offset_x: float = 0.0  # m, placement offset of the sample centre from the pedestal axis
     offset_y: float = 0.0  # m
     grid_angle_deg: float = 0.0  # extra rotation of the grid (and the material axes) about the sample centre

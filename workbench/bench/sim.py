@@ -37,14 +37,27 @@ def _log(msg):
     sys.stderr.flush()
 
 
-def quick_dc(vertices: np.ndarray, sample_radius=0.15, pedestal_radius=0.09, bins=720) -> float:
-    """Approximate DC (%) from the polar envelope of the mesh vertices (numpy only)."""
-    r = np.hypot(vertices[:, 0], vertices[:, 1])
-    phi = np.arctan2(vertices[:, 1], vertices[:, 0])
-    k = np.floor((phi + np.pi) / (2 * np.pi) * bins).astype(int) % bins
-    env = np.zeros(bins)
-    np.maximum.at(env, k, r)
-    area = 0.5 * float((env ** 2).sum()) * 2 * np.pi / bins
+def quick_dc(vertices: np.ndarray, faces: np.ndarray, sample_radius=0.15, pedestal_radius=0.09,
+             pixel=5e-4) -> float:
+    """DC (%) from the mesh's projected shadow rasterised at ``pixel`` (numpy only): each triangle's
+    bounding box of pixel centres is tested against the triangle, all triangles at once."""
+    tri = vertices[faces][:, :, :2]
+    lo = np.floor(tri.min(axis=1) / pixel).astype(np.int64)
+    k = int(np.ceil((tri.max(axis=1) - tri.min(axis=1)).max() / pixel)) + 2
+    off = np.stack(np.meshgrid(np.arange(k), np.arange(k), indexing="ij"), -1).reshape(-1, 2)
+    pix = lo[:, None, :] + off[None, :, :]  # (F, k*k, 2) pixel indices
+    c = (pix + 0.5) * pixel
+    a, b, d = tri[:, None, 0], tri[:, None, 1], tri[:, None, 2]
+
+    def cross(o, p, q):
+        return (p[..., 0] - o[..., 0]) * (q[..., 1] - o[..., 1]) - (p[..., 1] - o[..., 1]) * (q[..., 0] - o[..., 0])
+
+    w0, w1, w2 = cross(b, d, c), cross(d, a, c), cross(a, b, c)
+    inside = ((w0 >= 0) & (w1 >= 0) & (w2 >= 0)) | ((w0 <= 0) & (w1 <= 0) & (w2 <= 0))
+    hit = pix[inside]
+    n = int(np.ceil(2 * sample_radius / pixel)) + 8
+    keys = np.unique((hit[:, 0] + n) * (4 * n) + (hit[:, 1] + n))
+    area = len(keys) * pixel * pixel
     ap, a_s = math.pi * pedestal_radius ** 2, math.pi * sample_radius ** 2
     return 100 * (area - ap) / (a_s - ap)
 
@@ -81,11 +94,11 @@ def _single(device, seeds, spacing):
         p = _params()
         model, init = build_drape_model([p], [seed], spacing=spacing, device=device)
         res = solve(model, init)
-        v, _ = grid_mesh(model.grid, res.positions[0], 0.15)
+        v, f = grid_mesh(model.grid, res.positions[0], 0.15)
         rows.append({"seed": seed, "steps": int(res.steps[0]), "converged": bool(res.converged[0]),
                      "seconds": res.seconds, "particles": model.grid.n_active,
                      "vertex_steps_per_s": model.grid.n_active * int(res.steps[0]) / res.seconds,
-                     "dc_percent_approx": quick_dc(v)})
+                     "dc_percent_approx": quick_dc(v, f)})
         _log(f"single drape seed {seed}: {rows[-1]['steps']} steps, {res.seconds:.2f} s")
     return {"bending_length_m": 0.02, "runs": rows, "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
             "steps_mean": float(np.mean([r["steps"] for r in rows]))}
@@ -132,9 +145,9 @@ def _consistency(spacing):
     for dev in ("cpu", "cuda"):
         model, init = build_drape_model([_params()], [0], spacing=spacing, device=dev)
         res = solve(model, init)
-        v, _ = grid_mesh(model.grid, res.positions[0], 0.15)
+        v, f = grid_mesh(model.grid, res.positions[0], 0.15)
         pos[dev] = res.positions[0][model.grid.active]
-        out[dev] = {"steps": int(res.steps[0]), "converged": bool(res.converged[0]), "dc_percent_approx": quick_dc(v)}
+        out[dev] = {"steps": int(res.steps[0]), "converged": bool(res.converged[0]), "dc_percent_approx": quick_dc(v, f)}
     d = np.linalg.norm(pos["cpu"] - pos["cuda"], axis=1)
     out["max_node_distance_m"] = float(d.max())
     out["rms_node_distance_m"] = float(np.sqrt((d ** 2).mean()))
@@ -142,12 +155,31 @@ def _consistency(spacing):
     return out
 
 
-def _newton(device, quick):
+def _newton(device, quick, spacing, ours: dict):
+    """Newton's SolverVBD on the same drape (sim/newton_compare.py), same stopping rule."""
     try:
         import newton  # noqa: F401
     except Exception as exc:
         return {"available": False, "reason": f"newton not importable: {type(exc).__name__}: {exc}"}
-    return {"available": True, "note": "newton comparison not implemented yet"}
+    from sim.newton_compare import newton_drape
+
+    max_steps = 100 if quick else (20000 if wp_is_cuda(device) else 1500)
+    r = newton_drape(_params(), 0, spacing=spacing, device=device, max_steps=max_steps)
+    v, f = r.pop("vertices"), r.pop("faces")
+    r["dc_percent_approx"] = quick_dc(v, f)
+    r["seconds_per_step"] = r["seconds"] / max(r["steps"], 1)
+    r["ours_seconds"] = ours["seconds_mean"]
+    r["ours_seconds_per_step"] = ours["seconds_mean"] / ours["steps_mean"]
+    r["ours_dc_percent_approx"] = float(np.mean([x["dc_percent_approx"] for x in ours["runs"]]))
+    # if Newton did not converge within max_steps, its time is a lower bound
+    r["time_ratio_newton_over_ours"] = r["seconds"] / ours["seconds_mean"]
+    r["time_ratio_is_lower_bound"] = not r["converged"]
+    _log(f"newton: {r['steps']} steps, {r['seconds']:.1f} s, converged {r['converged']}")
+    return r
+
+
+def wp_is_cuda(device: str) -> bool:
+    return device.startswith("cuda")
 
 
 def run(args) -> dict:
@@ -197,5 +229,9 @@ def run(args) -> dict:
     if dev.is_cuda:
         _log("CPU vs CUDA consistency")
         result["consistency"] = _consistency(spacing)
-    result["newton"] = _newton(device, quick)
+    if quick:  # Newton's first CPU compile alone takes minutes
+        result["newton"] = {"available": None, "reason": "skipped with --quick"}
+    else:
+        _log("newton comparison")
+        result["newton"] = _newton(device, quick, spacing, result["single"])
     return result
