@@ -46,6 +46,7 @@ DEFAULT_LEVELS = 10
 PRELIMINARY_ORDER = 24
 SURFACE_PHI = 360  # angles per level curve for the Bezier surface (1 deg)
 ENVELOPE_PHI = 720
+AREA_TOLERANCE = 0.05  # |area / flat sample area - 1| of a plausible drape
 
 
 @dataclass
@@ -110,6 +111,9 @@ class CaptureAnalysis:
             "levels": levels,
             "seconds": self.seconds,
         }
+        ratio = out["area_ratio_mesh"] if out["area_ratio_mesh"] is not None else out["area_ratio_surface"]
+        # a drape keeps its area to a few %: outside 5 % the mesh (or the sections) miss or add cloth
+        out["area_check_ok"] = None if ratio is None else bool(abs(ratio - 1.0) <= AREA_TOLERANCE)
         if self.dc_mesh is not None:
             out["dc_agreement_points"] = self.dc_surface - self.dc_mesh
         out.update(self.extra)
@@ -322,6 +326,9 @@ def summarise(captures: list[dict]) -> dict:
     out = {"captures": len(captures), "dc_percent_mean": float(dc.mean()),
            "dc_percent_sd": float(dc.std(ddof=1)) if len(dc) > 1 else 0.0,
            "nodes_counts": counts, "nodes_mean": float(np.mean(nodes)), "dc_by_nodes": by_nodes}
+    checked = [c["area_check_ok"] for c in captures if c.get("area_check_ok") is not None]
+    if checked:
+        out["area_check_failed"] = int(sum(1 for ok in checked if not ok))
     agree = [c["dc_agreement_points"] for c in captures if c.get("dc_agreement_points") is not None]
     if agree:
         agree = np.abs(np.array(agree))

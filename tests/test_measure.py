@@ -109,7 +109,9 @@ def test_real_sample_set_repeatability_and_agreement(shared_data):
 
 def test_measure_is_fast_on_a_real_capture(shared_data):
     mesh = load_mesh(shared_data / "cusick_bdp" / "obj" / "Fabric_3_Sample_1_Capture_1.obj")
-    measure_mesh(mesh)  # warm-up
+    res = measure_mesh(mesh)  # warm-up
+    # fabric 3's meshes hold 7 % less cloth than the flat sample: the area check says so
+    assert res["area_ratio_mesh"] == pytest.approx(0.93, abs=0.01) and res["area_check_ok"] is False
     t0 = time.perf_counter()
     for _ in range(3):
         measure_mesh(mesh)
@@ -126,6 +128,7 @@ def test_cli_demo_and_report(cli, tmp_path):
     assert {"z_m", "a", "b"} <= set(cap["levels"][0])
     assert {"dc_percent_mean", "dc_percent_sd", "nodes_counts"} <= set(out["summary"])
     assert 40 < cap["dc_percent"] < 47 and 7 <= cap["nodes"] <= 10
+    assert cap["area_check_ok"] is True
     # a sample-set folder, with a report
     folder = tmp_path / "set"
     folder.mkdir()
