@@ -124,24 +124,45 @@ def _seed(*parts) -> int:
     return zlib.crc32(repr(parts).encode())
 
 
-def splat_line(shape: tuple[int, int], uv: np.ndarray, weight: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """Sum of 2-D Gaussians (unit integral x weight) at sub-pixel positions ``uv`` (N, 2): a drawn stripe."""
+def splat_line(shape: tuple[int, int], uv: np.ndarray, weight: np.ndarray, sigma: np.ndarray,
+               box: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """Sum of 2-D Gaussians (unit integral x weight) at sub-pixel positions ``uv`` (N, 2): a drawn stripe.
+
+    Each point is spread bilinearly onto its four pixels (which keeps its centroid exactly) and the
+    result is blurred with a Gaussian; points are grouped by sigma (to 5 %) so that the stripe's width
+    can vary along it. Only the bounding box of the points (plus the kernel) is computed: returns the
+    patch and its box (y0, y1, x0, x1) in the image.
+    """
     h, w = shape
-    img = np.zeros(h * w, np.float64)
     ok = np.isfinite(uv).all(axis=1)
     uv, weight, sigma = uv[ok], weight[ok], sigma[ok]
-    r = int(np.ceil(3.5 * max(sigma.max(initial=0.5), 0.5)))
-    iu = np.rint(uv[:, 0]).astype(np.int64)
-    iv = np.rint(uv[:, 1]).astype(np.int64)
-    offs = np.arange(-r, r + 1)
-    for dy in offs:
-        for dx in offs:
-            x = iu + dx
-            y = iv + dy
-            inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            g = np.exp(-((x - uv[:, 0]) ** 2 + (y - uv[:, 1]) ** 2) / (2 * sigma ** 2)) / (2 * np.pi * sigma ** 2)
-            np.add.at(img, y[inb] * w + x[inb], (weight * g)[inb])
-    return img.reshape(h, w)
+    if len(uv) == 0:
+        return np.zeros((0, 0)), (0, 0, 0, 0)
+    r = int(np.ceil(4 * sigma.max())) + 2
+    # points just outside the frame still light its border pixels: work on the frame grown by r
+    x0, y0 = max(int(np.floor(uv[:, 0].min())) - r, -r), max(int(np.floor(uv[:, 1].min())) - r, -r)
+    x1, y1 = min(int(np.ceil(uv[:, 0].max())) + r + 1, w + r), min(int(np.ceil(uv[:, 1].max())) + r + 1, h + r)
+    ph, pw = y1 - y0, x1 - x0
+    out = np.zeros((ph, pw), np.float32)
+    groups = np.round(np.log(np.maximum(sigma, 0.3)) / np.log(1.05)).astype(int)
+    for gval in np.unique(groups):
+        sel = groups == gval
+        u = uv[sel, 0] - x0
+        v = uv[sel, 1] - y0
+        iu, iv = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        fu, fv = u - iu, v - iv
+        acc = np.zeros(ph * pw + 1)
+        for du, dv, wt in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)), (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
+            x, y = iu + du, iv + dv
+            inb = (x >= 0) & (x < pw) & (y >= 0) & (y < ph)
+            acc += np.bincount(np.where(inb, y * pw + x, ph * pw), weights=weight[sel] * wt, minlength=ph * pw + 1)
+        sg = float(np.exp(gval * np.log(1.05)))
+        # the bilinear spread is itself a blur of variance 1/6 px^2 per axis on average; take it out
+        sg_eff = float(np.sqrt(max(sg ** 2 - 1.0 / 6.0, 0.09)))
+        out += cv2.GaussianBlur(acc[:-1].reshape(ph, pw).astype(np.float32), (0, 0), sg_eff)
+    cy0, cx0 = max(-y0, 0), max(-x0, 0)
+    cy1, cx1 = ph - max(y1 - h, 0), pw - max(x1 - w, 0)
+    return out[cy0:cy1, cx0:cx1], (y0 + cy0, y0 + cy1, x0 + cx0, x0 + cx1)
 
 
 def ambient_scene(cam: Camera, imaging: dict, seed: int) -> np.ndarray:
@@ -245,7 +266,7 @@ class VirtualRig:
         cam = self._camera(camera)
         w, h = cam.resolution
         im = self.imaging
-        scene = ambient_scene(cam, im, self.seed).astype(np.float64)
+        scene = ambient_scene(cam, im, self.seed).astype(np.float32)
         if laser_on and self.mesh is not None:
             pts, uv, ds = self.stripe_truth(camera, frame_z)
             if len(pts):
@@ -260,14 +281,14 @@ class VirtualRig:
                     peak *= float(im.get("saturation_factor", 2.5))
                 # line density 1/px of Gaussians with this sigma has a cross-profile peak of 1/(sqrt(2 pi) sigma)
                 weight = ds * peak * np.sqrt(2 * np.pi) * sigma
-                stripe = splat_line((h, w), uv, weight, sigma)
+                stripe, (y0, y1, x0, x1) = splat_line((h, w), uv, weight, sigma)
                 rng_s = np.random.default_rng(_seed("speckle", self.seed, camera, round(frame_z, 7)))
                 grain = float(im.get("speckle_grain_px", 1.5))
                 contrast = float(im.get("speckle_contrast", 0.25))
-                sp = rng_s.standard_normal((h, w), dtype=np.float32)
+                sp = rng_s.standard_normal(stripe.shape, dtype=np.float32)
                 sp = cv2.GaussianBlur(sp, (0, 0), grain)
                 sp *= contrast / max(float(sp.std()), 1e-9)
-                scene += stripe * np.maximum(1.0 + sp, 0.0)
+                scene[y0:y1, x0:x1] += stripe * np.maximum(1.0 + sp, 0.0)
         rng = np.random.default_rng(_seed("noise", self.seed, camera, round(frame_z, 7), bool(laser_on)))
         return expose(scene, im, cam.bit_depth, rng)
 

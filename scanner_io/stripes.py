@@ -223,10 +223,32 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
         parts.append(np.c_[x + X0, y + Y0, st, nx, ny])
     allp = np.concatenate(parts)
     uv, strength, normal = allp[:, :2], allp[:, 2], allp[:, 3:5]
+    uv, strength, normal = _suppress_flanks(uv, strength, normal, 2.0 * np.sqrt(sigma ** 2 + 1.0))
     uv, strength, normal = _reject_isolated(uv, strength, normal)
     if len(uv) == 0:
         raise FrameProblem(f"{name}: no laser stripe found (the camera sees no laser)")
     return StripePoints(uv, strength.astype(np.float64), normal, float(sigma), float(noise))
+
+
+def _suppress_flanks(uv, strength, normal, reach: float):
+    """Non-maximum suppression across the stripe: of two centres less than ``reach`` px apart along the
+    normal (and at least 1 px) and side by side along the stripe (within 0.5 px), keep the stronger. Noise can raise a weak
+    ridge on a stripe's flank; two real stripes that close would be one blob anyway."""
+    if len(uv) < 2:
+        return uv, strength, normal
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(uv).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return uv, strength, normal
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = uv[j] - uv[i]
+    tangent = np.c_[-normal[i, 1], normal[i, 0]]
+    side = (np.abs((d * tangent).sum(1)) < 0.5) & (np.abs((d * normal[i]).sum(1)) >= 1.0)
+    weaker = np.where(strength[i] < strength[j], i, j)[side]
+    keep = np.ones(len(uv), bool)
+    keep[weaker] = False
+    return uv[keep], strength[keep], normal[keep]
 
 
 def _reject_isolated(uv, strength, normal, min_length: float = 10.0, min_rel_strength: float = 0.5):

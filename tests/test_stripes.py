@@ -12,6 +12,13 @@ from scanner_io.stripes import FrameProblem, check_frame, stripe_points
 H, W = 300, 400
 
 
+def _draw(uv, weight, sigma):
+    img = np.zeros((H, W))
+    patch, (y0, y1, x0, x1) = splat_line((H, W), uv, weight, sigma)
+    img[y0:y1, x0:x1] = patch
+    return img
+
+
 def _line_image(angle_deg: float, offset: float, sigma: float = 1.6, peak: float = 140.0, seed: int = 0,
                 extra=None):
     """A straight stripe through (200, 150) + offset along its normal; returns (on, off, point, normal)."""
@@ -24,7 +31,7 @@ def _line_image(angle_deg: float, offset: float, sigma: float = 1.6, peak: float
     uv = p0 + s[:, None] * d
     ds = np.full(len(s), 0.3)
     sig = np.full(len(s), sigma)
-    stripe = splat_line((H, W), uv, ds * peak * np.sqrt(2 * np.pi) * sig, sig)
+    stripe = _draw(uv, ds * peak * np.sqrt(2 * np.pi) * sig, sig)
     if extra is not None:
         stripe += extra
     ambient = 20 + 10 * np.sin(np.arange(W) / 50.0)[None, :]
@@ -45,11 +52,23 @@ def test_centres_are_sub_pixel_at_any_direction(angle, offset):
     assert np.abs(dist).max() < 0.5
 
 
+def test_drawn_stripe_has_the_asked_profile():
+    s = np.arange(-50, 450, 0.3)
+    uv = np.c_[s, np.full(len(s), 150.3)]
+    sig = np.full(len(s), 2.0)
+    img = _draw(uv, 0.3 * 100 * np.sqrt(2 * np.pi) * sig, sig)
+    col = img[:, 200]
+    y = np.arange(H)
+    assert col.max() == pytest.approx(100, rel=0.03)
+    assert (col * y).sum() / col.sum() == pytest.approx(150.3, abs=0.01)
+    assert np.sqrt((col * (y - 150.3) ** 2).sum() / col.sum()) == pytest.approx(2.0, rel=0.05)
+
+
 def test_two_stripes_in_one_column_give_two_centres():
     s = np.arange(-50, 450, 0.3)
     uv = np.c_[s, np.full(len(s), 170.25)]
     sig = np.full(len(s), 1.6)
-    second = splat_line((H, W), uv, 0.3 * 140 * np.sqrt(2 * np.pi) * sig, sig)
+    second = _draw(uv, 0.3 * 140 * np.sqrt(2 * np.pi) * sig, sig)
     on, off, p0, n = _line_image(0.0, 0.0, extra=second)  # the first stripe at y = 150
     sp = stripe_points(on, off)
     cols = np.rint(sp.uv[:, 0]).astype(int)
