@@ -13,6 +13,9 @@ and go without the master seeing EIO) and speaks GRBL 1.1 on the master side:
   soft limits (``$20``) raise ``ALARM:2``, leaving the physical travel raises ``ALARM:1`` (hard limit);
 - with homing enabled (``$22=1``) the device starts in Alarm until it is homed or unlocked.
 
+Command semantics live in ``emulator_gcode.py`` and motion in ``emulator_motion.py`` (mixins sharing this
+class's state and lock).
+
 ``time_scale`` runs the simulated clock faster than the wall clock, so tests can use realistic settings
 without waiting for them. Faults (see :class:`Faults`): drop the response to given lines, ``error:N`` at a
 line, an ``ALARM`` at a line (mid-move) or at a time, a disconnect at a line or a time, and latency.
@@ -20,7 +23,6 @@ line, an ``ALARM`` at a line (mid-move) or at a time, a disconnect at a line or 
 
 from __future__ import annotations
 
-import math
 import os
 import queue
 import re
@@ -32,6 +34,8 @@ import tty
 from dataclasses import dataclass, field
 
 from scanner_io.frame import protocol as P
+from scanner_io.frame.emulator_gcode import GcodeMixin
+from scanner_io.frame.emulator_motion import MotionMixin
 
 DEFAULT_SETTINGS = {
     0: 10, 1: 25, 2: 0, 3: 0, 4: 0, 5: 0, 6: 0, 10: 1, 11: 0.010, 12: 0.002, 13: 0,
@@ -41,8 +45,6 @@ DEFAULT_SETTINGS = {
     120: 10.0, 121: 10.0, 122: 50.0,        # acceleration, mm/s^2
     130: 1.0, 131: 1.0, 132: 300.0,         # max travel, mm (X and Y are not used by the drape frame)
 }
-
-_WORD_RE = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 
 
 @dataclass
@@ -61,16 +63,7 @@ class Faults:
     not_grbl: bool = False                # answer like some other firmware (no GRBL banner)
 
 
-@dataclass
-class _Block:
-    target: list[float]        # physical position, mm
-    feed_mm_s: float | None    # None: rapid (G0)
-    line_no: int
-    alarm_fraction: float | None = None
-    start: list[float] | None = None
-
-
-class GrblEmulator:
+class GrblEmulator(GcodeMixin, MotionMixin):
     """Emulated GRBL 1.1 frame. ``start()`` returns the pty path to connect to; ``stop()`` ends it."""
 
     TICK_S = 0.005
@@ -223,9 +216,6 @@ class GrblEmulator:
             self._write(P.UNLOCK_HINT, delay=False)
 
     # ----------------------------------------------------------------- simulated clock
-    def _sim_now(self) -> float:
-        return (time.monotonic() - self._t0) * self.time_scale
-
     def _sleep_sim(self, seconds: float) -> None:
         end = time.monotonic() + seconds / self.time_scale
         while self._running and time.monotonic() < end:
@@ -412,236 +402,13 @@ class GrblEmulator:
             return "error:9"
         return self._gcode(line, n)
 
-    def _system(self, line: str) -> str | None:
-        if line == "$$":
-            for key in sorted(self.settings):
-                value = self.settings[key]
-                self._write(f"${key}={value:.3f}" if isinstance(value, float) else f"${key}={value}", delay=False)
-            return "ok"
-        if line == "$I":
-            self._write("[VER:1.1h.20190825:drape-frame-emulator]", delay=False)
-            self._write(f"[OPT:V,{P.PLANNER_BLOCKS},{P.RX_BUFFER_BYTES}]", delay=False)
-            return "ok"
-        if line == "$G":
-            m = self._modal
-            self._write(f"[GC:G{m['motion']} G54 G17 G21 {'G90' if m['absolute'] else 'G91'} G94 "
-                        f"{'M3' if self._spindle_on else 'M5'} M9 T0 F{m['feed'] or 0:g} S{m['s']:g}]")
-            return "ok"
-        if line == "$X":
-            with self._lock:
-                if self._state == "Alarm":
-                    self._state = "Idle"
-                    self._write("[MSG:Caution: Unlocked]")
-            return "ok"
-        if line == "$H":
-            if not self.settings[22]:
-                return "error:5"
-            return self._home()
-        m = re.fullmatch(r"\$(\d+)=([-+]?\d*\.?\d+)", line)
-        if m:
-            key = int(m.group(1))
-            if key not in self.settings:
-                return "error:3"
-            value = float(m.group(2))
-            self.settings[key] = value if isinstance(DEFAULT_SETTINGS.get(key), float) else int(value)
-            return "ok"
-        return "error:3"
 
-    def _home(self) -> str | None:
-        """Seek the +Z switch at $25, locate it at $24, pull off by $27; MPos becomes -pulloff."""
-        self._wait_queue_empty()
-        with self._lock:
-            self._homing = True
-            self._state = "Home"
-        pulloff = float(self.settings[27])
-        seek = float(self.settings[25]) / 60.0
-        locate = float(self.settings[24]) / 60.0
-        z = self._phys[2]
-        duration = abs(z) / seek + 2 * pulloff / locate + pulloff / seek
-        end = time.monotonic() + duration / self.time_scale
-        start_pos = list(self._phys)
-        while time.monotonic() < end:
-            with self._lock:
-                if not self._homing:     # reset or alarm during homing
-                    return None
-                frac = 1.0 - (end - time.monotonic()) * self.time_scale / duration
-                for i in range(3):
-                    self._phys[i] = start_pos[i] * (1.0 - min(frac, 1.0))
-            time.sleep(0.01)
-        with self._lock:
-            if not self._homing:
-                return None
-            self._homing = False
-            self._phys = [-pulloff, -pulloff, -pulloff]
-            self._offset = [0.0, 0.0, 0.0]
-            self._homed = True
-            self._state = "Idle"
-        return "ok"
 
-    def _wait_queue_empty(self) -> None:
-        with self._lock:
-            while self._blocks and self._running and self._state != "Alarm":
-                self._idle.wait(0.05)
 
-    def _gcode(self, line: str, n: int) -> str | None:
-        words = _WORD_RE.findall(line)
-        if "".join(a + b for a, b in words) != line:
-            leftover = _WORD_RE.sub("", line)
-            return "error:1" if leftover and leftover[0].isalpha() else "error:2"
-        motion, dwell, axes, spindle = None, False, {}, None
-        p_value = None
-        m = self._modal
-        for letter, value in words:
-            v = float(value)
-            if letter == "G":
-                if v in (0, 1):
-                    motion = int(v)
-                elif v == 4:
-                    dwell = True
-                elif v == 90:
-                    m["absolute"] = True
-                elif v == 91:
-                    m["absolute"] = False
-                elif v in (17, 21, 54, 94):
-                    pass
-                else:
-                    return "error:20"
-            elif letter == "M":
-                if v in (3, 4):
-                    spindle = True
-                elif v == 5:
-                    spindle = False
-                elif v in (2, 30):
-                    spindle = False
-                else:
-                    return "error:20"
-            elif letter in "XYZ":
-                axes["XYZ".index(letter)] = v
-            elif letter == "F":
-                if v <= 0:
-                    return "error:4"
-                m["feed"] = v
-            elif letter == "S":
-                if v < 0:
-                    return "error:4"
-                m["s"] = v
-            elif letter == "P":
-                p_value = v
-            else:
-                return "error:20"
-        if dwell:
-            if p_value is None or p_value < 0:
-                return "error:2"
-            self._wait_queue_empty()    # G4 waits for all motion to finish: a barrier
-            self._sleep_sim(p_value)
-            return "ok"
-        if spindle is not None:
-            self._wait_queue_empty()    # spindle changes are synchronised with motion (laser mode off)
-            with self._lock:
-                self._spindle_on = spindle
-                self._spindle_s = m["s"]
-        elif m["s"] and self._spindle_on:
-            self._spindle_s = m["s"]
-        if motion is not None:
-            m["motion"] = motion
-        if axes:
-            if m["motion"] == 1 and m["feed"] is None:
-                return "error:22"
-            return self._queue_move(axes, n)
-        return "ok"
 
-    def _queue_move(self, axes: dict[int, float], n: int) -> str | None:
-        m = self._modal
-        with self._lock:
-            # Plan from the end of the queue: that is where this move starts.
-            base = list(self._blocks[-1].target) if self._blocks else list(self._phys)
-            mpos_base = [b - o for b, o in zip(base, self._offset)]
-            target_mpos = list(mpos_base)
-            for i, v in axes.items():
-                target_mpos[i] = v if m["absolute"] else mpos_base[i] + v
-            if self.settings[20]:
-                for i in range(3):
-                    travel = float(self.settings[130 + i])
-                    if not (-travel - 1e-6 <= target_mpos[i] <= 1e-6):
-                        self.inject_alarm(2)   # GRBL: soft limit -> ALARM:2, no ok, reset to continue
-                        return None
-            target = [t + o for t, o in zip(target_mpos, self._offset)]
-            feed = None if m["motion"] == 0 else m["feed"] / 60.0
-            while len(self._blocks) >= P.PLANNER_BLOCKS and self._running and self._state != "Alarm":
-                self._idle.wait(0.05)          # planner full: ok is held back until there is room
-            if self._state == "Alarm":
-                return "error:9"
-            self._blocks.append(_Block(target, feed, n))
-            if not self._hold:
-                self._state = "Run"
-        return "ok"
 
-    # ----------------------------------------------------------------- motion: trapezoidal profile
-    def _motion(self) -> None:
-        last = time.monotonic()
-        while self._running:
-            time.sleep(self.TICK_S)
-            now = time.monotonic()
-            dt = (now - last) * self.time_scale
-            last = now
-            fire = None
-            with self._lock:
-                if self._blocks:
-                    fire = self._step(dt)
-                elif self._state == "Run":
-                    self._state = "Idle"
-                    self._idle.notify_all()
-            if fire is not None:
-                self.inject_alarm(fire)
 
-    def _step(self, dt: float) -> int | None:
-        block = self._blocks[0]
-        if block.start is None:
-            block.start = list(self._phys)
-        delta = [t - p for t, p in zip(block.target, self._phys)]
-        remaining = math.sqrt(sum(d * d for d in delta))
-        total = math.sqrt(sum((t - s) ** 2 for t, s in zip(block.target, block.start))) or 1.0
-        if remaining < 1e-6:
-            self._finish_block()
-            return None
-        unit = [d / remaining for d in delta]
-        vmax = min(float(self.settings[110 + i]) / 60.0 / abs(u) for i, u in enumerate(unit) if abs(u) > 1e-12)
-        accel = min(float(self.settings[120 + i]) / abs(u) for i, u in enumerate(unit) if abs(u) > 1e-12)
-        if block.feed_mm_s is not None:
-            vmax = min(vmax, block.feed_mm_s)
-        if self._hold:
-            v_new = max(self._v - accel * dt, 0.0)
-            if v_new == 0.0:
-                self._state = "Hold:0"
-        else:
-            # Accelerate, cruise, and brake so as to stop exactly at the block end.
-            v_new = min(self._v + accel * dt, vmax, math.sqrt(2.0 * accel * remaining))
-            v_new = max(v_new, min(vmax, 0.2))   # a stepper never crawls slower than its minimum rate
-            self._state = "Run"
-        step = 0.5 * (self._v + v_new) * dt
-        self._v = v_new
-        if step >= remaining:
-            self._phys = list(block.target)
-            self._finish_block()
-        else:
-            self._phys = [p + u * step for p, u in zip(self._phys, unit)]
-        # Hard limits: the physical travel ends at the switch (0) and at -max travel.
-        for i in range(3):
-            if self._phys[i] > 0.5 or self._phys[i] < -float(self.settings[130 + i]) - 0.5:
-                return 1
-        done = 1.0 - remaining / total
-        if block.alarm_fraction is not None and done >= block.alarm_fraction:
-            return self.faults.alarm_code
-        return None
 
-    def _finish_block(self) -> None:
-        self._blocks.pop(0)
-        self._v = 0.0   # each block ends at rest: single-axis moves between levels, no junction blending
-        if not self._blocks:
-            self._state = "Hold:0" if self._hold else "Idle"
-            self._idle.notify_all()
-        else:
-            self._idle.notify_all()
 
 
 def main_loop(emulator: GrblEmulator, out=sys.stdout) -> None:
