@@ -58,10 +58,14 @@ def rows_from_arrays(arrays: dict, plan: dict) -> list[tuple]:
 
 def simulate_and_measure(tasks: list[dict], plan: dict, device: str = "cpu") -> list[tuple]:
     """One Dask task: simulate a batch of plan tasks in one launch and measure them."""
+    import contextlib
+
     from sim.fitting.gpu_batch import simulate_tasks
 
-    arrays = simulate_tasks(tasks, float(plan["spacing_m"]), device, plan.get("max_steps"))
-    return rows_from_arrays(arrays, plan)
+    # Warp logs to stdout; on a worker that is the client's stdout, where the JSON result may go
+    with contextlib.redirect_stdout(sys.stderr):
+        arrays = simulate_tasks(tasks, float(plan["spacing_m"]), device, plan.get("max_steps"))
+        return rows_from_arrays(arrays, plan)
 
 
 def _open_db(out: str | Path, plan: dict, append: bool):

@@ -52,6 +52,7 @@ class FitOptions:
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
     shrink: float = 1.0 / 3.0
     variant: str = "aligned"
+    mean_weight: float = 1.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9
     locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
@@ -135,7 +136,7 @@ class Evaluator:
                 cols = [i for i, s in enumerate(group) if s is not None]
                 lw = 0.0 if self.options.locked_mean and self.options.variant == "aligned" else 1.0
                 d[:, cols] = difference_matrix(measured, [s["levels"] for s in ok], self.options.variant,
-                                               locked_weight=lw)
+                                               locked_weight=lw, mean_weight=self.options.mean_weight)
                 if lw == 0.0:
                     locked = locked_mean_difference(measured, [s["levels"] for s in ok])
             drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
@@ -256,22 +257,33 @@ def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
     sims = [s for s in evaluation.sims if s is not None]
     if not sims:
         raise InputError("every simulation of the fitted parameters failed; the fit has no result")
-    rms = []
+    from sim.fitting.features import evaluate_level
+
+    rms, aligned = [], []
     for k, c in enumerate(captures):
         j = int(np.argmin(evaluation.d[k]))
         sim = evaluation.sims[j]
         al = rotation_aligned_difference(c["levels"], sim["levels"])
-        rms.append(rms_radial_error(c["levels"], rotate_levels(sim["levels"], al.rotation_rad, al.reflected)))
+        aligned.append(rotate_levels(sim["levels"], al.rotation_rad, al.reflected))
+        rms.append(rms_radial_error(c["levels"], aligned[-1]))
+    # the sections of the median capture and its best simulated drape, for plots (R in mm at 1 degree steps)
+    k = int(np.argsort(rms)[len(rms) // 2])
+    phi = np.linspace(0, 2 * np.pi, 361)
+    example = {"capture": captures[k].get("name"), "phi_rad": phi.tolist(), "rms_radial_mm": 1000 * rms[k],
+               "levels": [{"z_m": float(m["z_m"]), "measured_r_mm": (1000 * evaluate_level(m, phi)).tolist(),
+                           "sim_r_mm": (1000 * evaluate_level(s, phi)).tolist()}
+                          for m, s in zip(captures[k]["levels"], aligned[k])]}
     dc_m = np.array([c["dc_percent"] for c in captures])
     dc_s = np.array([s["dc_percent"] for s in sims])
     n_m = [int(c["nodes"]) for c in captures]
     n_s = [int(s["nodes"]) for s in sims]
     return {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": [1000 * r for r in rms],
-            "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
+            "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_values": dc_m.tolist(),
+            "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
             "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
             "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
             "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
-            "objective": evaluation.j}
+            "objective": evaluation.j, "sections_example": example}
 
 
 def _mode(values: Sequence[int]) -> int:
@@ -304,7 +316,7 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     axis = math.radians(axis_deg) if axis_deg is not None else (axis_est if active[1] else 0.0)
     frame = to_material_frame(captures, axis)
     if sets:
-        x0 = start_point(sets, frame, start_method, fit_ratio=active[1])
+        x0 = start_point(sets, frame, start_method, fit_ratio=active[1], mean_weight=options.mean_weight)
     else:
         x0 = np.array([math.log(0.02), 0.0])
     if options.progress:

@@ -175,14 +175,16 @@ def _stack(captures: Sequence[Sequence[dict]], order: int) -> tuple[np.ndarray, 
 
 def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],
                       variant: str = "aligned", order: int | None = None, locked: Sequence[int] = (1, 2),
-                      allow_reflection: bool = True, locked_weight: float = 1.0) -> np.ndarray:
+                      allow_reflection: bool = True, locked_weight: float = 1.0,
+                      mean_weight: float = 1.0) -> np.ndarray:
     """Shape differences (m²) between every measured drape and every simulated one, shape (M, S).
 
     ``variant``: ``"eq9"`` (:func:`fourier_difference`), ``"amplitude"`` (:func:`amplitude_difference`) or
     ``"aligned"`` (:func:`rotation_aligned_difference` with ``locked`` harmonics). Vectorised over all pairs
     so that a whole database can be screened against every capture of a fabric at once; every drape must
     be sliced at the same levels (checked on the first of each). ``locked_weight`` scales the locked
-    harmonics' term (0 leaves them out: :func:`locked_mean_difference` compares them over re-drapes).
+    harmonics' term (0 leaves them out: :func:`locked_mean_difference` compares them over re-drapes),
+    ``mean_weight`` the mean-radius (a0/2) term's (1 is Eq. 9).
     """
     if not measured or not simulated:
         raise InputError("no drapes to compare")
@@ -193,7 +195,7 @@ def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Se
     hs, cs = _stack(simulated, order)
     if hm.shape[1] != hs.shape[1]:
         raise InputError("measured and simulated drapes have different numbers of levels")
-    base = ((hm[:, None, :] - hs[None, :, :]) ** 2).sum(axis=2)
+    base = mean_weight * ((hm[:, None, :] - hs[None, :, :]) ** 2).sum(axis=2)
     if variant == "eq9":
         return base + (np.abs(cm[:, None] - cs[None]) ** 2).sum(axis=(2, 3))
     if variant == "amplitude":

@@ -64,13 +64,15 @@ def group_sets(rows, softening: float | None = 0.0) -> list[ParamSet]:
     return list(sets.values())
 
 
-def set_objective(sets: Sequence[ParamSet], captures: Sequence[dict], variant: str = "aligned") -> np.ndarray:
+def set_objective(sets: Sequence[ParamSet], captures: Sequence[dict], variant: str = "aligned",
+                  mean_weight: float = 1.0) -> np.ndarray:
     """J per stored set, as the fit defines it (:mod:`sim.fitting.fit`): mean over captures of the smallest
     difference over the set's seeds, plus (``aligned``) the re-drape-mean locked second harmonic term (m²)."""
     flat = [lv for s in sets for lv in s.levels]
     owner = np.concatenate([[k] * len(s.levels) for k, s in enumerate(sets)])
     measured = [c["levels"] for c in captures]
-    d = difference_matrix(measured, flat, variant, locked_weight=0.0 if variant == "aligned" else 1.0)  # (M, S)
+    d = difference_matrix(measured, flat, variant, locked_weight=0.0 if variant == "aligned" else 1.0,
+                          mean_weight=mean_weight)  # (M, S)
     best = np.full((d.shape[0], len(sets)), np.inf)
     np.minimum.at(best.T, owner, d.T)
     j = best.mean(axis=0)
@@ -143,9 +145,9 @@ def quadratic_vertex(x: np.ndarray, y: np.ndarray, active: Sequence[bool] = (Tru
 
 
 def start_surrogate(sets: Sequence[ParamSet], captures: Sequence[dict], variant: str = "aligned",
-                    n_best: int = 10, fit_ratio: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                    n_best: int = 10, fit_ratio: bool = True, mean_weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Quadratic regression of the set objective through the ``n_best`` best sets; returns (x, J per set)."""
-    j = set_objective(sets, captures, variant)
+    j = set_objective(sets, captures, variant, mean_weight)
     order = np.argsort(j)[:n_best]
     xs = np.array([sets[k].x for k in order])
     vertex = quadratic_vertex(xs, j[order], active=(True, fit_ratio))
@@ -155,14 +157,14 @@ def start_surrogate(sets: Sequence[ParamSet], captures: Sequence[dict], variant:
 
 
 def start_point(sets: Sequence[ParamSet], captures: Sequence[dict], method: str = "surrogate",
-                fit_ratio: bool = True) -> np.ndarray:
+                fit_ratio: bool = True, mean_weight: float = 1.0) -> np.ndarray:
     """(log c, log ratio) of the start by one of :data:`METHODS`."""
     if method == "eq10":
         x = start_eq10(sets, captures)
     elif method == "knn":
         x = start_knn(sets, captures)
     elif method == "surrogate":
-        x = start_surrogate(sets, captures, fit_ratio=fit_ratio)[0]
+        x = start_surrogate(sets, captures, fit_ratio=fit_ratio, mean_weight=mean_weight)[0]
     else:
         raise InputError(f"unknown start method {method!r}; use one of {', '.join(METHODS)}")
     if not fit_ratio:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from scanner_io.errors import InputError
@@ -56,6 +57,14 @@ def _make_plan(args) -> dict:
 
 
 def run(args):
+    import contextlib
+
+    # Warp logs to stdout, where '--json -' writes the result: send the logs to stderr
+    with contextlib.redirect_stdout(sys.stderr):
+        return _run(args)
+
+
+def _run(args):
     from sim.fitting.plan import read_plan, write_plan
 
     if args.db_command == "plan":

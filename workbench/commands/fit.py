@@ -31,6 +31,8 @@ def add_parser(sub):
     p.add_argument("--start", default="surrogate", choices=("surrogate", "knn", "eq10"),
                    help="database start-point lookup (default surrogate; eq10 is the paper's)")
     p.add_argument("--optimiser", default="star", choices=("star", "brent"))
+    p.add_argument("--mean-weight", type=float, default=1.0,
+                   help="weight of the mean-radius term against the harmonics (1 = Eq. 9)")
     p.add_argument("--seeds-per-candidate", type=int, default=2)
     p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
     p.add_argument("--rounds", type=int, default=2)
@@ -98,6 +100,14 @@ def _spread(items, n: int):
 
 
 def run(args):
+    import contextlib
+
+    # Warp logs to stdout, where '--json -' writes the result: send the logs to stderr
+    with contextlib.redirect_stdout(sys.stderr):
+        return _run(args)
+
+
+def _run(args):
     from sim.fitting.capture import FIT_LEVELS_Z_M
     from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
     from sim.fitting.export import cloth_params_json
@@ -130,7 +140,7 @@ def run(args):
     if not same:
         sys.stderr.write("fit: the input's levels differ from the database's; starting from a default guess\n")
     options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
-                         rounds=args.rounds, optimiser=args.optimiser, spacing=db_meta.get("spacing_m"),
+                         rounds=args.rounds, optimiser=args.optimiser, mean_weight=args.mean_weight, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
     result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
