@@ -233,11 +233,17 @@ def extract_level(scan_dir: Path, rig: RigDescription, calibs: list[CameraCalibr
     return merged, warnings, stats
 
 
-def write_sections(path: Path, merged: list[MergedSection], analysis=None) -> None:
+def write_sections(path: Path, merged: list[MergedSection], analysis=None, profiles=None) -> None:
     """sections.npz: ``z_m`` (L,), ``coverage`` (L,), ``L{k:02d}_xy`` (N, 2) m and ``L{k:02d}_camera``
-    (N,) for each level k (in the order of ``z_m``), and, when measured, ``a``/``b`` (L, n+1) Fourier
-    coefficients (Eq. 5, metres) of the levels in ``fourier_z_m``."""
+    (N,) for each level k (in the order of ``z_m``): the merged stripe points as measured (open arcs below
+    the hem). When measured: ``a``/``b`` (M, n+1) Fourier coefficients (Eq. 5, metres) of the levels in
+    ``fourier_z_m`` (M,), and the closed outer profiles the Fourier series were fitted to,
+    ``profile_z_m`` (M,), ``profile_phi`` (B,), ``profile_r`` (M, B) m and ``profile_curtain`` (M, B)
+    bool (True where the hem's curtain closes an open arc; see merge.curtain_profiles)."""
     arrays = {"z_m": np.array([m.z for m in merged]), "coverage": np.array([m.coverage for m in merged])}
+    if profiles is not None:
+        z_p, phi_p, r_p, f_p = profiles
+        arrays.update(profile_z_m=np.asarray(z_p, float), profile_phi=phi_p, profile_r=r_p, profile_curtain=f_p)
     for k, m in enumerate(merged):
         arrays[f"L{k:02d}_xy"] = m.xy
         arrays[f"L{k:02d}_camera"] = m.camera
@@ -307,7 +313,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                 p["curtain_fraction"] = float(ff.mean())
     analysis = analyse_sections([m.z for m in usable], sections, meta,
                                 name=str(s.get("name") or scan_dir.resolve().name))
-    write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis)
+    write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis, ([m.z for m in usable], phi_c, r_c, filled))
     atomic_write(scan_dir / sf.SURFACE_PLY, lambda tmp: analysis.surface.to_trimesh().export(str(tmp), file_type="ply"))
     capture = analysis.to_dict()
     # The shadow straight from the measured levels: the envelope of their outer profiles, closed at the
