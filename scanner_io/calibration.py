@@ -137,14 +137,16 @@ def _intersect(l1, l2) -> np.ndarray:
     return np.array([x, a1 * x + b1])
 
 
-def regression_corners(x, y_top, y_bottom):
-    """The paper's four corners: (near, right, far, left) image points (4, 2) and the four edge lines.
+def regression_corners(top: np.ndarray, bot: np.ndarray):
+    """The paper's four corners from the element's edge points: (near, right, far, left) (4, 2) and the
+    four regression lines.
 
-    near = intersection of the two regression lines of the bottom (near) profile at its H-minimum split,
-    far = same on the top profile, left/right = intersections of the near and far lines on each side.
+    ``top``/``bot`` (N, 2) are the far and near edge profiles. near = intersection of the two regression
+    lines of the near profile at its H-minimum split (Eq. 4), far = the same on the far profile,
+    left/right = intersections of the near and far lines on each side.
     """
-    _, bl, br, _ = two_segment_split(x, y_bottom)
-    _, tl, tr, _ = two_segment_split(x, y_top)
+    _, bl, br, _ = two_segment_split(bot[:, 0], bot[:, 1])
+    _, tl, tr, _ = two_segment_split(top[:, 0], top[:, 1])
     near, far = _intersect(bl, br), _intersect(tl, tr)
     left, right = _intersect(bl, tl), _intersect(br, tr)
     return np.array([near, right, far, left]), {"near_left": bl, "near_right": br, "far_left": tl, "far_right": tr}
@@ -347,10 +349,10 @@ def calibrate_camera(cam: Camera, element: dict, element_img: np.ndarray, method
     plane = corners_of_element(element)[order]  # (near, right, far, left) in metres
     info: dict = {"edge_points": int(2 * len(x))}
     if method == "paper":
-        corners, _ = regression_corners(x, yt, yb)
+        corners, _ = regression_corners(np.c_[x, yt], np.c_[x, yb])
         H = homography_eq3(plane, corners)
         K, dist, undist = cam.K.copy(), np.zeros(5), False
-        pts, side = _edge_sides(x, yt, yb, corners)
+        pts, side = _edge_sides_xy(np.c_[x, yt], np.c_[x, yb], corners)
         l = _edge_residuals(H, plane, pts, side)
         info["edge_rms_px"] = float(np.sqrt(np.mean(l ** 2)))
     else:
@@ -372,7 +374,7 @@ def calibrate_camera(cam: Camera, element: dict, element_img: np.ndarray, method
             top = undistort_pixels(top, K, dist) @ K[:2, :2].T + K[:2, 2]
             bot = undistort_pixels(bot, K, dist) @ K[:2, :2].T + K[:2, 2]
         # undistortion moves points off their columns; the split and line fits do not need columns
-        corners, _ = regression_corners_xy(top, bot)
+        corners, _ = regression_corners(top, bot)
         H0 = homography_dlt(plane, corners)
         pts, side = _edge_sides_xy(top, bot, corners)
         H, r = refine_homography(H0, plane, pts, side)
@@ -381,19 +383,6 @@ def calibrate_camera(cam: Camera, element: dict, element_img: np.ndarray, method
     info["corner_order"] = order.tolist()
     return CameraCalibration(cam.serial, method, np.asarray(K, float), np.asarray(dist, float), H, undist,
                              apply_h(H, plane) if method != "paper" else corners, info)
-
-
-def regression_corners_xy(top: np.ndarray, bot: np.ndarray):
-    return regression_corners_pairs(top, bot)
-
-
-def regression_corners_pairs(top: np.ndarray, bot: np.ndarray):
-    """:func:`regression_corners` for edge points given as separate (N, 2) top and bottom arrays."""
-    _, bl, br, _ = two_segment_split(bot[:, 0], bot[:, 1])
-    _, tl, tr, _ = two_segment_split(top[:, 0], top[:, 1])
-    near, far = _intersect(bl, br), _intersect(tl, tr)
-    left, right = _intersect(bl, tl), _intersect(br, tr)
-    return np.array([near, right, far, left]), {"near_left": bl, "near_right": br, "far_left": tl, "far_right": tr}
 
 
 def _edge_sides_xy(top, bot, corners, margin_px: float = 6.0):
@@ -410,10 +399,6 @@ def _edge_sides_xy(top, bot, corners, margin_px: float = 6.0):
         pts.append(Q)
         side.append(np.full(len(Q), k))
     return np.concatenate(pts), np.concatenate(side)
-
-
-def _edge_sides(x, yt, yb, corners, margin_px: float = 6.0):
-    return _edge_sides_xy(np.c_[x, yt], np.c_[x, yb], corners, margin_px)
 
 
 def _edge_residuals(H, plane, pts, side):
