@@ -328,3 +328,32 @@ def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
     residuals = rec.of("residuals")[-1]["levels"]
     rms = [lv["rms_mm"] for lv in residuals if np.isfinite(lv["rms_mm"])]
     assert rms and max(rms) < 60  # a fitted drape is within centimetres of the measured one, level by level
+
+
+def test_serve_listens_on_localhost_by_default():
+    from workbench.cli import build_parser
+
+    args = build_parser().parse_args(["serve"])
+    assert args.host == "127.0.0.1" and args.rig == "virtual"
+    assert build_parser().parse_args(["serve", "--host", "0.0.0.0"]).host == "0.0.0.0"
+
+
+def test_serial_rig_against_the_frame_emulator(tmp_path):
+    """--rig serial drives a GRBL frame over a serial port: here the project's pty emulator."""
+    from scanner_io.frame.emulator import GrblEmulator
+
+    emu = GrblEmulator(settings={132: 130.0}, time_scale=50.0, start_z_mm=-20.0)
+    port = emu.start()
+    try:
+        c = Controller(rig="serial", rig_options={"port": port, "scale": 0.1}, work_dir=tmp_path)
+        c.home()
+        assert c.wait(60).status == "done", c.jobs.last.error
+        c.go_to_level(3)
+        assert c.wait(60).status == "done", c.jobs.last.error
+        assert c.rig_status.z_m == pytest.approx(c.rig_status.levels_z_m[3], abs=2e-6)
+        assert any(line.startswith("$H") for line in emu.received)  # it really homed over the wire
+        c.laser(True)
+        c.wait(30)
+        assert c.rig_status.laser_on
+    finally:
+        emu.stop()

@@ -173,14 +173,25 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
 
     page.get_by_role("tab", name="Rig", exact=True).click()
     assert _run_job(page, None, "Home").startswith("Done: Home")
+    assert _run_job(page, None, "Go to level").startswith("Done: Go to level")
+    assert _run_job(page, None, "Laser on").startswith("Done: Laser on")
+    assert _run_job(page, None, "Capture").startswith("Done: Capture")
     _check_job(page, _run_job(page, None, "Calibrate"), "Calibrate", "scanner_io.calibration")
-    page.screenshot(path=str(shots / "calibrate.png"))
+    page.get_by_role("tab", name="Cameras", exact=True).click()
+    frames = page.locator("img").all()
+    assert len([f for f in frames if (f.bounding_box() or {}).get("width", 0) > 200]) >= 2  # frames + calibration
+    text = page.get_by_text(re.compile(r"^Reprojection error \d+\.\d+ px \(cam 0")).first.inner_text(timeout=10_000)
+    assert float(re.search(r"(\d+\.\d+) px", text).group(1)) < 2.0, text
+    page.screenshot(path=str(shots / "cameras.png"))
+    page.get_by_role("tab", name="Rig", exact=True).click()
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
     _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "sim.fitting.fit")
     page.get_by_role("tab", name="Plots", exact=True).click()
     page.screenshot(path=str(shots / "plots.png"))
 
+    for close in page.locator(".mantine-Notification-closeButton").all():  # a clean view for the screenshot
+        close.click()
     scene = page.locator("text=/^Scene: /").first.inner_text()
     assert "measured surface" in scene and "section point clouds" in scene, scene
     png = page.screenshot(path=str(shots / "workbench.png"))

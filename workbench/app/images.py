@@ -42,9 +42,11 @@ def draw_stripe(tile: np.ndarray, points_px, scale: float, colour) -> None:
     h, w = tile.shape[:2]
     ok = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
     pts = pts[ok]
-    tile[pts[:, 1], pts[:, 0]] = colour
-    if len(pts) > 1:
-        cv2.polylines(tile, [pts.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA)
+    # points, not a polyline: detections come in no particular order along the stripe
+    mask = np.zeros(tile.shape[:2], np.uint8)
+    mask[pts[:, 1], pts[:, 0]] = 255
+    mask = cv2.dilate(mask, np.ones((2, 2), np.uint8))
+    tile[mask > 0] = colour
 
 
 def draw_calibration(tile: np.ndarray, camera: dict, scale: float) -> None:

@@ -108,7 +108,8 @@ def run(args) -> dict:
     frames = [rng.integers(0, 60, (427, 640), dtype=np.uint8) for _ in range(4)]  # preview size
     stripe = np.column_stack([np.linspace(20, 620, 600), 200 + 40 * np.sin(np.linspace(0, 6, 600))])
     vertices, faces = disc_mesh(n_vertices)
-    result = {"vertices": len(vertices), "duration_s": duration, "frame_px": [640 * 2, 427 * 2]}
+    result = {"vertices": len(vertices), "duration_s": duration, "frame_px": [640 * 2, 427 * 2],
+              "load_average_before": os.getloadavg()[0]}
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -138,6 +139,7 @@ def run(args) -> dict:
             browser.close()
     finally:
         app.stop()
+    result["load_average_after"] = os.getloadavg()[0]  # other processes share the CPU with the browser
     result["frames_per_s"] = result["frames"]["per_s"]
     result["mesh_updates_per_s"] = result["mesh"]["per_s"]
     result["goals"] = GOALS
