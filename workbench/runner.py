@@ -217,8 +217,14 @@ class ScanRunner:
         try:
             for lock in self.locks:
                 held.append(lock.acquire())
-            with ThreadPoolExecutor(max_workers=max(1, 2 * len(self.cameras)),
-                                    thread_name_prefix="scan-capture") as self._pool:
+            # Real cameras expose together (the four cameras on the frame, paper §2), so a level costs one
+            # exposure, not four. Virtual cameras are CPU-bound renders: in parallel they only multiply
+            # peak memory (measured: 0.32 -> 0.70 GB at half resolution, no faster on two cores).
+            virtual_only = all(getattr(cam, "kind", "") == "virtual" for cam in self.cameras)
+            capture_workers = 1 if virtual_only else max(1, len(self.cameras))
+            with ThreadPoolExecutor(max_workers=capture_workers, thread_name_prefix="scan-capture") as self._capture, \
+                    ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1),
+                                       thread_name_prefix="scan-store") as self._pool:
                 return self._run_locked()
         except InputError:
             if created and self.record is None:     # rejected before anything was stored: leave no trace
@@ -349,7 +355,7 @@ class ScanRunner:
                 atomic_write_bytes(sf.checkerboard_image(self.out, c, j), encode_png(board))
             return True
 
-        complete = all(self._pool.map(one_camera, enumerate(self.cameras)))
+        complete = all(self._capture.map(one_camera, enumerate(self.cameras)))
         self.record["calibration_images"] = True
         self.record["checkerboard_views"] = views if complete else 0
         self._save()
@@ -360,11 +366,10 @@ class ScanRunner:
         self.frame.move_to(level["z_m"])
         self.frame.wait_idle()
         frames = {}
-        # Laser-off first, then laser-on: a pair per camera at the same frame position. The cameras
-        # expose together (four cameras on the frame, paper §2), so a level costs one exposure, not four.
+        # Laser-off first, then laser-on: a pair per camera at the same frame position.
         for laser_on in (False, True):
             self.frame.laser(laser_on)
-            shots = self._pool.map(lambda cam: cam.capture(level=k, laser_on=laser_on), self.cameras)
+            shots = self._capture.map(lambda cam: cam.capture(level=k, laser_on=laser_on), self.cameras)
             for c, image in enumerate(shots):
                 frames[(c, laser_on)] = image
         self.frame.laser(False)
