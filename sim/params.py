@@ -54,7 +54,7 @@ class ClothParams:
     bias_factor: float = 1.0  # B_bias / sqrt(B_warp B_weft)
     softening: float = 0.0  # nonlinear-bending extension, dimensionless
     stretch_stiffness: float = 60.0  # N/m
-    shear_stiffness: float = 10.0  # N/m
+    shear_stiffness: float = 30.0  # N/m; = stretch/2 makes the square lattice isotropic in-plane
     shear_ratio: float = 1.0  # soft-bias-shear extension: multiplies shear_stiffness
     friction: float = 0.3  # Coulomb coefficient between fabric and pedestal
     damping: float = 12.0  # 1/s, mass-proportional
@@ -66,7 +66,7 @@ class ClothParams:
     offset_x: float = 0.0  # m, placement offset of the sample centre from the pedestal axis
     offset_y: float = 0.0  # m
     grid_angle_deg: float = 0.0  # extra rotation of the grid (and the material axes) about the sample centre
-    perturbation: float = 5e-4  # m, amplitude of the seeded symmetry-breaking perturbation
+    perturbation: float = 2e-3  # m, amplitude of the seeded symmetry-breaking perturbation
     gravity: float = GRAVITY
 
     @classmethod
@@ -97,7 +97,7 @@ class ClothParams:
     def stencil_weights(self) -> tuple[float, float, float]:
         """Weights (c_warp, c_weft, c_twist) in N·m of the three bending stencils (docs/simulator.md).
 
-        Energy per unit area ½[c_x κ_xx² + c_y κ_yy² + (c_t/1)·... ] gives D11 = c_x, D22 = c_y, D12 = 0 and
+        Energy per unit area ½[c_x κ_xx² + c_y κ_yy² + c_t κ_xy²] gives D11 = c_x, D22 = c_y, D12 = 0 and
         4·D66 = c_t, so the cylindrical-bending rigidity at 45° is (c_x + c_y + c_t)/4 = B_bias.
         """
         cx, cy = self.bending_warp, self.bending_weft

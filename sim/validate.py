@@ -125,7 +125,7 @@ def main(argv=None) -> int:
                     help="subset of: curve refinement rotation density cantilever")
     args = ap.parse_args(argv)
     seeds = list(range(3 if args.quick else 6))
-    parts = args.only or ["curve", "refinement", "rotation", "density", "cantilever"]
+    parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
     out: dict = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     try:
         with open(args.json) as fh:
@@ -139,26 +139,43 @@ def main(argv=None) -> int:
         out["dc_curve"] = dc_curve(lengths, seeds)
         if args.plot:
             plot_curve(out["dc_curve"], args.plot)
+    few = seeds[:4]
     if "refinement" in parts:
         out["refinement"] = {}
         for c in (0.012, 0.02, 0.03):
             _log(f"refinement at c = {c * 100:g} cm: 6 mm vs 3 mm")
-            out["refinement"][str(c)] = mean_dc_pair(c, seeds, {"spacing": 0.006}, {"spacing": 0.003})
+            out["refinement"][str(c)] = mean_dc_pair(c, few, {"spacing": 0.006}, {"spacing": 0.003})
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
             _log(f"grid rotation at c = {c * 100:g} cm: 0 vs 45 deg")
-            out["grid_rotation_45"][str(c)] = mean_dc_pair(c, seeds, {}, {"grid_angle_deg": 45.0})
+            out["grid_rotation_45"][str(c)] = mean_dc_pair(c, few, {}, {"grid_angle_deg": 45.0})
     if "density" in parts:
-        _log("B/w invariance at c = 2 cm: w = 0.1 vs 0.3 kg/m²")
-        out["density_invariance"] = mean_dc_pair(0.02, seeds, {"areal_density": 0.1}, {"areal_density": 0.3})
+        _log("B/w invariance at c = 2 cm: w = 0.1 vs 0.3 kg/m² (fixed springs, then springs scaled with w)")
+        out["density_fixed_springs"] = mean_dc_pair(0.02, few, {"areal_density": 0.1}, {"areal_density": 0.3})
+        out["density_scaled_springs"] = mean_dc_pair(
+            0.02, few, {"areal_density": 0.1, "stretch_stiffness": 30.0, "shear_stiffness": 15.0},
+            {"areal_density": 0.3, "stretch_stiffness": 90.0, "shear_stiffness": 45.0})
+    if "stiffness" in parts:
+        out["in_plane_stiffness"] = {}
+        for ks in (30.0, 60.0, 120.0):
+            _log(f"in-plane stiffness at c = 2 cm: stretch {ks:g} N/m, shear {ks / 2:g} N/m")
+            params = [ClothParams.from_bending_length(0.02, stretch_stiffness=ks, shear_stiffness=ks / 2) for _ in few]
+            _, rows = _run(params, few)
+            out["in_plane_stiffness"][str(ks)] = {"dc": [r["dc_percent"] for r in rows],
+                                                  "nodes": [r["nodes"] for r in rows],
+                                                  "dc_mean": float(np.mean([r["dc_percent"] for r in rows]))}
     if "cantilever" in parts:
         out["cantilever"] = cantilever_table([(0.02, 0.04, 0.004), (0.02, 0.04, 0.002), (0.02, 0.06, 0.003),
                                               (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004)])
     out["seconds"] = time.perf_counter() - t0
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=1)
+    _save(out, args.json)
     return 0
+
+
+def _save(out: dict, path: str) -> None:
+    with open(path, "w") as fh:
+        json.dump(out, fh, indent=1)
 
 
 if __name__ == "__main__":
