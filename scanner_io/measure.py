@@ -14,7 +14,8 @@ series and surface (for plots and other modules). Pipeline of one capture:
    lowest level (:func:`scanner_io.fourier.choose_order`);
 3. one regularised Fourier fit per level; the surface through them and the pedestal rim (R = pedestal
    radius at z = 0);
-4. DC from the surface's outline (the envelope of all levels) and, for a mesh, DC from the mesh's own
+4. DC from the surface's outline (:func:`surface_outline`: at each angle the surface at the level whose
+   measured section reaches farthest) and, for a mesh, DC from the mesh's own
    projected shadow; nodes (prominence-filtered peaks) on the outline; drape height; drape distance
    ratio; area check.
 
@@ -162,6 +163,13 @@ def _fit_levels(sections: list[Section], order: int | None, smoothing: float):
     return order, series, residuals
 
 
+def _on_grid(section: Section) -> np.ndarray:
+    """A section's outer profile on the 720-ray grid (NaN where it has no crossing)."""
+    if len(section.phi) == ENVELOPE_PHI and np.allclose(section.phi, _grid(ENVELOPE_PHI), rtol=0, atol=1e-12):
+        return section.r
+    return binned_profile(section.phi, section.r)
+
+
 def _grid(n: int) -> np.ndarray:
     return (np.arange(n) + 0.5) * 2 * np.pi / n
 
@@ -177,15 +185,49 @@ def _surface_with_rim(z_levels, series: list[FourierSeries], meta: SampleMeta) -
     return build_surface(zs, np.vstack(rows))
 
 
+def binned_profile(phi: np.ndarray, r: np.ndarray, bins: int = ENVELOPE_PHI) -> np.ndarray:
+    """The outer profile of polar points on the ray grid phi_k = (k + 1/2) 2 pi / bins: the largest r per
+    bin, NaN where a bin holds no point. (Mesh sections already come on this grid.)"""
+    k = np.floor(np.mod(np.asarray(phi, dtype=float), 2 * np.pi) / (2 * np.pi) * bins).astype(int) % bins
+    out = np.full(bins, -np.inf)
+    np.maximum.at(out, k, np.asarray(r, dtype=float))
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def surface_outline(surface: DrapeSurface, raw: np.ndarray, extra_rows: int = 0) -> np.ndarray:
+    """The outline of the reconstructed surface seen from above, on the 720-ray grid.
+
+    At each angle the outline is the surface at the level whose *measured* section reaches farthest
+    (``raw`` (L, 720): the levels' outer profiles, top to bottom, NaN where unmeasured; among equal radii,
+    as where the hem curtain closes several levels, the lowest level). Taking the max of the fitted level
+    curves instead would add up the fits' ripples wherever levels nearly coincide (+0.45 DC points on
+    average with 10 evenly spaced levels). Angles no level measured take the max over the level curves.
+    ``extra_rows``: rows of the surface below the measured levels (the hem continuation); they enter the
+    outline by a max, being derived, not measured. The surface's first row is the pedestal rim.
+    """
+    values = surface.level_values(raw.shape[1])  # (1 + L + extra, 720)
+    measured = values[1:1 + len(raw)]
+    filled = np.where(np.isfinite(raw), raw, -np.inf)
+    best = np.max(filled, axis=0)
+    # the lowest level within 0.1 um of the farthest one
+    near = filled >= best[None, :] - 1e-7
+    idx = len(raw) - 1 - np.argmax(near[::-1], axis=0)
+    outline = measured[idx, np.arange(raw.shape[1])]
+    unmeasured = ~np.isfinite(best)
+    outline[unmeasured] = measured[:, unmeasured].max(axis=0)
+    if extra_rows:
+        outline = np.maximum(outline, values[1 + len(raw):].max(axis=0))
+    return outline
+
+
 def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, order: int | None = None,
                  bins: int = DEFAULT_BINS, smoothing: float = DEFAULT_SMOOTHING, shadow: str = "raster",
                  name: str = "mesh", check: bool = True) -> CaptureAnalysis:
     """Measure one drape mesh (trimesh, pedestal frame, metres). ``levels``: a count (the level rule of
     :func:`scanner_io.sections.choose_levels`) or explicit heights (m, < 0); explicit levels below the
     drape's lowest point cut the hem curtain, i.e. they are the outline of the hem (fixed absolute levels
-    for comparing drapes of different depths, Eq. 9). ``dc_surface`` agrees with the mesh's shadow to
-    0.07 points with the level rule; explicit levels that put several sections in the hem zone raise it
-    (the envelope picks up the Fourier ripples of each; +0.4 points on the demo drape with 10 mm levels)."""
+    for comparing drapes of different depths, Eq. 9)."""
     t0 = time.perf_counter()
     meta = meta or SampleMeta()
     if check:
@@ -194,7 +236,7 @@ def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, or
     hem = hem_edges(mesh)
     hem_top = float(vertices[np.unique(hem), 2].max()) if len(hem) else None
     if np.ndim(levels) == 0:
-        z_levels = choose_levels(float(vertices[:, 2].min()), int(levels), hem_top=hem_top)
+        z_levels = choose_levels(float(vertices[:, 2].min()), int(levels))
     else:
         z_levels = np.asarray(levels, dtype=float)
     if np.any(z_levels >= 0):
@@ -206,7 +248,9 @@ def analyse_mesh(mesh, meta: SampleMeta | None = None, levels=DEFAULT_LEVELS, or
                          f"{float(mesh.vertices[:, 2].min()):.4f} m); choose levels inside the drape")
     chosen, series, residuals = _fit_levels(sections, order, smoothing)
     surface = _surface_with_rim(z_levels, series, meta)
-    env_phi, env_r = surface.envelope(ENVELOPE_PHI)
+    order_z = np.argsort(-z_levels)
+    raw = np.vstack([_on_grid(sections[i]) for i in order_z])
+    env_phi, env_r = _grid(ENVELOPE_PHI), surface_outline(surface, raw)
     dc_surface = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
     dc_mesh = drape_coefficient(shadow_area_mesh(mesh, method=shadow, pedestal_radius_m=meta.pedestal_radius_m),
                                 meta.sample_diameter_m, meta.pedestal_diameter_m)
@@ -268,7 +312,8 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
         surface, hem_z, lowest = extended
         height = -lowest
     area = surface.area()
-    env_phi, env_r = surface.envelope(ENVELOPE_PHI)
+    raw = np.vstack([binned_profile(sec.phi, sec.r) for sec in secs])  # secs are sorted top to bottom
+    env_phi, env_r = _grid(ENVELOPE_PHI), surface_outline(surface, raw, extra_rows=int(extended is not None))
     dc = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
     analysis = CaptureAnalysis(
         name=name, meta=meta, sections=secs, series=series, residuals_m=residuals, order=chosen,

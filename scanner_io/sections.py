@@ -281,40 +281,24 @@ def slice_levels(mesh: trimesh.Trimesh, levels, bins: int = DEFAULT_BINS, curtai
     return [slicer.section(z, bins) for z in levels]
 
 
-def choose_levels(mesh_or_zmin, n: int = 10, hem_top: float | None = None) -> np.ndarray:
-    """The default levels (heights, m, from the top down) of a drape.
+def choose_levels(mesh_or_zmin, n: int = 10) -> np.ndarray:
+    """The default levels (heights, m, from the top down): ``n`` levels evenly spaced from the pedestal
+    top (excluded) to just above the lowest point of the drape, z_k = z_bottom k / n.
 
-    The rule: ``n - 1`` levels evenly spaced from the pedestal top (excluded) down to the highest point of
-    the hem (included), where every section is a true closed cross-section, and one more level just above
-    the lowest point of the drape. With the hem curtain that last section is the outline of everything
-    that hangs in the hem zone, so the envelope of the levels is the shadow (docs/geometry.md shows that
-    on the 480 real captures the hem zone bulges beyond that outline by at most 0.02 DC points). Several
-    levels inside the hem zone would be near-copies of that outline whose Fourier ripples add up in the
-    envelope (a +0.5 point bias with 10 evenly spaced levels).
-
-    ``mesh_or_zmin`` is a mesh (the hem top is found from its hem) or the lowest height (m, < 0) with an
-    optional ``hem_top``; without a hem top the ``n`` levels are evenly spaced down to the lowest point.
-    A hem top within the top 20 % of the drape is treated as lying at 20 % (a stiff drape whose hem
-    almost touches the pedestal plane still gets levels spread over its depth).
+    With the hem curtain every level is a closed curve, and the lowest one is the outline of everything
+    that hangs in the hem zone. The outline used for DC is taken level by level where the measured
+    sections reach farthest (``scanner_io.measure.surface_outline``), so levels in the hem zone do not
+    bias it; see docs/geometry.md. ``mesh_or_zmin``: a mesh or its lowest height (m, < 0).
     """
     n = int(n)
     if n < 1:
         raise InputError(f"need at least one level, got {n}")
     if isinstance(mesh_or_zmin, trimesh.Trimesh):
-        v = np.asarray(mesh_or_zmin.vertices)
-        z_min = float(v[:, 2].min())
-        if hem_top is None:
-            hem = hem_edges(mesh_or_zmin)
-            hem_top = float(v[np.unique(hem), 2].max()) if len(hem) else None
+        z_min = float(np.asarray(mesh_or_zmin.vertices)[:, 2].min())
     else:
         z_min = float(mesh_or_zmin)
     if not z_min < 0:
         raise InputError(f"the drape does not hang below the pedestal top (lowest point z = {z_min:.4f} m)")
     # the lowest level sits a hair above the lowest vertex so that the cut is not empty there
     z_bottom = z_min + min(1e-4, 0.01 * abs(z_min))
-    if hem_top is None or n == 1:
-        return z_bottom * np.arange(1, n + 1) / n
-    z_closed = min(float(hem_top), 0.2 * z_bottom)
-    if z_closed <= z_bottom:
-        return z_bottom * np.arange(1, n + 1) / n
-    return np.concatenate([z_closed * np.arange(1, n) / (n - 1), [z_bottom]])
+    return z_bottom * np.arange(1, n + 1) / n

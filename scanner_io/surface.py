@@ -89,6 +89,17 @@ class DrapeSurface:
         env = np.maximum(vals.max(axis=(0, 1)), last)
         return phi, env.reshape(-1)
 
+    def level_values(self, n_phi: int = 720) -> np.ndarray:
+        """R on every level row (J, n_phi) at phi_k = (k + 1/2) 2 pi / n_phi (the Catmull-Rom interpolation
+        of each level curve between the surface's angles); ``n_phi`` a multiple of the surface's angles."""
+        if n_phi % self.n_phi:
+            phi = (np.arange(n_phi) + 0.5) * TWO_PI / n_phi
+            return self(phi[None, :], self.z[:, None])
+        m = n_phi // self.n_phi
+        bu = _bernstein((np.arange(m) + 0.5) / m)
+        rows = np.concatenate([self.nets[:, :, 0, :], self.nets[-1:, :, 3, :]])  # (J, K, 4) along phi
+        return np.einsum("jkb,tb->jkt", rows, bu).reshape(len(self.z), -1)
+
     def sample_z(self, samples_per_cell: int) -> np.ndarray:
         t = np.arange(samples_per_cell) / samples_per_cell
         zz = [self.z[j] + t * (self.z[j + 1] - self.z[j]) for j in range(len(self.z) - 1)]

@@ -168,3 +168,17 @@ def test_scan_folder_input(cli, tmp_path, synthetic):
     (tmp_path / "sections.npz").unlink()
     proc = cli("measure", str(tmp_path), "--json", "-")
     assert proc.returncode == 2 and "process the scan first" in proc.stderr
+
+
+def test_outline_ignores_the_ripples_of_coinciding_hem_levels(shared_data):
+    """A high-DC drape has most of its 10 levels in the hem zone, where the curtain makes them near-copies.
+    The outline at the farthest-reaching measured level agrees with the mesh's shadow; the plain max over
+    the fitted levels would add up their Fourier ripples."""
+    from scanner_io.metrics import polar_area
+
+    cap = load_sample_set(shared_data / "cusick_bdp" / "fabric_05.npz").captures[0]
+    a = analyse_mesh(cap.mesh, levels=10)
+    assert sum(1 for lv in slice_levels(cap.mesh, [s.z for s in a.sections], curtain=False) if not lv.closed) >= 6
+    assert abs(a.dc_surface - a.dc_mesh) < 0.1
+    _, naive = a.surface.envelope()
+    assert drape_coefficient(polar_area(naive)) - a.dc_mesh > 0.2

@@ -62,8 +62,8 @@ def test_curtain_only_on_the_hem_and_levels(drape):
     assert len(curtained.faces) == len(drape.faces) + 2 * len(hem)
     levels = choose_levels(drape, 5)
     assert len(levels) == 5 and np.all(np.diff(levels) < 0)
-    assert levels[3] == pytest.approx(-0.04)  # the last closed level is the hem top
-    assert levels[-1] == pytest.approx(-0.06, abs=2e-4)
+    assert np.allclose(np.diff(levels), levels[0])  # evenly spaced from the top
+    assert levels[-1] == pytest.approx(-0.06, abs=2e-4)  # down to the lowest point
     assert all(s.closed for s in slice_levels(drape, levels))
 
 

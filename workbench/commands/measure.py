@@ -18,7 +18,7 @@ def add_parser(sub):
     p.add_argument("input", metavar="INPUT", help="mesh file, sample-set folder, fabric_NN.npz or scan folder")
     p.add_argument("--json", metavar="OUT", default=None, help="write the result as JSON here ('-' = stdout)")
     p.add_argument("--levels", type=int, default=10,
-                   help="number of levels per capture (default 10: 9 down to the hem top, one at the bottom)")
+                   help="number of levels per capture, evenly spaced down to the lowest point (default 10)")
     p.add_argument("--order", type=int, default=None,
                    help="Fourier order (default: 3 x node count, between 6 and 40)")
     p.add_argument("--smoothing", type=float, default=None,
