@@ -163,7 +163,7 @@ def _newton(device, quick, spacing, ours: dict):
         return {"available": False, "reason": f"newton not importable: {type(exc).__name__}: {exc}"}
     from sim.newton_compare import newton_drape
 
-    max_steps = 100 if quick else (20000 if wp_is_cuda(device) else 1500)
+    max_steps = 100 if quick else (20000 if wp_is_cuda(device) else 600)
     r = newton_drape(_params(), 0, spacing=spacing, device=device, max_steps=max_steps)
     v, f = r.pop("vertices"), r.pop("faces")
     r["dc_percent_approx"] = quick_dc(v, f)
@@ -198,7 +198,8 @@ def run(args) -> dict:
         raise InputError("bench sim --device cuda: no CUDA device is available here")
     dev = wp.get_device(device)
     spacing = DEFAULT_SPACING
-    result = {"device": device, "device_name": dev.name, "warp": wp.__version__, "spacing_m": spacing}
+    result = {"device": device, "device_name": dev.name, "warp": wp.__version__, "spacing_m": spacing,
+              "load_average_at_start": os.getloadavg()}
     if dev.is_cuda:
         result["gpu"] = {"name": dev.name, "arch": getattr(dev, "arch", None),
                          "memory_bytes": getattr(dev, "total_memory", None)}
@@ -234,4 +235,5 @@ def run(args) -> dict:
     else:
         _log("newton comparison")
         result["newton"] = _newton(device, quick, spacing, result["single"])
+    result["load_average_at_end"] = os.getloadavg()
     return result
