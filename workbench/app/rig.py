@@ -138,8 +138,9 @@ class RigAdapter:
             spec = self.description.cameras[k]
             result = calibration.calibrate_camera(spec, self.description.calibration_element, image, method="paper")
             x, yt, yb = calibration.element_edge_points(image)
-            corners, lines = calibration.regression_corners(x, yt, yb)
-            out.append({"image": image, "corners": np.asarray(corners), "quad": np.asarray(corners),
+            _, lines = calibration.regression_corners(np.c_[x, yt], np.c_[x, yb])  # the lines, for drawing
+            corners = np.asarray(result.corners_px)
+            out.append({"image": image, "corners": corners, "quad": corners,
                         "lines": _line_segments(lines, x), "error_px": float(result.info["edge_rms_px"]),
                         "calibration": result.to_dict()})
         return {"cameras": out, "error_px": float(np.sqrt(np.mean([c["error_px"] ** 2 for c in out])))}
