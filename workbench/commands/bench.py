@@ -1,7 +1,7 @@
 """``workbench bench [sim|scan|fit|measure|gui|all] --json OUT``: benchmarks with committed result files.
 
-Each suite is a module ``workbench/bench/<suite>.py`` with ``add_arguments(parser)`` (optional) and
-``run(args) -> dict``. Results carry the machine they ran on, so committed files can be compared honestly.
+Each suite is a module ``workbench/bench/<suite>.py`` with ``run(args) -> dict``; the options below are
+shared by all suites. Results carry the machine they ran on, so committed files can be compared honestly.
 """
 
 from __future__ import annotations
