@@ -186,11 +186,28 @@ def _surface_with_rim(z_levels, series: list[FourierSeries], meta: SampleMeta) -
 
 
 def binned_profile(phi: np.ndarray, r: np.ndarray, bins: int = ENVELOPE_PHI) -> np.ndarray:
-    """The outer profile of polar points on the ray grid phi_k = (k + 1/2) 2 pi / bins: the largest r per
-    bin, NaN where a bin holds no point. (Mesh sections already come on this grid.)"""
-    k = np.floor(np.mod(np.asarray(phi, dtype=float), 2 * np.pi) / (2 * np.pi) * bins).astype(int) % bins
+    """The outer profile of measured polar points on the ray grid phi_k = (k + 1/2) 2 pi / bins: the
+    larger of the largest r in each bin and the linear interpolation between neighbouring points; NaN
+    inside gaps (spacings more than 4 x the median spacing) and where there are no points."""
+    phi = np.mod(np.asarray(phi, dtype=float), 2 * np.pi)
+    r = np.asarray(r, dtype=float)
     out = np.full(bins, -np.inf)
-    np.maximum.at(out, k, np.asarray(r, dtype=float))
+    if len(phi) == 0:
+        return np.full(bins, np.nan)
+    k = np.floor(phi / (2 * np.pi) * bins).astype(int) % bins
+    np.maximum.at(out, k, r)
+    if len(phi) >= 3:
+        order = np.argsort(phi)
+        ps, rs = phi[order], r[order]
+        ps = np.concatenate([ps[-1:] - 2 * np.pi, ps, ps[:1] + 2 * np.pi])
+        rs = np.concatenate([rs[-1:], rs, rs[:1]])
+        grid = (np.arange(bins) + 0.5) * 2 * np.pi / bins
+        j = np.clip(np.searchsorted(ps, grid), 1, len(ps) - 1)
+        step = ps[j] - ps[j - 1]
+        t = np.where(step > 0, (grid - ps[j - 1]) / np.where(step > 0, step, 1.0), 0.0)
+        interp = rs[j - 1] + t * (rs[j] - rs[j - 1])
+        ok = step <= 4 * np.median(np.diff(ps))
+        out = np.where(ok, np.maximum(out, interp), out)
     out[~np.isfinite(out)] = np.nan
     return out
 
