@@ -237,3 +237,31 @@ def run(args) -> dict:
         result["newton"] = _newton(device, quick, spacing, result["single"])
     result["load_average_at_end"] = os.getloadavg()
     return result
+
+
+def main(argv=None) -> int:
+    """Standalone entry for a machine with only numpy and warp (the CLI imports every command module):
+    ``python -m workbench.bench.sim --device cuda --json OUT``."""
+    import argparse
+    import json
+
+    from workbench.commands.bench import machine_info
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default="-")
+    args = ap.parse_args(argv)
+    result = {"machine": machine_info(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "suites": {"sim": run(args)}}
+    text = json.dumps(result, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+    if args.json == "-":
+        print(text)
+    else:
+        with open(args.json, "w") as fh:
+            fh.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
