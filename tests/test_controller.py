@@ -357,3 +357,22 @@ def test_serial_rig_against_the_frame_emulator(tmp_path):
         assert c.rig_status.laser_on
     finally:
         emu.stop()
+
+
+def test_residuals_align_the_rotation_of_the_folds(ctl, shared_data):
+    """A simulated drape that is the measured one turned by 40 degrees has ~zero residual after alignment."""
+    from workbench.app.simulation import level_residuals
+
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    levels = rec.of("measured")[0]["levels"]
+    mesh = trimesh.load(shared_data / "cusick_bdp" / OBJ, process=False)
+    turned = mesh.copy()
+    turned.apply_transform(trimesh.transformations.rotation_matrix(np.radians(40.0), [0, 0, 1]))
+    res = level_residuals(levels, {"mesh": turned})
+    assert res["rotation_deg"] == pytest.approx(320.0, abs=1.5)
+    rms = [lv["rms_mm"] for lv in res["levels"] if np.isfinite(lv["rms_mm"])]
+    assert len(rms) >= 3 and np.median(rms) < 1.5, rms
+    unaligned = level_residuals(levels, {"mesh": turned}, n_angles=1)  # only theta = 0
+    assert np.median([lv["rms_mm"] for lv in unaligned["levels"] if np.isfinite(lv["rms_mm"])]) > 3 * np.median(rms)

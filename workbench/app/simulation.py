@@ -97,29 +97,50 @@ def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
             "params": dict(params)}
 
 
-def level_residuals(levels: list[dict], sim: dict) -> dict:
+def level_residuals(levels: list[dict], sim: dict, n_angles: int = 360) -> dict:
     """Radial residual (mm) of the simulated drape's sections against the measured Fourier curves.
 
-    Per measured level: the simulated section's points (N, 3), the residual of each point
-    r_sim(phi) - R_measured(phi), and its RMS. The same slicer serves both drapes (DESIGN §1).
+    Where the folds (nodes) fall is random, so the simulated drape is first turned about the pedestal
+    axis by the angle that minimises the residual over all levels (as the fit's aligned objective does);
+    ``rotation_deg`` reports it and the points are returned turned by it. Per measured level: the simulated
+    section's points (N, 3), the residual of each point r_sim - R_measured, and its RMS. The same slicer
+    serves both drapes (DESIGN §1).
     """
     sections = need("scanner_io.sections", "slice_mesh", what="Slicing sections")
-    fourier = need("scanner_io.fourier", "FourierSeries", what="Fourier series")
     mesh = sim.get("mesh")
     if mesh is None:
         import trimesh  # noqa: PLC0415
 
         mesh = trimesh.Trimesh(sim["vertices"], sim["faces"], process=False)
+    cut = [sections.slice_mesh(mesh, level["z_m"]) for level in levels]
+    theta = np.arange(n_angles) * 2 * np.pi / n_angles
+    cost = np.zeros(n_angles)
+    for level, sec in zip(levels, cut):
+        if len(sec.phi):
+            cost += np.mean(_residuals_turned(level, np.asarray(sec.phi), np.asarray(sec.r), theta) ** 2, axis=0)
+    best = float(theta[int(np.argmin(cost))]) if cost.any() else 0.0
     out = []
-    for level in levels:
-        sec = sections.slice_mesh(mesh, level["z_m"])
+    for level, sec in zip(levels, cut):
         if len(sec.phi) == 0:
             out.append({"z_m": level["z_m"], "rms_mm": float("nan"), "points": np.zeros((0, 3)),
                         "residual_mm": np.zeros(0)})
             continue
-        measured = fourier.FourierSeries(np.asarray(level["a"]), np.asarray(level["b"]))
-        res_mm = 1000.0 * (np.asarray(sec.r) - measured(np.asarray(sec.phi)))
-        pts = np.column_stack([np.asarray(sec.xy), np.full(len(sec.phi), level["z_m"])])
+        phi, r = np.asarray(sec.phi), np.asarray(sec.r)
+        res_mm = 1000.0 * _residuals_turned(level, phi, r, np.array([best]))[:, 0]
+        pts = np.column_stack([r * np.cos(phi + best), r * np.sin(phi + best), np.full(len(phi), level["z_m"])])
         out.append({"z_m": level["z_m"], "rms_mm": float(np.sqrt(np.mean(res_mm ** 2))), "points": pts,
                     "residual_mm": res_mm})
-    return {"levels": out}
+    return {"levels": out, "rotation_deg": float(np.degrees(best))}
+
+
+def _residuals_turned(level: dict, phi: np.ndarray, r: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """(N, T) residuals r(phi) - R_measured(phi + theta): the simulated section turned by each theta."""
+    a, b = np.asarray(level["a"], float), np.asarray(level["b"], float)
+    i = np.arange(1, len(a))
+    ang = np.outer(phi, i)  # (N, n)
+    c, s = np.cos(ang), np.sin(ang)
+    # R(phi + t) = a0/2 + sum a_i cos(i phi + i t) + b_i sin(i phi + i t), expanded in cos/sin(i t)
+    ct, st = np.cos(np.outer(i, theta)), np.sin(np.outer(i, theta))  # (n, T)
+    a_t = a[1:, None] * ct + b[1:, None] * st  # coefficient of cos(i phi)
+    b_t = b[1:, None] * ct - a[1:, None] * st  # coefficient of sin(i phi)
+    return r[:, None] - (a[0] / 2 + c @ a_t + s @ b_t)
