@@ -107,13 +107,19 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     model.prm_wp.assign(prm)
     dim = B * g.ncell
 
+    # Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
+    # small batches, so the argument packing is done once, for both buffer directions and record flags.
+    launches = {}
+    for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
+        for record in (0, 1):
+            launches[direction, record] = wp.launch(
+                K.step_kernel, dim=dim, device=device, record_cmd=True,
+                inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, g.nx, g.ny, g.ncell,
+                        float(g.icx), float(g.icy), record, stats])
+
     def chunk(n: int):
-        src, dst = a, b_state
         for s in range(n):
-            wp.launch(K.step_kernel, dim=dim, device=device,
-                      inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, g.nx, g.ny, g.ncell,
-                              float(g.icx), float(g.icy), int(s == n - 1), stats])
-            src, dst = dst, src
+            launches[s % 2, int(s == n - 1)].launch()
 
     graph = None
     use_graph = wp.get_device(device).is_cuda
