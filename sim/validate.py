@@ -144,7 +144,7 @@ def main(argv=None) -> int:
         out["refinement"] = {}
         for c in (0.012, 0.02, 0.03):
             _log(f"refinement at c = {c * 100:g} cm: 6 mm vs 3 mm")
-            out["refinement"][str(c)] = mean_dc_pair(c, few, {"spacing": 0.006}, {"spacing": 0.003})
+            out["refinement"][str(c)] = mean_dc_pair(c, seeds[:3], {"spacing": 0.006}, {"spacing": 0.003})
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
