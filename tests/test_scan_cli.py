@@ -104,8 +104,8 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
     assert proc.returncode == 0, proc.stderr
     a, b = np.load(virtual / sf.SECTIONS_NPZ), np.load(serial / sf.SECTIONS_NPZ)
     assert sorted(a.files) == sorted(b.files) and "a" in a.files
-    for key in a.files:
-        assert np.array_equal(a[key], b[key]), key
+    for key in a.files:      # NaN marks lost coverage; it must be lost in the same places
+        assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
     mv = json.loads((tmp_path / "v.json").read_text())["metrics"]["captures"][0]
     ms = json.loads((tmp_path / "s.json").read_text())["metrics"]["captures"][0]
     assert mv["dc_percent"] == ms["dc_percent"] and mv["nodes"] == ms["nodes"]
