@@ -15,8 +15,8 @@ matches it best; the seeds are the same for every candidate (common random numbe
 in p.
 
 Optimiser (derivative-free, batched): a star design around the current point (centre and ±h along every
-fitted coordinate), all of it simulated in ONE Warp launch (candidates x seeds), then the vertex of a
-least-squares quadratic through every point evaluated so far; h shrinks by 3 each round. With the
+fitted coordinate), all of it simulated in ONE Warp launch (candidates x seeds), then per axis the vertex
+of the parabola through its three star points; h shrinks by 0.4 once the minimum is bracketed. With the
 database start (:mod:`sim.fitting.start`) two rounds suffice; docs/fitting.md compares it with a
 sequential Brent line search by measurement (``optimiser="brent"``).
 
@@ -49,8 +49,9 @@ class FitOptions:
     seeds_per_candidate: int = 2
     final_seeds: int = 4
     rounds: int = 2
+    max_extra_rounds: int = 2  # rounds at unchanged width while the minimum lies outside the star
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
-    shrink: float = 1.0 / 3.0
+    shrink: float = 0.4
     variant: str = "aligned"
     mean_weight: float = 1.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9
     locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
@@ -172,20 +173,46 @@ def _new_points(points: Sequence[np.ndarray], history: Sequence[Evaluation], tol
     return [p for p in points if all(np.max(np.abs(p - q)) > tol for q in done)]
 
 
+def _axis_step(f_minus: float, f0: float, f_plus: float, h: float) -> tuple[float, bool]:
+    """Parabolic step along one axis through (-h, f-), (0, f0), (h, f+); (step, inside the bracket)."""
+    curvature = f_minus - 2 * f0 + f_plus
+    if not np.isfinite(curvature) or curvature <= 0:
+        # no bowl along this axis: go to the better end, and keep the width
+        return (h if f_plus < f_minus else -h), False
+    step = 0.5 * h * (f_minus - f_plus) / curvature
+    return float(np.clip(step, -1.5 * h, 1.5 * h)), abs(step) <= h
+
+
 def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool]) -> np.ndarray:
+    """Batched coordinate-parabola search: per round one Warp launch simulates the star (centre and ±h along
+    each fitted axis, every point with the same seeds), then each axis takes the vertex of its own parabola
+    (a diagonal quadratic model: well determined by the star alone, unlike a full quadratic through noisy
+    points). The width shrinks once the minimum is bracketed; at most ``max_extra_rounds`` unshrunk rounds
+    follow the minimum out of the star."""
     opts = ev.options
     seeds = [opts.seed * 1000 + k for k in range(opts.seeds_per_candidate)]
     h = np.array(opts.step, dtype=float)
     x = np.array(x0, dtype=float)
-    for round_ in range(opts.rounds):
-        points = _new_points(_star(x, h, active), ev.history)
-        if points:
-            ev.evaluate(points, seeds)
-        x = _vertex(ev.history, active)
+    round_, extra = 0, 0
+    axes = [i for i, a in enumerate(active) if a]
+    while round_ < opts.rounds:
+        star = _star(x, h, active)
+        ev.evaluate(star, seeds)
+        values = [e.j for e in ev.history[-len(star):]]
+        new, bracketed = x.copy(), True
+        for n, i in enumerate(axes):
+            step, inside = _axis_step(values[1 + 2 * n], values[0], values[2 + 2 * n], h[i])
+            new[i] += step
+            bracketed &= inside
+        x = new
         if opts.progress:
             sys.stderr.write(f"fit: round {round_ + 1}: c = {1000 * math.exp(x[0]):.2f} mm, "
                              f"ratio = {math.exp(x[1]):.3f}\n")
+        if not bracketed and extra < opts.max_extra_rounds:
+            extra += 1
+            continue
         h = h * opts.shrink
+        round_ += 1
     return x
 
 
@@ -231,20 +258,36 @@ def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 2
     return out
 
 
-def warp_axis_from_captures(captures: Sequence[dict]) -> tuple[float, float]:
-    """Direction (rad, in [0, pi)) of the capture-averaged, phase-locked second harmonic, and its
-    significance (|mean c2| / its standard error; inf for a single capture). A stiffer warp makes the
-    drape reach further along the warp, so R(phi) peaks there."""
+ANISOTROPY_FLOOR_M = 1.5e-3  # isotropic simulations show up to ~0.9 mm of mean second harmonic (grid, seeds)
+
+
+def warp_axis_from_captures(captures: Sequence[dict]) -> tuple[float, float, float]:
+    """Direction (rad, in [0, pi)) of the capture-averaged, phase-locked second harmonic, its significance
+    (|mean c2| / its standard error; inf for a single capture) and its amplitude (m, the largest level's).
+    A stiffer warp makes the drape reach further along the warp, so R(phi) peaks there."""
     from sim.fitting.objective import level_coefficients
 
-    c2 = np.array([level_coefficients(c["levels"], 2)[1][:, 1].mean() for c in captures])
-    mean = c2.mean()
+    c2 = np.array([level_coefficients(c["levels"], 2)[1][:, 1] for c in captures])  # (M, L)
+    mean = c2.mean(axis=0)
+    amplitude = float(np.abs(mean).max())
+    total = mean.sum()  # levels share the axis; weight them by their amplitude
     # R ~ Re(c2 e^{2i phi}) peaks at phi = -arg(c2) / 2
-    axis = (-np.angle(mean) / 2.0) % np.pi
+    axis = (-np.angle(total) / 2.0) % np.pi
     if len(c2) < 2:
-        return float(axis), float("inf")
-    se = np.sqrt(np.mean(np.abs(c2 - mean) ** 2) / (len(c2) - 1))
-    return float(axis), float(abs(mean) / se) if se > 0 else float("inf")
+        return float(axis), float("inf"), amplitude
+    proj = np.real(c2.sum(axis=1) * np.exp(-1j * np.angle(total)))  # each capture along the mean direction
+    se = np.std(proj, ddof=1) / np.sqrt(len(proj))
+    return float(axis), float(abs(total) / se) if se > 0 else float("inf"), amplitude
+
+
+def _significance_threshold(n: int) -> float:
+    """|mean c2| / SE above which the warp-locked second harmonic is real: Student's t at 99.9 % (one in a
+    thousand isotropic fabrics is fitted as orthotropic); a single capture cannot show it."""
+    if n < 2:
+        return float("inf")
+    from scipy.stats import t
+
+    return float(t.ppf(0.999, n - 1))
 
 
 def to_material_frame(captures: Sequence[dict], axis_rad: float) -> list[dict]:
@@ -309,9 +352,12 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     levels_z = same_levels(captures)
     if model not in ("auto", "isotropic", "orthotropic"):
         raise InputError(f"unknown model {model!r}; use auto, isotropic or orthotropic")
-    axis_est, significance = warp_axis_from_captures(captures)
+    axis_est, significance, amplitude = warp_axis_from_captures(captures)
     if model == "auto":
-        model = "orthotropic" if significance > 3.0 else "isotropic"
+        # orthotropic where the warp-locked second harmonic is both real (significant over the re-drapes)
+        # and larger than what an isotropic simulation shows
+        real = significance > _significance_threshold(len(captures))
+        model = "orthotropic" if real and amplitude > ANISOTROPY_FLOOR_M else "isotropic"
     active = (True, model == "orthotropic")
     axis = math.radians(axis_deg) if axis_deg is not None else (axis_est if active[1] else 0.0)
     frame = to_material_frame(captures, axis)
@@ -343,7 +389,9 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     return {"model": model, "params": params, "start": {"method": start_method, "bending_length_m": math.exp(x0[0]),
                                                           "bending_ratio": math.exp(x0[1])},
             "uncertainty": unc, "quality": quality(frame, final),
-            "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance},
+            "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance,
+                          "significance_threshold": _significance_threshold(len(captures)),
+                          "second_harmonic_mm": 1000 * amplitude, "floor_mm": 1000 * ANISOTROPY_FLOOR_M},
             "simulations": ev.simulations, "simulation_seconds": ev.sim_seconds,
             "seconds": time.perf_counter() - t0, "density_used_kg_m2": density,
             "evaluations": [{"bending_length_m": math.exp(e.x[0]), "bending_ratio": math.exp(e.x[1]),

@@ -44,8 +44,7 @@ def plot_fabric(fit: dict, out: Path, title: str) -> None:
     ax.set_xlabel("phi (deg)")
     ax.set_ylabel("R (mm)")
     ax.legend(fontsize=6, ncol=2)
-    ax.set_title(f"{ex['capture']}: measured (solid), best simulated (dashed)
-rms {ex['rms_radial_mm']:.1f} mm",
+    ax.set_title(f"{ex['capture']}: measured (solid), best simulated (dashed)\nrms {ex['rms_radial_mm']:.1f} mm",
                  fontsize=8)
     ax2 = fig.add_subplot(1, 3, 2)
     dc_m = q.get("dc_percent_measured_values") or []

@@ -158,7 +158,11 @@ def start_surrogate(sets: Sequence[ParamSet], captures: Sequence[dict], variant:
 
 def start_point(sets: Sequence[ParamSet], captures: Sequence[dict], method: str = "surrogate",
                 fit_ratio: bool = True, mean_weight: float = 1.0) -> np.ndarray:
-    """(log c, log ratio) of the start by one of :data:`METHODS`."""
+    """(log c, log ratio) of the start by one of :data:`METHODS`. An isotropic fit (``fit_ratio=False``)
+    looks only among the isotropic sets where there are enough of them."""
+    if not fit_ratio:
+        iso = [s for s in sets if abs(s.params.get("bending_ratio", 1.0) - 1.0) < 0.05]
+        sets = iso if len(iso) >= 3 else sets
     if method == "eq10":
         x = start_eq10(sets, captures)
     elif method == "knn":

@@ -1,0 +1,71 @@
+"""Round trip on our own simulations: drape a fabric whose parameters are not in the database, measure it
+like a real capture (other seeds than the fit's), fit it. Goals of issue 4: bending length within 3 %,
+warp/weft ratio within 10 %. Coarse grid (12 mm) so that CI can afford it; the benchmark repeats it at the
+database's resolution (workbench bench fit)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from scanner_io.meshio import SampleMeta, mesh_from_arrays
+from sim.fitting.capture import measure_at_levels
+from sim.fitting.fit import FitOptions, fit_captures
+from sim.fitting.start import ParamSet
+
+SPACING = 0.012
+
+
+def _drapes(params_list, seeds):
+    from sim.drape import simulate_drapes
+
+    batch = simulate_drapes(params_list, seeds, spacing=SPACING, measure_meshes=False)
+    return [measure_at_levels(mesh_from_arrays(d.vertices, d.faces), SampleMeta(), check=False, name=f"s{d.seed}")
+            for d in batch.drapes]
+
+
+@pytest.fixture(scope="module")
+def coarse_sets():
+    """A small database on a grid that does not contain the test fabrics."""
+    from sim.params import ClothParams
+
+    grid = [(c, r) for c in (0.014, 0.019, 0.026) for r in (1.0, 2.6)]
+    params = [ClothParams.from_bending_length(c, 0.2, bending_ratio=r) for c, r in grid]
+    caps = _drapes(params, [11] * len(params))
+    sets = []
+    for (c, r), cap in zip(grid, caps):
+        sets.append(ParamSet(params={"bending_length_m": c, "bending_ratio": r}, levels=[cap["levels"]],
+                             nodes=[cap["nodes"]], dc=[cap["dc_percent"]],
+                             features=[np.array([cap["nodes"], 0.0, 0.0])]))
+    return sets
+
+
+@pytest.mark.slow
+def test_round_trip_isotropic(coarse_sets):
+    from sim.params import ClothParams
+
+    truth = 0.0213
+    caps = _drapes([ClothParams.from_bending_length(truth, 0.2)] * 3, [501, 502, 503])
+    # model given: on this coarse 12 mm grid an isotropic drape shows a 2 mm grid-locked second harmonic
+    # (below 0.9 mm at the database's 6 mm), which the auto test would take for anisotropy
+    fit = fit_captures(caps, SampleMeta(), coarse_sets, FitOptions(spacing=SPACING, progress=False),
+                       model="isotropic")
+    assert fit["params"]["bending_length_m"] == pytest.approx(truth, rel=0.03)
+    assert fit["simulations"] <= 20
+    unc = fit["uncertainty"]["bending_length_m"]
+    assert unc["standard_error"] < 0.03 * truth
+
+
+@pytest.mark.slow
+def test_round_trip_orthotropic_with_unknown_axis(coarse_sets):
+    from sim.params import ClothParams
+
+    c, r, axis = 0.023, 2.0, 30.0
+    caps = _drapes([ClothParams.from_bending_length(c, 0.2, bending_ratio=r, bending_axis_deg=axis)] * 4,
+                   [601, 602, 603, 604])
+    fit = fit_captures(caps, SampleMeta(), coarse_sets, FitOptions(spacing=SPACING, progress=False), model="auto")
+    assert fit["model"] == "orthotropic"
+    p = fit["params"]
+    assert p["bending_length_m"] == pytest.approx(c, rel=0.03)
+    assert p["bending_ratio"] == pytest.approx(r, rel=0.10)
+    assert abs((p["bending_axis_deg"] - axis + 90) % 180 - 90) < 10
