@@ -376,3 +376,38 @@ def test_residuals_align_the_rotation_of_the_folds(ctl, shared_data):
     assert len(rms) >= 3 and np.median(rms) < 1.5, rms
     unaligned = level_residuals(levels, {"mesh": turned}, n_angles=1)  # only theta = 0
     assert np.median([lv["rms_mm"] for lv in unaligned["levels"] if np.isfinite(lv["rms_mm"])]) > 3 * np.median(rms)
+
+
+def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
+    rec = Recorder(ctl)
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    ctl.scan()
+    job = ctl.wait(600)
+    assert job.status == "done", job.error
+    n_levels = len(ctl.rig_status.levels_z_m)
+    frames = rec.of("frames")
+    assert len(frames) == n_levels and all(len(f["images"]) == 4 for f in frames)
+    assert [f["z_m"] for f in frames] == pytest.approx(list(ctl.rig_status.levels_z_m), abs=1e-6)
+    measured = rec.of("measured")[-1]
+    assert measured["name"].startswith("scan-")
+    cams = np.concatenate([lv["camera"] for lv in measured["levels"] if lv["camera"] is not None])
+    assert set(np.unique(cams)) >= {0, 1, 2, 3}  # every camera contributed points
+
+
+def test_stop_interrupts_a_scan_resumably(ctl):
+    from scanner_io import scanfolder as sf
+
+    ctl.open_file(f"cusick_bdp/{OBJ}")
+    assert ctl.wait(120).status == "done"
+    ctl.scan()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and "level 1" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
+        time.sleep(0.02)
+    ctl.stop()
+    job = ctl.wait(60)
+    assert job.status == "cancelled", (job.status, job.error)
+    scans = sorted((ctl.work_dir / "scans").iterdir())
+    record = sf.read_scan_json(scans[-1])
+    assert record["status"] == sf.SCAN_INTERRUPTED
+    assert any(lv["status"] != sf.LEVEL_CAPTURED for lv in record["levels"])  # pending levels are left

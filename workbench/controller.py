@@ -228,6 +228,7 @@ class Controller:
         self._listeners: list[Callable[[str, Any], None]] = []
         self._listener_lock = threading.Lock()
         self._pending_sim: dict | None = None
+        self.live_preview = True  # frames after every move / laser switch (Capture always takes them)
         self.jobs = JobRunner(self._publish, self._job_finished)
 
     # ---------------------------------------------------------------- events
@@ -309,7 +310,7 @@ class Controller:
                 self._rig.set_drape(self.session.mesh, self.session.source)
         return self._rig
 
-    def _rig_job(self, name: str, action: Callable[[Any, JobContext], str | None]) -> Job | None:
+    def _rig_job(self, name: str, action: Callable[[Any, JobContext], str | None], preview: bool = False) -> Job | None:
         def job(ctx: JobContext):
             rig = self._rig_adapter()
             try:
@@ -317,7 +318,16 @@ class Controller:
             finally:
                 self.rig_status.z_m = rig.position_z_m()
                 self.rig_status.laser_on = rig.laser_on()
+            if preview and self.live_preview:
+                self._preview(rig, ctx)
         return self._start(name, job)
+
+    def _preview(self, rig, ctx: JobContext) -> None:
+        """After a move or a laser switch, show what the cameras now see (the live view of the rig)."""
+        try:
+            ctx.emit("frames", rig.capture())
+        except (InputError, Unavailable):
+            pass  # no drape to photograph or no virtual cameras: the move itself succeeded
 
     def home(self) -> Job | None:
         def action(rig, ctx):
@@ -328,7 +338,7 @@ class Controller:
 
     def jog(self, direction: int, step_m: float = 0.005) -> Job | None:
         name = "Jog +" if direction > 0 else "Jog −"
-        return self._rig_job(name, lambda rig, ctx: rig.jog(step_m if direction > 0 else -step_m))
+        return self._rig_job(name, lambda rig, ctx: rig.jog(step_m if direction > 0 else -step_m), preview=True)
 
     def go_to_level(self, level: int) -> Job | None:
         def action(rig, ctx):
@@ -339,10 +349,10 @@ class Controller:
             rig.move_to(levels[level])
             self.rig_status.level = level
             return f"at level {level} (z = {levels[level] * 1000:.1f} mm)"
-        return self._rig_job("Go to level", action)
+        return self._rig_job("Go to level", action, preview=True)
 
     def laser(self, on: bool) -> Job | None:
-        return self._rig_job("Laser on" if on else "Laser off", lambda rig, ctx: rig.set_laser(on))
+        return self._rig_job("Laser on" if on else "Laser off", lambda rig, ctx: rig.set_laser(on), preview=True)
 
     def _require_homed(self) -> None:
         if self.rig_status.status != "ready":
@@ -371,7 +381,8 @@ class Controller:
                 rig.home()
                 self.rig_status.status = "ready"
             out = self.work_dir / "scans" / time.strftime("scan-%Y%m%d-%H%M%S")
-            scan_dir = adapters.scan(rig, out, levels, ctx, seed=self.seed)
+            scan_dir = adapters.scan(rig, out, levels, ctx, seed=self.seed,
+                                     on_frames=lambda frames: self._publish("frames", frames))
             ctx.progress(0.9, "reconstructing")
             try:
                 self._load(ctx, scan_dir, name=scan_dir.name)

@@ -168,9 +168,10 @@ def calibrate(rig, progress) -> dict:
     return rig.calibrate(progress)
 
 
-def scan(rig, out: Path, levels, ctx, seed: int = 0) -> Path:
-    """Scan every level into the scan folder ``out`` with the scan runner (progress and Stop honoured)."""
-    return rig.scan(out, levels, ctx, seed=seed)
+def scan(rig, out: Path, levels, ctx, seed: int = 0, on_frames=None) -> Path:
+    """Scan every level into the scan folder ``out`` with the scan runner (progress and Stop honoured);
+    ``on_frames`` receives each level's laser-on frames as they are taken (the live view)."""
+    return rig.scan(out, levels, ctx, seed=seed, on_frames=on_frames)
 
 
 # ------------------------------------------------------------------------------------------- sim

@@ -145,19 +145,23 @@ class RigAdapter:
                         "calibration": result.to_dict()})
         return {"cameras": out, "error_px": float(np.sqrt(np.mean([c["error_px"] ** 2 for c in out])))}
 
-    def scan(self, out: Path, levels, ctx, seed: int = 0) -> Path:
+    def scan(self, out: Path, levels, ctx, seed: int = 0, on_frames=None) -> Path:
         """All levels through the scan runner (the same code as ``workbench scan``), honouring Stop."""
         runner = need("workbench.runner", "ScanRunner", "plan_levels", what="Scan (the scan runner)")
         from workbench.app.adapters import Cancelled  # noqa: PLC0415
 
         levels_z = runner.plan_levels(self.description, n=levels) if levels else None
         cams = self.open_cameras()
+        if on_frames is not None:
+            cams = _tap_cameras(cams, self.frame, on_frames)
 
         def progress(event: dict) -> None:
-            if ctx.stopped:
-                raise _ScanStopped("stopped by the user")
+            # Stop becomes an InputError inside the runner, which then records the scan as interrupted
             total = event.get("total") or 1
-            ctx.progress(0.05 + 0.8 * (event.get("done") or 0) / total, event.get("message", ""))
+            try:
+                ctx.progress(0.05 + 0.8 * (event.get("done") or 0) / total, event.get("message", ""))
+            except Cancelled:
+                raise _ScanStopped("stopped by the user") from None
 
         scan = runner.ScanRunner(out, rig=self.description, frame=self.frame, cameras=cams, levels_z=levels_z,
                                  seed=seed, progress=progress, drape_mesh=str(self.drape_path or ""),
@@ -170,6 +174,47 @@ class RigAdapter:
             for cam in cams:
                 cam.close()
         return Path(result["scan_dir"])
+
+
+class _Tap:
+    """A camera that also hands its laser-on frames to the live view (the scan runner sees no difference)."""
+
+    def __init__(self, camera, index: int, group: "_FrameGroup"):
+        self._camera, self._index, self._group = camera, index, group
+
+    def __getattr__(self, name):
+        return getattr(self._camera, name)
+
+    def capture(self, level: int, laser_on: bool):
+        image = self._camera.capture(level=level, laser_on=laser_on)
+        self._group.add(self._index, image, laser_on)
+        return image
+
+
+class _FrameGroup:
+    """Collects one laser-on frame per camera, then emits them together, downscaled for the browser."""
+
+    def __init__(self, n: int, frame, on_frames):
+        self.n, self.frame, self.on_frames = n, frame, on_frames
+        self.images: dict = {}
+        self.dark: dict = {}  # laser-off frames: the runner takes them first, at the same height
+
+    def add(self, index: int, image, laser_on: bool) -> None:
+        import cv2  # noqa: PLC0415
+
+        scale = min(1.0, PREVIEW_WIDTH / image.shape[1])
+        small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1 else image
+        (self.images if laser_on else self.dark)[index] = small
+        if len(self.images) == self.n:
+            images = [self.images[k] for k in range(self.n)]
+            stripes = [detect_stripe(images[k], self.dark.get(k)) for k in range(self.n)]
+            self.images, self.dark = {}, {}
+            self.on_frames({"images": images, "stripes": stripes, "z_m": self.frame.position_z_m})
+
+
+def _tap_cameras(cams, frame, on_frames):
+    group = _FrameGroup(len(cams), frame, on_frames)
+    return [_Tap(cam, k, group) for k, cam in enumerate(cams)]
 
 
 class _ScanStopped(InputError):
