@@ -238,3 +238,50 @@ def test_lost_answer_to_a_barrier_is_noticed_and_retried(rig):
     assert time.monotonic() - t0 < 4 * frame.timeout_s + 1
     assert frame.position_z_m == -0.03
     assert any("no response to 'G4 P0'" in m for m in logs)
+
+
+def test_socket_url_through_a_tcp_bridge(rig):
+    """serial_for_url's socket:// (a frame behind a serial-to-network adapter): a TCP bridge to the pty."""
+    import socket
+    import threading
+
+    import serial as pyserial
+
+    emu, _, _ = rig()
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    stop = threading.Event()
+
+    def bridge():
+        conn, _ = server.accept()
+        conn.settimeout(0.02)
+        tty = pyserial.serial_for_url(emu.port, timeout=0.02)
+        while not stop.is_set():
+            try:
+                data = conn.recv(4096)
+                if not data:
+                    break
+                tty.write(data)
+            except socket.timeout:
+                pass
+            out = tty.read(tty.in_waiting or 1)
+            if out:
+                conn.sendall(out)
+        conn.close()
+        tty.close()
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    frame = GrblFrame(f"socket://127.0.0.1:{port}", GEOM, timeout_s=1.0)
+    try:
+        frame.connect().home()
+        frame.move_to(-0.01)
+        frame.wait_idle()
+        assert frame.version == "1.1h" and frame.position_z_m == -0.01
+    finally:
+        frame.close()
+        stop.set()
+        thread.join(timeout=5)
+        server.close()
