@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 TWO_PI = 2 * np.pi
+DIP_DEPTH = 0.5  # how far (in level spacings) the hem dips at the middle of a run that ends above the next level
 
 
 @dataclass
@@ -186,7 +187,8 @@ def hem_heights(lowest: np.ndarray, z_levels: np.ndarray) -> np.ndarray:
     return out
 
 
-def hem_increments(lowest: np.ndarray, prof: np.ndarray, z: np.ndarray, slope: np.ndarray) -> np.ndarray:
+def hem_increments(lowest: np.ndarray, prof: np.ndarray, z: np.ndarray, slope: np.ndarray,
+                   dip_depth: float = 0.5) -> np.ndarray:
     """How far the hem reaches beyond the lowest level that sees it, per bin (m).
 
     A run of bins whose lowest lit level is k ends, on each side, either next to bins that reach level
@@ -219,7 +221,7 @@ def hem_increments(lowest: np.ndarray, prof: np.ndarray, z: np.ndarray, slope: n
         if deep_l and deep_r:
             inc *= 1 - 0.5 * hat
         elif not deep_l and not deep_r:
-            inc = np.clip(slope[idx], 0, 3) * 0.5 * (z[k] - z[k + 1]) * hat
+            inc = np.clip(slope[idx], 0, 3) * dip_depth * (z[k] - z[k + 1]) * hat
         out[idx] = inc
     return out
 
@@ -314,7 +316,7 @@ def curtain_profiles(sections: list[MergedSection], bins: int = 720, hem_extrapo
             slope[np.flatnonzero(at)[ok]] = s1[ok] + 0.5 * h1 * c[ok]
     hem_r = last_r.copy()
     if hem_extrapolation == "measured":
-        hem_r = last_r + hem_increments(lowest, prof, z, slope)
+        hem_r = last_r + hem_increments(lowest, prof, z, slope, DIP_DEPTH)
     elif hem_extrapolation:
         zh = hem_heights(lowest, z)
         zlast = np.where(lowest >= 0, z[np.maximum(lowest, 0)], np.nan)

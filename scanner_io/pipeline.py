@@ -226,6 +226,11 @@ def extract_level(scan_dir: Path, rig: RigDescription, calibs: list[CameraCalibr
         views.append((xy, c))
         stats[c] = len(xy)
     merged = merge_views(views, camera_azimuths(rig), z=z, r_max=r_max)
+    if len(problems) == len(rig.cameras) and all("no laser stripe" in p for p in problems):
+        # every camera dark at once: the drape ends above this level (or the laser did not fire)
+        warnings.append(f"level {k} (z = {1000 * z:.1f} mm): no camera sees the laser; the drape ends above "
+                        f"this level, or the laser was off")
+        return merged, warnings, stats
     for problem in problems:
         # the neighbouring cameras overlap this one's view, so say what is actually left
         warnings.append(f"{problem}; this view is lost, the level's coverage without it is "
@@ -290,11 +295,18 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
         _say(progress, f"level {i + 1}/{len(levels)}: z = {1000 * m.z:.1f} mm, {len(m.xy)} points, "
                        f"coverage {100 * m.coverage:.0f} %")
     t_stripes = time.perf_counter() - t1
-    usable = [m for m in merged if len(m.xy) >= 20 and m.z < 0]
+    # Levels for the surface: from the top down to the first level below the cloth. That empty level
+    # still says something (the hem ends above it everywhere), so it is kept, closed by the curtain, as
+    # the outline of all that hangs above it; further empty levels would be copies of it.
+    below = sorted([m for m in merged if m.z < 0], key=lambda m: -m.z)
+    lit = [i for i, m in enumerate(below) if len(m.xy) > 0]
+    usable = below[: lit[-1] + 2] if lit else []
+    if not lit or len(below[lit[0]].xy) < 20:
+        usable = []
     for m in merged:
         if m not in usable:
-            warnings.append(f"level z = {1000 * m.z:.1f} mm gave no usable section ({len(m.xy)} points); "
-                            f"it is left out of the surface")
+            warnings.append(f"level z = {1000 * m.z:.1f} mm is below the cloth (or above the pedestal top) and is "
+                            f"left out of the surface")
     if len(usable) < 2:
         raise InputError(f"{scan_dir}: only {len(usable)} level(s) gave a section; need at least 2 for a surface")
     s = record.get("sample", {}) or {}
@@ -307,6 +319,9 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     sections = []
     for m, rr, ff in zip(usable, r_c, filled):
         ok = np.isfinite(rr)
+        if ok.sum() < 20:
+            raise InputError(f"{scan_dir}: level z = {1000 * m.z:.1f} mm covers only {ok.sum()} of {len(rr)} "
+                             f"angles even with the levels above; the scan's views are missing")
         sections.append((phi_c[ok], rr[ok]))
         for p in per_level:
             if abs(p["z_m"] - m.z) < 1e-9:

@@ -147,6 +147,13 @@ def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, c
         metrics = process_scan(v, progress=lambda m: None)
         total = time.perf_counter() - t0
         sec = metrics["scan"]["seconds"]
+        levels = section_errors(v, mesh)
+        from scanner_io.measure import analyse_mesh
+
+        ref = analyse_mesh(mesh)
+        acc = {"section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
+               "dc_percent": metrics["captures"][0]["dc_percent"], "dc_percent_mesh": ref.dc_mesh,
+               "nodes": metrics["captures"][0]["nodes"], "nodes_mesh": len(ref.nodes), "levels": levels}
         record = _read_record(v)
         rig = rig_from_dict(record["rig"])
         calibs, _, _ = calibrate_scan(v, rig, record, "improved", progress=lambda m: None)
@@ -182,7 +189,7 @@ def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, c
               "seconds_geometry_core": total - sec["calibration"] - sec["stripes_and_merge"],
               "seconds_png_decode_single_thread": decode_1thread,
               "seconds_stripes_merge_in_memory_2_threads": in_memory,
-              "goal_seconds": 20.0}
+              "goal_seconds": 20.0, "accuracy": acc}
     result["goal_met_excluding_calibration"] = (total - sec["calibration"]) < 20.0
     return result
 
@@ -194,3 +201,48 @@ def run(args) -> dict:
     _say(f"timing: {out['timing']}")
     out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ((1, 0), (5, 0), (8, 0)), scale=0.25, seed=seed)
     return out
+
+
+def markdown_report(result: dict) -> str:
+    """The committed tables (benchmarks/results/imaging_accuracy.md) from a ``run`` result."""
+    lines = ["# Imaging on the virtual rig: accuracy and calibration ablation", ""]
+    acc = result.get("accuracy")
+    if acc:
+        w, h = acc["resolution"]
+        lines += [f"Scans of real cusick_bdp drapes on the virtual rig at {w} x {h} px per camera "
+                  f"(a quarter of the rig's 24 MP per side), rig noise model, lens distortion k1 = "
+                  f"{acc['distortion_k1']}, seed {acc['seed']}, 10 levels from -3 to -60 mm. Section rms: "
+                  f"distance of every merged stripe point to the exact mesh slice (trimesh cut), rms per level, "
+                  f"median over the levels that hold cloth. DC error: scan's dc_percent minus the DC of the "
+                  f"mesh's own shadow (scanner_io.metrics.shadow_area_mesh).", "",
+                  "| drape | calibration | section rms (mm), median | worst level (mm) | DC scan | DC mesh | DC error | nodes scan / mesh |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in acc["rows"]:
+            lines.append(f"| fabric {r['fabric']:02d} capture {r['capture']} | {r['method']} | "
+                         f"{r['section_rms_mm_median']:.3f} | {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
+                         f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} |")
+        lines += ["", "Methods: `paper` = corner regression (Eq. 4) + 4-point homography with p8 = 1 (Eq. 3) in raw "
+                  "pixels; `improved` = checkerboard lens calibration (OpenCV), undistorted edge points, normalised "
+                  "DLT refined over all edge points; `improved_nodist` = the improved method without the "
+                  "distortion step.", ""]
+    t = result.get("timing")
+    if t:
+        lines += ["# Processing time", "",
+                  f"{t['cameras']} cameras x {t['levels']} levels of {t['frame_px'][0]} x {t['frame_px'][1]} px "
+                  f"({t['megapixels']:.1f} MP) frames, laser-on and laser-off ({t['frames']} frames), on "
+                  f"{result.get('machine', {}).get('cpu_model', 'this CPU')} "
+                  f"({result.get('machine', {}).get('cpu_count', '?')} cores, shared).", "",
+                  "| stage | seconds |", "|---|---|",
+                  f"| calibration (4 cameras, {4} checkerboard views each) | {t['seconds_calibration']:.1f} |",
+                  f"| stripes + plane mapping + merge, PNG decoding included | {t['seconds_stripes_merge_with_png_decode']:.1f} |",
+                  f"| geometry core (Fourier, surface, metrics) and writing | {t['seconds_geometry_core']:.1f} |",
+                  f"| **process_scan total** | **{t['seconds_process_scan_total']:.1f}** |",
+                  f"| PNG decoding alone (1 thread, {t['frames']} frames) | {t['seconds_png_decode_single_thread']:.1f} |",
+                  f"| stripes + mapping + merge on frames in memory (2 threads) | {t['seconds_stripes_merge_in_memory_2_threads']:.1f} |",
+                  ""]
+        if "accuracy" in t:
+            a = t["accuracy"]
+            lines += [f"Accuracy of this full-resolution scan: section rms {a['section_rms_mm_median']:.3f} mm "
+                      f"(median over levels), DC {a['dc_percent']:.2f} vs mesh {a['dc_percent_mesh']:.2f}, "
+                      f"nodes {a['nodes']} vs {a['nodes_mesh']}.", ""]
+    return "\n".join(lines) + "\n"
