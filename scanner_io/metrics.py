@@ -52,23 +52,30 @@ def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 1e-4,
     the overlap of a fold that covers another part of the drape empty.
 
     ``pedestal_radius_m``: the pedestal top is shadowed whatever the mesh does there (it is under the
-    sample), so the disc of 0.98 x that radius is added and the triangles inside it are not filled one by
-    one (a third of a typical capture's triangles; on meshes that cover the pedestal top this changes
+    sample), so the disc of 0.98 x that radius is added (on meshes that cover the pedestal top this changes
     nothing).
+
+    Speed: a sheet whose boundary winds once around the axis covers, in projection, every point closer to
+    the axis than its boundary comes (the projected boundary winds once around such a point, so the map
+    from the sheet has degree 1 there). That disc is filled as one polygon and the triangles inside it are
+    skipped: most of a drape's triangles, the exact area unchanged.
     """
-    tri = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces)][:, :, :2]
+    vertices, faces = np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces)
+    tri = vertices[faces][:, :, :2]
     # vertical triangles (a hem curtain) cover no area; a fill would still paint their edge pixels
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     tri = tri[np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > 1e-14]
     disc = None
+    inner = _covered_radius(vertices, faces)
     if pedestal_radius_m is not None:
-        rd = 0.98 * float(pedestal_radius_m)
-        inside = np.all(tri[:, :, 0] ** 2 + tri[:, :, 1] ** 2 < rd * rd, axis=1)
+        inner = max(inner, 0.98 * float(pedestal_radius_m))
+    if inner > 0:
+        # an inscribed 720-gon lies inside the covered disc; the triangles inside it add nothing
+        n = 720
+        inside = np.all(tri[:, :, 0] ** 2 + tri[:, :, 1] ** 2 < (inner * np.cos(np.pi / n)) ** 2, axis=1)
         tri = tri[~inside]
-        # circumscribed 720-gon: contains every dropped triangle; 2e-6 of the disc's area too big
-        ang = np.arange(720) * 2 * np.pi / 720
-        big = rd / np.cos(np.pi / 720)
-        disc = np.column_stack([big * np.cos(ang), big * np.sin(ang)])
+        ang = np.arange(n) * 2 * np.pi / n
+        disc = np.column_stack([inner * np.cos(ang), inner * np.sin(ang)])
     if method == "exact":
         import shapely
         from shapely.ops import unary_union
@@ -82,6 +89,29 @@ def shadow_area_mesh(mesh, method: str = "raster", pixel_m: float = 1e-4,
     fine = _raster_area(tri, pixel_m, disc)
     coarse = _raster_area(tri, 2 * pixel_m, disc)
     return float(2 * fine - coarse)
+
+
+def _covered_radius(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Radius of the disc about the axis that the projection of the sheet surely covers: the closest
+    approach of its boundary to the axis, if the oriented boundary winds exactly once around the axis
+    (else 0: no shortcut)."""
+    from scanner_io.sections import edge_table
+
+    table = edge_table(faces, len(vertices))
+    on_boundary = table.counts[table.face_edges] == 1  # (F, 3): sides (0,1), (1,2), (2,0)
+    if not on_boundary.any():
+        return 0.0
+    f_idx, side = np.nonzero(on_boundary)
+    a = faces[f_idx, side]
+    b = faces[f_idx, (side + 1) % 3]
+    pa, pb = vertices[a, :2], vertices[b, :2]
+    turn = np.arctan2(pa[:, 0] * pb[:, 1] - pa[:, 1] * pb[:, 0], (pa * pb).sum(axis=1)).sum() / (2 * np.pi)
+    if abs(abs(turn) - 1.0) > 1e-6:
+        return 0.0
+    d = pb - pa
+    t = np.clip(-(pa * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-30), 0.0, 1.0)
+    closest = pa + t[:, None] * d
+    return float(np.sqrt((closest ** 2).sum(axis=1).min()))
 
 
 def _raster_area(tri: np.ndarray, pixel: float, disc: np.ndarray | None = None) -> float:

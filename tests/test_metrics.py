@@ -69,3 +69,35 @@ def test_polar_area_and_drape_distance_ratio():
     assert polar_area(np.full(100, 0.1)) == pytest.approx(np.pi * 0.01)
     assert drape_distance_ratio(0.15, 0.15, 0.09) == pytest.approx(0.0)
     assert drape_distance_ratio(0.09, 0.15, 0.09) == pytest.approx(100.0)
+
+
+def test_raster_counts_overlapping_layers_once():
+    """A fold that lies over another part of the sheet: the shadow is the union, not the even-odd area."""
+    import trimesh
+
+    # two triangles sharing the edge x = 0.1; the second is folded back over the first (a book, nearly shut)
+    v = np.array([[0.1, -0.05, 0.0], [0.1, 0.05, 0.0], [0.0, 0.0, 0.0], [0.02, 0.0, -0.01]])
+    mesh = trimesh.Trimesh(v, [[0, 1, 2], [1, 0, 3]], process=False)
+    exact = shadow_area_mesh(mesh, "exact")
+    assert exact == pytest.approx(0.5 * 0.1 * 0.1)  # the second triangle lies inside the first
+    assert shadow_area_mesh(mesh, "raster") == pytest.approx(exact, rel=2e-3)
+
+
+def test_covered_disc_shortcut_keeps_the_area():
+    from scanner_io.metrics import _covered_radius
+
+    mesh = synthetic_drape(hem_r, lambda p: -0.05 + 0.01 * np.cos(3 * p), n_phi=360)
+    assert _covered_radius(np.asarray(mesh.vertices), np.asarray(mesh.faces)) == pytest.approx(0.113, abs=1e-4)
+    # a sheet whose boundary does not go round the axis gets no shortcut
+    flat = synthetic_drape(hem_r, lambda p: -0.05 + 0.0 * p, n_phi=360)
+    faces = np.asarray(flat.faces)
+    half = faces[np.asarray(flat.vertices)[faces][:, :, 1].min(axis=1) > 0.001]
+    piece = trimesh_piece(flat, half)
+    assert _covered_radius(np.asarray(piece.vertices), np.asarray(piece.faces)) == 0.0
+    assert shadow_area_mesh(piece, "raster") == pytest.approx(shadow_area_mesh(piece, "exact"), rel=1e-3)
+
+
+def trimesh_piece(mesh, faces):
+    import trimesh
+
+    return trimesh.Trimesh(np.asarray(mesh.vertices), faces, process=False)
