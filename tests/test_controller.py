@@ -222,7 +222,7 @@ def test_fit_and_discover_need_a_measurement_first(ctl):
     assert [n["title"] for n in rec.notes("warning")] == ["Fit", "Discover"]
 
 
-@pytest.mark.parametrize("action,module", [("fit", "sim.fitting.fit"), ("discover", "sim.discover")])
+@pytest.mark.parametrize("action,module", [("fit", "workbench.commands.fit"), ("discover", "workbench.commands.discover")])
 def test_missing_capabilities_say_so(ctl, action, module):
     if _built(module):
         pytest.skip(f"{module} exists: covered by its own test")

@@ -186,7 +186,8 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page.get_by_role("tab", name="Rig", exact=True).click()
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
-    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "sim.fitting.fit")
+    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "workbench.commands.fit")
+    _check_job(page, _run_job(page, None, "Discover", timeout_ms=600_000), "Discover", "workbench.commands.discover")
     page.get_by_role("tab", name="Plots", exact=True).click()
     page.screenshot(path=str(shots / "plots.png"))
 

@@ -199,10 +199,11 @@ def fit(source, params: dict, ctx, on_iteration, seed: int = 0) -> dict:
     return result
 
 
-def discover(sample_set, ctx, seed: int = 0) -> dict:
+def discover(source, ctx, seed: int = 0) -> dict:
     """Model discovery: which named cause explains the residual (the discover CLI's result dict)."""
-    mod = need("sim.discover", "discover_sample_set", what="Discover (model discovery)")
-    return mod.discover_sample_set(sample_set, progress=ctx.progress, seed=seed)
+    from workbench.app.fitting import run_discover  # noqa: PLC0415
+
+    return run_discover(source, ctx, seed=seed)
 
 
 # ------------------------------------------------------------------------------------------- export
