@@ -188,40 +188,47 @@ def expose(scene: np.ndarray, imaging: dict, bit_depth: int, rng: np.random.Gene
 
 
 def pixel_plane_coords(cam: Camera, plane_point: np.ndarray, plane_u: np.ndarray, plane_v: np.ndarray,
-                       step: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every pixel, where its line of sight meets a plane, in the plane's (u, v) coordinates (m).
+                       step: int = 8):
+    """For every pixel, where its line of sight meets a plane: the plane's (u, v) coordinates (m), how
+    far u and v move per pixel there (m/px, for antialiasing), and whether the ray hits the plane.
 
-    Everything is in camera coordinates. Computed on a coarse grid and interpolated: the map is smooth,
-    so the interpolation error is far below 0.01 px. Returns (u, v, hit) images.
+    Everything is in camera coordinates. Computed on a grid every ``step`` px and interpolated (the map
+    is smooth: the interpolation error is far below 0.01 px). Returns float32 images (u, v, gu, gv, hit).
     """
     w, h = cam.resolution
-    gx = np.arange(0, w + step, step, dtype=np.float64)
-    gy = np.arange(0, h + step, step, dtype=np.float64)
+    gx = np.arange(0, w + 2 * step, step, dtype=np.float64)
+    gy = np.arange(0, h + 2 * step, step, dtype=np.float64)
     X, Y = np.meshgrid(gx, gy)
-    pts = np.stack([X.ravel(), Y.ravel()], axis=1).reshape(-1, 1, 2)
-    xn = undistort_pixels(pts.reshape(-1, 2), cam.K, cam.dist)
+    xn = undistort_pixels(np.stack([X.ravel(), Y.ravel()], axis=1), cam.K, cam.dist)
     d = np.c_[xn, np.ones(len(xn))]
     n = np.cross(plane_u, plane_v)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (plane_point @ n) / (d @ n)
-    hit = np.isfinite(t) & (t > 0)
-    X3 = d * t[:, None] - plane_point
-    u = (X3 @ plane_u).reshape(X.shape).astype(np.float32)
-    v = (X3 @ plane_v).reshape(X.shape).astype(np.float32)
-    hit = hit.reshape(X.shape).astype(np.float32)
-    # map grid to full resolution: pixel x sits at grid coordinate x / step
-    mx, my = np.meshgrid(np.arange(w, dtype=np.float32) / step, np.arange(h, dtype=np.float32) / step)
-    up = [cv2.remap(a, mx, my, cv2.INTER_LINEAR) for a in (u, v, hit)]
-    return up[0].astype(np.float64), up[1].astype(np.float64), up[2] > 0.999
+    hit = (np.isfinite(t) & (t > 0)).reshape(X.shape)
+    X3 = d * np.where(hit.ravel(), t, 0)[:, None] - plane_point
+    u = (X3 @ plane_u).reshape(X.shape)
+    v = (X3 @ plane_v).reshape(X.shape)
+    gu = np.hypot(*np.gradient(u, step))  # |grad u| in m per px
+    gv = np.hypot(*np.gradient(v, step))
+    # grid node (i, j) sits at pixel (i step, j step): an affine warp with that inverse map, no map arrays
+    M = np.array([[1.0 / step, 0, 0], [0, 1.0 / step, 0]])
+
+    def up(a):
+        return cv2.warpAffine(a.astype(np.float32), M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+
+    # u and v relative to the grid's mean keep float32's precision (~1e-9 m here)
+    u0, v0 = float(u[hit].mean()) if hit.any() else 0.0, float(v[hit].mean()) if hit.any() else 0.0
+    return up(u - u0) + np.float32(u0), up(v - v0) + np.float32(v0), up(gu), up(gv), up(hit.astype(np.float32)) > 0.999
 
 
-def _edge_blend(signed_m: np.ndarray, blur_px: float) -> np.ndarray:
-    """Antialiased coverage of the region signed_m > 0: a pixel box filter plus lens blur, in pixels."""
-    gy, gx = np.gradient(signed_m)
-    foot = np.hypot(gx, gy)
-    foot = np.where(foot > 0, foot, np.inf)
+def _edge_blend(signed_px: np.ndarray, blur_px: float) -> np.ndarray:
+    """Antialiased coverage of the region signed_px > 0 (signed distance in pixels): a pixel box filter
+    plus lens blur. The error function is evaluated only near edges; elsewhere coverage is 0 or 1."""
     sigma = np.sqrt(1.0 / 12.0 + blur_px ** 2)
-    return ndtr(signed_m / foot / sigma)
+    out = (signed_px > 0).astype(np.float32)
+    near = np.abs(signed_px) < 5 * sigma
+    out[near] = ndtr(signed_px[near] / sigma)
+    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -301,12 +308,17 @@ class VirtualRig:
         el = self.rig.calibration_element
         R = cam.R
         origin = -cam.position @ R.T  # laser-plane origin in camera coordinates
-        u, v, hit = pixel_plane_coords(cam, origin, R @ np.array([1.0, 0, 0]), R @ np.array([0, 1.0, 0]))
+        u, v, gu, gv, hit = pixel_plane_coords(cam, origin, R @ np.array([1.0, 0, 0]), R @ np.array([0, 1.0, 0]))
         rot = np.deg2rad(float(el.get("rotation_deg", 0.0))) + np.pi / 4  # corners on the axes
         c = np.asarray(el.get("centre_m", [0.0, 0.0]), float)
-        a = (u - c[0]) * np.cos(rot) + (v - c[1]) * np.sin(rot)
-        b = -(u - c[0]) * np.sin(rot) + (v - c[1]) * np.cos(rot)
-        signed = float(el["side_m"]) / 2 - np.maximum(np.abs(a), np.abs(b))  # > 0 inside
+        ca, sa = np.float32(np.cos(rot)), np.float32(np.sin(rot))
+        a = (u - np.float32(c[0])) * ca + (v - np.float32(c[1])) * sa
+        b = -(u - np.float32(c[0])) * sa + (v - np.float32(c[1])) * ca
+        # pixels per metre along a and b: the edges are lines a = const and b = const
+        ga = np.sqrt((gu * ca) ** 2 + (gv * sa) ** 2)
+        gb = np.sqrt((gu * sa) ** 2 + (gv * ca) ** 2)
+        half = np.float32(float(el["side_m"]) / 2)
+        signed = np.minimum((half - np.abs(a)) / ga, (half - np.abs(b)) / gb)  # px, > 0 inside
         cover = _edge_blend(signed, float(self.imaging.get("blur_sigma_px", 0.6))) * hit
         bg, fg = float(el.get("background_dn", 12)), float(el.get("albedo_dn", 200))
         scene = bg + (fg - bg) * cover
@@ -363,17 +375,19 @@ class VirtualRig:
         nx, ny = cb.get("inner_corners", [9, 6])
         s = float(cb.get("square_m", 0.02))
         Rb, o = self.checkerboard_pose(camera, view)
-        u, v, hit = pixel_plane_coords(cam, o, Rb[:, 0], Rb[:, 1])
+        u, v, gu, gv, hit = pixel_plane_coords(cam, o, Rb[:, 0], Rb[:, 1])
+        s = np.float32(s)
 
         def wave(t):  # signed distance to the nearest grid line, sign alternating per square
             m = np.mod(t, 2 * s)
             return np.where(m < s, np.minimum(m, s - m), -np.minimum(m - s, 2 * s - m))
 
         blur = float(self.imaging.get("blur_sigma_px", 0.6))
-        wu, wv = wave(u), wave(v)
+        wu, wv = wave(u) / gu, wave(v) / gv  # px
         # the printed squares span one square beyond the inner corners; a white margin surrounds them
-        inner = np.minimum(np.minimum(u + s, nx * s - u), np.minimum(v + s, ny * s - v))
-        board = np.minimum(np.minimum(u + 2 * s, (nx + 1) * s - u), np.minimum(v + 2 * s, (ny + 1) * s - v))
+        inner = np.minimum(np.minimum((u + s) / gu, (nx * s - u) / gu), np.minimum((v + s) / gv, (ny * s - v) / gv))
+        board = np.minimum(np.minimum((u + 2 * s) / gu, ((nx + 1) * s - u) / gu),
+                           np.minimum((v + 2 * s) / gv, ((ny + 1) * s - v) / gv))
         dark = _edge_blend(np.minimum(np.sign(wu * wv) * np.minimum(np.abs(wu), np.abs(wv)), inner), blur)
         on_board = _edge_blend(board, blur) * hit
         white, black, bg = 210.0, 25.0, 8.0
