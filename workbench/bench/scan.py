@@ -197,7 +197,7 @@ def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, c
 def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     seed = int(getattr(args, "seed", 0))
-    out = {"timing": timing(scale=0.25 if quick else 1.0, seed=seed, views=4 if quick else 4)}
+    out = {"timing": timing(scale=0.25 if quick else 1.0, seed=seed, views=3)}
     _say(f"timing: {out['timing']}")
     out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ((1, 0), (5, 0), (8, 0)), scale=0.25, seed=seed)
     return out
@@ -233,7 +233,7 @@ def markdown_report(result: dict) -> str:
                   f"{result.get('machine', {}).get('cpu_model', 'this CPU')} "
                   f"({result.get('machine', {}).get('cpu_count', '?')} cores, shared).", "",
                   "| stage | seconds |", "|---|---|",
-                  f"| calibration (4 cameras, {4} checkerboard views each) | {t['seconds_calibration']:.1f} |",
+                  f"| calibration (4 cameras, element + checkerboard views) | {t['seconds_calibration']:.1f} |",
                   f"| stripes + plane mapping + merge, PNG decoding included | {t['seconds_stripes_merge_with_png_decode']:.1f} |",
                   f"| geometry core (Fourier, surface, metrics) and writing | {t['seconds_geometry_core']:.1f} |",
                   f"| **process_scan total** | **{t['seconds_process_scan_total']:.1f}** |",
