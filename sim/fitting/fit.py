@@ -49,7 +49,8 @@ class FitOptions:
     seeds_per_candidate: int = 2
     final_seeds: int = 4
     rounds: int = 2
-    max_extra_rounds: int = 2  # rounds at unchanged width while the minimum lies outside the star
+    max_extra_rounds: int = 1  # rounds at unchanged width while the minimum lies outside the star
+    max_simulations: int = 30  # budget: no round starts that would leave too few for the verification
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
     shrink: float = 0.4
     variant: str = "aligned"
@@ -85,10 +86,11 @@ class Evaluation:
 class Evaluator:
     """Simulates candidates (batched: every candidate x seed of a call in one Warp launch) and scores them."""
 
-    captures: Sequence[dict]  # in the material frame (warp along +x)
+    captures: Sequence[dict]  # in the pedestal frame, as measured
     levels_z_m: Sequence[float]
     meta: object
     options: FitOptions
+    axis_deg: float = 0.0  # warp direction of the simulations, in the pedestal frame
     history: list = field(default_factory=list)
     simulations: int = 0
     sim_seconds: float = 0.0
@@ -97,7 +99,7 @@ class Evaluator:
         from sim.params import ClothParams
 
         c, r = math.exp(x[0]), math.exp(x[1])
-        return ClothParams.from_bending_length(c, PLAN_DENSITY, bending_ratio=r,
+        return ClothParams.from_bending_length(c, PLAN_DENSITY, bending_ratio=r, bending_axis_deg=self.axis_deg,
                                                sample_diameter=self.meta.sample_diameter_m,
                                                pedestal_diameter=self.meta.pedestal_diameter_m).validate()
 
@@ -197,6 +199,8 @@ def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool]) -> np.n
     axes = [i for i, a in enumerate(active) if a]
     while round_ < opts.rounds:
         star = _star(x, h, active)
+        if ev.simulations + len(star) * len(seeds) + opts.final_seeds > opts.max_simulations and round_ > 0:
+            break
         ev.evaluate(star, seeds)
         values = [e.j for e in ev.history[-len(star):]]
         new, bracketed = x.copy(), True
@@ -368,7 +372,10 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     if options.progress:
         sys.stderr.write(f"fit: {len(captures)} captures, model {model}, start c = {1000 * math.exp(x0[0]):.2f} mm, "
                          f"ratio = {math.exp(x0[1]):.3f} ({start_method})\n")
-    ev = Evaluator(frame, levels_z, meta, options)
+    # the candidates are draped with the warp where the measurement has it, rather than the measurement
+    # turned onto a warp-along-x simulation: on the square simulation grid a drape is not exactly
+    # rotation-equivariant (the database, at axis 0, only gives the start)
+    ev = Evaluator(captures, levels_z, meta, options, axis_deg=math.degrees(axis))
     if options.optimiser == "star":
         x = optimise_star(ev, x0, active)
     elif options.optimiser == "brent":
@@ -388,7 +395,7 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
               "bending_axis_deg": axis_out if active[1] else 0.0}
     return {"model": model, "params": params, "start": {"method": start_method, "bending_length_m": math.exp(x0[0]),
                                                           "bending_ratio": math.exp(x0[1])},
-            "uncertainty": unc, "quality": quality(frame, final),
+            "uncertainty": unc, "quality": quality(captures, final),
             "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance,
                           "significance_threshold": _significance_threshold(len(captures)),
                           "second_harmonic_mm": 1000 * amplitude, "floor_mm": 1000 * ANISOTROPY_FLOOR_M},

@@ -36,6 +36,7 @@ def add_parser(sub):
     p.add_argument("--seeds-per-candidate", type=int, default=2)
     p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--max-simulations", type=int, default=30, help="simulation budget of the search (default 30)")
     p.add_argument("--max-captures", type=int, default=24,
                    help="use at most this many captures, evenly spread (default 24; 0 = all)")
     p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
@@ -140,7 +141,7 @@ def _run(args):
     if not same:
         sys.stderr.write("fit: the input's levels differ from the database's; starting from a default guess\n")
     options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
-                         rounds=args.rounds, optimiser=args.optimiser, mean_weight=args.mean_weight, spacing=db_meta.get("spacing_m"),
+                         rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
     result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
