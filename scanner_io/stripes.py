@@ -75,7 +75,7 @@ def _profile_width(diff: np.ndarray, thr: float) -> float:
     if len(xs) == 0:
         return np.inf
     cols = np.unique(xs)
-    cols = np.random.default_rng(0).choice(cols, size=min(200, len(cols)), replace=False)
+    cols = np.random.default_rng(0).choice(cols, size=min(80, len(cols)), replace=False)
     h = diff.shape[0]
     sig = []
     for c in cols:
@@ -205,7 +205,7 @@ def stripe_points(on: np.ndarray, off: np.ndarray | None = None, sigma: float | 
         core = (max(y0, 1) - Y0, min(y1, h - 1) - Y0, max(x0, 1) - X0, min(x1, w - 1) - X0)
         crops.append(((Y0, X0), core, d))
     if sigma is None:
-        biggest = sorted(crops, key=lambda c: -c[2].size)[:8]
+        biggest = sorted(crops, key=lambda c: -c[2].size)[:4]
         widths = [estimate_width(c[2], max(min_snr * noise, 5.0)) for c in biggest]
         sigma = float(np.clip(0.8 * np.median(widths), 1.0, 6.0))
     # the smoothed stripe's peak is lower than the raw one; smoothed noise is lower too
