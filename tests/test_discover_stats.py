@@ -46,6 +46,14 @@ def test_rayleigh_p_is_calibrated_under_uniform_angles():
     assert 0.004 < np.mean(p < 0.01) < 0.02
 
 
+@pytest.mark.parametrize("n", [4, 6])
+def test_rayleigh_p_is_calibrated_for_few_captures(n):
+    rng = np.random.default_rng(10 + n)
+    p = np.array([rayleigh_test(rng.uniform(0, 2 * np.pi, n))[1] for _ in range(2000)])
+    assert 0.035 < np.mean(p < 0.05) < 0.065
+    assert rayleigh_test(np.full(n, 0.3) + rng.normal(0, 0.05, n))[1] < 1e-3
+
+
 def test_rayleigh_detects_concentrated_angles():
     rng = np.random.default_rng(2)
     rbar, p = rayleigh_test(rng.vonmises(1.0, 4.0, 12))

@@ -32,9 +32,27 @@ def rayleigh_test(angles: np.ndarray) -> tuple[float, float]:
         raise InputError("the Rayleigh test needs at least 2 captures")
     resultant = abs(np.exp(1j * theta).sum())
     rbar = resultant / n
-    # Zar (1999) eq. 27.4: accurate to a few per cent of p down to n = 5, conservative below
+    if n < _EXACT_BELOW:
+        return float(rbar), _rayleigh_p_small(n, rbar)
+    # Zar (1999) eq. 27.4: accurate to a few per cent of p for n >= 10
     p = math.exp(math.sqrt(1 + 4 * n + 4 * (n * n - resultant * resultant)) - (1 + 2 * n))
     return float(rbar), float(min(max(p, 0.0), 1.0))
+
+
+_EXACT_BELOW = 10
+_NULL_DRAWS = 40000
+_null_cache: dict = {}
+
+
+def _rayleigh_p_small(n: int, rbar: float) -> float:
+    """P(R̄ >= rbar) for n uniform angles from a fixed-seed null sample: Zar's approximation is far too
+    conservative for few captures (for n = 4 it never goes below 0.0076, even for identical angles)."""
+    if n not in _null_cache:
+        rng = np.random.default_rng(12345 + n)
+        _null_cache[n] = np.sort(np.abs(np.exp(1j * rng.uniform(0, 2 * np.pi, (_NULL_DRAWS, n))).mean(axis=1)))
+    null = _null_cache[n]
+    count = len(null) - np.searchsorted(null, rbar - 1e-12)
+    return float((count + 1) / (len(null) + 1))
 
 
 def hotelling_mean_test(c: np.ndarray) -> tuple[float, float]:

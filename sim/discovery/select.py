@@ -1,0 +1,225 @@
+"""Which cause explains the captures: leave-one-capture-out prediction of the locked harmonics.
+
+What is compared: the 1st and 2nd harmonics of every level, in the pedestal frame, the part of the drape
+that a deterministic cause fixes (placement: k = 1, material axes: k = 2). The free harmonics carry the
+nodes, whose angular position is random; they are the same for every candidate here and stay out of the
+comparison (their amplitudes are the base fit's business).
+
+Each model is fitted to the re-drape MEAN of all captures but one and predicts the held-out capture; the
+held-out error of capture j is E_j = mean over levels of ½ sum_k |c_jk - prediction_k|² (its radial
+mean square error by Parseval). Models:
+
+* ``base``: the isotropic centred model, prediction 0 (exact by symmetry, :mod:`sim.discovery.response`);
+* one per evaluated cause, through its simulated response;
+* ``repeatable``: the free per-level mean (4 real numbers per level): the floor set by capture-to-capture
+  noise, and the test of an ``unexplained`` residual.
+
+Significance rule (all three): (1) the held-out gain 1 - sum E_cand / sum E_base, after the parameter
+penalty (E_cand x (1 + 2 p / n), n real observations: an AIC-type correction), is at least ``MIN_GAIN``;
+(2) the cause's signature repeats: its parameter estimated from each capture alone (the projection of the
+capture's locked harmonics on the cause's response, a complex number whose phase is the axis or the
+offset direction) is phase-locked across captures, Rayleigh test at ``ALPHA`` / (number of candidates)
+(Bonferroni); (3) the candidate explains at least ``MIN_SHARE`` of the held-out gain of the free
+repeatable pattern. A one-sided paired t-test of the per-capture improvements is reported as well; it is
+not required, because one capture whose nodes fell unluckily (a simulated anisotropic drape's 2nd harmonic
+varies several-fold with its node arrangement) sinks it with few captures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from scanner_io.errors import InputError
+from sim.discovery.repeatability import rayleigh_test
+from sim.discovery.residuals import harmonic_stack
+
+MIN_GAIN = 0.15
+ALPHA = 0.01
+MIN_SHARE = 0.5
+
+
+def locked_coefficients(captures: Sequence[dict]) -> np.ndarray:
+    """(M, L, 2) complex: c_1 and c_2 of every level, pedestal frame."""
+    _, c = harmonic_stack(captures, 2)
+    return c[:, :, :2]
+
+
+@dataclass
+class Model:
+    """A candidate: ``fit(mean (L, 2)) -> params``, ``predict(params) -> (L, 2)``, ``n_params`` real numbers."""
+
+    name: str
+    n_params: int
+    fit: Callable[[np.ndarray], dict]
+    predict: Callable[[dict], np.ndarray]
+    project: Callable[[np.ndarray], complex] | None = None  # one capture's (L, 2) -> its signature
+
+
+def base_model(n_levels: int) -> Model:
+    return Model("none", 0, lambda mean: {}, lambda p: np.zeros((n_levels, 2), dtype=complex))
+
+
+def repeatable_model() -> Model:
+    return Model("repeatable", -1, lambda mean: {"mean": mean}, lambda p: p["mean"])
+
+
+def anisotropy_model(g2: np.ndarray) -> Model:
+    """c_2 = g_2 u, u = ln r e^{-2iA}: least squares in u is a projection."""
+    g2 = np.asarray(g2, dtype=complex)
+    norm = float(np.sum(np.abs(g2) ** 2))
+    if norm <= 0:
+        raise InputError("the anisotropy response is zero; the simulated drape did not respond to the ratio")
+
+    def fit(mean):
+        u = complex(np.vdot(g2, mean[:, 1]) / norm)
+        r, axis = math.exp(abs(u)), (-math.degrees(np.angle(u)) / 2.0) % 180.0
+        return {"ratio": r, "axis_deg": axis, "u": u}
+
+    def predict(p):
+        out = np.zeros((len(g2), 2), dtype=complex)
+        out[:, 1] = g2 * p["u"]
+        return out
+
+    return Model("bending_anisotropy", 2, fit, predict, lambda c: complex(np.vdot(g2, c[:, 1]) / norm))
+
+
+def offset_model(g1: np.ndarray, h2: np.ndarray) -> Model:
+    """c_1 = g_1 w, c_2 = h_2 w², w = dx - i dy (m): start from the c_1 projection, then least squares."""
+    g1, h2 = np.asarray(g1, dtype=complex), np.asarray(h2, dtype=complex)
+    norm = float(np.sum(np.abs(g1) ** 2))
+    if norm <= 0:
+        raise InputError("the offset response is zero; the simulated drape did not respond to the offset")
+
+    def predict_w(w):
+        return np.stack([g1 * w, h2 * w * w], axis=1)
+
+    def fit(mean):
+        w0 = complex(np.vdot(g1, mean[:, 0]) / norm)
+
+        def resid(x):
+            d = predict_w(complex(x[0], x[1])) - mean
+            return np.concatenate([d.real.ravel(), d.imag.ravel()]) * 1000.0
+
+        w = w0
+        if abs(w0) > 0:
+            sol = least_squares(resid, [w0.real, w0.imag], x_scale=[max(abs(w0), 1e-4)] * 2)
+            w = complex(sol.x[0], sol.x[1])
+        return {"dx_mm": 1000 * w.real, "dy_mm": -1000 * w.imag, "w": w}
+
+    return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), lambda c: complex(np.vdot(g1, c[:, 0]) / norm))
+
+
+def held_out_errors(c: np.ndarray, model: Model) -> tuple[np.ndarray, list[dict]]:
+    """Per-capture held-out mean square radial error (m²) and the parameters fitted without each capture."""
+    m = c.shape[0]
+    if m < 3:
+        raise InputError(f"discovery needs at least 3 captures (re-drapes) to tell a repeatable pattern from noise; "
+                         f"got {m}")
+    errors, fits = np.empty(m), []
+    for j in range(m):
+        train = np.delete(c, j, axis=0).mean(axis=0)
+        p = model.fit(train)
+        d = c[j] - model.predict(p)
+        errors[j] = float(np.mean(0.5 * np.sum(np.abs(d) ** 2, axis=1)))
+        fits.append(p)
+    return errors, fits
+
+
+def paired_p(base: np.ndarray, cand: np.ndarray) -> float:
+    """One-sided paired t-test p-value that ``cand`` has smaller errors than ``base``."""
+    from scipy.stats import t
+
+    d = base - cand
+    n = len(d)
+    sd = float(np.std(d, ddof=1))
+    if sd == 0:
+        return 0.0 if d.mean() > 0 else 1.0
+    return float(t.sf(d.mean() / (sd / math.sqrt(n)), n - 1))
+
+
+def jackknife(values: Sequence[float]) -> float:
+    """Jackknife standard error from leave-one-out estimates."""
+    v = np.asarray(values, dtype=float)
+    n = len(v)
+    return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2)))
+
+
+def _axial_jackknife_deg(axes_deg: Sequence[float]) -> float:
+    """Jackknife SE of an axis (period 180 deg): unwrap around the circular mean of the doubled angles."""
+    a = np.radians(np.asarray(axes_deg)) * 2
+    mean = np.angle(np.exp(1j * a).mean())
+    return jackknife(np.degrees(np.angle(np.exp(1j * (a - mean)))) / 2.0)
+
+
+def _any_locked(c: np.ndarray) -> bool:
+    """Is the 1st or the 2nd harmonic (level-summed) phase-locked across captures (Rayleigh, Bonferroni 2)?"""
+    return any(rayleigh_test(np.angle(c[:, :, k].sum(axis=1)))[1] < ALPHA / 2 for k in (0, 1))
+
+
+@dataclass
+class Selection:
+    baseline: dict
+    candidates: list
+    verdict: dict
+    repeatable: dict
+    rule: dict = field(default_factory=dict)
+
+
+def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
+    """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces."""
+    c = locked_coefficients(captures)
+    m, n_levels = c.shape[0], c.shape[1]
+    n_obs = m * n_levels * 4
+    e_base, _ = held_out_errors(c, base_model(n_levels))
+    e_rep, _ = held_out_errors(c, repeatable_model())
+    bonferroni = ALPHA / max(len(models), 1)
+
+    def judge(errors, n_params):
+        penalty = 1.0 + 2.0 * n_params / n_obs
+        gain = 1.0 - errors.sum() / e_base.sum() if e_base.sum() > 0 else 0.0
+        gain_pen = 1.0 - penalty * errors.sum() / e_base.sum() if e_base.sum() > 0 else 0.0
+        return gain, gain_pen, paired_p(e_base, errors)
+
+    rep_gain, rep_pen, rep_p = judge(e_rep, 4 * n_levels)
+    candidates = []
+    for model in models:
+        e, fits = held_out_errors(c, model)
+        gain, gain_pen, p = judge(e, model.n_params)
+        full = model.fit(c.mean(axis=0))
+        share = gain / rep_gain if rep_gain > 0 else 0.0
+        rbar, p_lock = rayleigh_test(np.angle([model.project(cj) for cj in c])) if model.project else (0.0, 1.0)
+        significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni and (rep_gain <= 0 or share >= MIN_SHARE))
+        params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
+        unc = {}
+        for k in params:
+            vals = [f[k] for f in fits]
+            unc[k] = _axial_jackknife_deg(vals) if k == "axis_deg" else jackknife(vals)
+        candidates.append({"cause": model.name, "params": params, "params_se": unc,
+                           "rms_radial_mm": 1000 * math.sqrt(e.mean()), "gain": gain, "gain_penalised": gain_pen,
+                           "p_value": p, "signature_rayleigh_rbar": rbar, "signature_rayleigh_p": p_lock,
+                           "share_of_repeatable": share, "significant": significant,
+                           "n_params": model.n_params, "_full": full})
+    best = max((x for x in candidates if x["significant"]), key=lambda x: x["gain_penalised"], default=None)
+    repeatable = {"rms_radial_mm": 1000 * math.sqrt(e_rep.mean()), "gain": rep_gain, "gain_penalised": rep_pen,
+                  "p_value": rep_p,
+                  "significant": bool(rep_pen >= MIN_GAIN and _any_locked(c))}
+    if best is not None:
+        verdict = {"cause": best["cause"], "params": best["params"], "params_se": best["params_se"],
+                   "gain": best["gain"]}
+    elif repeatable["significant"]:
+        verdict = {"cause": "unexplained", "params": {}, "gain": rep_gain,
+                   "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}
+    else:
+        verdict = {"cause": "none", "params": {}, "gain": 0.0}
+    baseline = {"rms_radial_mm": 1000 * math.sqrt(e_base.mean()),
+                "noise_rms_radial_mm": 1000 * math.sqrt(e_rep.mean()),
+                "rms_radial_mm_per_capture": (1000 * np.sqrt(e_base)).tolist(), "captures": m,
+                "levels": n_levels, "compared": "harmonics 1 and 2 of every level, held out one capture at a time"}
+    rule = {"min_gain": MIN_GAIN, "alpha": ALPHA, "bonferroni_alpha": bonferroni, "min_share": MIN_SHARE,
+            "penalty": "E x (1 + 2 p / n)", "n_observations": n_obs}
+    return Selection(baseline, candidates, verdict, repeatable, rule)
