@@ -17,7 +17,7 @@ COMMANDS = (
     "bench", "measure",
     "serve",
     "scan", "emulate-frame",
-    "simulate", "fit", "db",
+    "simulate", "fit", "discover", "db",
 )
 
 
