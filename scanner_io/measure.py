@@ -128,7 +128,7 @@ def _fit_levels(sections: list[Section], order: int | None, smoothing: float):
         raise InputError("no level has section points to fit")
     n_min = min(len(s.phi) for s in usable)
     if order is None:
-        probe = usable[-1]
+        probe = min(usable, key=lambda s: s.z)  # the lowest level: the outline of the hem zone
         pre_order = min(PRELIMINARY_ORDER, max(1, (len(probe.phi) - 1) // 2))
         if len(probe.phi) == ENVELOPE_PHI and probe.closed:
             pre = fit_fourier_uniform(probe.r, pre_order, smoothing=smoothing)[0]
