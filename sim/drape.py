@@ -54,6 +54,7 @@ class DrapeResult:
 class BatchResult:
     drapes: list[DrapeResult]
     seconds: float  # stepping wall time of all batches
+    cpu_seconds: float  # process CPU time of the stepping
     compile_seconds: float
     measure_seconds: float
     particles_per_drape: int
@@ -92,7 +93,7 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
         raise ValueError("one seed per parameter set")
     batch_size = batch_size or len(params)
     drapes: list[DrapeResult] = []
-    seconds = compile_s = measure_s = 0.0
+    seconds = cpu_s = compile_s = measure_s = 0.0
     n_particles = 0
     for start in range(0, len(params), batch_size):
         ps, ss = params[start:start + batch_size], seeds[start:start + batch_size]
@@ -101,6 +102,7 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
         res = solve(model, init, max_steps=max_steps, check_every=check_every, speed_tol=speed_tol,
                     progress=progress, raise_on_failure=raise_on_failure)
         seconds += res.seconds
+        cpu_s += res.cpu_seconds
         compile_s += res.compile_seconds
         for b, (p, seed) in enumerate(zip(ps, ss)):
             v, f = grid_mesh(model.grid, res.positions[b], 0.5 * p.sample_diameter)
@@ -118,5 +120,5 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
         if progress and len(drapes) > 1:
             sys.stderr.write("\n")
         measure_s = time.perf_counter() - t0
-    return BatchResult(drapes=drapes, seconds=seconds, compile_seconds=compile_s, measure_seconds=measure_s,
+    return BatchResult(drapes=drapes, seconds=seconds, cpu_seconds=cpu_s, compile_seconds=compile_s, measure_seconds=measure_s,
                        particles_per_drape=n_particles, spacing=spacing, device=device)

@@ -46,11 +46,22 @@ class SolveResult:
     residual: np.ndarray  # (B,) max |net force| / (m g) at the last check
     strain: np.ndarray  # (B,) max stretch-spring strain at the last check
     seconds: float  # wall time of the stepping (excludes compile)
+    cpu_seconds: float  # CPU time of this process during the stepping (on a shared machine: the load-free cost)
     compile_seconds: float  # Warp module compile (or kernel-cache load) time
     sim_time: np.ndarray  # (B,) simulated seconds
 
 
 _COMPILED: set = set()
+
+
+def quiet_warp() -> None:
+    """Silence Warp's start-up banner and module-load lines: they go to stdout, which may carry JSON."""
+    import warp as wp
+
+    if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
+        wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.19
+    else:
+        wp.config.quiet = True
 
 
 def load_kernels(device: str) -> float:
@@ -59,6 +70,7 @@ def load_kernels(device: str) -> float:
 
     if device in _COMPILED:
         return 0.0
+    quiet_warp()
     t0 = time.perf_counter()
     wp.load_module(K, device=device)
     _COMPILED.add(device)
@@ -129,6 +141,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     failure: list = [None] * B
     last = np.zeros((B, K.NSTAT))
     t0 = time.perf_counter()
+    c0 = time.process_time()
     done = 0
     next_report = t0 + 2.0
     while done < max_steps:
@@ -181,11 +194,13 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             break
     positions = a.positions().reshape(B, g.ncell, 3)
     seconds = time.perf_counter() - t0
+    cpu_seconds = time.process_time() - c0
     if raise_on_failure:
         bad = [f for f in failure if f]
         if bad:
             raise InstabilityError(bad[0] + (f" (and {len(bad) - 1} more drapes)" if len(bad) > 1 else ""))
     return SolveResult(positions=positions, steps=steps, converged=converged, failure=failure,
                        speed=last[:, K.S_SPEED].copy(), residual=last[:, K.S_RESID].copy(),
-                       strain=last[:, K.S_STRAIN].copy(), seconds=seconds, compile_seconds=compile_s,
+                       strain=last[:, K.S_STRAIN].copy(), seconds=seconds, cpu_seconds=cpu_seconds,
+                       compile_seconds=compile_s,
                        sim_time=steps * model.dt())

@@ -59,3 +59,10 @@ def test_bench_sim_quick(cli, tmp_path):
     assert sim["single"]["runs"][0]["converged"]
     assert all(row["vertex_steps_per_s"] > 0 for row in sim["throughput"])
     assert sim["compile"]["warm_load_seconds"] >= 0
+
+
+def test_simulate_json_to_stdout_is_pure_json(cli):
+    r = cli("simulate", "--bending-length", "0.03", "--spacing", "0.012", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)  # no Warp banner or progress mixed in
+    assert data["converged"] and data["simulation_cpu_seconds"] > 0

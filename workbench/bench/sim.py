@@ -64,7 +64,7 @@ def quick_dc(vertices: np.ndarray, faces: np.ndarray, sample_radius=0.15, pedest
 
 def _cold_compile_seconds(device: str) -> float | None:
     """Compile sim.kernels with an empty kernel cache in a fresh interpreter."""
-    code = ("import sys, time, warp as wp; wp.config.kernel_cache_dir = sys.argv[1]; wp.config.quiet = True; "
+    code = ("import sys, time, warp as wp; wp.config.kernel_cache_dir = sys.argv[1]; wp.config.log_level = getattr(wp, 'LOG_WARNING', 30); "
             "wp.init(); import sim.kernels as K; t = time.perf_counter(); wp.load_module(K, device=sys.argv[2]); "
             "print(time.perf_counter() - t)")
     repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -96,11 +96,12 @@ def _single(device, seeds, spacing):
         res = solve(model, init)
         v, f = grid_mesh(model.grid, res.positions[0], 0.15)
         rows.append({"seed": seed, "steps": int(res.steps[0]), "converged": bool(res.converged[0]),
-                     "seconds": res.seconds, "particles": model.grid.n_active,
+                     "seconds": res.seconds, "cpu_seconds": res.cpu_seconds, "particles": model.grid.n_active,
                      "vertex_steps_per_s": model.grid.n_active * int(res.steps[0]) / res.seconds,
                      "dc_percent_approx": quick_dc(v, f)})
         _log(f"single drape seed {seed}: {rows[-1]['steps']} steps, {res.seconds:.2f} s")
     return {"bending_length_m": 0.02, "runs": rows, "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
+            "cpu_seconds_mean": float(np.mean([r["cpu_seconds"] for r in rows])),
             "steps_mean": float(np.mean([r["steps"] for r in rows]))}
 
 
@@ -116,6 +117,7 @@ def _throughput(device, batches, steps, spacing):
         res = solve(model, init, max_steps=steps, speed_tol=0.0)
         vs = model.n_particles * steps / res.seconds
         rows.append({"batch": B, "steps": steps, "seconds": res.seconds, "vertex_steps_per_s": vs,
+                     "cpu_seconds": res.cpu_seconds, "vertex_steps_per_cpu_s": model.n_particles * steps / res.cpu_seconds,
                      "particles_per_drape": model.grid.n_active, "grid_nodes_per_drape": model.grid.ncell})
         _log(f"throughput batch {B}: {vs:.3g} vertex-steps/s")
     return rows
@@ -129,6 +131,7 @@ def _equilibrium_batch(device, B, spacing):
     model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
     res = solve(model, init, progress=True)
     out = {"batch": B, "seconds": res.seconds, "seconds_per_drape": res.seconds / B,
+           "cpu_seconds_per_drape": res.cpu_seconds / B,
            "converged": int(res.converged.sum()), "steps_max": int(res.steps.max()),
            "steps_mean": float(res.steps.mean()), "bending_lengths_m": [float(lengths[0]), float(lengths[-1])]}
     _log(f"equilibrium batch {B}: {res.seconds:.2f} s, {res.seconds / B:.4f} s per drape")
@@ -186,11 +189,11 @@ def run(args) -> dict:
     import warp as wp
 
     from sim.builder import DEFAULT_SPACING
-    from sim.solver import load_kernels
+    from sim.solver import load_kernels, quiet_warp
 
     device = getattr(args, "device", "cpu") or "cpu"
     quick = bool(getattr(args, "quick", False))
-    wp.config.quiet = True
+    quiet_warp()
     wp.init()
     if device.startswith("cuda") and not wp.is_cuda_available():
         from scanner_io.errors import InputError

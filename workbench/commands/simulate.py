@@ -44,6 +44,9 @@ def _positive(value, name):
 
 
 def run(args):
+    from sim.solver import quiet_warp
+
+    quiet_warp()  # Warp's start-up banner goes to stdout, which may be carrying the JSON (--json -)
     from sim.builder import DEFAULT_SPACING
     from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
     from sim.params import DEFAULT_DENSITY, ClothParams
@@ -87,6 +90,7 @@ def run(args):
     return {
         "dc_percent": m["dc_percent"], "nodes": m["nodes"], "converged": drape.converged, "steps": drape.steps,
         "seconds": time.perf_counter() - t0, "simulation_seconds": batch.seconds,
+        "simulation_cpu_seconds": batch.cpu_seconds,
         "compile_seconds": batch.compile_seconds, "measure_seconds": batch.measure_seconds,
         "sim_time_s": drape.sim_time_s, "final_speed_m_s": drape.speed, "final_residual": drape.residual,
         "max_strain": drape.strain, "particles": batch.particles_per_drape, "spacing_m": batch.spacing,
