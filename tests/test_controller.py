@@ -411,3 +411,21 @@ def test_stop_interrupts_a_scan_resumably(ctl):
     record = sf.read_scan_json(scans[-1])
     assert record["status"] == sf.SCAN_INTERRUPTED
     assert any(lv["status"] != sf.LEVEL_CAPTURED for lv in record["levels"])  # pending levels are left
+
+
+def test_scans_are_catalogued_and_open_from_the_catalogue(shared_data, tmp_path):
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1},
+                   catalogue=tmp_path / "catalogue.sqlite")
+    assert c.list_scans() == {}
+    c.open_file(f"cusick_bdp/{OBJ}")
+    assert c.wait(120).status == "done"
+    c.scan()
+    assert c.wait(600).status == "done", c.jobs.last.error
+    scans = c.list_scans()
+    assert len(scans) == 1
+    key = next(iter(scans))
+    assert c.open_scan("not a scan") is None
+    c.open_scan(key)
+    job = c.wait(120)
+    assert job.status == "done", job.error
+    assert c.session.source == scans[key]

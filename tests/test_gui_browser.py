@@ -69,7 +69,8 @@ def server(tmp_path_factory, shared_data):
     port = _free_port()
     log = open(tmp_path_factory.mktemp("log") / "serve.log", "w+")
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "serve", "--port", str(port), "--data", str(data),
-                             "--work-dir", str(tmp_path_factory.mktemp("work"))],
+                             "--work-dir", str(tmp_path_factory.mktemp("work")),
+                             "--catalogue", str(tmp_path_factory.mktemp("cat") / "catalogue.sqlite")],
                             cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

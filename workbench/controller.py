@@ -265,7 +265,8 @@ class Controller:
                 self.rig_status.status = "ready"
             out = self.work_dir / "scans" / time.strftime("scan-%Y%m%d-%H%M%S")
             scan_dir = adapters.scan(rig, out, levels, ctx, seed=self.seed,
-                                     on_frames=lambda frames: self._publish("frames", frames))
+                                     on_frames=lambda frames: self._publish("frames", frames),
+                                     catalogue=self.catalogue)
             ctx.progress(0.9, "reconstructing")
             try:
                 self._load(ctx, scan_dir, name=scan_dir.name)
@@ -370,7 +371,8 @@ class Controller:
             def iteration(i, d, params):
                 session.fit_history.append((i, d))
                 ctx.emit("fit", {"iteration": i, "D": d, "params": params})
-            result = adapters.fit(session.source, dict(self.params), ctx, iteration, seed=self.seed)
+            source = adapters.command_input(session.source, session.measurement, self.work_dir)
+            result = adapters.fit(source, dict(self.params), ctx, iteration, seed=self.seed)
             session.fit = {k: v for k, v in result.items() if k != "sim"}
             self.params.update({k: float(v) for k, v in result["slider_params"].items() if k in self.params})
             if result.get("sim") is not None:
@@ -391,7 +393,8 @@ class Controller:
         session = self.session
 
         def job(ctx):
-            result = adapters.discover(session.source, ctx, seed=self.seed)
+            source = adapters.command_input(session.source, session.measurement, self.work_dir)
+            result = adapters.discover(source, ctx, seed=self.seed)
             session.discover = result
             verdict = result["verdict"]
             ctx.job.message = f"verdict: {verdict['cause']} (gain {verdict.get('gain', 0):.2f})"

@@ -83,8 +83,8 @@ def list_catalogue(catalogue) -> dict[str, Path]:
     mod = need("workbench.catalogue", what="The scan catalogue")
     if catalogue is None:
         return {}
-    cat = mod.Catalogue(catalogue)
-    return {f"{s.id}: {s.label}": Path(s.path) for s in cat.list_scans()}
+    with mod.Catalogue(catalogue) as cat:
+        return {f"{s.id}: {s.label}": Path(s.path) for s in cat.list_scans()}
 
 
 # ------------------------------------------------------------------------------------------- measured
@@ -168,10 +168,11 @@ def calibrate(rig, progress) -> dict:
     return rig.calibrate(progress)
 
 
-def scan(rig, out: Path, levels, ctx, seed: int = 0, on_frames=None) -> Path:
+def scan(rig, out: Path, levels, ctx, seed: int = 0, on_frames=None, catalogue=None) -> Path:
     """Scan every level into the scan folder ``out`` with the scan runner (progress and Stop honoured);
-    ``on_frames`` receives each level's laser-on frames as they are taken (the live view)."""
-    return rig.scan(out, levels, ctx, seed=seed, on_frames=on_frames)
+    ``on_frames`` receives each level's laser-on frames as they are taken (the live view); the scan is
+    recorded in ``catalogue`` (SQLite path) when given."""
+    return rig.scan(out, levels, ctx, seed=seed, on_frames=on_frames, catalogue=catalogue)
 
 
 # ------------------------------------------------------------------------------------------- sim
@@ -197,6 +198,13 @@ def fit(source, params: dict, ctx, on_iteration, seed: int = 0) -> dict:
     result = run_fit(source, ctx, on_iteration, seed=seed)
     result["sim"] = fitted_simulation(result, params, ctx, seed=seed)
     return result
+
+
+def command_input(source, measurement, work_dir):
+    """What to pass to ``workbench fit``/``discover`` for the opened drape (a scan: its measure JSON)."""
+    from workbench.app.fitting import command_input as _command_input  # noqa: PLC0415
+
+    return _command_input(source, measurement, work_dir)
 
 
 def discover(source, ctx, seed: int = 0) -> dict:

@@ -1,6 +1,6 @@
 """The Fit and Discover buttons: ``workbench fit`` / ``workbench discover`` in a worker process
 (:mod:`workbench.app.worker`), so that Stop ends them at once and the button runs exactly the headless
-command. After the fit, the fitted parameters are simulated in this process with the live cloth view,
+command (for a scan folder on its ``workbench measure`` JSON, as those commands ask). After the fit, the fitted parameters are simulated in this process with the live cloth view,
 so the technician sees the fitted drape settle next to the measured one.
 """
 
@@ -11,39 +11,30 @@ from pathlib import Path
 
 from scanner_io.errors import InputError
 from workbench.app.adapters import need
-from workbench.app.worker import run_command, run_in_worker
+from workbench.app.worker import run_command
 
 
-def _scan_fit(q, source: str, seed: int) -> dict:
-    """A scan has sections, not a mesh (``workbench fit`` asks for a mesh): fit its reconstructed surface,
-    sliced at the database's fit levels, from the database start as the command would."""
-    from scanner_io.meshio import load_mesh, load_sample_set
-    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
-    from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
-    from sim.fitting.fit import FitOptions, fit_captures
-    from sim.fitting.start import group_sets
+def command_input(source: Path, measurement: dict | None, work_dir: Path) -> Path:
+    """The INPUT to hand to ``workbench fit``/``discover``: the file itself, or for a scan folder (sections,
+    no mesh) its ``workbench measure`` JSON, which those commands take instead (written to ``work_dir``)."""
+    if source is None:
+        raise InputError("open or scan a drape first")
+    source = Path(source)
+    if not (source / "scan.json").is_file():
+        return source
+    if measurement is None:
+        raise InputError(f"{source}: the scan has not been measured; open it again")
+    from workbench.cli import write_json  # noqa: PLC0415 - the measure command's own JSON writer
 
-    surface = Path(source) / "surface.ply"
-    if not surface.is_file():
-        raise InputError(f"{source}: the scan has no reconstructed surface.ply to fit")
-    sample_set = load_sample_set(source)
-    sets, levels, options = None, list(FIT_LEVELS_Z_M), FitOptions(seed=seed, progress=True)
-    if DEFAULT_DATABASE.is_file():
-        with ExpertDatabase(DEFAULT_DATABASE) as db:
-            db_meta, rows = db.meta(), db.drapes()
-        levels = db_meta.get("levels_z_m", levels)
-        sets = group_sets(rows)
-        options = FitOptions(seed=seed, progress=True, spacing=db_meta.get("spacing_m"),
-                             max_steps=db_meta.get("max_steps"))
-    q.put(("measure", (0, 1)))
-    mesh = load_mesh(surface, sample_set.meta, check=False)
-    captures = [measure_at_levels(mesh, sample_set.meta, levels, name=sample_set.captures[0].name, check=False)]
-    return fit_captures(captures, sample_set.meta, sets, options)
+    out = Path(work_dir) / f"{source.name}-measure.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(measurement, str(out))
+    return out
 
 
 def run_fit(source: Path, ctx, on_iteration, seed: int = 0) -> dict:
-    """Fit the drape at ``source``: ``workbench fit SOURCE --seed S`` in a worker process (a scan folder:
-    its reconstructed surface). Returns the fit dict plus ``"slider_params"`` for the controller."""
+    """Fit the drape at ``source`` (see :func:`command_input`): ``workbench fit SOURCE --seed S`` in a worker
+    process. Returns the fit dict plus ``"slider_params"`` for the controller."""
     need("workbench.commands.fit", "run", what="Fit (the workbench fit command)")
     need("sim.fitting.fit", "fit_captures", "FitOptions", what="Fit (parameter estimation)")
     if source is None:
@@ -51,18 +42,12 @@ def run_fit(source: Path, ctx, on_iteration, seed: int = 0) -> dict:
     state = {"batches": 0}
 
     def on_message(kind, payload):
-        if kind == "measure":
-            k, n = payload
-            ctx.progress(0.02 + 0.13 * k / n, f"measuring capture {k + 1}/{n} at the fit levels")
-        elif kind == "line":
+        if kind == "line":
             state["batches"] += payload.startswith("fit: simulating")
-            ctx.progress(0.15 + 0.65 * min(state["batches"] / 5.0, 1.0), payload.removeprefix("fit: "))
+            ctx.progress(0.05 + 0.75 * min(state["batches"] / 5.0, 1.0), payload.removeprefix("fit: "))
 
-    if (Path(source) / "scan.json").is_file():
-        result = run_in_worker(_scan_fit, (str(source), seed), ctx, on_message, name="workbench-fit")
-    else:
-        result = run_command(["fit", str(source), "--json", "-", "--seed", str(seed)], ctx,
-                             lambda line: on_message("line", line), name="workbench-fit")
+    result = run_command(["fit", str(source), "--json", "-", "--seed", str(seed)], ctx,
+                         lambda line: on_message("line", line), name="workbench-fit")
     for i, e in enumerate(result.get("evaluations", [])):
         on_iteration(i, 1e6 * e["objective_m2"], {"bending_length_m": e["bending_length_m"],
                                                    "bending_ratio": e["bending_ratio"]})
@@ -100,4 +85,4 @@ def fitted_simulation(result: dict, params: dict, ctx, seed: int = 0) -> dict:
     return simulate_drape(merged, ctx, seed=seed)
 
 
-__all__ = ["run_fit", "run_discover", "fitted_simulation"]
+__all__ = ["command_input", "run_fit", "run_discover", "fitted_simulation"]

@@ -145,7 +145,7 @@ class RigAdapter:
                         "calibration": result.to_dict()})
         return {"cameras": out, "error_px": float(np.sqrt(np.mean([c["error_px"] ** 2 for c in out])))}
 
-    def scan(self, out: Path, levels, ctx, seed: int = 0, on_frames=None) -> Path:
+    def scan(self, out: Path, levels, ctx, seed: int = 0, on_frames=None, catalogue=None) -> Path:
         """All levels through the scan runner (the same code as ``workbench scan``), honouring Stop."""
         runner = need("workbench.runner", "ScanRunner", "plan_levels", what="Scan (the scan runner)")
         from workbench.app.adapters import Cancelled  # noqa: PLC0415
@@ -163,9 +163,12 @@ class RigAdapter:
             except Cancelled:
                 raise _ScanStopped("stopped by the user") from None
 
+        cat = None
+        if catalogue is not None:
+            cat = need("workbench.catalogue", "Catalogue", what="The scan catalogue").Catalogue(catalogue)
         scan = runner.ScanRunner(out, rig=self.description, frame=self.frame, cameras=cams, levels_z=levels_z,
                                  seed=seed, progress=progress, drape_mesh=str(self.drape_path or ""),
-                                 frame_kind="virtual" if self.cameras == "virtual" else "serial")
+                                 catalogue=cat, frame_kind="virtual" if self.cameras == "virtual" else "serial")
         try:
             result = scan.run()
         except _ScanStopped:
@@ -173,6 +176,8 @@ class RigAdapter:
         finally:
             for cam in cams:
                 cam.close()
+            if cat is not None:
+                cat.close()
         return Path(result["scan_dir"])
 
 

@@ -82,6 +82,8 @@ class WorkbenchApp:
 
     def _on_job(self, job: dict) -> None:
         self.panel.update_job(job)
+        if job["name"] == "Scan" and job["status"] != "running":
+            self.panel.refresh_lists()  # the new scan is in the catalogue now
 
     def _on_state(self, state: dict) -> None:
         self.panel.update_state(state)

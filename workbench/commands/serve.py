@@ -30,7 +30,9 @@ def add_parser(sub):
                         "workbench interactive on a CPU; 1 = full 24 MP, as workbench scan)")
     p.add_argument("--data", metavar="DIR", action="append",
                    help="folder the browser may open files from (repeatable; default: the assets folder)")
-    p.add_argument("--catalogue", metavar="DB", help="scan catalogue (SQLite) to list in 'Open scan'")
+    p.add_argument("--catalogue", metavar="DB",
+                   help="scan catalogue (SQLite): scans are recorded there and listed in 'Open scan' (default: "
+                        "workbench scan's, $WORKBENCH_CATALOGUE or ~/.local/share/drape-workbench/catalogue.sqlite)")
     p.add_argument("--work-dir", metavar="DIR", default="workbench-session",
                    help="where scans and exports are written (default ./workbench-session)")
     p.add_argument("--seed", type=int, default=0, help="random seed (virtual rig noise, fitting)")
@@ -59,8 +61,16 @@ def run(args):
         options["port"] = args.frame_port
     if args.rig_file:
         options["rig_file"] = args.rig_file
+    catalogue = args.catalogue
+    if catalogue is None:
+        try:
+            from workbench.catalogue import default_path  # noqa: PLC0415
+
+            catalogue = default_path()
+        except ImportError:
+            catalogue = None
     controller = Controller(rig=args.rig, rig_options=options, data_dirs=data, work_dir=args.work_dir,
-                            seed=args.seed, catalogue=args.catalogue)
+                            seed=args.seed, catalogue=catalogue)
     _check_port(args.host, args.port)
     serve(controller, host=args.host, port=args.port)
     return None
