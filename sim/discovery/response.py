@@ -2,16 +2,18 @@
 
 The isotropic, centred base model has no locked 1st or 2nd harmonic: by symmetry its re-drape means are zero
 (the grid is 4-fold symmetric), so its prediction for them is exactly 0 and needs no simulation. A cause
-moves them by an amount the simulator tells us, at the fabric's bending length:
+moves them by an amount only the simulator can tell, at the fabric's bending length, and far from linearly
+(a 1.5 mm offset moves c_1 by 1-2 mm per mm at the lower levels, a 5 mm offset by 0.1-0.5 mm per mm: the
+nodes lock onto the offset). So each cause's response is measured as a CURVE over magnitudes:
 
-* ``bending_anisotropy`` (ratio r, stiffer direction A): c_2(z) = g_2(z) u with u = ln r e^{-2iA}
-  (rotating the drape by A multiplies c_2 by e^{-2iA}); g_2 = [c_2(r_ref, A=0) - c_2(base)] / ln r_ref;
-* ``off_centre`` (w = dx - i dy): c_1(z) = g_1(z) w and c_2(z) = h_2(z) w² (c_2 is even in the offset, so
-  its leading term is quadratic), from one simulation moved by d_ref along +x.
+* ``bending_anisotropy`` (ratio r, stiffer direction A): P_2(z; ln r) = c_2(r, A=0) - c_2(base) at
+  r in :data:`RATIOS`; then c_2(z) = P_2(z; t) e^{-2iA} (rotating the drape by A multiplies c_2 by e^{-2iA});
+* ``off_centre`` (w = dx - i dy = d e^{-i alpha}): P_1(z; d), P_2(z; d) from drapes moved by d along +x at
+  d in :data:`OFFSETS_M`; then c_1 = P_1 e^{-i alpha} and c_2 = P_2 e^{-2i alpha}.
 
+Between the references the curves are interpolated linearly in the magnitude, from 0 at the base model.
 Base and variants are draped with the SAME seeds (common random numbers), so the seed's own 1st and 2nd
-harmonics cancel in the differences. The linear response is exact only for small causes; the fit is then
-refined by one secant step through a simulation at the fitted parameters (:func:`secant_scale`).
+harmonics cancel in the differences.
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ from scanner_io.errors import InputError
 from sim.discovery.residuals import harmonic_stack
 from sim.params import ClothParams
 
-RATIO_REF = 2.0
-OFFSET_REF_M = 0.005
+RATIOS = (1.3, 2.0, 3.2)
+OFFSETS_M = (0.0015, 0.003, 0.006)
 DEFAULT_SPACING = 0.01  # m: coarse, so that a whole discovery runs in minutes on a CPU
 DEFAULT_MAX_STEPS = 20000
 
@@ -49,20 +51,31 @@ class Responses:
     levels_z_m: list
     bending_length_m: float
     seeds: list
-    g2: np.ndarray  # (L,) complex, m per unit ln(ratio)
-    g1: np.ndarray  # (L,) complex, m per m of offset
-    h2: np.ndarray  # (L,) complex, m per m² of offset
+    aniso_t: np.ndarray  # (R,) ln ratio of the references
+    aniso_p2: np.ndarray  # (R, L) complex: mean c_2 change, m
+    offset_d: np.ndarray  # (D,) offsets of the references, m
+    offset_p1: np.ndarray  # (D, L) complex: mean c_1 change, m
+    offset_p2: np.ndarray  # (D, L) complex: mean c_2 change, m
     base_captures: list  # capture dicts of the base drapes (for the residual spectrum and plots)
-    base_captures_all: list  # the same, one per seed, None where a drape failed (pairs with later runs)
     simulations: int
     seconds: float
 
     def to_dict(self) -> dict:
+        mm = lambda a: [[[1000 * v.real, 1000 * v.imag] for v in row] for row in a]
         return {"bending_length_m": self.bending_length_m, "seeds": self.seeds, "simulations": self.simulations,
-                "seconds": self.seconds, "ratio_ref": RATIO_REF, "offset_ref_mm": 1000 * OFFSET_REF_M,
-                "anisotropy_g2_mm_per_ln_ratio": [[1000 * v.real, 1000 * v.imag] for v in self.g2],
-                "offset_g1_mm_per_mm": [[v.real, v.imag] for v in self.g1],
-                "offset_h2_per_mm": [[v.real / 1000, v.imag / 1000] for v in self.h2]}
+                "seconds": self.seconds, "anisotropy_ratios": np.exp(self.aniso_t).tolist(),
+                "anisotropy_c2_change_mm": mm(self.aniso_p2), "offsets_mm": (1000 * self.offset_d).tolist(),
+                "offset_c1_change_mm": mm(self.offset_p1), "offset_c2_change_mm": mm(self.offset_p2)}
+
+
+def interpolate_curve(x_ref: np.ndarray, profiles: np.ndarray, x: float) -> np.ndarray:
+    """Profile (L,) at magnitude ``x``: piecewise linear through (0, 0) and the references, linear
+    extrapolation past the last one (from its last segment)."""
+    xs = np.concatenate([[0.0], np.asarray(x_ref, dtype=float)])
+    ps = np.concatenate([np.zeros((1, profiles.shape[1]), dtype=complex), profiles])
+    j = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(xs) - 2))
+    f = (x - xs[j]) / (xs[j + 1] - xs[j])
+    return ps[j] + f * (ps[j + 1] - ps[j])
 
 
 def base_params(bending_length_m: float, meta) -> ClothParams:
@@ -107,12 +120,13 @@ def _paired_mean(variant: list, base: list, k: int) -> np.ndarray:
 
 def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence[int],
                       settings: SimSettings | None = None) -> Responses:
-    """One Warp batch: base, anisotropy (r_ref along x) and offset (d_ref along x), every one with ``seeds``."""
+    """One Warp batch: the base, the anisotropy references (stiffer along x) and the offset references
+    (moved along +x), every one with ``seeds``."""
     settings = settings or SimSettings()
     t0 = time.perf_counter()
     base = base_params(bending_length_m, meta)
-    variants = [base, dataclasses.replace(base, bending_ratio=RATIO_REF),
-                dataclasses.replace(base, offset_x=OFFSET_REF_M)]
+    variants = [base] + [dataclasses.replace(base, bending_ratio=r) for r in RATIOS] + \
+               [dataclasses.replace(base, offset_x=d) for d in OFFSETS_M]
     params = [p for p in variants for _ in seeds]
     all_seeds = [s for _ in variants for s in seeds]
     if settings.progress:
@@ -120,25 +134,15 @@ def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence
                          f"spacing {1000 * settings.spacing:.0f} mm)\n")
     caps = simulate_captures(params, all_seeds, levels_z_m, meta, settings)
     s = len(seeds)
-    b, a, o = caps[:s], caps[s:2 * s], caps[2 * s:]
+    groups = [caps[k * s:(k + 1) * s] for k in range(len(variants))]
+    b = groups[0]
     if sum(c is not None for c in b) == 0:
         raise InputError("every base simulation failed; the bending length is outside what the simulator can drape")
-    g2 = _paired_mean(a, b, 2) / math.log(RATIO_REF)
-    g1 = _paired_mean(o, b, 1) / OFFSET_REF_M
-    h2 = _paired_mean(o, b, 2) / OFFSET_REF_M**2
-    return Responses(levels_z_m=list(levels_z_m), bending_length_m=bending_length_m, seeds=list(seeds), g2=g2, g1=g1,
-                     h2=h2, base_captures=[c for c in b if c is not None], base_captures_all=b, simulations=len(params),
+    aniso = groups[1:1 + len(RATIOS)]
+    offs = groups[1 + len(RATIOS):]
+    return Responses(levels_z_m=list(levels_z_m), bending_length_m=bending_length_m, seeds=list(seeds),
+                     aniso_t=np.log(RATIOS), aniso_p2=np.array([_paired_mean(g, b, 2) for g in aniso]),
+                     offset_d=np.asarray(OFFSETS_M), offset_p1=np.array([_paired_mean(g, b, 1) for g in offs]),
+                     offset_p2=np.array([_paired_mean(g, b, 2) for g in offs]),
+                     base_captures=[c for c in b if c is not None], simulations=len(params),
                      seconds=time.perf_counter() - t0)
-
-
-def secant_scale(target: np.ndarray, linear: np.ndarray, simulated: np.ndarray) -> float:
-    """Factor by which to scale a cause's magnitude so that the simulated pattern reaches the measured one.
-
-    ``linear`` is the linear model's prediction at the fitted magnitude (which matches ``target``, the
-    measured mean, in least squares); ``simulated`` what the simulator really gives there. Their
-    projection ratio is the response's secant slope relative to the linear one."""
-    denom = float(np.real(np.vdot(linear, simulated)))
-    norm = float(np.real(np.vdot(linear, linear)))
-    if norm <= 0 or denom <= 0:
-        return 1.0
-    return float(np.clip(norm / denom, 0.5, 2.0))

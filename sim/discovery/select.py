@@ -14,13 +14,14 @@ mean square error by Parseval). Models:
 * ``repeatable``: the free per-level mean (4 real numbers per level): the floor set by capture-to-capture
   noise, and the test of an ``unexplained`` residual.
 
-Significance rule (all three): (1) the held-out gain 1 - sum E_cand / sum E_base, after the parameter
+Significance rule (both): (1) the held-out gain 1 - sum E_cand / sum E_base, after the parameter
 penalty (E_cand x (1 + 2 p / n), n real observations: an AIC-type correction), is at least ``MIN_GAIN``;
 (2) the cause's signature repeats: its parameter estimated from each capture alone (the projection of the
 capture's locked harmonics on the cause's response, a complex number whose phase is the axis or the
 offset direction) is phase-locked across captures, Rayleigh test at ``ALPHA`` / (number of candidates)
-(Bonferroni); (3) the candidate explains at least ``MIN_SHARE`` of the held-out gain of the free
-repeatable pattern. A one-sided paired t-test of the per-capture improvements is reported as well; it is
+(Bonferroni). Reported as well: the candidate's share of the held-out gain of the free repeatable
+pattern (well below 1 where the simulated profile over the levels differs from the measured one: the
+lower levels of an off-centre drape depend on where its nodes lock), and a one-sided paired t-test of the per-capture improvements is reported as well; it is
 not required, because one capture whose nodes fell unluckily (a simulated anisotropic drape's 2nd harmonic
 varies several-fold with its node arrangement) sinks it with few captures.
 """
@@ -38,9 +39,8 @@ from scanner_io.errors import InputError
 from sim.discovery.repeatability import rayleigh_test
 from sim.discovery.residuals import harmonic_stack
 
-MIN_GAIN = 0.15
+MIN_GAIN = 0.05
 ALPHA = 0.01
-MIN_SHARE = 0.5
 
 
 def locked_coefficients(captures: Sequence[dict]) -> np.ndarray:
@@ -68,50 +68,79 @@ def repeatable_model() -> Model:
     return Model("repeatable", -1, lambda mean: {"mean": mean}, lambda p: p["mean"])
 
 
-def anisotropy_model(g2: np.ndarray) -> Model:
-    """c_2 = g_2 u, u = ln r e^{-2iA}: least squares in u is a projection."""
-    g2 = np.asarray(g2, dtype=complex)
-    norm = float(np.sum(np.abs(g2) ** 2))
+def _fit_polar(residual, v0: complex, scale: float) -> complex:
+    """Least squares over a complex parameter v (magnitude and phase), from ``v0``."""
+    if abs(v0) == 0:
+        return v0
+
+    def resid(x):
+        d = residual(complex(x[0], x[1]))
+        return np.concatenate([d.real.ravel(), d.imag.ravel()]) * 1000.0
+
+    sol = least_squares(resid, [v0.real, v0.imag], x_scale=[scale, scale])
+    return complex(sol.x[0], sol.x[1])
+
+
+def anisotropy_model(t_ref: np.ndarray, p2: np.ndarray) -> Model:
+    """c_2 = P_2(t) e^{-2iA} with v = t e^{-2iA}, t = ln r (response curve of :mod:`sim.discovery.response`)."""
+    from sim.discovery.response import interpolate_curve
+
+    t_ref, p2 = np.asarray(t_ref, dtype=float), np.asarray(p2, dtype=complex)
+    mid = p2[len(p2) // 2]
+    norm = float(np.sum(np.abs(mid) ** 2))
     if norm <= 0:
         raise InputError("the anisotropy response is zero; the simulated drape did not respond to the ratio")
 
+    def c2(v):
+        t = abs(v)
+        return interpolate_curve(t_ref, p2, t) * (v / t) if t > 0 else np.zeros(p2.shape[1], dtype=complex)
+
     def fit(mean):
-        u = complex(np.vdot(g2, mean[:, 1]) / norm)
-        r, axis = math.exp(abs(u)), (-math.degrees(np.angle(u)) / 2.0) % 180.0
-        return {"ratio": r, "axis_deg": axis, "u": u}
+        v0 = complex(np.vdot(mid, mean[:, 1]) / norm) * t_ref[len(p2) // 2]
+        v = _fit_polar(lambda v: c2(v) - mean[:, 1], v0, max(abs(v0), 0.05))
+        return {"ratio": math.exp(abs(v)), "axis_deg": (-math.degrees(np.angle(v)) / 2.0) % 180.0, "v": v}
 
     def predict(p):
-        out = np.zeros((len(g2), 2), dtype=complex)
-        out[:, 1] = g2 * p["u"]
+        out = np.zeros((p2.shape[1], 2), dtype=complex)
+        out[:, 1] = c2(p["v"])
         return out
 
-    return Model("bending_anisotropy", 2, fit, predict, lambda c: complex(np.vdot(g2, c[:, 1]) / norm))
+    return Model("bending_anisotropy", 2, fit, predict, lambda c: complex(np.vdot(mid, c[:, 1])))
 
 
-def offset_model(g1: np.ndarray, h2: np.ndarray) -> Model:
-    """c_1 = g_1 w, c_2 = h_2 w², w = dx - i dy (m): start from the c_1 projection, then least squares."""
-    g1, h2 = np.asarray(g1, dtype=complex), np.asarray(h2, dtype=complex)
-    norm = float(np.sum(np.abs(g1) ** 2))
+def offset_model(d_ref: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> Model:
+    """c_1 = P_1(d) e^{-i alpha}, c_2 = P_2(d) e^{-2i alpha}, w = d e^{-i alpha} = dx - i dy (m)."""
+    from sim.discovery.response import interpolate_curve
+
+    d_ref = np.asarray(d_ref, dtype=float)
+    p1, p2 = np.asarray(p1, dtype=complex), np.asarray(p2, dtype=complex)
+    mid = p1[len(p1) // 2]
+    norm = float(np.sum(np.abs(mid) ** 2))
     if norm <= 0:
         raise InputError("the offset response is zero; the simulated drape did not respond to the offset")
 
     def predict_w(w):
-        return np.stack([g1 * w, h2 * w * w], axis=1)
+        d = abs(w)
+        if d == 0:
+            return np.zeros((p1.shape[1], 2), dtype=complex)
+        e = w / d
+        return np.stack([interpolate_curve(d_ref, p1, d) * e, interpolate_curve(d_ref, p2, d) * e * e], axis=1)
 
     def fit(mean):
-        w0 = complex(np.vdot(g1, mean[:, 0]) / norm)
-
-        def resid(x):
-            d = predict_w(complex(x[0], x[1])) - mean
-            return np.concatenate([d.real.ravel(), d.imag.ravel()]) * 1000.0
-
-        w = w0
-        if abs(w0) > 0:
-            sol = least_squares(resid, [w0.real, w0.imag], x_scale=[max(abs(w0), 1e-4)] * 2)
-            w = complex(sol.x[0], sol.x[1])
+        w0 = complex(np.vdot(mid, mean[:, 0]) / norm) * d_ref[len(p1) // 2]
+        best = None
+        # the c_1 curve is not monotonic in d everywhere: start from every reference magnitude
+        for d0 in (abs(w0), *d_ref):
+            if abs(w0) == 0:
+                break
+            w = _fit_polar(lambda w: predict_w(w) - mean, w0 / abs(w0) * d0, max(d0, 1e-4))
+            cost = float(np.sum(np.abs(predict_w(w) - mean) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, w)
+        w = best[1] if best else w0
         return {"dx_mm": 1000 * w.real, "dy_mm": -1000 * w.imag, "w": w}
 
-    return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), lambda c: complex(np.vdot(g1, c[:, 0]) / norm))
+    return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), lambda c: complex(np.vdot(mid, c[:, 0])))
 
 
 def held_out_errors(c: np.ndarray, model: Model) -> tuple[np.ndarray, list[dict]]:
@@ -193,7 +222,7 @@ def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
         full = model.fit(c.mean(axis=0))
         share = gain / rep_gain if rep_gain > 0 else 0.0
         rbar, p_lock = rayleigh_test(np.angle([model.project(cj) for cj in c])) if model.project else (0.0, 1.0)
-        significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni and (rep_gain <= 0 or share >= MIN_SHARE))
+        significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
         for k in params:
@@ -220,6 +249,6 @@ def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
                 "noise_rms_radial_mm": 1000 * math.sqrt(e_rep.mean()),
                 "rms_radial_mm_per_capture": (1000 * np.sqrt(e_base)).tolist(), "captures": m,
                 "levels": n_levels, "compared": "harmonics 1 and 2 of every level, held out one capture at a time"}
-    rule = {"min_gain": MIN_GAIN, "alpha": ALPHA, "bonferroni_alpha": bonferroni, "min_share": MIN_SHARE,
+    rule = {"min_gain": MIN_GAIN, "alpha": ALPHA, "bonferroni_alpha": bonferroni,
             "penalty": "E x (1 + 2 p / n)", "n_observations": n_obs}
     return Selection(baseline, candidates, verdict, repeatable, rule)

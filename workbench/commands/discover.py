@@ -27,7 +27,6 @@ def add_parser(sub):
     p.add_argument("--seeds", type=int, default=3, help="drapes per response simulation (default 3)")
     p.add_argument("--spacing", type=float, default=0.01, help="simulation grid spacing in m (default 0.01)")
     p.add_argument("--max-captures", type=int, default=24, help="use at most this many captures (0 = all)")
-    p.add_argument("--no-refine", action="store_true", help="skip the secant refinement of the named cause")
     p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
     return p
 
@@ -108,8 +107,7 @@ def _run(args):
     captures, meta = load_captures(path, args.max_captures)
     seeds = [args.seed * 1000 + k for k in range(args.seeds)]
     result = discover_captures(captures, meta, c, source, seeds,
-                               SimSettings(spacing=args.spacing, device=args.device, progress=True),
-                               refine=not args.no_refine)
+                               SimSettings(spacing=args.spacing, device=args.device, progress=True))
     result["input"] = {"path": str(path), "captures_used": len(captures)}
     result["seed"] = args.seed
     result["seconds"] = time.perf_counter() - t0
