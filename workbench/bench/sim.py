@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-# bytes a step must move per grid node at least: x and v read (2 x 12) and written (2 x 12), flags (4)
+# bytes a step must move per sample node at least: x and v read (2 x 12) and written (2 x 12), flags (4)
 BYTES_PER_NODE_STEP = 52
 KNOWN_BANDWIDTH = {"H100 80GB HBM3": 3.35e12, "H100 PCIe": 2.0e12, "H100 NVL": 3.9e12, "H200": 4.8e12,
                    "A100-SXM4-80GB": 2.04e12, "A100-SXM4-40GB": 1.56e12}
@@ -220,14 +220,17 @@ def run(args) -> dict:
     result["equilibrium_batch"] = _equilibrium_batch(device, (100 if quick else 1000) if dev.is_cuda else (2 if quick else 8),
                                                      spacing)
     best = max(r["vertex_steps_per_s"] for r in result["throughput"])
-    nodes_ratio = result["throughput"][-1]["grid_nodes_per_drape"] / result["throughput"][-1]["particles_per_drape"]
-    bw = {"bytes_per_grid_node_step": BYTES_PER_NODE_STEP, "grid_nodes_per_particle": nodes_ratio,
-          "best_vertex_steps_per_s": best,
-          "effective_bytes_per_s": best * nodes_ratio * BYTES_PER_NODE_STEP}
+    last = result["throughput"][-1]
+    inactive_per_particle = (last["grid_nodes_per_drape"] - last["particles_per_drape"]) / last["particles_per_drape"]
+    # a sample node moves 52 B per step (x, v read and written, flags); a grid node outside the sample only
+    # reads its flags (4 B); neighbour positions are assumed to hit in cache
+    bytes_per_particle = BYTES_PER_NODE_STEP + 4 * inactive_per_particle
+    bw = {"bytes_per_particle_step": bytes_per_particle, "best_vertex_steps_per_s": best,
+          "effective_bytes_per_s": best * bytes_per_particle}
     for name, value in KNOWN_BANDWIDTH.items():
         if name.lower() in dev.name.lower():
             bw["card_bandwidth_bytes_per_s"] = value
-            bw["floor_vertex_steps_per_s"] = value / (BYTES_PER_NODE_STEP * nodes_ratio)
+            bw["floor_vertex_steps_per_s"] = value / bytes_per_particle
             bw["fraction_of_floor"] = best / bw["floor_vertex_steps_per_s"]
     result["bandwidth"] = bw
     if dev.is_cuda:
