@@ -245,10 +245,14 @@ def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 2
     ok = np.all(np.isfinite(per), axis=1)
     xs, per = xs[ok], per[ok]
     m = per.shape[1]
-    per_capture = np.array([quadratic_vertex(xs, per[:, k], active, extrapolate=0.5) for k in range(m)])
+    # a wider local fit than the search's (5 points per axis): the spread must not hinge on three noisy points
+    keep = 5 * sum(bool(a) for a in active)
+    per_capture = np.array([quadratic_vertex(xs, per[:, k], active, extrapolate=0.5, n_keep=keep)
+                            for k in range(m)])
     rng = np.random.default_rng(seed)
-    boot = np.array([quadratic_vertex(xs, per[:, rng.integers(0, m, m)].mean(axis=1), active, extrapolate=0.5)
-                     for _ in range(n_boot)])
+    boot = np.array([quadratic_vertex(xs, per[:, rng.integers(0, m, m)].mean(axis=1), active, extrapolate=0.5,
+                                      n_keep=keep) for _ in range(n_boot)])
+    at_grid = np.mean([np.any(np.all(np.abs(xs - b) < 1e-12, axis=1)) for b in boot])
     out = {}
     for i, name in enumerate(("bending_length_m", "bending_ratio")):
         if not active[i]:
@@ -256,7 +260,10 @@ def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 2
         v_cap, v_boot = np.exp(per_capture[:, i]), np.exp(boot[:, i])
         out[name] = {"capture_spread_sd": float(np.std(v_cap, ddof=1)) if m > 1 else None,
                      "capture_p16": float(np.percentile(v_cap, 16)), "capture_p84": float(np.percentile(v_cap, 84)),
-                     "standard_error": float(np.std(v_boot, ddof=1)),
+                     # where most resamples fall back to an evaluated point the objective has no local
+                     # bowl there and a bootstrap SD would be a false zero
+                     "standard_error": float(np.std(v_boot, ddof=1)) if at_grid < 0.5 else None,
+                     "bootstrap_fallback_fraction": float(at_grid),
                      "boot_p16": float(np.percentile(v_boot, 16)), "boot_p84": float(np.percentile(v_boot, 84)),
                      "per_capture": v_cap.tolist()}
     return out

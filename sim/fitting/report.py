@@ -86,13 +86,17 @@ def table(fits: dict) -> str:
                  else "1 (isotropic)")
         lines.append(
             f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {1000 * (p['bending_length_sd_m'] or 0):.2f} "
-            f"(± {1000 * p['bending_length_se_m']:.2f}) | {ratio} | {p['bending_axis_deg']:.0f} | "
+            f"(± {_mm(p['bending_length_se_m'])}) | {ratio} | {p['bending_axis_deg']:.0f} | "
             f"{q['rms_radial_mm']:.1f} | {q['dc_percent_measured']:.1f} ± {q['dc_percent_measured_sd']:.1f} | "
             f"{q['dc_percent_sim']:.1f} | {_fmt_counts(q['nodes_counts_measured'])} ({q['nodes_measured']}) | "
             f"{_fmt_counts(q['nodes_counts_sim'])} ({q['nodes_sim']}) | "
             f"{'yes' if dc_ok else 'NO'}/{'yes' if n_ok else 'NO'}/{'yes' if r_ok else 'NO'} | "
             f"{f['simulations']} | {f['seconds']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def _mm(value) -> str:
+    return "n/a" if value is None else f"{1000 * value:.2f}"
 
 
 def _fmt_counts(counts: dict) -> str:

@@ -102,7 +102,7 @@ def start_knn(sets: Sequence[ParamSet], captures: Sequence[dict]) -> np.ndarray:
 
 
 def quadratic_vertex(x: np.ndarray, y: np.ndarray, active: Sequence[bool] = (True, True),
-                     extrapolate: float = 0.0) -> np.ndarray:
+                     extrapolate: float = 0.0, n_keep: int | None = None) -> np.ndarray:
     """Minimum of a least-squares quadratic through points (x (N, d), y (N,)); the best point where the
     quadratic has no minimum or there are too few points.
 
@@ -121,7 +121,7 @@ def quadratic_vertex(x: np.ndarray, y: np.ndarray, active: Sequence[bool] = (Tru
         return best
     # local fit: the objective is quadratic only near its minimum (the min over seeds adds kinks further
     # out), so use the best points, weighted by 1/y (relative residuals)
-    keep = np.argsort(y)[:max(n_coef, 3 * len(act))]
+    keep = np.argsort(y)[:max(n_coef, n_keep or 3 * len(act))]
     xl, yl = x[keep], y[keep]
     u = xl[:, act] - best[act]
     cols = [np.ones(len(yl))] + [u[:, i] for i in range(len(act))] + [u[:, i] ** 2 for i in range(len(act))]

@@ -155,6 +155,8 @@ def _run(args):
     if "bending_ratio" in unc:
         p["bending_ratio_sd"] = unc["bending_ratio"]["capture_spread_sd"]
         p["bending_ratio_se"] = unc["bending_ratio"]["standard_error"]
+    p["bending_length_p16_m"] = unc["bending_length_m"]["capture_p16"]
+    p["bending_length_p84_m"] = unc["bending_length_m"]["capture_p84"]
     p["bending_rigidity_per_density_m4_s2"] = g * c**3  # B/w, what the drape fixes
     p["areal_density_kg_m2"] = density
     p["bending_rigidity_Nm"] = density * g * c**3 if density is not None else None
