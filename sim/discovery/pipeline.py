@@ -86,4 +86,4 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
             "repeatable_residual": sel.repeatable, "selection_rule": sel.rule, "locking": locking,
             "residual_spectrum": spectrum_json(spectrum), "responses": resp.to_dict(),
             "levels_z_m": levels, "warp_angle_deg": warp, "captures": len(captures),
-            "simulations": simulations, "seconds": time.perf_counter() - t0}
+            "_base_captures": resp.base_captures, "simulations": simulations, "seconds": time.perf_counter() - t0}

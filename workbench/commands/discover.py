@@ -108,13 +108,14 @@ def _run(args):
     seeds = [args.seed * 1000 + k for k in range(args.seeds)]
     result = discover_captures(captures, meta, c, source, seeds,
                                SimSettings(spacing=args.spacing, device=args.device, progress=True))
+    base_captures = result.pop("_base_captures")
     result["input"] = {"path": str(path), "captures_used": len(captures)}
     result["seed"] = args.seed
     result["seconds"] = time.perf_counter() - t0
     if args.report:
         from sim.discovery.report import write_report
 
-        result["report"] = str(write_report(Path(args.report), result, captures))
+        result["report"] = str(write_report(Path(args.report), result, captures, base_captures))
     v = result["verdict"]
     sys.stderr.write(f"discover: verdict {v['cause']} {v.get('params', {})}, gain {v['gain']:.2f}, "
                      f"{result['simulations']} simulations, {result['seconds']:.0f} s\n")
