@@ -98,10 +98,11 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
-          history: list | None = None) -> SolveResult:
+          history: list | None = None, use_graph: bool | None = None) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
-    ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check."""
+    ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
+    ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only)."""
     import warp as wp
 
     device = model.device
@@ -134,7 +135,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             launches[s % 2, int(s == n - 1)].launch()
 
     graph = None
-    use_graph = wp.get_device(device).is_cuda
+    if use_graph is None:
+        use_graph = wp.get_device(device).is_cuda
     steps = np.zeros(B, dtype=np.int64)
     quiet = np.zeros(B, dtype=np.int64)
     converged = np.zeros(B, dtype=bool)

@@ -104,3 +104,21 @@ def test_mesh_ring_restores_the_sample_area(spacing):
     area = 0.5 * np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]).sum()
     assert area == pytest.approx(math.pi * 0.15 ** 2, rel=2e-3)
     assert np.hypot(v[:, 0], v[:, 1]).max() <= 0.15 + 1e-9
+
+
+def test_graph_replay_matches_direct_launches():
+    # the CUDA path replays blocks of steps as a captured graph; Warp can capture on the CPU too, so the
+    # capture logic (ping-pong buffers, record step, statistics) is checked here against direct launches
+    import warp as wp
+
+    p = ClothParams.from_bending_length(0.02)
+    model, init = build_drape_model([p, p], [0, 1], spacing=COARSE)
+    direct = solve(model, init, max_steps=1000, check_every=100, speed_tol=0.0, use_graph=False)
+    try:
+        graph = solve(model, init, max_steps=1000, check_every=100, speed_tol=0.0, use_graph=True)
+    except Exception as exc:  # pragma: no cover - older Warp without CPU capture
+        if "capture" in str(exc).lower():
+            pytest.skip(f"Warp {wp.__version__} cannot capture graphs on the CPU: {exc}")
+        raise
+    assert np.array_equal(direct.positions, graph.positions)
+    assert np.allclose(direct.speed, graph.speed) and np.array_equal(direct.steps, graph.steps)
