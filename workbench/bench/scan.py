@@ -136,7 +136,7 @@ def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, c
     from scanner_io.pipeline import (calibrate_scan, camera_azimuths, process_scan, read_image, _read_record)
     from scanner_io.merge import merge_views
     from scanner_io.rig import rig_from_dict
-    from scanner_io.stripes import stripe_points
+    from scanner_io.stripes import FrameProblem, stripe_points
 
     mesh = load_capture(fabric, capture)
     scan = _cached_scan(mesh, f"fabric{fabric:02d}_c{capture}", scale, seed, views)
@@ -168,7 +168,10 @@ def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, c
 
         def one(key):
             k, c = key
-            sp = stripe_points(frames[(k, c, True)], frames[(k, c, False)])
+            try:
+                sp = stripe_points(frames[(k, c, True)], frames[(k, c, False)])
+            except FrameProblem:  # a level below the cloth: nothing lit (process_scan warns about it)
+                return k, c, np.zeros((0, 2))
             return k, c, calibs[c].image_to_plane(sp.uv)
 
         keys = [(lv["index"], cam.index) for lv in record["levels"] for cam in rig.cameras]
