@@ -429,3 +429,22 @@ def test_scans_are_catalogued_and_open_from_the_catalogue(shared_data, tmp_path)
     job = c.wait(120)
     assert job.status == "done", job.error
     assert c.session.source == scans[key]
+
+
+@pytest.mark.slow
+def test_discover_on_a_whole_sample_set(ctl):
+    if not _built("workbench.commands.discover"):
+        pytest.skip("discovery not built")
+    rec = Recorder(ctl)
+    ctl.open_file("cusick_bdp/fabric_03.npz")
+    assert ctl.wait(120).status == "done"
+    ctl.discover()
+    job = ctl.wait(900)
+    assert job.status == "done", job.error
+    verdict = ctl.session.discover["verdict"]
+    assert verdict["cause"] in {"none", "bending_anisotropy", "off_centre", "bias_shear_softness",
+                                "nonlinear_bending", "unexplained"}
+    assert job.message.startswith(f"verdict: {verdict['cause']}")
+    assert any(p["status"] == "running" and p["message"] for p in rec.of("job"))  # progress from the worker
+    name, data = ctl.export("report")
+    assert json.loads(data)["discover"]["verdict"]["cause"] == verdict["cause"]
