@@ -57,7 +57,9 @@ class Model:
     n_params: int
     fit: Callable[[np.ndarray], dict]
     predict: Callable[[dict], np.ndarray]
-    project: Callable[[np.ndarray], complex] | None = None  # one capture's (L, 2) -> its signature
+    # (one capture's (L, 2), the full-data fit) -> that capture's signature: a complex number whose phase is
+    # the cause's direction seen in that capture alone
+    project: Callable[[np.ndarray, dict], complex] | None = None
 
 
 def base_model(n_levels: int) -> Model:
@@ -97,7 +99,18 @@ def anisotropy_model(t_ref: np.ndarray, p2: np.ndarray) -> Model:
 
     def fit(mean):
         v0 = complex(np.vdot(mid, mean[:, 1]) / norm) * t_ref[len(p2) // 2]
-        v = _fit_polar(lambda v: c2(v) - mean[:, 1], v0, max(abs(v0), 0.05))
+        # the profile changes shape with magnitude: start from the projection and from a grid of magnitudes
+        # and axes, keep the best
+        starts = [v0] + [t * np.exp(-2j * math.radians(a)) for t in t_ref for a in range(0, 180, 30)]
+        best = None
+        for s0 in starts:
+            if abs(s0) == 0:
+                continue
+            v = _fit_polar(lambda v: c2(v) - mean[:, 1], s0, max(abs(s0), 0.05))
+            cost = float(np.sum(np.abs(c2(v) - mean[:, 1]) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, v)
+        v = best[1] if best else 0j
         return {"ratio": math.exp(abs(v)), "axis_deg": (-math.degrees(np.angle(v)) / 2.0) % 180.0, "v": v}
 
     def predict(p):
@@ -105,7 +118,12 @@ def anisotropy_model(t_ref: np.ndarray, p2: np.ndarray) -> Model:
         out[:, 1] = c2(p["v"])
         return out
 
-    return Model("bending_anisotropy", 2, fit, predict, lambda c: complex(np.vdot(mid, c[:, 1])))
+    def project(c, full):
+        # the profile shape at the fitted magnitude (not its phase, which would bias the test towards locking)
+        prof = interpolate_curve(t_ref, p2, abs(full["v"])) if abs(full["v"]) > 0 else mid
+        return complex(np.vdot(prof, c[:, 1]))
+
+    return Model("bending_anisotropy", 2, fit, predict, project)
 
 
 def offset_model(d_ref: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> Model:
@@ -129,18 +147,24 @@ def offset_model(d_ref: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> Model:
     def fit(mean):
         w0 = complex(np.vdot(mid, mean[:, 0]) / norm) * d_ref[len(p1) // 2]
         best = None
-        # the c_1 curve is not monotonic in d everywhere: start from every reference magnitude
-        for d0 in (abs(w0), *d_ref):
-            if abs(w0) == 0:
-                break
-            w = _fit_polar(lambda w: predict_w(w) - mean, w0 / abs(w0) * d0, max(d0, 1e-4))
+        # the c_1 profile changes shape (even sign, down the levels) with the magnitude: start from the
+        # projection and from a grid of magnitudes and directions, keep the best
+        starts = [w0] + [d * np.exp(1j * math.radians(a)) for d in d_ref for a in range(0, 360, 45)]
+        for s0 in starts:
+            if abs(s0) == 0:
+                continue
+            w = _fit_polar(lambda w: predict_w(w) - mean, s0, max(abs(s0), 1e-4))
             cost = float(np.sum(np.abs(predict_w(w) - mean) ** 2))
             if best is None or cost < best[0]:
                 best = (cost, w)
-        w = best[1] if best else w0
+        w = best[1] if best else 0j
         return {"dx_mm": 1000 * w.real, "dy_mm": -1000 * w.imag, "w": w}
 
-    return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), lambda c: complex(np.vdot(mid, c[:, 0])))
+    def project(c, full):
+        prof = interpolate_curve(d_ref, p1, abs(full["w"])) if abs(full["w"]) > 0 else mid
+        return complex(np.vdot(prof, c[:, 0]))
+
+    return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), project)
 
 
 def held_out_errors(c: np.ndarray, model: Model) -> tuple[np.ndarray, list[dict]]:
@@ -186,8 +210,10 @@ def _axial_jackknife_deg(axes_deg: Sequence[float]) -> float:
 
 
 def _any_locked(c: np.ndarray) -> bool:
-    """Is the 1st or the 2nd harmonic (level-summed) phase-locked across captures (Rayleigh, Bonferroni 2)?"""
-    return any(rayleigh_test(np.angle(c[:, :, k].sum(axis=1)))[1] < ALPHA / 2 for k in (0, 1))
+    """Is the 1st or the 2nd harmonic phase-locked across captures at any level (Rayleigh, Bonferroni over
+    levels and the two harmonics)? Per level, because a locked profile may change sign down the levels."""
+    n = c.shape[1] * 2
+    return any(rayleigh_test(np.angle(c[:, li, k]))[1] < ALPHA / n for k in (0, 1) for li in range(c.shape[1]))
 
 
 @dataclass
@@ -218,10 +244,10 @@ def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
     candidates = []
     for model in models:
         e, fits = held_out_errors(c, model)
-        gain, gain_pen, p = judge(e, model.n_params)
         full = model.fit(c.mean(axis=0))
+        gain, gain_pen, p = judge(e, model.n_params)
         share = gain / rep_gain if rep_gain > 0 else 0.0
-        rbar, p_lock = rayleigh_test(np.angle([model.project(cj) for cj in c])) if model.project else (0.0, 1.0)
+        rbar, p_lock = rayleigh_test(np.angle([model.project(cj, full) for cj in c])) if model.project else (0.0, 1.0)
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
