@@ -127,6 +127,18 @@ def _notified(page, text: str, timeout_ms: int = 10_000) -> bool:
         return False
 
 
+def _close_notifications(page) -> None:
+    """Close the notifications (they also close themselves, so the list changes under us)."""
+    buttons = page.locator(".mantine-Notification-closeButton")
+    for _ in range(30):
+        if buttons.count() == 0:
+            return
+        try:
+            buttons.first.click(timeout=2_000)
+        except Exception:  # noqa: BLE001 - it closed itself meanwhile
+            pass
+
+
 def _hue_fraction(png: bytes, hue_deg: float, side: str, tol_deg: float = 12.0) -> float:
     """Fraction of saturated pixels of one hue in the left or right half of the page.
 
@@ -201,8 +213,7 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page.get_by_role("tab", name="Plots", exact=True).click()
     page.screenshot(path=str(shots / "plots.png"))
 
-    for close in page.locator(".mantine-Notification-closeButton").all():  # a clean view for the screenshot
-        close.click()
+    _close_notifications(page)  # a clean view for the screenshot
     scene = page.locator("text=/^Scene: /").first.inner_text()
     assert "measured surface" in scene and "section point clouds" in scene, scene
     png = page.screenshot(path=str(shots / "workbench.png"))

@@ -220,7 +220,10 @@ def export(session, params: dict, what: str) -> tuple[str, bytes]:
     stem = (Path(session.name).stem if session.name else "workbench").replace(" ", "_")
     if what == "params":
         body = {"params": session.fit["params"] if session.fit else params,
-                "fitted": session.fit is not None, "source": session.name}
+                "fitted": session.fit is not None, "source": session.name,
+                "model": session.fit.get("model") if session.fit else None,
+                "quality": session.fit.get("quality") if session.fit else None,
+                "simulator": session.fit.get("export") if session.fit else None}  # workbench fit's block
         return f"{stem}-params.json", _json_bytes(body)
     if what == "surface":
         mesh = session.surface if session.surface is not None else None
