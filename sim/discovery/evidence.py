@@ -155,3 +155,20 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def discover_table(results: dict) -> str:
+    """Markdown table of ``workbench discover`` results on real fabrics (name -> discover JSON)."""
+    lines = ["| fabric | captures | base c mm (source) | base rms mm | noise mm | verdict | params | gain | "
+             "candidates (gain, signature p) | seconds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in sorted(results.items()):
+        b, v = r["baseline"], r["verdict"]
+        params = ", ".join(f"{k} {x:.2f}" for k, x in v.get("params", {}).items())
+        se = v.get("params_se", {})
+        if se:
+            params += " (se " + ", ".join(f"{k} {x:.2f}" for k, x in se.items()) + ")"
+        cands = "; ".join(f"{c['cause']} {c['gain']:.2f}, p {c['signature_rayleigh_p']:.1e}" for c in r["candidates"])
+        lines.append(f"| {name} | {r['captures']} | {1000 * b['bending_length_m']:.1f} (db start) | "
+                     f"{b['rms_radial_mm']:.2f} | {b['noise_rms_radial_mm']:.2f} | {v['cause']} | {params} | "
+                     f"{v['gain']:.2f} | {cands} | {r['seconds']:.0f} |")
+    return "\n".join(lines) + "\n"
