@@ -54,7 +54,7 @@ class FitOptions:
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
     shrink: float = 0.4
     variant: str = "aligned"
-    mean_weight: float = 1.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9
+    mean_weight: float = 10.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9 (docs/fitting.md: measured)
     locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
@@ -141,7 +141,8 @@ class Evaluator:
                 d[:, cols] = difference_matrix(measured, [s["levels"] for s in ok], self.options.variant,
                                                locked_weight=lw, mean_weight=self.options.mean_weight)
                 if lw == 0.0:
-                    locked = locked_mean_difference(measured, [s["levels"] for s in ok])
+                    # the re-drape mean second harmonic is a mean-shape term like the mean radius: same weight
+                    locked = self.options.mean_weight * locked_mean_difference(measured, [s["levels"] for s in ok])
             drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
             e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes],
                            locked=locked)

@@ -77,7 +77,7 @@ def set_objective(sets: Sequence[ParamSet], captures: Sequence[dict], variant: s
     np.minimum.at(best.T, owner, d.T)
     j = best.mean(axis=0)
     if variant == "aligned":
-        j = j + np.array([locked_mean_difference(measured, s.levels) for s in sets])
+        j = j + mean_weight * np.array([locked_mean_difference(measured, s.levels) for s in sets])
     return j
 
 

@@ -31,8 +31,8 @@ def add_parser(sub):
     p.add_argument("--start", default="surrogate", choices=("surrogate", "knn", "eq10"),
                    help="database start-point lookup (default surrogate; eq10 is the paper's)")
     p.add_argument("--optimiser", default="star", choices=("star", "brent"))
-    p.add_argument("--mean-weight", type=float, default=1.0,
-                   help="weight of the mean-radius term against the harmonics (1 = Eq. 9)")
+    p.add_argument("--mean-weight", type=float, default=10.0,
+                   help="weight of the mean-radius term against the harmonics (default 10; 1 = Eq. 9)")
     p.add_argument("--seeds-per-candidate", type=int, default=2)
     p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
     p.add_argument("--rounds", type=int, default=2)
