@@ -93,7 +93,7 @@ def _single(device, seeds, spacing):
     for seed in seeds:
         p = _params()
         model, init = build_drape_model([p], [seed], spacing=spacing, device=device)
-        res = solve(model, init)
+        res = solve(model, init, check_every=200)
         v, f = grid_mesh(model.grid, res.positions[0], 0.15)
         rows.append({"seed": seed, "steps": int(res.steps[0]), "converged": bool(res.converged[0]),
                      "seconds": res.seconds, "cpu_seconds": res.cpu_seconds, "particles": model.grid.n_active,
@@ -114,7 +114,7 @@ def _throughput(device, batches, steps, spacing):
         lengths = np.geomspace(0.008, 0.04, B)
         model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
         solve(model, init, max_steps=2 * 200, speed_tol=0.0)  # warm-up (graph capture, allocation)
-        res = solve(model, init, max_steps=steps, speed_tol=0.0)
+        res = solve(model, init, max_steps=steps, speed_tol=0.0, check_every=200)
         vs = model.n_particles * steps / res.seconds
         rows.append({"batch": B, "steps": steps, "seconds": res.seconds, "vertex_steps_per_s": vs,
                      "cpu_seconds": res.cpu_seconds, "vertex_steps_per_cpu_s": model.n_particles * steps / res.cpu_seconds,
@@ -129,7 +129,7 @@ def _equilibrium_batch(device, B, spacing):
 
     lengths = np.geomspace(0.008, 0.04, B)
     model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
-    res = solve(model, init, progress=True)
+    res = solve(model, init, progress=True, check_every=200)
     out = {"batch": B, "seconds": res.seconds, "seconds_per_drape": res.seconds / B,
            "cpu_seconds_per_drape": res.cpu_seconds / B,
            "converged": int(res.converged.sum()), "steps_max": int(res.steps.max()),
@@ -147,7 +147,7 @@ def _consistency(spacing):
     pos = {}
     for dev in ("cpu", "cuda"):
         model, init = build_drape_model([_params()], [0], spacing=spacing, device=dev)
-        res = solve(model, init)
+        res = solve(model, init, check_every=200)
         v, f = grid_mesh(model.grid, res.positions[0], 0.15)
         pos[dev] = res.positions[0][model.grid.active]
         out[dev] = {"steps": int(res.steps[0]), "converged": bool(res.converged[0]), "dc_percent_approx": quick_dc(v, f)}
