@@ -113,7 +113,7 @@ def _throughput(device, batches, steps, spacing):
     for B in batches:
         lengths = np.geomspace(0.008, 0.04, B)
         model, init = build_drape_model([_params(c) for c in lengths], list(range(B)), spacing=spacing, device=device)
-        solve(model, init, max_steps=2 * 200, speed_tol=0.0)  # warm-up (graph capture, allocation)
+        solve(model, init, max_steps=400, speed_tol=0.0, check_every=200)  # warm-up (graph capture, allocation)
         res = solve(model, init, max_steps=steps, speed_tol=0.0, check_every=200)
         vs = model.n_particles * steps / res.seconds
         rows.append({"batch": B, "steps": steps, "seconds": res.seconds, "vertex_steps_per_s": vs,
