@@ -231,6 +231,12 @@ def extract_level(scan_dir: Path, rig: RigDescription, calibs: list[CameraCalibr
         warnings.append(f"level {k} (z = {1000 * z:.1f} mm): no camera sees the laser; the drape ends above "
                         f"this level, or the laser was off")
         return merged, warnings, stats
+    total = len(merged.xy) + merged.dropped_disagreeing
+    if total and merged.dropped_disagreeing > 0.05 * total:
+        # overlapping views should agree to ~0.1 mm; many that do not mean a camera moved since calibration
+        warnings.append(f"level {k} (z = {1000 * z:.1f} mm): {100 * merged.dropped_disagreeing / total:.0f} % of the "
+                        f"points disagree with an overlapping camera by more than 1.5 mm and were dropped; has a "
+                        f"camera moved since calibration? (points per camera: {stats})")
     for problem in problems:
         # the neighbouring cameras overlap this one's view, so say what is actually left
         warnings.append(f"{problem}; this view is lost, the level's coverage without it is "

@@ -158,3 +158,15 @@ def test_lost_views_are_warnings_that_state_the_coverage(scan, tmp_path):
     assert cov[1] < cov_full[1] - 0.1
     assert f"level's coverage without it is {100 * cov[1]:.0f} %" in warnings
     assert all(p["points_per_camera"][3] == 0 for p in metrics["scan"]["levels"])
+
+
+def test_a_camera_moved_after_calibration_is_reported(scan, tmp_path):
+    out, full = scan
+    assert not any("moved" in w for w in full["scan"]["warnings"])
+    v = _variant(out, tmp_path)
+    shift = np.float32([[1, 0, 0], [0, 1, 12]])  # camera 2 tilted by 12 px after calibration
+    for p in (out / sf.IMAGES).glob("L*_cam2_laser-*.png"):
+        im = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        _replace(v / sf.IMAGES / p.name, cv2.warpAffine(im, shift, (im.shape[1], im.shape[0])))
+    metrics = process_scan(v, progress=lambda m: None)
+    assert any("has a camera moved since calibration" in w for w in metrics["scan"]["warnings"])
