@@ -7,6 +7,7 @@ job threads and only update handles, which viser queues for the browsers.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 import time
@@ -29,7 +30,9 @@ class WorkbenchApp:
 
     def __init__(self, controller: Controller, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False):
         self.ctl = controller
-        self.server = viser.ViserServer(host=host, port=port, label="Drape workbench", verbose=verbose)
+        # viser prints its banner on stdout; stdout belongs to --json -, so it goes to stderr
+        with contextlib.redirect_stdout(sys.stderr):
+            self.server = viser.ViserServer(host=host, port=port, label="Drape workbench", verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.notifications: list[dict] = []  # every notification sent, newest last (for tests and the log)
         self.scene = SceneView(self.server)
@@ -55,7 +58,8 @@ class WorkbenchApp:
 
     def stop(self) -> None:
         self._unsubscribe()
-        self.server.stop()
+        with contextlib.redirect_stdout(sys.stderr):
+            self.server.stop()
 
     # ------------------------------------------------------------------ notifications
     def notify_client(self, client, level: str, title: str, body: str) -> None:

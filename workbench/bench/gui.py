@@ -107,7 +107,11 @@ def run(args) -> dict:
     frames = [rng.integers(0, 60, (427, 640), dtype=np.uint8) for _ in range(4)]  # preview size
     stripe = np.column_stack([np.linspace(20, 620, 600), 200 + 40 * np.sin(np.linspace(0, 6, 600))])
     vertices, faces = disc_mesh(n_vertices)
-    result = {"vertices": len(vertices), "duration_s": duration, "frame_px": [640 * 2, 427 * 2],
+    from workbench.app.images import frames_mosaic
+
+    mosaic = frames_mosaic({"images": frames, "stripes": [stripe] * 4, "z_m": -0.01})
+    result = {"vertices": len(vertices), "faces": len(faces), "duration_s": duration,
+              "camera_px": [640, 427], "mosaic_px": [mosaic.shape[1], mosaic.shape[0]],
               "load_average_before": os.getloadavg()[0]}
     try:
         with sync_playwright() as p:
