@@ -201,7 +201,10 @@ def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     seed = int(getattr(args, "seed", 0))
     out = {"timing": timing(scale=0.25 if quick else 1.0, seed=seed, views=3)}
-    _say(f"timing: {out['timing']}")
+    t = out["timing"]
+    _say(f"timing: process_scan {t['seconds_process_scan_total']:.1f} s (calibration {t['seconds_calibration']:.1f} s, "
+         f"stripes+merge {t['seconds_stripes_merge_with_png_decode']:.1f} s with PNG decoding, "
+         f"{t['seconds_stripes_merge_in_memory_2_threads']:.1f} s from memory)")
     out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ((1, 0), (5, 0), (8, 0)), scale=0.25, seed=seed)
     return out
 
