@@ -1,8 +1,12 @@
 """Reading a processed scan folder as a sample set of one capture (sections, no mesh).
 
 The scan folder layout is in :mod:`scanner_io.scanfolder`; ``sections.npz`` is written by
-:func:`scanner_io.pipeline.write_sections`: ``z_m`` (L,) and ``L{k:02d}_xy`` (N, 2) metres per level k.
-The sample description comes from ``scan.json``'s ``sample`` object (fields as ``meta.json``).
+:func:`scanner_io.pipeline.write_sections`. A processed scan holds the closed outer profiles its Fourier
+series were fitted to (``profile_z_m`` (M,), ``profile_phi`` (B,), ``profile_r`` (M, B) m, NaN where no
+view saw the level); those are read, so that measuring a scan folder again gives the scan's own sections.
+The raw merged stripe points (``z_m``, ``L{k:02d}_xy``) are open arcs below the hem and are only used for
+an older scan without profiles. The sample description comes from ``scan.json``'s ``sample`` object
+(fields as ``meta.json``).
 """
 
 from __future__ import annotations
@@ -40,18 +44,39 @@ def load_scan_folder(path: str | Path, meta: SampleMeta | None = None) -> Sample
                          f"(workbench scan ... finishes by processing it)")
     try:
         with np.load(npz, allow_pickle=False) as data:
-            z = np.asarray(data["z_m"], dtype=float)
-            xys = [np.asarray(data[f"L{k:02d}_xy"], dtype=float) for k in range(len(z))]
+            if "profile_r" in data.files:
+                levels = _profile_levels(data)
+            else:
+                z = np.asarray(data["z_m"], dtype=float)
+                levels = []
+                for k, zk in enumerate(z):
+                    xy = np.asarray(data[f"L{k:02d}_xy"], dtype=float)
+                    levels.append((float(zk), np.arctan2(xy[:, 1], xy[:, 0]), np.hypot(xy[:, 0], xy[:, 1])))
     except KeyError as exc:
-        raise InputError(f"{npz}: missing array {exc} (expected z_m and L00_xy, L01_xy, ...)") from None
+        raise InputError(f"{npz}: missing array {exc} (expected profile_z_m/profile_phi/profile_r, or z_m and "
+                         "L00_xy, L01_xy, ...)") from None
     except Exception as exc:
         raise InputError(f"cannot read {npz}: {type(exc).__name__}: {exc}") from None
     sections = []
-    for zk, xy in zip(z, xys):
-        if zk >= 0 or len(xy) < 20:
+    for zk, phi, r in levels:
+        if zk >= 0 or len(r) < 20:
             continue  # the pipeline leaves such levels out of the surface too
-        sections.append(Section.from_polar(float(zk), np.arctan2(xy[:, 1], xy[:, 0]), np.hypot(xy[:, 0], xy[:, 1])))
+        sections.append(Section.from_polar(zk, phi, r))
     if len(sections) < 2:
         raise InputError(f"{npz}: fewer than two usable levels (need >= 20 points below the pedestal top)")
     name = str((record.get("sample") or {}).get("name") or path.resolve().name)
     return SampleSet([Capture(name=name, sections=sections)], meta, str(path))
+
+
+def _profile_levels(data) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(z, phi, r) of each closed profile in a processed scan's sections.npz, without the unseen angles."""
+    z = np.asarray(data["profile_z_m"], dtype=float)
+    phi = np.asarray(data["profile_phi"], dtype=float)
+    r = np.asarray(data["profile_r"], dtype=float)
+    if r.shape != (len(z), len(phi)):
+        raise InputError(f"sections.npz: profile_r has shape {r.shape}, expected ({len(z)}, {len(phi)})")
+    levels = []
+    for zk, rk in zip(z, r):
+        seen = np.isfinite(rk)
+        levels.append((float(zk), phi[seen], rk[seen]))
+    return levels

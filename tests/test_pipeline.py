@@ -170,3 +170,15 @@ def test_a_camera_moved_after_calibration_is_reported(scan, tmp_path):
         _replace(v / sf.IMAGES / p.name, cv2.warpAffine(im, shift, (im.shape[1], im.shape[0])))
     metrics = process_scan(v, progress=lambda m: None)
     assert any("has a camera moved since calibration" in w for w in metrics["scan"]["warnings"])
+
+
+def test_measuring_a_processed_scan_folder_gives_the_scan_s_own_result(scan, cli):
+    """`workbench measure SCANDIR` reads the scan's closed profiles, not the open raw arcs below the hem."""
+    out, metrics = scan
+    proc = cli("measure", str(out), "--json", "-")
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads(proc.stdout)["captures"][0]
+    own = metrics["captures"][0]
+    assert again["nodes"] == own["nodes"]
+    assert abs(again["dc_percent"] - own["dc_percent_surface"]) < 0.05
+    assert len(again["levels"]) == len(own["levels"])
