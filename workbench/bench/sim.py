@@ -70,8 +70,12 @@ def _cold_compile_seconds(device: str) -> float | None:
     repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     with tempfile.TemporaryDirectory() as tmp:
         try:
+            # keep the caller's PYTHONPATH: on a bare GPU box warp itself is installed through it
+            path = os.pathsep.join(p for p in (repo, os.environ.get("PYTHONPATH", "")) if p)
             out = subprocess.run([sys.executable, "-c", code, tmp, device], capture_output=True, text=True,
-                                 timeout=900, cwd=repo, env={**os.environ, "PYTHONPATH": repo})
+                                 timeout=900, cwd=repo, env={**os.environ, "PYTHONPATH": path})
+            if out.returncode != 0 or not out.stdout.strip():
+                raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "no output")
             return float(out.stdout.strip().splitlines()[-1])
         except Exception as exc:  # report, don't fail the whole benchmark
             _log(f"cold compile measurement failed: {exc}")
