@@ -222,17 +222,18 @@ def test_fit_and_discover_need_a_measurement_first(ctl):
     assert [n["title"] for n in rec.notes("warning")] == ["Fit", "Discover"]
 
 
-@pytest.mark.parametrize("action,module", [("fit", "workbench.commands.fit"), ("discover", "workbench.commands.discover")])
-def test_missing_capabilities_say_so(ctl, action, module):
-    if _built(module):
-        pytest.skip(f"{module} exists: covered by its own test")
-    rec = Recorder(ctl)
-    ctl.open_file(f"cusick_bdp/{OBJ}")
-    ctl.wait(120)
-    getattr(ctl, action)()
-    job = ctl.wait(30)
-    assert job.status == "failed" and "not built yet" in job.error
-    assert rec.notes("warning")[-1]["title"].endswith("not available")
+def test_missing_capabilities_say_so_and_bugs_are_not_disguised(tmp_path, monkeypatch):
+    """A part not built yet is a clear 'not built yet'; a part that exists but is broken is not."""
+    from workbench.app.adapters import Unavailable, need
+
+    with pytest.raises(Unavailable, match="Teleport is not built yet .needs sim.teleport."):
+        need("sim.teleport", what="Teleport")
+    with pytest.raises(Unavailable, match=r"needs scanner_io.fourier.no_such_function"):
+        need("scanner_io.fourier", "no_such_function", what="Something")
+    (tmp_path / "broken_part.py").write_text("import a_module_that_does_not_exist\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ModuleNotFoundError):  # a bug inside an existing module must surface as a bug
+        need("broken_part", what="Broken part")
 
 
 def test_slider_changes_replace_a_running_simulation(ctl, monkeypatch):
