@@ -8,6 +8,7 @@ job threads and only update handles, which viser queues for the browsers.
 from __future__ import annotations
 
 import contextlib
+import signal
 import sys
 import threading
 import time
@@ -152,11 +153,25 @@ def serve(controller: Controller, host: str = "127.0.0.1", port: int = 8080) -> 
     app = WorkbenchApp(controller, host=host, port=port, verbose=False)
     sys.stderr.write(f"workbench: serving on http://{host}:{app.port} (Ctrl-C to stop)\n")
     sys.stderr.flush()
+
+    def _interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    # SIGTERM (service managers, kill) stops as cleanly as Ctrl-C; so does SIGINT where a parent shell
+    # started us in the background with SIGINT ignored
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _interrupt)
     try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
     finally:
-        controller.stop() if controller.jobs.running else None
+        if controller.jobs.running:
+            controller.stop()
+            try:
+                controller.wait(10)
+            except TimeoutError:
+                pass
         app.stop()
+        sys.stderr.write("workbench: stopped\n")
