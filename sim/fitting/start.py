@@ -28,6 +28,7 @@ from sim.fitting.features import eq10_features, eq10_norm
 from sim.fitting.objective import difference_matrix, locked_mean_difference
 
 METHODS = ("eq10", "knn", "surrogate")
+MAX_START_SHIFT = 0.15  # in log c and log ratio: about one database grid step
 
 
 @dataclass
@@ -151,6 +152,9 @@ def start_surrogate(sets: Sequence[ParamSet], captures: Sequence[dict], variant:
     order = np.argsort(j)[:n_best]
     xs = np.array([sets[k].x for k in order])
     vertex = quadratic_vertex(xs, j[order], active=(True, fit_ratio))
+    # the regression interpolates between neighbours; it must not carry the start away from the best set
+    # (fabric 5: an unclipped vertex 40 % below the best set, which the search could not climb back from)
+    vertex = np.clip(vertex, xs[0] - MAX_START_SHIFT, xs[0] + MAX_START_SHIFT)
     if not fit_ratio:
         vertex[1] = 0.0
     return vertex, j
