@@ -337,19 +337,12 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis, ([m.z for m in usable], phi_c, r_c, filled))
     atomic_write(scan_dir / sf.SURFACE_PLY, lambda tmp: analysis.surface.to_trimesh().export(str(tmp), file_type="ply"))
     capture = analysis.to_dict()
-    # The shadow straight from the measured levels: the envelope of their outer profiles, closed at the
-    # hem (merge.curtain_profiles). The surface's outline (the geometry core's dc) adds the ripple of
-    # the Fourier fits of the near-identical curtain levels (+0.2..0.9 points on the cusick_bdp drapes
-    # with 10 levels); the envelope does not, so it is the scan's dc_percent.
-    from scanner_io.metrics import drape_coefficient, polar_area
-    envelope = np.nanmax(r_c, axis=0)
-    capture["dc_percent_surface"] = capture["dc_percent"]
-    if np.all(np.isfinite(envelope)):
-        capture["dc_percent"] = drape_coefficient(polar_area(envelope), meta.sample_diameter_m,
-                                                  meta.pedestal_diameter_m)
-    else:
-        warnings.append(f"the levels cover only {100 * np.isfinite(envelope).mean():.0f} % of the turn; "
-                        f"dc_percent is the surface's, which interpolates the rest")
+    # dc_percent is the geometry core's, from the surface outline, as for any other INPUT (DESIGN §1: the
+    # same code from "section" on). An envelope of the raw profiles was used here before the core's outline
+    # rule was fixed; on fabrics 5 and 8 of cusick_bdp the two now agree within 0.01 points.
+    seen = np.isfinite(r_c).any(axis=0).mean()
+    if seen < 1.0:
+        warnings.append(f"the levels cover only {100 * seen:.0f} % of the turn; dc_percent interpolates the rest")
     metrics = {"captures": [capture], "summary": summarise([capture]),
                "scan": {"calibration_method": cal_doc["method"], "levels": per_level,
                         "coverage_median": float(np.median([p["coverage"] for p in per_level])),

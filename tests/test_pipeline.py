@@ -180,5 +180,5 @@ def test_measuring_a_processed_scan_folder_gives_the_scan_s_own_result(scan, cli
     again = json.loads(proc.stdout)["captures"][0]
     own = metrics["captures"][0]
     assert again["nodes"] == own["nodes"]
-    assert abs(again["dc_percent"] - own["dc_percent_surface"]) < 0.05
+    assert abs(again["dc_percent"] - own["dc_percent"]) < 0.05
     assert len(again["levels"]) == len(own["levels"])
