@@ -263,7 +263,7 @@ def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 2
                      "capture_p16": float(np.percentile(v_cap, 16)), "capture_p84": float(np.percentile(v_cap, 84)),
                      # where most resamples fall back to an evaluated point the objective has no local
                      # bowl there and a bootstrap SD would be a false zero
-                     "standard_error": float(np.std(v_boot, ddof=1)) if at_grid < 0.5 else None,
+                     "standard_error": float(np.std(v_boot, ddof=1)) if m > 1 and at_grid < 0.5 else None,
                      "bootstrap_fallback_fraction": float(at_grid),
                      "boot_p16": float(np.percentile(v_boot, 16)), "boot_p84": float(np.percentile(v_boot, 84)),
                      "per_capture": v_cap.tolist()}
