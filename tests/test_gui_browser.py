@@ -226,18 +226,28 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
 
 def test_buttons_disable_while_running_and_stop_cancels(browser, server):
     page = _open_page(browser, server)
+    page.get_by_role("tab", name="Data", exact=True).click()
+    assert _run_job(page, None, "Open").startswith("Done: Open")
     page.get_by_role("tab", name="Simulate", exact=True).click()
-    page.get_by_role("button", name="Simulate", exact=True).click()  # a simulation takes seconds
+    page.get_by_role("button", name="Fit", exact=True).click()  # a fit runs for a minute or more
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
-        e => e.textContent.startsWith('Running: Simulate'))""", timeout=30_000)
+        e => e.textContent.startsWith('Running: Fit'))""", timeout=30_000)
+    page.get_by_role("button", name="Stop", exact=True).click(timeout=10_000)
+    page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
+        e => /^(Stopped|Done|Failed): Fit/.test(e.textContent))""", timeout=60_000)
+    assert _status(page).startswith("Stopped: Fit"), _status(page)
+    for label in ("Simulate", "Fit", "Discover"):
+        assert page.get_by_role("button", name=label, exact=True).is_enabled(), label
+    assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
+    # while a job runs, the job buttons are disabled and Stop is enabled
+    page.get_by_role("button", name="Fit", exact=True).click()
+    page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
+        e => e.textContent.startsWith('Running: Fit'))""", timeout=30_000)
     for label in ("Simulate", "Fit", "Discover"):
         assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
-    page.get_by_role("button", name="Stop", exact=True).click()
+    page.get_by_role("button", name="Stop", exact=True).click(timeout=10_000)
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
-        e => /^(Stopped|Done): Simulate/.test(e.textContent))""", timeout=60_000)
-    assert _status(page).startswith("Stopped: Simulate"), _status(page)
-    assert page.get_by_role("button", name="Simulate", exact=True).is_enabled()
-    assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
+        e => /^(Stopped|Done|Failed): Fit/.test(e.textContent))""", timeout=60_000)
     assert server["proc"].poll() is None
     page.close()
 
