@@ -349,15 +349,9 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                         "warnings": warnings,
                         "seconds": {"calibration": t_cal, "stripes_and_merge": t_stripes,
                                     "total": time.perf_counter() - t0}}}
-    atomic_write_json(scan_dir / sf.METRICS_JSON, json.loads(json.dumps(metrics, default=_jsonable)))
+    atomic_write_json(scan_dir / sf.METRICS_JSON, metrics)
     for w in warnings:
         _say(progress, f"warning: {w}")
     return metrics
 
 
-def _jsonable(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    raise TypeError(type(v).__name__)

@@ -18,7 +18,6 @@ A converged cloth is frozen while the others run on.
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
 

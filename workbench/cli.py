@@ -10,6 +10,7 @@ import os
 import sys
 from pathlib import Path
 
+from scanner_io.atomic import json_default
 from scanner_io.errors import InputError
 
 # Sub-command modules under workbench/commands, in the order ``--help`` lists them.
@@ -44,18 +45,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _json_default(value):
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def _clean_nonfinite(value):
     """JSON has no NaN/inf; write null so that other tools can read the file."""
     if isinstance(value, float) and not math.isfinite(value):
@@ -69,7 +58,7 @@ def _clean_nonfinite(value):
 
 def write_json(result, out: str) -> None:
     """Write ``result`` to ``out`` (``-`` is stdout) atomically: a reader never sees half a file."""
-    text = json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=_json_default))), indent=2)
+    text = json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=json_default))), indent=2)
     if out == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()

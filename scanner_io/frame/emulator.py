@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 from scanner_io.frame import protocol as P
 from scanner_io.frame.emulator_gcode import GcodeMixin
-from scanner_io.frame.emulator_motion import MotionMixin
+from scanner_io.frame.emulator_motion import MotionMixin, _Block
 
 DEFAULT_SETTINGS = {
     0: 10, 1: 25, 2: 0, 3: 0, 4: 0, 5: 0, 6: 0, 10: 1, 11: 0.010, 12: 0.002, 13: 0,

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import math
-import sys
 import time
 from typing import Sequence
 
@@ -23,7 +22,7 @@ import numpy as np
 from scanner_io.errors import InputError
 from sim.discovery.catalogue import CAUSES
 from sim.discovery.repeatability import locking_table
-from sim.discovery.residuals import harmonic_stack, largest_residuals, residual_spectrum, spectrum_json
+from sim.discovery.residuals import largest_residuals, residual_spectrum, spectrum_json
 from sim.discovery.response import SimSettings, measure_responses
 from sim.discovery.select import anisotropy_model, offset_model, select
 

@@ -19,7 +19,6 @@ harmonics cancel in the differences.
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
 from dataclasses import dataclass

@@ -7,7 +7,6 @@ measure it like a real capture, fit it, and compare. Goals: bending length withi
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
