@@ -56,9 +56,14 @@ def _clean_nonfinite(value):
     return value
 
 
+def json_text(result) -> str:
+    """The CLI's JSON rules: numpy values as numbers and lists, NaN/inf as null, indented."""
+    return json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=json_default))), indent=2)
+
+
 def write_json(result, out: str) -> None:
     """Write ``result`` to ``out`` (``-`` is stdout) atomically: a reader never sees half a file."""
-    text = json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=json_default))), indent=2)
+    text = json_text(result)
     if out == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()

@@ -10,7 +10,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import io
-import json
 from pathlib import Path
 
 import numpy as np
@@ -245,7 +244,6 @@ def export(session, params: dict, what: str) -> tuple[str, bytes]:
 
 
 def _json_bytes(obj) -> bytes:
-    from workbench.cli import _clean_nonfinite, _json_default  # noqa: PLC0415 - same JSON rules as the CLI
+    from workbench.cli import json_text  # noqa: PLC0415 - same JSON rules as the CLI
 
-    return (json.dumps(_clean_nonfinite(json.loads(json.dumps(obj, default=_json_default))), indent=2)
-            + "\n").encode()
+    return (json_text(obj) + "\n").encode()
