@@ -5,7 +5,6 @@ input errors. No browser involved.
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import json
 import threading
@@ -18,13 +17,6 @@ import trimesh
 from workbench.controller import Busy, Cancelled, Controller, JobRunner
 
 OBJ = "obj/Fabric_1_Sample_1_Capture_1.obj"
-
-
-def _built(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except ModuleNotFoundError:
-        return False
 
 
 class Recorder:
@@ -186,24 +178,20 @@ def test_capture_shows_four_frames_with_the_stripe(ctl):
         assert ctl.wait(60).status == "done", ctl.jobs.last.error
     frames = rec.of("frames")[-1]
     assert len(frames["images"]) == 4
-    if _built("scanner_io.stripes"):
-        found = [s for s in frames["stripes"] if s is not None and len(s) > 20]
-        assert len(found) >= 2  # the laser line is seen by at least two cameras
-        for stripe, image in zip(frames["stripes"], frames["images"]):
-            if stripe is not None and len(stripe):
-                u, v = np.round(stripe).astype(int).T
-                ok = (u >= 0) & (v >= 0) & (u < image.shape[1]) & (v < image.shape[0])
-                # detected stripe pixels are brighter than the frame's median: the laser is there
-                assert np.median(image[v[ok], u[ok]]) > np.median(image) + 10
+    found = [s for s in frames["stripes"] if s is not None and len(s) > 20]
+    assert len(found) >= 2  # the laser line is seen by at least two cameras
+    for stripe, image in zip(frames["stripes"], frames["images"]):
+        if stripe is not None and len(stripe):
+            u, v = np.round(stripe).astype(int).T
+            ok = (u >= 0) & (v >= 0) & (u < image.shape[1]) & (v < image.shape[0])
+            # detected stripe pixels are brighter than the frame's median: the laser is there
+            assert np.median(image[v[ok], u[ok]]) > np.median(image) + 10
 
 
 def test_calibration_finds_the_element_corners(ctl):
     rec = Recorder(ctl)
     ctl.calibrate()
     job = ctl.wait(120)
-    if not _built("scanner_io.calibration"):
-        assert job.status == "failed" and "not built yet" in job.error
-        return
     assert job.status == "done", job.error
     cal = rec.of("calibration")[0]
     assert len(cal["cameras"]) == 4 and cal["error_px"] < 2.0
@@ -290,8 +278,6 @@ def test_serve_input_errors(cli, argv, message):
 def test_stop_ends_a_fit_at_once(ctl):
     import multiprocessing
 
-    if not _built("sim.fitting.fit"):
-        pytest.skip("fitting not built")
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
     ctl.fit()
@@ -308,8 +294,6 @@ def test_stop_ends_a_fit_at_once(ctl):
 
 @pytest.mark.slow
 def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
-    if not _built("sim.fitting.fit"):
-        pytest.skip("fitting not built")
     rec = Recorder(ctl)
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
@@ -434,8 +418,6 @@ def test_scans_are_catalogued_and_open_from_the_catalogue(shared_data, tmp_path)
 
 @pytest.mark.slow
 def test_discover_on_a_whole_sample_set(ctl):
-    if not _built("workbench.commands.discover"):
-        pytest.skip("discovery not built")
     rec = Recorder(ctl)
     ctl.open_file("cusick_bdp/fabric_03.npz")
     assert ctl.wait(120).status == "done"
