@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import json
 from pathlib import Path
 
 import cv2
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 
 from scanner_io import scanfolder as sf
-from scanner_io.cameras import (CameraError, FolderCamera, VirtualCamera, open_cameras, parse_camera_specs)
+from scanner_io.cameras import (CameraError, FolderCamera, open_cameras, parse_camera_specs)
 from scanner_io.errors import InputError
 from scanner_io.frame import FrameGeometry, VirtualFrame
 from scanner_io.meshio import load_mesh

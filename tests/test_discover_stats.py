@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from scanner_io.errors import InputError
-from sim.discovery.repeatability import hotelling_mean_test, locking_table, phase_locking, rayleigh_test
+from sim.discovery.repeatability import hotelling_mean_test, locking_table, rayleigh_test
 from sim.discovery.residuals import harmonic_stack, peak_angle, residual_spectrum, to_material_frame
 from sim.fitting.objective import level_coefficients, rotate_levels
 

@@ -5,7 +5,7 @@ import pytest
 
 from scanner_io.errors import InputError
 from sim.fitting.objective import (amplitude_difference, difference_matrix, fourier_difference,
-                                   locked_mean_difference, rotate_levels, rotation_aligned_difference)
+                                   locked_mean_difference, rotation_aligned_difference)
 from sim.fitting.start import quadratic_vertex, scramble_nodes
 from test_fit_objective import random_levels
 

@@ -3,8 +3,6 @@ like a real capture (other seeds than the fit's), fit it. Goals of issue 4: bend
 warp/weft ratio within 10 %. Coarse grid (12 mm) so that CI can afford it; the benchmark repeats it at the
 database's resolution (workbench bench fit)."""
 
-import math
-
 import numpy as np
 import pytest
 
