@@ -24,6 +24,17 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+def cusick_capture(shared_data: Path, fabric: int = 1, capture: int = 0):
+    """One real drape of ../shared/data/cusick_bdp as stored (no welding or checks), a trimesh."""
+    import numpy as np
+    import trimesh
+
+    d = np.load(shared_data / "cusick_bdp" / f"fabric_{fabric:02d}.npz")
+    v = d["vertices"][d["v_start"][capture]:d["v_start"][capture + 1]].astype(float)
+    f = d["faces"][d["f_start"][capture]:d["f_start"][capture + 1]]
+    return trimesh.Trimesh(v, f, process=False)
+
+
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     """Run ``workbench ARGS`` in a real subprocess, as a user or another tool would."""
     return subprocess.run(

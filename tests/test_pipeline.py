@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from conftest import cusick_capture
 from scanner_io import scanfolder as sf
 from scanner_io.errors import InputError
 from scanner_io.merge import distance_to_segments
@@ -25,16 +26,9 @@ from scanner_io.rig import load_rig
 pytestmark = pytest.mark.slow
 
 
-def _drape(shared_data, fabric=1, capture=0) -> trimesh.Trimesh:
-    d = np.load(shared_data / "cusick_bdp" / f"fabric_{fabric:02d}.npz")
-    v = d["vertices"][d["v_start"][capture]:d["v_start"][capture + 1]].astype(float)
-    f = d["faces"][d["f_start"][capture]:d["f_start"][capture + 1]]
-    return trimesh.Trimesh(v, f, process=False)
-
-
 @pytest.fixture(scope="module")
 def drape(shared_data):
-    return _drape(shared_data)
+    return cusick_capture(shared_data)
 
 
 @pytest.fixture(scope="module")
