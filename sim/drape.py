@@ -83,10 +83,13 @@ def measure(result: DrapeResult) -> dict:
 def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, spacing: float = DEFAULT_SPACING,
                     device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS, speed_tol: float = DEFAULT_SPEED_TOL,
                     check_every: int = 200, dt: float | None = None, measure_meshes: bool = True,
-                    progress: bool = False, raise_on_failure: bool = True, batch_size: int | None = None) -> BatchResult:
+                    progress: bool = False, raise_on_failure: bool = True, batch_size: int | None = None,
+                    callback=None) -> BatchResult:
     """Drape every parameter set (with its seed) to static equilibrium, in batches of up to ``batch_size``
     cloths per launch (default: all). Failed drapes carry ``failure`` and no metrics unless
-    ``raise_on_failure`` (the default), which raises :class:`sim.solver.InstabilityError` instead."""
+    ``raise_on_failure`` (the default), which raises :class:`sim.solver.InstabilityError` instead.
+    ``callback``: handed to :func:`sim.solver.solve` for every batch (its ``SolveProgress.model`` is that
+    batch's model); returning False raises :class:`sim.solver.SolveCancelled` out of this call."""
     params = list(params)
     seeds = list(range(len(params))) if seeds is None else list(seeds)
     if len(seeds) != len(params):
@@ -100,7 +103,7 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
         model, init = build_drape_model(ps, ss, spacing=spacing, device=device, dt=dt)
         n_particles = model.grid.n_active
         res = solve(model, init, max_steps=max_steps, check_every=check_every, speed_tol=speed_tol,
-                    progress=progress, raise_on_failure=raise_on_failure)
+                    progress=progress, raise_on_failure=raise_on_failure, callback=callback)
         seconds += res.seconds
         cpu_s += res.cpu_seconds
         compile_s += res.compile_seconds

@@ -35,6 +35,39 @@ class InstabilityError(RuntimeError):
     """A cloth diverged; the message names the likely cause."""
 
 
+class SolveCancelled(RuntimeError):
+    """``solve``'s callback asked it to stop (returned False, or raised this itself). No result is returned,
+    so a partial drape cannot be mistaken for an equilibrium; the model is left reusable (every solve starts
+    from its own ``init``). ``steps``: the steps done when it stopped."""
+
+    def __init__(self, steps: int = 0, message: str = "the solve was cancelled by its callback"):
+        super().__init__(f"{message} after {steps} steps")
+        self.steps = steps
+
+
+@dataclasses.dataclass
+class SolveProgress:
+    """What ``solve(callback=...)`` is handed at every convergence check (one object per check).
+
+    The statistics are small (B,) arrays; the positions stay on the device until :meth:`positions` is
+    called, so a callback that only watches the speed, or that shows a cloth a few times per second,
+    costs the solver nothing in between."""
+
+    model: Model
+    steps: int  # steps done so far (a frozen cloth stopped counting: see ``converged``)
+    speed: np.ndarray  # (B,) window-averaged max node speed over the last window (m/s; 0 once frozen)
+    residual: np.ndarray  # (B,) max |net force| / (m g) at this check
+    converged: np.ndarray  # (B,) bool: converged (and frozen) by this check
+    failed: np.ndarray  # (B,) bool: diverged (and frozen) by this check
+    state: State = dataclasses.field(repr=False)  # the solver's current state (read it, do not write it)
+
+    def positions(self, cloth: int | None = None) -> np.ndarray:
+        """A copy of the current node positions, (B, ncell, 3) float64, or (ncell, 3) of one ``cloth``."""
+        ncell = self.model.grid.ncell
+        x = self.state.x.numpy().reshape(self.model.n_cloths, ncell, 3)
+        return (x if cloth is None else x[cloth]).astype(np.float64)
+
+
 @dataclasses.dataclass
 class SolveResult:
     positions: np.ndarray  # (B, ncell, 3) float64
@@ -97,10 +130,14 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
-          history: list | None = None, use_graph: bool | None = None) -> SolveResult:
+          history: list | None = None, use_graph: bool | None = None, callback=None) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
+    ``callback``, if given, is called at every convergence check with a :class:`SolveProgress` (after that
+    check's convergence and instability tests); returning ``False`` stops the solve, which then raises
+    :class:`SolveCancelled` (any other return value goes on; an exception the callback raises propagates
+    unchanged). It runs on the solver's thread, so it should be quick (throttle anything heavy).
     ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only)."""
     import warp as wp
 
@@ -187,6 +224,12 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                 changed = True
         if changed:
             model.prm_wp.assign(prm)
+        if callback is not None:
+            seen = SolveProgress(model=model, steps=done, speed=st[:, K.S_DISP] / (n * model.prm[:, K.P_DT]),
+                                 residual=st[:, K.S_RESID].copy(), converged=converged.copy(),
+                                 failed=np.array([f is not None for f in failure]), state=a)
+            if callback(seen) is False:
+                raise SolveCancelled(done)
         if progress and time.perf_counter() > next_report:
             next_report = time.perf_counter() + 2.0
             sys.stderr.write(f"simulate: {done} steps, {int(converged.sum())}/{B} converged, "

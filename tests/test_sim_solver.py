@@ -122,3 +122,70 @@ def test_graph_replay_matches_direct_launches():
         raise
     assert np.array_equal(direct.positions, graph.positions)
     assert np.allclose(direct.speed, graph.speed) and np.array_equal(direct.steps, graph.steps)
+
+
+def test_callback_sees_every_check_and_the_cloth_moving():
+    from sim.solver import SolveProgress
+
+    p = ClothParams.from_bending_length(0.02)
+    model, init = build_drape_model([p, p], [0, 1], spacing=COARSE)
+    reference = solve(model, init, max_steps=1000, check_every=100, speed_tol=0.0)
+    seen = []
+
+    def watch(progress):
+        assert isinstance(progress, SolveProgress)
+        seen.append((progress.steps, progress.speed.copy(), progress.positions(), progress.positions(1)))
+
+    res = solve(model, init, max_steps=1000, check_every=100, speed_tol=0.0, callback=watch)
+    assert [s for s, *_ in seen] == list(range(100, 1001, 100))  # one call per convergence check
+    assert np.array_equal(res.positions, reference.positions)  # watching does not change the solve
+    assert np.array_equal(seen[-1][2], res.positions)  # the last check sees the final state
+    assert np.array_equal(seen[-1][3], res.positions[1])  # one cloth's positions: that cloth
+    z = [pos[:, model.grid.active, 2].min() for _, _, pos, _ in seen]
+    assert z[0] > z[-1] + 0.01  # the cloth falls while the callback watches
+    assert all(np.all(sp > 0) for _, sp, *_ in seen)  # window speeds of moving cloths
+
+
+def test_callback_cancels_early_and_leaves_the_model_reusable():
+    from sim.solver import SolveCancelled
+
+    p = ClothParams.from_bending_length(0.02)
+    model, init = build_drape_model([p], [0], spacing=COARSE)
+    reference = solve(model, init, max_steps=800, check_every=100, speed_tol=0.0)
+    calls = []
+
+    def stop_at_third(progress):
+        calls.append(progress.steps)
+        return len(calls) < 3
+
+    with pytest.raises(SolveCancelled) as cancelled:
+        solve(model, init, max_steps=800, check_every=100, speed_tol=0.0, callback=stop_at_third)
+    assert calls == [100, 200, 300] and cancelled.value.steps == 300  # stopped at that check, no later
+
+    class Abort(Exception):
+        pass
+
+    def raise_own(progress):
+        raise Abort()
+
+    with pytest.raises(Abort):  # the callback's own exception propagates unchanged
+        solve(model, init, max_steps=800, check_every=100, speed_tol=0.0, callback=raise_own)
+    again = solve(model, init, max_steps=800, check_every=100, speed_tol=0.0, callback=lambda progress: None)
+    assert np.array_equal(again.positions, reference.positions)  # nothing of the stopped solves lingers
+    assert np.array_equal(again.steps, reference.steps)
+
+
+def test_simulate_drapes_threads_the_callback():
+    from sim.drape import simulate_drapes
+    from sim.solver import SolveCancelled
+
+    p = ClothParams.from_bending_length(0.02)
+    models = []
+    batch = simulate_drapes([p, p, p], [0, 1, 2], spacing=COARSE, max_steps=400, batch_size=2,
+                            measure_meshes=False, callback=lambda progress: models.append(progress.model))
+    assert len(batch.drapes) == 3
+    firsts = [m for k, m in enumerate(models) if k == 0 or m is not models[k - 1]]
+    assert [m.n_cloths for m in firsts] == [2, 1]  # each batch's own model
+    with pytest.raises(SolveCancelled):
+        simulate_drapes([p], [0], spacing=COARSE, max_steps=400, measure_meshes=False,
+                        callback=lambda progress: False)

@@ -62,6 +62,11 @@ class FitOptions:
     device: str = "cpu"
     seed: int = 0
     progress: bool = True
+    # Live observers (the GUI's fit view; None for the CLI): ``solve_callback`` goes to every batch's
+    # sim.solver.solve (see SolveProgress; returning False cancels the fit with SolveCancelled), and
+    # ``on_evaluation(evaluation)`` is called as each candidate is scored (verification batch included).
+    solve_callback: object = None
+    on_evaluation: object = None
 
 
 @dataclass
@@ -118,7 +123,7 @@ class Evaluator:
             sys.stderr.write(f"fit: simulating {len(xs)} candidates x {len(seeds)} seeds in one batch\n")
         batch = simulate_drapes(params, all_seeds, spacing=self.options.spacing or DEFAULT_SPACING,
                                 device=self.options.device, max_steps=self.options.max_steps or DEFAULT_MAX_STEPS,
-                                measure_meshes=False, raise_on_failure=False)
+                                measure_meshes=False, raise_on_failure=False, callback=self.options.solve_callback)
         sims = []
         for d in batch.drapes:
             if d.failure is not None:
@@ -148,6 +153,8 @@ class Evaluator:
                            locked=locked)
             self.history.append(e)
             out.append(e)
+            if self.options.on_evaluation is not None:
+                self.options.on_evaluation(e)
         return out
 
 

@@ -100,15 +100,16 @@ def _spread(items, n: int):
     return [items[i] for i in idx]
 
 
-def run(args):
+def run(args, solve_callback=None, on_evaluation=None):
+    """The command; the two observers (FitOptions' fields of the same names) are the GUI's live view."""
     import contextlib
 
     # Warp logs to stdout, where '--json -' writes the result: send the logs to stderr
     with contextlib.redirect_stdout(sys.stderr):
-        return _run(args)
+        return _run(args, solve_callback, on_evaluation)
 
 
-def _run(args):
+def _run(args, solve_callback=None, on_evaluation=None):
     from sim.fitting.capture import FIT_LEVELS_Z_M
     from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
     from sim.fitting.export import cloth_params_json
@@ -143,6 +144,7 @@ def _run(args):
     options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
                          rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
+    options.solve_callback, options.on_evaluation = solve_callback, on_evaluation
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
     result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
                           axis_deg=args.axis_deg)
