@@ -275,16 +275,29 @@ def test_serve_input_errors(cli, argv, message):
 
 
 @pytest.mark.slow
-def test_stop_ends_a_fit_at_once(ctl):
+def test_fit_streams_the_settling_candidates_and_stop_ends_it_at_once(ctl):
     import multiprocessing
 
+    rec = Recorder(ctl)
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
     ctl.fit()
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and "simulating" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
-        time.sleep(0.2)
-    assert ctl.jobs.running, "the fit ended before it started simulating"
+    deadline = time.monotonic() + 180
+
+    def live():
+        return [s for s in rec.of("sim") if s.get("source") == "fit" and not s.get("final")]
+    while time.monotonic() < deadline and ctl.jobs.running and len(live()) < 4:
+        time.sleep(0.1)
+    assert ctl.jobs.running, f"the fit ended before streaming its candidates: {ctl.jobs.last.as_dict()}"
+    updates = live()
+    assert len(updates) >= 4, "no live cloth from the fit's own simulations"
+    # the candidate is seen while it settles: the steps advance, the cloth moves, and the rate is bounded
+    steps = [u["step"] for u in updates]
+    assert steps[:4] == sorted(steps[:4]) and len(set(steps)) >= 2
+    moved = [np.abs(np.asarray(b["vertices"]) - np.asarray(a["vertices"])).max()
+             for a, b in zip(updates, updates[1:]) if len(a["vertices"]) == len(b["vertices"])]
+    assert max(moved) > 1e-3
+    assert all("fit batch 1, cloth 1 of" in u["label"] for u in updates[:2]), updates[0]["label"]
     t0 = time.monotonic()
     ctl.stop()
     job = ctl.wait(30)
@@ -308,6 +321,10 @@ def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
     assert len(d) >= 3 and all(np.isfinite(d))
     sims = rec.of("sim")
     assert any(not s.get("final") for s in sims), "no live cloth updates while it settled"
+    # live during the fit itself: its candidates' cloth and their D arrive before the fitted drape settles
+    order = [(e, p.get("source")) for e, p in rec.events if e in ("sim", "fit")]
+    fitted = next(k for k, (e, source) in enumerate(order) if e == "sim" and source is None)
+    assert ("sim", "fit") in order[:fitted] and ("fit", None) in order[:fitted]
     final = [s for s in sims if s.get("final")][-1]
     assert final["params"]["bending_length_m"] == pytest.approx(fit["params"]["bending_length_m"])
     residuals = rec.of("residuals")[-1]["levels"]

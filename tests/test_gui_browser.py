@@ -91,6 +91,23 @@ def server(tmp_path_factory, shared_data):
     log.close()
 
 
+_WATCH_CLOTH_JS = """() => {
+  window.__cloth = [];
+  const seen = new Set();
+  const scan = () => {
+    for (const e of document.querySelectorAll('p')) {
+      const m = e.textContent.match(/^Simulated cloth: update (\\d+), fit batch/);
+      if (m && !seen.has(m[1])) {
+        seen.add(m[1]);
+        const running = [...document.querySelectorAll('strong')].some(s => s.textContent.startsWith('Running: Fit'));
+        window.__cloth.push({update: Number(m[1]), text: e.textContent, running});
+      }
+    }
+  };
+  new MutationObserver(scan).observe(document.body, {subtree: true, childList: true, characterData: true});
+}"""
+
+
 def _open_page(browser, server):
     page = browser.new_page(viewport={"width": 1500, "height": 950})
     page.goto(server["url"])
@@ -199,7 +216,13 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     page.get_by_role("tab", name="Rig", exact=True).click()
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
+    page.evaluate(_WATCH_CLOTH_JS)  # counts the fit's live cloth updates as the page applies them
     _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "workbench.commands.fit")
+    live = page.evaluate("() => window.__cloth")
+    # the cloth node changed (the label goes out in the same message batch as its vertices) at least twice
+    # while the fit's own candidates settled, each time while the page showed the Fit running
+    assert len(live) >= 2, live
+    assert all(entry["running"] for entry in live), live
     # One scan is one capture; discovery needs re-drapes: it must say so (an error a technician can act
     # on), not crash. Discovery itself is covered where a whole sample set is opened (test_controller).
     status = _run_job(page, None, "Discover", timeout_ms=600_000)

@@ -1,7 +1,9 @@
 """The Fit and Discover buttons: ``workbench fit`` / ``workbench discover`` in a worker process
 (:mod:`workbench.app.worker`), so that Stop ends them at once and the button runs exactly the headless
-command (for a scan folder on its ``workbench measure`` JSON, as those commands ask). After the fit, the fitted parameters are simulated in this process with the live cloth view,
-so the technician sees the fitted drape settle next to the measured one.
+command (for a scan folder on its ``workbench measure`` JSON, as those commands ask). During the fit, the
+worker streams the candidate cloth being settled (the solver's callback, throttled) and each candidate's D
+as it is scored. After the fit, the fitted parameters are simulated in this process with the live cloth
+view, so the technician sees the fitted drape settle next to the measured one.
 """
 
 from __future__ import annotations
@@ -9,9 +11,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from scanner_io.errors import InputError
 from workbench.app.adapters import need
-from workbench.app.worker import run_command
+from workbench.app.worker import run_command, run_in_worker
 
 
 def command_input(source: Path, measurement: dict | None, work_dir: Path) -> Path:
@@ -32,25 +36,64 @@ def command_input(source: Path, measurement: dict | None, work_dir: Path) -> Pat
     return out
 
 
-def run_fit(source: Path, ctx, on_iteration, seed: int = 0) -> dict:
+FIT_LIVE_EVERY_S = 0.1  # the fit's live cloth: at most 10 updates/s, each one copy of one cloth
+
+
+def _fit_worker(q, argv: list[str], every_s: float) -> dict:
+    """In the worker process: ``workbench fit ARGV`` (its ``run``) with the live observers, which put the
+    settling candidate (``("cloth", payload)``, throttled) and each scored candidate (``("evaluation", ...)``)
+    on the queue. Module level: the spawned process imports it by name."""
+    from workbench.cli import build_parser  # noqa: PLC0415
+    from workbench.commands import fit as fit_command  # noqa: PLC0415
+    from workbench.app.simulation import LiveCloth  # noqa: PLC0415
+
+    batches = {"model": None, "n": 0}
+
+    def describe(progress, b: int) -> str:
+        if progress.model is not batches["model"]:
+            batches["model"], batches["n"] = progress.model, batches["n"] + 1
+        p = progress.model.params[b]
+        return (f"fit batch {batches['n']}, cloth {b + 1} of {progress.model.n_cloths}: "
+                f"c = {p.bending_length * 1000:.1f} mm, ratio {p.bending_ratio:.2f}, step {progress.steps}")
+
+    def send(payload: dict) -> None:
+        payload["vertices"] = payload["vertices"].astype(np.float32)  # half the bytes through the pipe
+        q.put(("cloth", payload))
+
+    def on_evaluation(e) -> None:
+        q.put(("evaluation", {"D": 1e6 * e.j, "bending_length_m": math.exp(e.x[0]),
+                              "bending_ratio": math.exp(e.x[1])}))
+
+    args = build_parser().parse_args(argv)
+    return fit_command.run(args, solve_callback=LiveCloth(send, every_s=every_s, describe=describe),
+                           on_evaluation=on_evaluation)
+
+
+def run_fit(source: Path, ctx, on_iteration, seed: int = 0, every_s: float = FIT_LIVE_EVERY_S) -> dict:
     """Fit the drape at ``source`` (see :func:`command_input`): ``workbench fit SOURCE --seed S`` in a worker
-    process. Returns the fit dict plus ``"slider_params"`` for the controller."""
+    process. While it runs, the candidate being settled streams as ``sim`` events (``final`` False, at most
+    every ``every_s``) and each scored candidate calls ``on_iteration(i, D, params)`` (D in mm², Eq. 9).
+    Stop terminates the worker at once. Returns the fit dict plus ``"slider_params"`` for the controller."""
     need("workbench.commands.fit", "run", what="Fit (the workbench fit command)")
     need("sim.fitting.fit", "fit_captures", "FitOptions", what="Fit (parameter estimation)")
     if source is None:
         raise InputError("Fit needs a drape opened from a file or scan")
-    state = {"batches": 0}
+    state = {"batches": 0, "evaluations": 0}
 
     def on_message(kind, payload):
         if kind == "line":
             state["batches"] += payload.startswith("fit: simulating")
             ctx.progress(0.05 + 0.75 * min(state["batches"] / 5.0, 1.0), payload.removeprefix("fit: "))
+        elif kind == "cloth":
+            ctx.emit("sim", {**payload, "source": "fit"})
+        elif kind == "evaluation":
+            params = {"bending_length_m": payload["bending_length_m"], "bending_ratio": payload["bending_ratio"]}
+            on_iteration(state["evaluations"], payload["D"], params)
+            state["evaluations"] += 1
 
-    result = run_command(["fit", str(source), "--json", "-", "--seed", str(seed)], ctx,
-                         lambda line: on_message("line", line), name="workbench-fit")
-    for i, e in enumerate(result.get("evaluations", [])):
-        on_iteration(i, 1e6 * e["objective_m2"], {"bending_length_m": e["bending_length_m"],
-                                                   "bending_ratio": e["bending_ratio"]})
+    argv = ["fit", str(source), "--json", "-", "--seed", str(seed)]
+    result = run_in_worker(_fit_worker, (argv, every_s), ctx, on_message, name="workbench-fit",
+                           latest_only=("cloth",))
     p = result["params"]
     result["slider_params"] = {"bending_length_m": p["bending_length_m"], "anisotropy": p.get("bending_ratio", 1.0),
                                "axis_deg": p.get("bending_axis_deg", 0.0)}
@@ -82,7 +125,7 @@ def fitted_simulation(result: dict, params: dict, ctx, seed: int = 0) -> dict:
     merged = {**params, **result["slider_params"]}
     if not math.isfinite(merged["bending_length_m"]):
         raise InputError("the fit returned no finite bending length")
-    return simulate_drape(merged, ctx, seed=seed)
+    return simulate_drape(merged, ctx, seed=seed, label="fitted drape settling")
 
 
 __all__ = ["command_input", "run_fit", "run_discover", "fitted_simulation"]

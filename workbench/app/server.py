@@ -48,6 +48,9 @@ class WorkbenchApp:
         self.plots = Plots(gui, self.panel.plots_tab)
         with gui.add_folder("Scene", order=4, expand_by_default=True):
             self.scene_text = gui.add_markdown("Scene: pedestals only")
+            # what the simulated cloth shows now; updated in the same message batch as the cloth itself, so
+            # the page (and the browser test) sees each cloth update the browser actually received
+            self.cloth_text = gui.add_markdown("Simulated cloth: none yet")
         self._last_sim = 0.0
         self._sim_lock = threading.Lock()
         self.updates = {"frames": 0, "sim": 0}
@@ -121,8 +124,13 @@ class WorkbenchApp:
                 return
             self._last_sim = now
         first = "simulated/cloth" not in self.scene.nodes
-        self.scene.show_cloth(sim["vertices"], sim["faces"])
-        self.updates["sim"] += 1
+        with self._sim_lock:
+            self.updates["sim"] += 1
+            n = self.updates["sim"]
+        what = "settled" if sim.get("final") else sim.get("label", "settling")
+        with self.server.atomic():
+            self.scene.show_cloth(sim["vertices"], sim["faces"])
+            self.cloth_text.content = f"Simulated cloth: update {n}, {what}"
         if sim.get("final") and sim.get("metrics"):
             self.panel.update_sim(sim["metrics"])
         if first or sim.get("final"):

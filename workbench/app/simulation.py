@@ -4,13 +4,14 @@ residuals. GUI-free: the controller calls these on its job thread.
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
 
 from scanner_io.errors import InputError
-from workbench.app.adapters import need
+from workbench.app.adapters import Cancelled, need
+
+LIVE_EVERY_S = 0.04  # the sliders' own simulation: the browser shows ~10-25 cloth updates/s (docs/gui.md)
 
 
 def cloth_params(params: dict):
@@ -21,56 +22,60 @@ def cloth_params(params: dict):
         bending_ratio=params["anisotropy"], bending_axis_deg=params["axis_deg"])
 
 
-class _SolverHook(list):
-    """The ``history`` list handed to :func:`sim.solver.solve`: solve appends one entry per convergence
-    check, which gives this module progress, Stop (raising from ``append`` ends the solve) and the live
-    cloth. Temporary bridge for the live cloth: solve has no intermediate-state callback yet, so the
-    positions are read from the solver's current state in its frame (``a``, a ``sim.state.State``); if
-    that ever changes, the live view simply stops updating (final mesh only), nothing breaks."""
+class LiveCloth:
+    """A :func:`sim.solver.solve` callback that streams one cloth of the batch while it settles.
 
-    def __init__(self, ctx, model, radius: float, max_steps: int, speed_tol: float, every_s: float = 0.04):
-        super().__init__()
-        self.ctx, self.model, self.radius = ctx, model, radius
-        self.max_steps, self.speed_tol, self.every_s = max_steps, speed_tol, every_s
-        self._last = 0.0
+    At most once per ``every_s`` of wall time it copies that cloth's positions (the only copy it makes),
+    turns them into the cloth's mesh and hands ``{"vertices", "faces", "step", "final": False, "label"}`` to
+    ``send``; the checks in between cost a clock read. ``stop()`` returning True makes it return False, which
+    cancels the solve (:class:`sim.solver.SolveCancelled`). ``cloth``: which cloth of the batch to show
+    (the fit's first cloth is the centre of its star, seed 0: the current estimate).
+    """
+
+    def __init__(self, send, every_s: float = 0.1, cloth: int = 0, stop=None, describe=None):
+        self.send, self.every_s, self.cloth, self.stop, self.describe = send, every_s, cloth, stop, describe
+        self._last = -float("inf")
         self.updates = 0
 
-    def append(self, entry) -> None:
-        super().append(entry)
-        done, speed, _ = entry
-        speed = float(np.max(speed))
-        # progress: speed falls roughly exponentially to the tolerance; show the larger of steps and speed
-        by_speed = np.clip(np.log(max(speed, 1e-12) / 0.5) / np.log(self.speed_tol / 0.5), 0, 0.95)
-        self.ctx.progress(max(done / self.max_steps, by_speed) * 0.85,
-                          f"settling: {done} steps, max speed {speed * 1000:.2f} mm/s")
+    def __call__(self, progress) -> bool:
+        if self.stop is not None and self.stop():
+            return False
         now = time.monotonic()
         if now - self._last >= self.every_s:
             self._last = now
-            positions = _solver_positions(sys._getframe(1))
-            if positions is not None:
-                from sim.mesh import grid_mesh  # noqa: PLC0415
+            from sim.mesh import grid_mesh  # noqa: PLC0415
 
-                v, f = grid_mesh(self.model.grid, positions.reshape(self.model.n_cloths, -1, 3)[0], self.radius)
-                self.ctx.emit("sim", {"vertices": v, "faces": f, "step": done, "final": False})
-                self.updates += 1
-
-
-def _solver_positions(frame) -> np.ndarray | None:
-    state = frame.f_locals.get("a") if frame is not None else None
-    if state is None or type(state).__name__ != "State" or not hasattr(state, "positions"):
-        return None
-    return state.positions()
+            model = progress.model
+            b = min(self.cloth, model.n_cloths - 1)
+            v, f = grid_mesh(model.grid, progress.positions(b), 0.5 * model.params[b].sample_diameter)
+            label = self.describe(progress, b) if self.describe else f"settling, step {progress.steps}"
+            self.send({"vertices": v, "faces": f, "step": int(progress.steps), "final": False, "label": label})
+            self.updates += 1
+        return True
 
 
-def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
+def settling_progress(ctx, max_steps: int, speed_tol: float, share: float = 0.85):
+    """A solve callback reporting the settling as job progress: the speed falls roughly exponentially to the
+    tolerance, so the bar shows the larger of the steps done and the speed's way down."""
+
+    def report(progress) -> None:
+        speed = float(np.max(progress.speed))
+        by_speed = np.clip(np.log(max(speed, 1e-12) / 0.5) / np.log(speed_tol / 0.5), 0, 0.95)
+        ctx.progress(max(progress.steps / max_steps, by_speed) * share,
+                     f"settling: {progress.steps} steps, max speed {speed * 1000:.2f} mm/s")
+    return report
+
+
+def simulate_drape(params: dict, ctx, seed: int = 0, label: str = "settling") -> dict:
     """Simulate a Cusick drape to equilibrium (the ``workbench simulate`` path: same builder, solver, mesh
-    and measurement), streaming the settling cloth as ``sim`` events. Stop cancels at the next check.
+    and measurement), streaming the settling cloth as ``sim`` events (``label`` names it in the view). Stop
+    cancels at the next check.
 
     Returns ``{"vertices", "faces", "mesh", "metrics": {"dc_percent", "nodes", "converged", "steps",
     "seconds"}, "params"}``.
     """
     builder = need("sim.builder", "build_drape_model", what="The cloth simulator")
-    solver = need("sim.solver", "solve", "InstabilityError", what="The cloth simulator")
+    solver = need("sim.solver", "solve", "InstabilityError", "SolveCancelled", what="The cloth simulator")
     drape = need("sim.drape", "DEFAULT_MAX_STEPS", "DEFAULT_SPEED_TOL", "sample_meta", what="The cloth simulator")
     sim_mesh = need("sim.mesh", "grid_mesh", what="The cloth simulator")
     measure = need("scanner_io.measure", "measure_mesh", what="Measuring drapes")
@@ -78,10 +83,18 @@ def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
     ctx.progress(0.02, "building the cloth")
     t0 = time.perf_counter()
     model, init = builder.build_drape_model([p], [seed], device="cpu")
-    hook = _SolverHook(ctx, model, 0.5 * p.sample_diameter, drape.DEFAULT_MAX_STEPS, drape.DEFAULT_SPEED_TOL)
+    report = settling_progress(ctx, drape.DEFAULT_MAX_STEPS, drape.DEFAULT_SPEED_TOL)
+    live = LiveCloth(lambda payload: ctx.emit("sim", payload), every_s=LIVE_EVERY_S, stop=lambda: ctx.stopped,
+                     describe=lambda progress, b: f"{label}, step {progress.steps}")
+
+    def on_check(progress) -> bool:
+        report(progress)
+        return live(progress)
     try:
         res = solver.solve(model, init, max_steps=drape.DEFAULT_MAX_STEPS, check_every=200,
-                           speed_tol=drape.DEFAULT_SPEED_TOL, history=hook)
+                           speed_tol=drape.DEFAULT_SPEED_TOL, callback=on_check)
+    except solver.SolveCancelled:
+        raise Cancelled() from None
     except solver.InstabilityError as exc:
         raise InputError(f"the simulation diverged for these parameters: {exc}") from None
     v, f = sim_mesh.grid_mesh(model.grid, res.positions[0], 0.5 * p.sample_diameter)
@@ -92,7 +105,7 @@ def simulate_drape(params: dict, ctx, seed: int = 0) -> dict:
     measured = measure.measure_mesh(mesh, drape.sample_meta(p), name=f"sim_seed{seed}")
     metrics = {"dc_percent": measured["dc_percent"], "nodes": measured["nodes"],
                "converged": bool(res.converged[0]), "steps": int(res.steps[0]),
-               "seconds": time.perf_counter() - t0, "live_updates": hook.updates}
+               "seconds": time.perf_counter() - t0, "live_updates": live.updates}
     return {"vertices": v, "faces": f, "mesh": mesh, "metrics": metrics, "measured": measured,
             "params": dict(params)}
 

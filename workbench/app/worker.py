@@ -46,11 +46,13 @@ def _main(target: Callable, args: tuple, q) -> None:
 
 
 def run_in_worker(target: Callable, args: tuple, ctx, on_message: Callable[[str, object], None],
-                  name: str = "workbench-worker"):
+                  name: str = "workbench-worker", latest_only: tuple[str, ...] = ()):
     """Run ``target(q, *args)`` (a module-level function) in a spawned process and return its result.
 
     ``on_message(kind, payload)`` gets the worker's ``("line", text)`` stderr lines and anything else the
-    target puts on ``q``. Stop (``ctx``) terminates the worker; its InputError comes back as InputError.
+    target puts on ``q``, in order. Of the kinds in ``latest_only`` (live views) only the newest of those
+    already waiting is passed on, so a slow consumer skips stale ones instead of falling behind. Stop
+    (``ctx``) terminates the worker; its InputError comes back as InputError.
     """
     mp = multiprocessing.get_context("spawn")  # no fork: the server has threads (viser, Warp)
     q = mp.Queue()
@@ -59,24 +61,40 @@ def run_in_worker(target: Callable, args: tuple, ctx, on_message: Callable[[str,
     try:
         while True:
             try:
-                kind, payload = q.get(timeout=0.2)
+                waiting = [q.get(timeout=0.2)]
             except queue.Empty:
                 ctx.check()  # Stop: the finally below terminates the worker
                 if not proc.is_alive():
                     raise RuntimeError(f"the worker process exited with code {proc.exitcode}") from None
                 continue
-            if kind == "result":
-                return payload
-            if kind == "error":
-                raise InputError(payload)
-            if kind == "bug":
-                sys.stderr.write(payload)
-                raise RuntimeError(payload.strip().splitlines()[-1])
-            on_message(kind, payload)
+            ctx.check()  # Stop, also while messages keep coming
+            waiting += _drain(q)
+            for k, (kind, payload) in enumerate(waiting):
+                if kind == "result":
+                    return payload
+                if kind == "error":
+                    raise InputError(payload)
+                if kind == "bug":
+                    sys.stderr.write(payload)
+                    raise RuntimeError(payload.strip().splitlines()[-1])
+                if kind in latest_only and any(later == kind for later, _ in waiting[k + 1:]):
+                    continue  # a newer one of this live view is already here
+                on_message(kind, payload)
     finally:
         if proc.is_alive():
             proc.terminate()
         proc.join(5)
+
+
+def _drain(q, limit: int = 1000) -> list:
+    """The messages already waiting on ``q``, taken without blocking."""
+    out = []
+    while len(out) < limit:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            break
+    return out
 
 
 def _command(q, argv: list[str]):

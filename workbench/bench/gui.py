@@ -131,10 +131,10 @@ def run(args) -> dict:
                                         getattr(args, "frame_hz", None) or FRAME_HZ)
             app.scene.show_cloth(vertices, faces)
 
-            def mesh_update(n):
+            def mesh_update(n):  # what the solver's live callback delivers (the app's own handler)
                 v = vertices.copy()
                 v[:, 2] = _wave(vertices[:, :2], 0.2 * n)
-                app.scene.show_cloth(v, faces)
+                app._on_sim({"vertices": v, "faces": faces, "final": False, "label": f"bench, step {n}"})
 
             sys.stderr.write("bench gui: cloth mesh updates...\n")
             result["mesh"] = _measure(page, app.server, app.server.gui, "benchmesh", duration, mesh_update,
