@@ -90,6 +90,33 @@ def test_cancelled_raised_by_check():
         ctx.progress(0.5)
 
 
+def _burst(q, n):
+    """Worker target: a live view far faster than its consumer, interleaved with progress lines."""
+    for k in range(n):
+        q.put(("cloth", k))
+        if k % 10 == 0:
+            q.put(("line", f"line {k}"))
+    return "finished"
+
+
+def test_worker_passes_every_line_but_only_the_newest_live_update():
+    from workbench.app.worker import run_in_worker
+    from workbench.controller import Job, JobContext
+
+    got = []
+
+    def slow_consumer(kind, payload):
+        got.append((kind, payload))
+        time.sleep(0.3)  # meanwhile the whole burst is queued
+
+    ctx = JobContext(Job("x"), threading.Event(), lambda e, p: None)
+    assert run_in_worker(_burst, (50,), ctx, slow_consumer, latest_only=("cloth",)) == "finished"
+    cloths = [p for k, p in got if k == "cloth"]
+    assert [p for k, p in got if k == "line"] == [f"line {k}" for k in range(0, 50, 10)]  # all, in order
+    assert cloths[-1] == 49 and cloths == sorted(cloths)  # the newest always arrives; order kept
+    assert len(cloths) <= 5  # stale ones were skipped, not queued up behind the slow consumer
+
+
 # ------------------------------------------------------------------------------------------ data
 def test_only_files_in_the_data_folders_open(ctl, shared_data):
     rec = Recorder(ctl)
