@@ -117,6 +117,28 @@ def test_worker_passes_every_line_but_only_the_newest_live_update():
     assert len(cloths) <= 5  # stale ones were skipped, not queued up behind the slow consumer
 
 
+def test_live_cloth_streams_one_cloth_until_it_settles_and_can_stop_the_solve():
+    from sim.builder import build_drape_model
+    from sim.mesh import grid_mesh
+    from sim.params import ClothParams
+    from sim.solver import SolveCancelled, solve
+    from workbench.app.simulation import LiveCloth
+
+    stiff, soft = ClothParams.from_bending_length(0.04), ClothParams.from_bending_length(0.012)
+    model, init = build_drape_model([stiff, soft], [0, 1], spacing=0.01)
+    reference = solve(model, init, max_steps=20000, check_every=200)
+    shown = int(np.argmin(reference.steps))  # the cloth that settles first; the other runs on
+    assert reference.converged.all() and reference.steps[shown] < reference.steps[1 - shown]
+    sent = []
+    live = LiveCloth(sent.append, every_s=0.0, cloth=shown)
+    res = solve(model, init, max_steps=20000, check_every=200, callback=live)
+    assert [m["step"] for m in sent] == list(range(200, int(reference.steps[shown]) + 1, 200))  # not after
+    v, f = grid_mesh(model.grid, res.positions[shown], 0.5 * stiff.sample_diameter)
+    assert np.array_equal(sent[-1]["vertices"], v) and np.array_equal(sent[-1]["faces"], f)  # its final state
+    with pytest.raises(SolveCancelled):  # Stop: the callback's False ends the solve at that check
+        solve(model, init, max_steps=20000, check_every=200, callback=LiveCloth(sent.append, stop=lambda: True))
+
+
 # ------------------------------------------------------------------------------------------ data
 def test_only_files_in_the_data_folders_open(ctl, shared_data):
     rec = Recorder(ctl)

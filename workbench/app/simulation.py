@@ -27,26 +27,34 @@ class LiveCloth:
 
     At most once per ``every_s`` of wall time it copies that cloth's positions (the only copy it makes),
     turns them into the cloth's mesh and hands ``{"vertices", "faces", "step", "final": False, "label"}`` to
-    ``send``; the checks in between cost a clock read. ``stop()`` returning True makes it return False, which
-    cancels the solve (:class:`sim.solver.SolveCancelled`). ``cloth``: which cloth of the batch to show
-    (the fit's first cloth is the centre of its star, seed 0: the current estimate).
+    ``send``; the checks in between cost a clock read. Once the shown cloth has converged (or failed) it is
+    sent once more, unthrottled, and then not again in that batch (it no longer moves). ``stop()``
+    returning True makes it return False, which cancels the solve (:class:`sim.solver.SolveCancelled`).
+    ``cloth``: which cloth of the batch to show (the fit's first cloth is the centre of its star, seed 0:
+    the current estimate).
     """
 
     def __init__(self, send, every_s: float = 0.1, cloth: int = 0, stop=None, describe=None):
         self.send, self.every_s, self.cloth, self.stop, self.describe = send, every_s, cloth, stop, describe
         self._last = -float("inf")
+        self._frozen_sent = None  # the batch (model) whose shown cloth was last sent frozen
         self.updates = 0
 
     def __call__(self, progress) -> bool:
         if self.stop is not None and self.stop():
             return False
+        model = progress.model
+        b = min(self.cloth, model.n_cloths - 1)
+        frozen = bool(progress.converged[b] or progress.failed[b])
+        if frozen and self._frozen_sent is model:
+            return True  # it no longer moves and the view has its final state: nothing to resend
         now = time.monotonic()
-        if now - self._last >= self.every_s:
+        if now - self._last >= self.every_s or frozen:
             self._last = now
             from sim.mesh import grid_mesh  # noqa: PLC0415
 
-            model = progress.model
-            b = min(self.cloth, model.n_cloths - 1)
+            if frozen:
+                self._frozen_sent = model
             v, f = grid_mesh(model.grid, progress.positions(b), 0.5 * model.params[b].sample_diameter)
             label = self.describe(progress, b) if self.describe else f"settling, step {progress.steps}"
             self.send({"vertices": v, "faces": f, "step": int(progress.steps), "final": False, "label": label})
