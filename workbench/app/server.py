@@ -120,7 +120,8 @@ class WorkbenchApp:
     def _on_sim(self, sim: dict) -> None:
         now = time.monotonic()
         with self._sim_lock:
-            if not sim.get("final") and now - self._last_sim < SIM_MIN_INTERVAL_S:
+            # the last state of a settling cloth (final, or "settled" in a batch) is never dropped
+            if not (sim.get("final") or sim.get("settled")) and now - self._last_sim < SIM_MIN_INTERVAL_S:
                 return
             self._last_sim = now
         first = "simulated/cloth" not in self.scene.nodes

@@ -26,9 +26,10 @@ class LiveCloth:
     """A :func:`sim.solver.solve` callback that streams one cloth of the batch while it settles.
 
     At most once per ``every_s`` of wall time it copies that cloth's positions (the only copy it makes),
-    turns them into the cloth's mesh and hands ``{"vertices", "faces", "step", "final": False, "label"}`` to
-    ``send``; the checks in between cost a clock read. Once the shown cloth has converged (or failed) it is
-    sent once more, unthrottled, and then not again in that batch (it no longer moves). ``stop()``
+    turns them into the cloth's mesh and hands ``{"vertices", "faces", "step", "final": False, "label",
+    "settled"}`` to ``send``; the checks in between cost a clock read. Once the shown cloth has converged
+    (or failed) it is sent once more, unthrottled and marked ``settled``, and then not again in that batch
+    (it no longer moves). ``stop()``
     returning True makes it return False, which cancels the solve (:class:`sim.solver.SolveCancelled`).
     ``cloth``: which cloth of the batch to show (the fit's first cloth is the centre of its star, seed 0:
     the current estimate).
@@ -57,7 +58,8 @@ class LiveCloth:
                 self._frozen_sent = model
             v, f = grid_mesh(model.grid, progress.positions(b), 0.5 * model.params[b].sample_diameter)
             label = self.describe(progress, b) if self.describe else f"settling, step {progress.steps}"
-            self.send({"vertices": v, "faces": f, "step": int(progress.steps), "final": False, "label": label})
+            self.send({"vertices": v, "faces": f, "step": int(progress.steps), "final": False, "label": label,
+                       "settled": frozen})
             self.updates += 1
         return True
 
