@@ -29,10 +29,9 @@ class LiveCloth:
     turns them into the cloth's mesh and hands ``{"vertices", "faces", "step", "final": False, "label",
     "settled"}`` to ``send``; the checks in between cost a clock read. Once the shown cloth has converged
     (or failed) it is sent once more, unthrottled and marked ``settled``, and then not again in that batch
-    (it no longer moves). ``stop()``
-    returning True makes it return False, which cancels the solve (:class:`sim.solver.SolveCancelled`).
-    ``cloth``: which cloth of the batch to show (the fit's first cloth is the centre of its star, seed 0:
-    the current estimate).
+    (it no longer moves). ``stop()`` returning True makes it return False, which cancels the solve
+    (:class:`sim.solver.SolveCancelled`). ``cloth``: which cloth of the batch to show (the fit's first
+    cloth is the centre of its star, seed 0: the current estimate).
     """
 
     def __init__(self, send, every_s: float = 0.1, cloth: int = 0, stop=None, describe=None):
