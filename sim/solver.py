@@ -64,8 +64,10 @@ class SolveProgress:
     def positions(self, cloth: int | None = None) -> np.ndarray:
         """A copy of the current node positions, (B, ncell, 3) float64, or (ncell, 3) of one ``cloth``."""
         ncell = self.model.grid.ncell
-        x = self.state.x.numpy().reshape(self.model.n_cloths, ncell, 3)
-        return (x if cloth is None else x[cloth]).astype(np.float64)
+        if cloth is None:
+            return self.state.x.numpy().astype(np.float64).reshape(self.model.n_cloths, ncell, 3)
+        # a slice of the Warp array: on a GPU only that cloth crosses to the host
+        return self.state.x[cloth * ncell:(cloth + 1) * ncell].numpy().astype(np.float64)
 
 
 @dataclasses.dataclass
