@@ -90,6 +90,55 @@ def test_cancelled_raised_by_check():
         ctx.progress(0.5)
 
 
+def _burst(q, n):
+    """Worker target: a live view far faster than its consumer, interleaved with progress lines."""
+    for k in range(n):
+        q.put(("cloth", k))
+        if k % 10 == 0:
+            q.put(("line", f"line {k}"))
+    return "finished"
+
+
+def test_worker_passes_every_line_but_only_the_newest_live_update():
+    from workbench.app.worker import run_in_worker
+    from workbench.controller import Job, JobContext
+
+    got = []
+
+    def slow_consumer(kind, payload):
+        got.append((kind, payload))
+        time.sleep(0.3)  # meanwhile the whole burst is queued
+
+    ctx = JobContext(Job("x"), threading.Event(), lambda e, p: None)
+    assert run_in_worker(_burst, (50,), ctx, slow_consumer, latest_only=("cloth",)) == "finished"
+    cloths = [p for k, p in got if k == "cloth"]
+    assert [p for k, p in got if k == "line"] == [f"line {k}" for k in range(0, 50, 10)]  # all, in order
+    assert cloths[-1] == 49 and cloths == sorted(cloths)  # the newest always arrives; order kept
+    assert len(cloths) <= 5  # stale ones were skipped, not queued up behind the slow consumer
+
+
+def test_live_cloth_streams_one_cloth_until_it_settles_and_can_stop_the_solve():
+    from sim.builder import build_drape_model
+    from sim.mesh import grid_mesh
+    from sim.params import ClothParams
+    from sim.solver import SolveCancelled, solve
+    from workbench.app.simulation import LiveCloth
+
+    stiff, soft = ClothParams.from_bending_length(0.04), ClothParams.from_bending_length(0.012)
+    model, init = build_drape_model([stiff, soft], [0, 1], spacing=0.01)
+    reference = solve(model, init, max_steps=20000, check_every=200)
+    shown = int(np.argmin(reference.steps))  # the cloth that settles first; the other runs on
+    assert reference.converged.all() and reference.steps[shown] < reference.steps[1 - shown]
+    sent = []
+    live = LiveCloth(sent.append, every_s=0.0, cloth=shown)
+    res = solve(model, init, max_steps=20000, check_every=200, callback=live)
+    assert [m["step"] for m in sent] == list(range(200, int(reference.steps[shown]) + 1, 200))  # not after
+    v, f = grid_mesh(model.grid, res.positions[shown], 0.5 * stiff.sample_diameter)
+    assert np.array_equal(sent[-1]["vertices"], v) and np.array_equal(sent[-1]["faces"], f)  # its final state
+    with pytest.raises(SolveCancelled):  # Stop: the callback's False ends the solve at that check
+        solve(model, init, max_steps=20000, check_every=200, callback=LiveCloth(sent.append, stop=lambda: True))
+
+
 # ------------------------------------------------------------------------------------------ data
 def test_only_files_in_the_data_folders_open(ctl, shared_data):
     rec = Recorder(ctl)
@@ -275,16 +324,29 @@ def test_serve_input_errors(cli, argv, message):
 
 
 @pytest.mark.slow
-def test_stop_ends_a_fit_at_once(ctl):
+def test_fit_streams_the_settling_candidates_and_stop_ends_it_at_once(ctl):
     import multiprocessing
 
+    rec = Recorder(ctl)
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
     ctl.fit()
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and "simulating" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
-        time.sleep(0.2)
-    assert ctl.jobs.running, "the fit ended before it started simulating"
+    deadline = time.monotonic() + 180
+
+    def live():
+        return [s for s in rec.of("sim") if s.get("source") == "fit" and not s.get("final")]
+    while time.monotonic() < deadline and ctl.jobs.running and len(live()) < 4:
+        time.sleep(0.1)
+    assert ctl.jobs.running, f"the fit ended before streaming its candidates: {ctl.jobs.last.as_dict()}"
+    updates = live()
+    assert len(updates) >= 4, "no live cloth from the fit's own simulations"
+    # the candidate is seen while it settles: the steps advance, the cloth moves, and the rate is bounded
+    steps = [u["step"] for u in updates]
+    assert steps[:4] == sorted(steps[:4]) and len(set(steps)) >= 2
+    moved = [np.abs(np.asarray(b["vertices"]) - np.asarray(a["vertices"])).max()
+             for a, b in zip(updates, updates[1:]) if len(a["vertices"]) == len(b["vertices"])]
+    assert max(moved) > 1e-3
+    assert all("fit batch 1, cloth 1 of" in u["label"] for u in updates[:2]), updates[0]["label"]
     t0 = time.monotonic()
     ctl.stop()
     job = ctl.wait(30)
@@ -308,6 +370,10 @@ def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
     assert len(d) >= 3 and all(np.isfinite(d))
     sims = rec.of("sim")
     assert any(not s.get("final") for s in sims), "no live cloth updates while it settled"
+    # live during the fit itself: its candidates' cloth and their D arrive before the fitted drape settles
+    order = [(e, p.get("source")) for e, p in rec.events if e in ("sim", "fit")]
+    fitted = next(k for k, (e, source) in enumerate(order) if e == "sim" and source is None)
+    assert ("sim", "fit") in order[:fitted] and ("fit", None) in order[:fitted]
     final = [s for s in sims if s.get("final")][-1]
     assert final["params"]["bending_length_m"] == pytest.approx(fit["params"]["bending_length_m"])
     residuals = rec.of("residuals")[-1]["levels"]
