@@ -35,8 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from scanner_io.errors import InputError
-from sim.fitting.objective import (difference_matrix, locked_mean_difference, rms_radial_error, rotate_levels,
-                                   rotation_aligned_difference)
+from sim.fitting.objective import aligned_level_rms, difference_matrix, locked_mean_difference, rotate_levels
 from sim.fitting.plan import PLAN_DENSITY
 from sim.fitting.start import quadratic_vertex
 
@@ -307,38 +306,71 @@ def to_material_frame(captures: Sequence[dict], axis_rad: float) -> list[dict]:
     return [{**c, "levels": rotate_levels(c["levels"], -axis_rad)} for c in captures]
 
 
+RMS_DEFINITION = ("per capture, the simulated seed (of the verification batch) closest to it in rms radial "
+                  "error, after one best rotation/reflection of its node pattern (harmonics >= 3) for all levels; "
+                  "harmonics 1 (placement) and 2 (warp axis) compared in the pedestal frame as they are; rms over "
+                  "the 1 degree angles and the levels, by Parseval from the Fourier coefficients; mean over captures")
+
+
 def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
-    """rms radial error (best-aligned seed per capture), DC and node counts, measured versus simulated."""
+    """rms radial error (best seed per capture, and averaged over seeds), DC and node counts, measured versus
+    simulated, and the repeatability floor of the rms (real captures against each other,
+    :mod:`sim.fitting.floor`)."""
     sims = [s for s in evaluation.sims if s is not None]
     if not sims:
         raise InputError("every simulation of the fitted parameters failed; the fit has no result")
     from sim.fitting.features import evaluate_level
+    from sim.fitting.floor import repeatability_floor, total_rms
 
-    rms, aligned = [], []
-    for k, c in enumerate(captures):
-        j = int(np.argmin(evaluation.d[k]))
-        sim = evaluation.sims[j]
-        al = rotation_aligned_difference(c["levels"], sim["levels"])
-        aligned.append(rotate_levels(sim["levels"], al.rotation_rad, al.reflected))
-        rms.append(rms_radial_error(c["levels"], aligned[-1]))
+    measured = [c["levels"] for c in captures]
+    per_level, theta, reflected = aligned_level_rms(measured, [s["levels"] for s in sims], return_motion=True)
+    pair = total_rms(per_level)  # (M, S)
+    best = pair.argmin(axis=1)
+    rows = np.arange(len(captures))
+    rms = pair[rows, best]
     # the sections of the median capture and its best simulated drape, for plots (R in mm at 1 degree steps)
     k = int(np.argsort(rms)[len(rms) // 2])
+    aligned = rotate_levels(sims[best[k]]["levels"], theta[k, best[k]], bool(reflected[k, best[k]]), locked=(1, 2))
     phi = np.linspace(0, 2 * np.pi, 361)
     example = {"capture": captures[k].get("name"), "phi_rad": phi.tolist(), "rms_radial_mm": 1000 * rms[k],
                "levels": [{"z_m": float(m["z_m"]), "measured_r_mm": (1000 * evaluate_level(m, phi)).tolist(),
                            "sim_r_mm": (1000 * evaluate_level(s, phi)).tolist()}
-                          for m, s in zip(captures[k]["levels"], aligned[k])]}
+                          for m, s in zip(captures[k]["levels"], aligned)]}
     dc_m = np.array([c["dc_percent"] for c in captures])
     dc_s = np.array([s["dc_percent"] for s in sims])
     n_m = [int(c["nodes"]) for c in captures]
     n_s = [int(s["nodes"]) for s in sims]
-    return {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": [1000 * r for r in rms],
-            "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_values": dc_m.tolist(),
-            "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
-            "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
-            "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
-            "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
-            "objective": evaluation.j, "sections_example": example}
+    out = {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": (1000 * rms).tolist(),
+           "rms_definition": RMS_DEFINITION,
+           "rms_radial_mm_seed_mean": 1000 * float(pair.mean()),
+           "rms_radial_mm_per_level": (1000 * per_level[rows, best].mean(axis=0)).tolist(),
+           "rms_radial_mm_per_level_seed_mean": (1000 * per_level.mean(axis=(0, 1))).tolist(),
+           "rms_mean_shape_mm": 1000 * mean_shape_rms(measured, [s["levels"] for s in sims]),
+           "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_values": dc_m.tolist(),
+           "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
+           "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
+           "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
+           "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
+           "objective": evaluation.j, "sections_example": example}
+    if len(captures) > len(sims):
+        # what a second real capture achieves with as many tries as the simulation had seeds
+        out["rms_floor"] = repeatability_floor(captures, k_best=len(sims))
+    return out
+
+
+def mean_shape_rms(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]]) -> float:
+    """rms radial error (m) of the mean shape: the re-drape means of the mean radius and of the placement and
+    warp-axis harmonics (k = 1, 2), measured against simulated. The node pattern (k >= 3) averages away over
+    re-drapes and is left out, so this is what a deterministic model can be asked to reproduce."""
+    from sim.fitting.objective import level_coefficients
+
+    def means(drapes):
+        pairs = [level_coefficients(levels, 2) for levels in drapes]
+        return np.mean([p[0] for p in pairs], axis=0), np.mean([p[1] for p in pairs], axis=0)
+
+    hm, cm = means(measured)
+    hs, cs = means(simulated)
+    return float(np.sqrt(np.mean((hm - hs) ** 2 + 0.5 * (np.abs(cm - cs) ** 2).sum(axis=1))))
 
 
 def _mode(values: Sequence[int]) -> int:

@@ -146,16 +146,18 @@ def rotation_aligned_difference(
     return best
 
 
-def rotate_levels(levels: Sequence[dict], theta: float, reflect: bool = False) -> list[dict]:
-    """Apply the rigid motion of an :class:`Alignment` to levels: mirror about x first, then rotate by theta."""
+def rotate_levels(levels: Sequence[dict], theta: float, reflect: bool = False, locked: Sequence[int] = ()) -> list[dict]:
+    """Apply the rigid motion of an :class:`Alignment` to levels: mirror about x first, then rotate by theta.
+    Harmonics in ``locked`` are left as they are (the alignment of :func:`aligned_level_rms`)."""
     out = []
     for level in levels:
         a = np.asarray(level["a"], dtype=float)
         b = np.asarray(level["b"], dtype=float)
-        if reflect:
-            b = -b
         k = np.arange(len(a))
-        c = (a - 1j * b) * np.exp(-1j * k * theta)
+        moved = ~np.isin(k, list(locked))
+        if reflect:
+            b = np.where(moved, -b, b)
+        c = (a - 1j * b) * np.exp(-1j * np.where(moved, k, 0) * theta)
         out.append({**level, "a": np.real(c).tolist(), "b": (-np.imag(c)).tolist()})
     return out
 
@@ -205,26 +207,79 @@ def difference_matrix(measured: Sequence[Sequence[dict]], simulated: Sequence[Se
     harmonics = np.arange(1, order + 1)
     free = np.array([k not in set(locked) for k in harmonics])
     energy = (np.abs(cm[:, :, free]) ** 2).sum(axis=(1, 2))[:, None] + (np.abs(cs[:, :, free]) ** 2).sum(axis=(1, 2))[None]
-    theta = np.linspace(0.0, 2 * np.pi, _ROTATION_GRID, endpoint=False)
-    rot = np.exp(-1j * np.outer(harmonics[free], theta))  # (n_free, T)
     best = None
     for reflected in ((False, True) if allow_reflection else (False,)):
         sim = np.conj(cs) if reflected else cs
         fixed = locked_weight * (np.abs(cm[:, None][..., ~free] - sim[None][..., ~free]) ** 2).sum(axis=(2, 3))
         weights = np.einsum("mlk,slk->msk", np.conj(cm[:, :, free]), sim[:, :, free])
-        values = np.real(weights @ rot)  # (M, S, T)
-        j = values.argmax(axis=2)
-        # parabolic refinement of the grid maximum, as in _best_rotation
-        y1 = np.take_along_axis(values, j[..., None], 2)[..., 0]
-        y0 = np.take_along_axis(values, ((j - 1) % len(theta))[..., None], 2)[..., 0]
-        y2 = np.take_along_axis(values, ((j + 1) % len(theta))[..., None], 2)[..., 0]
-        denom = y0 - 2 * y1 + y2
-        offset = np.where(denom < 0, 0.5 * (y0 - y2) / np.where(denom < 0, denom, -1.0), 0.0)
-        t = theta[j] + np.clip(offset, -1, 1) * (theta[1] - theta[0])
+        t = _best_rotations(weights, harmonics[free])
         value = np.real(np.einsum("msk,msk->ms", weights, np.exp(-1j * t[..., None] * harmonics[free])))
         diff = base + fixed + np.maximum(energy - 2.0 * value, 0.0)
         best = diff if best is None else np.minimum(best, diff)
     return best
+
+
+def _best_rotations(weights: np.ndarray, harmonics: np.ndarray) -> np.ndarray:
+    """Per pair, the angle maximising Re(sum_k w_k exp(-1j*h_k*theta)) (``weights`` (..., K)): a 0.5 degree
+    grid, then the parabolic refinement of :func:`_best_rotation`."""
+    if len(harmonics) == 0:
+        return np.zeros(weights.shape[:-1])
+    theta = np.linspace(0.0, 2 * np.pi, _ROTATION_GRID, endpoint=False)
+    values = np.real(weights @ np.exp(-1j * np.outer(harmonics, theta)))  # (..., T)
+    j = values.argmax(axis=-1)
+    y1 = np.take_along_axis(values, j[..., None], -1)[..., 0]
+    y0 = np.take_along_axis(values, ((j - 1) % len(theta))[..., None], -1)[..., 0]
+    y2 = np.take_along_axis(values, ((j + 1) % len(theta))[..., None], -1)[..., 0]
+    denom = y0 - 2 * y1 + y2
+    offset = np.where(denom < 0, 0.5 * (y0 - y2) / np.where(denom < 0, denom, -1.0), 0.0)
+    return theta[j] + np.clip(offset, -1, 1) * (theta[1] - theta[0])
+
+
+def aligned_level_rms(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],
+                      order: int | None = None, locked: Sequence[int] = (1, 2),
+                      allow_reflection: bool = True, return_motion: bool = False):
+    """RMS radial error (m) per level between every measured and every simulated drape, shape (M, S, L);
+    with ``return_motion`` also the motions' angles (M, S) and reflection flags (M, S).
+
+    Each pair gets ONE motion for all its levels: the rotation (and reflection) of the simulated drape's
+    free harmonics that minimises the total rms. The ``locked`` harmonics are compared as they are, neither
+    rotated nor mirrored: their phase is physical in the pedestal frame (placement for k = 1, warp axis for
+    k = 2), and the node pattern (k >= 3) is where a re-drape's randomness is. (``rotate_levels(...,
+    locked=locked)`` applies the same motion to a drape.) By Parseval, per level ``rms^2 = (d a0/2)^2 +
+    sum_k |d c_k|^2 / 2``; the total rms of a pair is the root of the mean over levels of the squares.
+    """
+    if not measured or not simulated:
+        raise InputError("no drapes to compare")
+    _check_matching(measured[0], simulated[0])
+    if order is None:
+        order = min(max(len(l["a"]) for l in measured[0]), max(len(l["a"]) for l in simulated[0])) - 1
+    hm, cm = _stack(measured, order)
+    hs, cs = _stack(simulated, order)
+    if hm.shape[1] != hs.shape[1]:
+        raise InputError("measured and simulated drapes have different numbers of levels")
+    harmonics = np.arange(1, order + 1)
+    free = np.array([k not in set(locked) for k in harmonics])
+    mean_sq = (hm[:, None, :] - hs[None, :, :]) ** 2  # (M, S, L)
+    energy = (np.abs(cm[:, None, :, free]) ** 2).sum(axis=3) + (np.abs(cs[None, :, :, free]) ** 2).sum(axis=3)
+    best_total, best_levels, best_t, best_r = None, None, None, None
+    for reflected in ((False, True) if allow_reflection else (False,)):
+        sim = np.conj(cs) if reflected else cs
+        fixed = (np.abs(cm[:, None][..., ~free] - cs[None][..., ~free]) ** 2).sum(axis=3)  # (M, S, L), unmoved
+        per_level_w = np.conj(cm[:, None, :, free]) * sim[None, :, :, free]  # (M, S, L, K)
+        t = _best_rotations(per_level_w.sum(axis=2), harmonics[free])  # one rotation for all levels
+        value = np.real((per_level_w * np.exp(-1j * t[..., None, None] * harmonics[free])).sum(axis=3))
+        sq = mean_sq + 0.5 * (fixed + np.maximum(energy - 2.0 * value, 0.0))
+        total = sq.mean(axis=2)
+        if best_total is None:
+            best_total, best_levels, best_t, best_r = total, sq, t, np.zeros(t.shape, dtype=bool)
+        else:
+            better = total < best_total
+            best_total = np.where(better, total, best_total)
+            best_levels = np.where(better[..., None], sq, best_levels)
+            best_t, best_r = np.where(better, t, best_t), better
+    if return_motion:
+        return np.sqrt(best_levels), best_t % (2 * np.pi), best_r
+    return np.sqrt(best_levels)
 
 
 def locked_mean_difference(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]],

@@ -2,8 +2,11 @@
 
     python -m sim.fitting.report [--fabrics 1 2 ...] [--out benchmarks/results] [--seed 0]
 
-Writes ``fit_fabrics.json`` (every fit JSON), ``fit_fabrics.md`` (the table) and ``fit_fabric_NN.png``
-(sections of the median capture against its best simulated drape, DC and node-count distributions).
+Writes ``fit_fabrics.json`` (every fit JSON), ``fit_fabrics_floor.json`` (the repeatability floor of the
+rms over all captures of each fabric, :mod:`sim.fitting.floor`), ``fit_fabrics.md`` (the tables) and
+``fit_fabric_NN.png`` (sections of the median capture against its best simulated drape, per-level rms
+against the floor, DC and node-count distributions). Fabrics not named in ``--fabrics`` keep their stored
+rows.
 """
 
 from __future__ import annotations
@@ -25,7 +28,20 @@ def fit_fabric(path: Path, seed: int = 0, extra: list[str] | None = None) -> dic
     return args._run(args)
 
 
-def plot_fabric(fit: dict, out: Path, title: str) -> None:
+def fabric_floor(path: Path, k_best: int = 4) -> dict:
+    """The repeatability floor over ALL captures of one fabric_NN.npz, with the specimen split."""
+    import numpy as np
+
+    from sim.fitting.capture import FIT_LEVELS_Z_M
+    from sim.fitting.floor import repeatability_floor
+    from workbench.commands.fit import load_captures
+
+    captures, _ = load_captures(path, FIT_LEVELS_Z_M, 0, progress=False)
+    specimens = np.load(path)["sample"]
+    return repeatability_floor(captures, specimens=specimens, k_best=k_best)
+
+
+def plot_fabric(fit: dict, out: Path, title: str, floor: dict | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -34,8 +50,8 @@ def plot_fabric(fit: dict, out: Path, title: str) -> None:
 
     q = fit["quality"]
     ex = q["sections_example"]
-    fig = plt.figure(figsize=(12, 4))
-    ax = fig.add_subplot(1, 3, 1)
+    fig = plt.figure(figsize=(16, 4))
+    ax = fig.add_subplot(1, 4, 1)
     colours = plt.cm.viridis(np.linspace(0, 0.9, len(ex["levels"])))
     deg = np.degrees(ex["phi_rad"])
     for lv, col in zip(ex["levels"], colours):
@@ -46,7 +62,19 @@ def plot_fabric(fit: dict, out: Path, title: str) -> None:
     ax.legend(fontsize=6, ncol=2)
     ax.set_title(f"{ex['capture']}: measured (solid), best simulated (dashed)\nrms {ex['rms_radial_mm']:.1f} mm",
                  fontsize=8)
-    ax2 = fig.add_subplot(1, 3, 2)
+    ax4 = fig.add_subplot(1, 4, 2)
+    z_mm = [-1000 * lv["z_m"] for lv in ex["levels"]]
+    ax4.plot(z_mm, q["rms_radial_mm_per_level"], "o-", color="tab:red", label="sim, best of the seeds")
+    ax4.plot(z_mm, q["rms_radial_mm_per_level_seed_mean"], "o--", color="tab:red", label="sim, seed average")
+    if floor:
+        ax4.plot(z_mm, floor["pair_per_level_mm"], "s-", color="tab:blue", label="real capture vs capture")
+        ax4.plot(z_mm, floor["vs_mean_per_level_mm"], "s:", color="tab:blue", label="real capture vs mean")
+    ax4.axhline(GOALS["rms_mm"], color="k", lw=0.8, ls=":")
+    ax4.set_xlabel("depth below pedestal top (mm)")
+    ax4.set_ylabel("rms radial error (mm)")
+    ax4.legend(fontsize=6)
+    ax4.set_title("rms per level: simulation vs the real repeatability floor", fontsize=8)
+    ax2 = fig.add_subplot(1, 4, 3)
     dc_m = q.get("dc_percent_measured_values") or []
     ax2.hist(dc_m, bins=10, color="tab:blue", alpha=0.6, label="measured captures")
     for v in q["dc_percent_sim_values"]:
@@ -55,7 +83,7 @@ def plot_fabric(fit: dict, out: Path, title: str) -> None:
     ax2.set_xlabel("DC (%)")
     ax2.set_title(f"DC measured {q['dc_percent_measured']:.1f} vs sim {q['dc_percent_sim']:.1f} (red)", fontsize=9)
     ax2.legend(fontsize=7)
-    ax3 = fig.add_subplot(1, 3, 3)
+    ax3 = fig.add_subplot(1, 4, 4)
     nm, ns = q["nodes_counts_measured"], q["nodes_counts_sim"]
     keys = sorted({int(k) for k in [*nm, *ns]})
     tot_m, tot_s = sum(nm.values()), sum(ns.values())
@@ -73,26 +101,73 @@ def plot_fabric(fit: dict, out: Path, title: str) -> None:
     plt.close(fig)
 
 
+def goals_met(fit: dict) -> dict:
+    q = fit["quality"]
+    return {"dc": abs(q["dc_percent_sim"] - q["dc_percent_measured"]) <= GOALS["dc_points"],
+            "nodes": abs(q["nodes_sim"] - q["nodes_measured"]) <= GOALS["nodes"],
+            "rms": q["rms_radial_mm"] <= GOALS["rms_mm"]}
+
+
 def table(fits: dict) -> str:
-    lines = ["| fabric | model | c (mm) ± capture SD (± SE) | ratio ± SD | axis (deg) | rms (mm) | DC meas ± SD | "
-             "DC sim | nodes meas (mode) | nodes sim (mode) | goals met (DC/nodes/rms) | sims | s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| fabric | model | c (mm) ± capture SD (± SE) | ratio ± SD | axis (deg) | DC meas ± SD | DC sim | "
+             "nodes meas (mode) | nodes sim (mode) | rms best seed (mm) | rms seed avg | rms floor: real best of k | "
+             "mean-shape rms | goals met (DC/nodes/rms) | sims | s (CPU s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, f in fits.items():
         p, q = f["params"], f["quality"]
-        dc_ok = abs(q["dc_percent_sim"] - q["dc_percent_measured"]) <= GOALS["dc_points"]
-        n_ok = abs(q["nodes_sim"] - q["nodes_measured"]) <= GOALS["nodes"]
-        r_ok = q["rms_radial_mm"] <= GOALS["rms_mm"]
+        ok = goals_met(f)
         ratio = (f"{p['bending_ratio']:.2f} ± {p.get('bending_ratio_sd') or 0:.2f}" if f["model"] == "orthotropic"
                  else "1 (isotropic)")
+        fl = q.get("rms_floor")
+        floor = f"{fl['best_of_k_mm']:.1f} (k = {fl['k_best']})" if fl else "n/a"
+        cpu = f" ({f['cpu_seconds']:.0f})" if "cpu_seconds" in f else ""
         lines.append(
             f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {1000 * (p['bending_length_sd_m'] or 0):.2f} "
             f"(± {_mm(p['bending_length_se_m'])}) | {ratio} | {p['bending_axis_deg']:.0f} | "
-            f"{q['rms_radial_mm']:.1f} | {q['dc_percent_measured']:.1f} ± {q['dc_percent_measured_sd']:.1f} | "
+            f"{q['dc_percent_measured']:.1f} ± {q['dc_percent_measured_sd']:.1f} | "
             f"{q['dc_percent_sim']:.1f} | {_fmt_counts(q['nodes_counts_measured'])} ({q['nodes_measured']}) | "
-            f"{_fmt_counts(q['nodes_counts_sim'])} ({q['nodes_sim']}) | "
-            f"{'yes' if dc_ok else 'NO'}/{'yes' if n_ok else 'NO'}/{'yes' if r_ok else 'NO'} | "
-            f"{f['simulations']} | {f['seconds']:.0f} |")
+            f"{_fmt_counts(q['nodes_counts_sim'])} ({q['nodes_sim']}) | {q['rms_radial_mm']:.1f} | "
+            f"{q.get('rms_radial_mm_seed_mean', float('nan')):.1f} | {floor} | "
+            f"{q.get('rms_mean_shape_mm', float('nan')):.1f} | "
+            f"{'yes' if ok['dc'] else 'NO'}/{'yes' if ok['nodes'] else 'NO'}/{'yes' if ok['rms'] else 'NO'} | "
+            f"{f['simulations']} | {f['seconds']:.0f}{cpu} |")
+    n = len(fits)
+    met = {k: sum(goals_met(f)[k] for f in fits.values()) for k in ("dc", "nodes", "rms")}
+    lines.append("")
+    lines.append(f"Goals met: DC {met['dc']}/{n}, nodes {met['nodes']}/{n}, rms <= {GOALS['rms_mm']} mm {met['rms']}/{n}.")
     return "\n".join(lines) + "\n"
+
+
+def floor_table(floors: dict) -> str:
+    lines = ["| fabric | captures | capture vs capture | same specimen | other specimens | best of 4 others | "
+             "vs mean of the others | rigid (all harmonics rotated) | capture vs capture per level, z = -5 ... -55 mm |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, f in floors.items():
+        lines.append(f"| {name} | {f['captures']} | {f['pair_mm']:.1f} | {f.get('pair_same_specimen_mm', float('nan')):.1f} | "
+                     f"{f.get('pair_other_specimen_mm', float('nan')):.1f} | {f['best_of_k_mm']:.1f} | "
+                     f"{f['vs_mean_mm']:.1f} | {f['pair_rigid_mm']:.1f} | "
+                     f"{' / '.join(f'{v:.1f}' for v in f['pair_per_level_mm'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def markdown(fits: dict, floors: dict) -> str:
+    fits, floors = dict(sorted(fits.items())), dict(sorted(floors.items()))
+    return ("# Fits of the 10 real Cusick fabrics (shared data cusick_bdp)\n\n"
+            "Reproduce: `python -m sim.fitting.report` (each row is `workbench fit fabric_NN.npz`, 24 of the 48 "
+            "captures; the floor table uses all 48).\n"
+            f"Goals: DC within {GOALS['dc_points']} points of the fabric's mean, modal node count within "
+            f"±{GOALS['nodes']}, rms radial error <= {GOALS['rms_mm']} mm.\n\n"
+            "**rms best seed**: per capture the verification seed closest to it (of k = 4), after one best "
+            "rotation/reflection of the node pattern (harmonics >= 3) for all levels, harmonics 1-2 in the pedestal "
+            "frame; mean over captures. **rms seed avg**: the same, averaged over the seeds instead of the best. "
+            "**rms floor**: the same figure with the k seeds replaced by k other REAL captures of the fabric (exact "
+            "expectation over the draws): what a simulator that drapes exactly like a real re-drape would score. "
+            "**mean-shape rms**: the re-drape means of the mean radius and harmonics 1-2, measured against "
+            "simulated (the node pattern averages away). docs/fitting.md has the details.\n\n"
+            + table(fits)
+            + "\n## Repeatability floor: real captures against each other (rms radial error, mm)\n\n"
+              "Same alignment as above; 12 specimens x 4 captures per fabric. `sim.fitting.floor`.\n\n"
+            + floor_table(floors))
 
 
 def _mm(value) -> str:
@@ -113,21 +188,21 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results_path = out / "fit_fabrics.json"
+    results_path, floor_path = out / "fit_fabrics.json", out / "fit_fabrics_floor.json"
     fits = json.loads(results_path.read_text()) if results_path.exists() else {}
+    floors = json.loads(floor_path.read_text()) if floor_path.exists() else {}
     for n in args.fabrics:
         name = f"fabric_{n:02d}"
         t0 = time.perf_counter()
         sys.stderr.write(f"report: fitting {name}\n")
-        fit = fit_fabric(Path(args.data) / f"{name}.npz", args.seed, args.fit_args.split())
+        path = Path(args.data) / f"{name}.npz"
+        fit = fit_fabric(path, args.seed, args.fit_args.split())
         fits[name] = json.loads(json.dumps(fit, default=float))
-        plot_fabric(fit, out / f"fit_{name}.png", name)
+        floors[name] = fabric_floor(path)
+        plot_fabric(fit, out / f"fit_{name}.png", name, floors[name])
         results_path.write_text(json.dumps(dict(sorted(fits.items())), indent=1))
-        (out / "fit_fabrics.md").write_text(
-            "# Fits of the 10 real Cusick fabrics (shared data cusick_bdp)\n\n"
-            "Reproduce: `python -m sim.fitting.report` (each row is `workbench fit fabric_NN.npz`).\n"
-            f"Goals: DC within {GOALS['dc_points']} points of the fabric's mean, modal node count within "
-            f"±{GOALS['nodes']}, rms radial error <= {GOALS['rms_mm']} mm.\n\n" + table(dict(sorted(fits.items()))))
+        floor_path.write_text(json.dumps(dict(sorted(floors.items())), indent=1))
+        (out / "fit_fabrics.md").write_text(markdown(fits, floors))
         sys.stderr.write(f"report: {name} done in {time.perf_counter() - t0:.0f} s\n")
     return 0
 

@@ -115,7 +115,7 @@ def _run(args):
     from sim.fitting.fit import FitOptions, fit_captures
     from sim.fitting.start import group_sets
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     path = Path(args.input)
     if not path.exists():
         raise InputError(f"{path} does not exist (expected a mesh, sample-set folder, fabric_NN.npz, scan folder "
@@ -172,6 +172,7 @@ def _run(args):
     result["export"] = cloth_params_json(c, p["bending_ratio"], p["bending_axis_deg"], density,
                                          meta.sample_diameter_m, meta.pedestal_diameter_m)
     result["seconds"] = time.perf_counter() - t0
+    result["cpu_seconds"] = time.process_time() - cpu0  # this process (all its threads)
     result["seed"] = args.seed
     if args.export:
         from scanner_io.atomic import atomic_write_json
