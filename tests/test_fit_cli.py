@@ -109,3 +109,10 @@ def test_missing_input_and_database(tmp_path, cli):
     path.write_text(json.dumps({"captures": [_capture([_level(z) for z in FIT_LEVELS_Z_M])]}))
     res = cli("fit", str(path), "--db", str(tmp_path / "none.sqlite"), "--json", "-")
     assert res.returncode == 2 and "db build" in res.stderr
+
+
+def test_negative_shadow_weight_is_refused(tmp_path, cli):
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps({"captures": [_capture([_level(z) for z in FIT_LEVELS_Z_M])]}))
+    res = cli("fit", str(path), "--json", "-", "--shadow-weight", "-1")
+    assert res.returncode == 2 and "--shadow-weight" in res.stderr and "Traceback" not in res.stderr

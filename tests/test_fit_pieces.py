@@ -5,7 +5,8 @@ import pytest
 
 from scanner_io.errors import InputError
 from sim.fitting.objective import (amplitude_difference, difference_matrix, fourier_difference,
-                                   locked_mean_difference, rotation_aligned_difference)
+                                   locked_mean_difference, rotation_aligned_difference, shadow_difference,
+                                   shadow_radius)
 from sim.fitting.start import quadratic_vertex, scramble_nodes
 from test_fit_objective import random_levels
 
@@ -82,3 +83,16 @@ def test_plan_spans_the_real_fabrics(shared_data):
     assert 0.05 < np.mean(soft > 0) < 0.5 and soft.max() <= 0.35
     with pytest.raises(InputError):
         make_plan(0)
+
+
+def test_shadow_radius_turns_the_drape_coefficient_into_an_area_equivalent_radius():
+    # DC 0: the shadow is the pedestal; DC 100: the flat sample
+    np.testing.assert_allclose(shadow_radius([0.0, 100.0], 0.30, 0.18), [0.09, 0.15])
+    r = shadow_radius(60.0, 0.30, 0.18)
+    area = np.pi * r**2
+    assert (area - np.pi * 0.09**2) / (np.pi * (0.15**2 - 0.09**2)) == pytest.approx(0.60)
+    # per measured drape against the simulated MEAN shadow radius; zero only where they agree
+    d = shadow_difference([60.0, 70.0], [60.0, 70.0])
+    mean_r = shadow_radius([60.0, 70.0]).mean()
+    np.testing.assert_allclose(d, (shadow_radius([60.0, 70.0]) - mean_r) ** 2)
+    assert np.all(shadow_difference([65.0], [65.0, 65.0]) < 1e-20)

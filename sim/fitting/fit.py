@@ -5,11 +5,15 @@ The static drape fixes B/w, not B and w apart, so all simulations use one densit
 database) and B is reported only for a known density (docs/fitting.md, identifiability).
 
 Objective of a candidate p, jointly over the M captures (re-drapes) of the fabric:
-``J(p) = mean_m min_s D(m, sim(p, seed_s)) + L(p)`` with D the rotation/reflection-aligned Eq. 9 over the
+``J(p) = mean_m [min_s D(m, sim(p, seed_s)) + S_m(p)] + L(p)`` with D the rotation/reflection-aligned Eq. 9 over the
 mean radius and the free harmonics (k >= 3) (:func:`sim.fitting.objective.difference_matrix`), and L the
 difference of the re-drape MEAN second harmonic, locked to the warp axis
 (:func:`sim.fitting.objective.locked_mean_difference`): a single drape's second harmonic is mostly where its
-nodes fell, its mean over re-drapes is the anisotropy. The first harmonic (placement) is left out. The node count of a drape is a random
+nodes fell, its mean over re-drapes is the anisotropy. The first harmonic (placement) is left out. Plus S, the
+shadow term (:func:`sim.fitting.objective.shadow_difference`): the drape coefficient, as the radius of the
+disc of the shadow's area, against the seeds' mean (weight ``FitOptions.shadow_weight``). Without
+it the node-pattern term, which jumps whenever one seed changes its node count, outvoted the mean shape and
+the fit missed the DC (fabric 9: by 3.2 points; docs/fitting.md). The node count of a drape is a random
 label, so every candidate is draped with several seeds and each capture is compared with the seed that
 matches it best; the seeds are the same for every candidate (common random numbers), which keeps J smooth
 in p.
@@ -35,7 +39,8 @@ from typing import Sequence
 import numpy as np
 
 from scanner_io.errors import InputError
-from sim.fitting.objective import aligned_level_rms, difference_matrix, locked_mean_difference, rotate_levels
+from sim.fitting.objective import (aligned_level_rms, difference_matrix, locked_mean_difference, rotate_levels,
+                                   shadow_difference)
 from sim.fitting.plan import PLAN_DENSITY
 from sim.fitting.start import quadratic_vertex
 
@@ -55,6 +60,10 @@ class FitOptions:
     variant: str = "aligned"
     mean_weight: float = 10.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9 (docs/fitting.md: measured)
     locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
+    # weight of the shadow-radius (DC) term: a DC error of 2 points (about 1 mm of shadow radius) costs as
+    # much as one seed changing its node count costs the node-pattern term (~4e-4 m², measured on fabric 9;
+    # docs/fitting.md); 0 leaves it out
+    shadow_weight: float = 400.0
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
     max_steps: int | None = None
@@ -71,10 +80,11 @@ class Evaluation:
     d: np.ndarray  # (M, S) differences
     converged: list
     locked: float = 0.0  # locked-harmonic mean term (m²), common to all captures
+    shadow: np.ndarray | float = 0.0  # per capture: its shadow radius (DC) against the seeds' mean (m²)
 
     @property
     def per_capture(self) -> np.ndarray:
-        return self.d.min(axis=1) + self.locked
+        return self.d.min(axis=1) + self.locked + self.shadow
 
     @property
     def j(self) -> float:
@@ -133,7 +143,7 @@ class Evaluator:
             group = sims[k * len(seeds):(k + 1) * len(seeds)]
             ok = [s for s in group if s is not None]
             d = np.full((len(measured), len(group)), np.inf)
-            locked = 0.0
+            locked, shadow = 0.0, np.zeros(len(measured))
             if ok:
                 cols = [i for i, s in enumerate(group) if s is not None]
                 lw = 0.0 if self.options.locked_mean and self.options.variant == "aligned" else 1.0
@@ -142,9 +152,12 @@ class Evaluator:
                 if lw == 0.0:
                     # the re-drape mean second harmonic is a mean-shape term like the mean radius: same weight
                     locked = self.options.mean_weight * locked_mean_difference(measured, [s["levels"] for s in ok])
+                shadow = self.options.shadow_weight * shadow_difference(
+                    [c["dc_percent"] for c in self.captures], [s["dc_percent"] for s in ok],
+                    self.meta.sample_diameter_m, self.meta.pedestal_diameter_m)
             drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
             e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes],
-                           locked=locked)
+                           locked=locked, shadow=shadow)
             self.history.append(e)
             out.append(e)
         return out
@@ -352,7 +365,7 @@ def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
            "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
            "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
            "objective": evaluation.j, "sections_example": example}
-    if len(captures) > len(sims):
+    if len(captures) >= max(3, len(sims) + 1):
         # what a second real capture achieves with as many tries as the simulation had seeds
         out["rms_floor"] = repeatability_floor(captures, k_best=len(sims))
     return out

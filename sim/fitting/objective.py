@@ -295,3 +295,20 @@ def locked_mean_difference(measured: Sequence[Sequence[dict]], simulated: Sequen
     _, cs = _stack(simulated, order)
     idx = [k - 1 for k in harmonics]
     return float(np.sum(np.abs(cm[:, :, idx].mean(axis=0) - cs[:, :, idx].mean(axis=0)) ** 2))
+
+
+def shadow_radius(dc_percent, sample_diameter: float = 0.30, pedestal_diameter: float = 0.18) -> np.ndarray:
+    """Radius (m) of the disc whose area is the drape's shadow: DC = (A_shadow - A_pedestal) / (A_sample -
+    A_pedestal), so r = sqrt(r_p^2 + DC (r_s^2 - r_p^2)). It puts the DC in the units of the mean radius."""
+    rp, rs = 0.5 * pedestal_diameter, 0.5 * sample_diameter
+    return np.sqrt(rp * rp + np.asarray(dc_percent, dtype=float) / 100.0 * (rs * rs - rp * rp))
+
+
+def shadow_difference(measured_dc: Sequence[float], simulated_dc: Sequence[float], sample_diameter: float = 0.30,
+                      pedestal_diameter: float = 0.18) -> np.ndarray:
+    """Per measured drape, the squared difference (m²) of its shadow radius (:func:`shadow_radius`) from the
+    simulated re-drapes' MEAN shadow radius: the drape coefficient, the test's own measurement, as a
+    mean-shape term. (Its mean over the measured drapes is minimised where the mean DCs agree.)"""
+    rm = shadow_radius(measured_dc, sample_diameter, pedestal_diameter)
+    rs = shadow_radius(simulated_dc, sample_diameter, pedestal_diameter).mean()
+    return (rm - rs) ** 2

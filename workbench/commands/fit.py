@@ -33,6 +33,8 @@ def add_parser(sub):
     p.add_argument("--optimiser", default="star", choices=("star", "brent"))
     p.add_argument("--mean-weight", type=float, default=10.0,
                    help="weight of the mean-radius term against the harmonics (default 10; 1 = Eq. 9)")
+    p.add_argument("--shadow-weight", type=float, default=400.0,
+                   help="weight of the drape-coefficient (shadow radius) term (default 400; 0 = off)")
     p.add_argument("--seeds-per-candidate", type=int, default=2)
     p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
     p.add_argument("--rounds", type=int, default=2)
@@ -121,6 +123,8 @@ def _run(args):
         raise InputError(f"{path} does not exist (expected a mesh, sample-set folder, fabric_NN.npz, scan folder "
                          "or measure JSON)")
     density = _positive(args.density, "--density") or _density_known(path)
+    if not (math.isfinite(args.shadow_weight) and args.shadow_weight >= 0):
+        raise InputError(f"--shadow-weight must be a number >= 0, got {args.shadow_weight}")
     for name in ("seeds_per_candidate", "final_seeds", "rounds"):
         if getattr(args, name) < 1:
             raise InputError(f"--{name.replace('_', '-')} must be at least 1")
@@ -141,7 +145,8 @@ def _run(args):
     if not same:
         sys.stderr.write("fit: the input's levels differ from the database's; starting from a default guess\n")
     options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
-                         rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight, spacing=db_meta.get("spacing_m"),
+                         rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight,
+                         shadow_weight=args.shadow_weight, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
     result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
