@@ -96,3 +96,14 @@ def test_shadow_radius_turns_the_drape_coefficient_into_an_area_equivalent_radiu
     mean_r = shadow_radius([60.0, 70.0]).mean()
     np.testing.assert_allclose(d, (shadow_radius([60.0, 70.0]) - mean_r) ** 2)
     assert np.all(shadow_difference([65.0], [65.0, 65.0]) < 1e-20)
+
+
+def test_hypothesis_runner_drapes_and_measures_each_value():
+    from sim.fitting.hypotheses import run
+
+    rows = run(0.02, 0.015, "shear_ratio", [1.0, 0.1], [0])
+    assert [r["shear_ratio"] for r in rows] == [1.0, 0.1]
+    for r in rows:
+        assert r["converged"] and 0 < r["dc_percent"] < 100 and r["nodes"] >= 3
+    with pytest.raises(SystemExit, match="not a ClothParams field"):
+        run(0.02, 0.015, "stiffness", [1.0], [0])
