@@ -5,11 +5,15 @@ The static drape fixes B/w, not B and w apart, so all simulations use one densit
 database) and B is reported only for a known density (docs/fitting.md, identifiability).
 
 Objective of a candidate p, jointly over the M captures (re-drapes) of the fabric:
-``J(p) = mean_m min_s D(m, sim(p, seed_s)) + L(p)`` with D the rotation/reflection-aligned Eq. 9 over the
+``J(p) = mean_m [min_s D(m, sim(p, seed_s)) + S_m(p)] + L(p)`` with D the rotation/reflection-aligned Eq. 9 over the
 mean radius and the free harmonics (k >= 3) (:func:`sim.fitting.objective.difference_matrix`), and L the
 difference of the re-drape MEAN second harmonic, locked to the warp axis
 (:func:`sim.fitting.objective.locked_mean_difference`): a single drape's second harmonic is mostly where its
-nodes fell, its mean over re-drapes is the anisotropy. The first harmonic (placement) is left out. The node count of a drape is a random
+nodes fell, its mean over re-drapes is the anisotropy. The first harmonic (placement) is left out. Plus S, the
+shadow term (:func:`sim.fitting.objective.shadow_difference`): the drape coefficient, as the radius of the
+disc of the shadow's area, against the seeds' mean (weight ``FitOptions.shadow_weight``). Without
+it the node-pattern term, which jumps whenever one seed changes its node count, outvoted the mean shape and
+the fit missed the DC (fabric 9: by 3.2 points; docs/fitting.md). The node count of a drape is a random
 label, so every candidate is draped with several seeds and each capture is compared with the seed that
 matches it best; the seeds are the same for every candidate (common random numbers), which keeps J smooth
 in p.
@@ -35,8 +39,8 @@ from typing import Sequence
 import numpy as np
 
 from scanner_io.errors import InputError
-from sim.fitting.objective import (difference_matrix, locked_mean_difference, rms_radial_error, rotate_levels,
-                                   rotation_aligned_difference)
+from sim.fitting.objective import (aligned_level_rms, difference_matrix, locked_mean_difference, rotate_levels,
+                                   shadow_difference)
 from sim.fitting.plan import PLAN_DENSITY
 from sim.fitting.start import quadratic_vertex
 
@@ -56,6 +60,10 @@ class FitOptions:
     variant: str = "aligned"
     mean_weight: float = 10.0  # weight of the mean-radius (a0/2) term; 1 is Eq. 9 (docs/fitting.md: measured)
     locked_mean: bool = True  # compare locked harmonics by their re-drape mean (see module notes)
+    # weight of the shadow-radius (DC) term: a DC error of 2 points (about 1 mm of shadow radius) costs as
+    # much as one seed changing its node count costs the node-pattern term (~4e-4 m², measured on fabric 9;
+    # docs/fitting.md); 0 leaves it out
+    shadow_weight: float = 400.0
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
     max_steps: int | None = None
@@ -77,10 +85,11 @@ class Evaluation:
     d: np.ndarray  # (M, S) differences
     converged: list
     locked: float = 0.0  # locked-harmonic mean term (m²), common to all captures
+    shadow: np.ndarray | float = 0.0  # per capture: its shadow radius (DC) against the seeds' mean (m²)
 
     @property
     def per_capture(self) -> np.ndarray:
-        return self.d.min(axis=1) + self.locked
+        return self.d.min(axis=1) + self.locked + self.shadow
 
     @property
     def j(self) -> float:
@@ -139,7 +148,7 @@ class Evaluator:
             group = sims[k * len(seeds):(k + 1) * len(seeds)]
             ok = [s for s in group if s is not None]
             d = np.full((len(measured), len(group)), np.inf)
-            locked = 0.0
+            locked, shadow = 0.0, np.zeros(len(measured))
             if ok:
                 cols = [i for i, s in enumerate(group) if s is not None]
                 lw = 0.0 if self.options.locked_mean and self.options.variant == "aligned" else 1.0
@@ -148,9 +157,12 @@ class Evaluator:
                 if lw == 0.0:
                     # the re-drape mean second harmonic is a mean-shape term like the mean radius: same weight
                     locked = self.options.mean_weight * locked_mean_difference(measured, [s["levels"] for s in ok])
+                shadow = self.options.shadow_weight * shadow_difference(
+                    [c["dc_percent"] for c in self.captures], [s["dc_percent"] for s in ok],
+                    self.meta.sample_diameter_m, self.meta.pedestal_diameter_m)
             drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
             e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes],
-                           locked=locked)
+                           locked=locked, shadow=shadow)
             self.history.append(e)
             out.append(e)
             if self.options.on_evaluation is not None:
@@ -314,38 +326,71 @@ def to_material_frame(captures: Sequence[dict], axis_rad: float) -> list[dict]:
     return [{**c, "levels": rotate_levels(c["levels"], -axis_rad)} for c in captures]
 
 
+RMS_DEFINITION = ("per capture, the simulated seed (of the verification batch) closest to it in rms radial "
+                  "error, after one best rotation/reflection of its node pattern (harmonics >= 3) for all levels; "
+                  "harmonics 1 (placement) and 2 (warp axis) compared in the pedestal frame as they are; rms over "
+                  "the 1 degree angles and the levels, by Parseval from the Fourier coefficients; mean over captures")
+
+
 def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
-    """rms radial error (best-aligned seed per capture), DC and node counts, measured versus simulated."""
+    """rms radial error (best seed per capture, and averaged over seeds), DC and node counts, measured versus
+    simulated, and the repeatability floor of the rms (real captures against each other,
+    :mod:`sim.fitting.floor`)."""
     sims = [s for s in evaluation.sims if s is not None]
     if not sims:
         raise InputError("every simulation of the fitted parameters failed; the fit has no result")
     from sim.fitting.features import evaluate_level
+    from sim.fitting.floor import repeatability_floor, total_rms
 
-    rms, aligned = [], []
-    for k, c in enumerate(captures):
-        j = int(np.argmin(evaluation.d[k]))
-        sim = evaluation.sims[j]
-        al = rotation_aligned_difference(c["levels"], sim["levels"])
-        aligned.append(rotate_levels(sim["levels"], al.rotation_rad, al.reflected))
-        rms.append(rms_radial_error(c["levels"], aligned[-1]))
+    measured = [c["levels"] for c in captures]
+    per_level, theta, reflected = aligned_level_rms(measured, [s["levels"] for s in sims], return_motion=True)
+    pair = total_rms(per_level)  # (M, S)
+    best = pair.argmin(axis=1)
+    rows = np.arange(len(captures))
+    rms = pair[rows, best]
     # the sections of the median capture and its best simulated drape, for plots (R in mm at 1 degree steps)
     k = int(np.argsort(rms)[len(rms) // 2])
+    aligned = rotate_levels(sims[best[k]]["levels"], theta[k, best[k]], bool(reflected[k, best[k]]), locked=(1, 2))
     phi = np.linspace(0, 2 * np.pi, 361)
     example = {"capture": captures[k].get("name"), "phi_rad": phi.tolist(), "rms_radial_mm": 1000 * rms[k],
                "levels": [{"z_m": float(m["z_m"]), "measured_r_mm": (1000 * evaluate_level(m, phi)).tolist(),
                            "sim_r_mm": (1000 * evaluate_level(s, phi)).tolist()}
-                          for m, s in zip(captures[k]["levels"], aligned[k])]}
+                          for m, s in zip(captures[k]["levels"], aligned)]}
     dc_m = np.array([c["dc_percent"] for c in captures])
     dc_s = np.array([s["dc_percent"] for s in sims])
     n_m = [int(c["nodes"]) for c in captures]
     n_s = [int(s["nodes"]) for s in sims]
-    return {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": [1000 * r for r in rms],
-            "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_values": dc_m.tolist(),
-            "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
-            "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
-            "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
-            "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
-            "objective": evaluation.j, "sections_example": example}
+    out = {"rms_radial_mm": 1000 * float(np.mean(rms)), "rms_radial_mm_per_capture": (1000 * rms).tolist(),
+           "rms_definition": RMS_DEFINITION,
+           "rms_radial_mm_seed_mean": 1000 * float(pair.mean()),
+           "rms_radial_mm_per_level": (1000 * per_level[rows, best].mean(axis=0)).tolist(),
+           "rms_radial_mm_per_level_seed_mean": (1000 * per_level.mean(axis=(0, 1))).tolist(),
+           "rms_mean_shape_mm": 1000 * mean_shape_rms(measured, [s["levels"] for s in sims]),
+           "dc_percent_measured": float(dc_m.mean()), "dc_percent_measured_values": dc_m.tolist(),
+           "dc_percent_measured_sd": float(dc_m.std(ddof=1)) if len(dc_m) > 1 else 0.0,
+           "dc_percent_sim": float(dc_s.mean()), "dc_percent_sim_values": dc_s.tolist(),
+           "nodes_measured": _mode(n_m), "nodes_sim": _mode(n_s),
+           "nodes_counts_measured": _counts(n_m), "nodes_counts_sim": _counts(n_s),
+           "objective": evaluation.j, "sections_example": example}
+    if len(captures) >= max(3, len(sims) + 1):
+        # what a second real capture achieves with as many tries as the simulation had seeds
+        out["rms_floor"] = repeatability_floor(captures, k_best=len(sims))
+    return out
+
+
+def mean_shape_rms(measured: Sequence[Sequence[dict]], simulated: Sequence[Sequence[dict]]) -> float:
+    """rms radial error (m) of the mean shape: the re-drape means of the mean radius and of the placement and
+    warp-axis harmonics (k = 1, 2), measured against simulated. The node pattern (k >= 3) averages away over
+    re-drapes and is left out, so this is what a deterministic model can be asked to reproduce."""
+    from sim.fitting.objective import level_coefficients
+
+    def means(drapes):
+        pairs = [level_coefficients(levels, 2) for levels in drapes]
+        return np.mean([p[0] for p in pairs], axis=0), np.mean([p[1] for p in pairs], axis=0)
+
+    hm, cm = means(measured)
+    hs, cs = means(simulated)
+    return float(np.sqrt(np.mean((hm - hs) ** 2 + 0.5 * (np.abs(cm - cs) ** 2).sum(axis=1))))
 
 
 def _mode(values: Sequence[int]) -> int:
