@@ -22,6 +22,7 @@ import numpy as np
 def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> dict:
     from scanner_io.meshio import SampleMeta
     from sim.discovery.pipeline import discover_captures
+    from sim.discovery.placement import mesh_offset
     from sim.discovery.response import SimSettings
     from sim.discovery.synthetic import draw_truth, make_sample_set
     from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
@@ -30,8 +31,12 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> d
     truth = draw_truth(rng)
     t0 = time.perf_counter()
     meshes, meta = make_sample_set(truth, n_captures=n_captures, seed=int(rng.integers(2**31)), spacing=spacing)
-    captures = [measure_at_levels(m, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
-                for k, m in enumerate(meshes)]
+    captures = []
+    for k, mesh in enumerate(meshes):
+        cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
+        w = mesh_offset(mesh, meta)
+        cap["placement_offset_m"] = [w.real, w.imag]
+        captures.append(cap)
     t1 = time.perf_counter()
     result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg),
                                seeds=[seed * 1000 + k for k in range(3)], settings=SimSettings(spacing=spacing))
@@ -39,6 +44,7 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> d
     row = {"case": index, "truth": truth.to_dict(), "verdict": v["cause"], "params": v.get("params", {}),
            "gain": v.get("gain"), "correct": v["cause"] == truth.cause, "generate_seconds": t1 - t0,
            "discover_seconds": result["seconds"], "base_bending_length_m": result["baseline"]["bending_length_m"],
+           "base_refinement": result["baseline"].get("bending_length_refinement"),
            "repeatable_significant": result["repeatable_residual"]["significant"],
            "candidates": [{k: c[k] for k in ("cause", "params", "gain", "signature_rayleigh_p", "significant")}
                           for c in result["candidates"]]}

@@ -7,7 +7,9 @@
    given value, or the expert database's start point (no iterative fit: stated in the output);
 3. one Warp batch of base and cause-response drapes (response curves over magnitudes) (:mod:`sim.discovery.response`);
 4. the residual spectrum of the measured captures against the base drapes;
-5. leave-one-capture-out selection (:mod:`sim.discovery.select`);
+5. leave-one-capture-out selection (:mod:`sim.discovery.select`); where the captures carry their placement
+   offsets measured on the meshes (``placement_offset_m``, :mod:`sim.discovery.placement`), ``off_centre``
+   is judged on those, model-free.
 
 """
 
@@ -21,9 +23,10 @@ import numpy as np
 
 from scanner_io.errors import InputError
 from sim.discovery.catalogue import CAUSES
+from sim.discovery.placement import capture_offsets
 from sim.discovery.repeatability import locking_table
 from sim.discovery.residuals import largest_residuals, residual_spectrum, spectrum_json
-from sim.discovery.response import SimSettings, measure_responses
+from sim.discovery.response import SimSettings, measure_responses, refine_bending_length
 from sim.discovery.select import anisotropy_model, offset_model, select
 
 DEFAULT_BENDING_LENGTH_M = 0.02
@@ -62,14 +65,18 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     levels = same_levels(captures)
     warp = float(getattr(meta, "warp_angle_deg", 0.0) or 0.0)
     locking = locking_table(captures, warp, harmonics=(1, 2, 3, 4))
+    refinement = {"refined": False, "reason": "bending length given"}
     if bending_length_m is None:
-        bending_length_m, base_source = base_bending_length(captures, levels)
+        start, base_source = base_bending_length(captures, levels)
+        bending_length_m, refinement = refine_bending_length(captures, start, meta, levels, list(seeds), settings)
+        if refinement["refined"]:
+            base_source += f", refined by simulation to the mean radius per level (x {refinement['factor']:.2f})"
     resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings)
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
-    sel = select(captures, models)
-    simulations = resp.simulations
+    sel = select(captures, models, capture_offsets(captures))
+    simulations = resp.simulations + int(refinement.get("simulations", 0))
     verdict = sel.verdict
     if verdict["cause"] == "bending_anisotropy":
         verdict["params"]["axis_from_declared_warp_deg"] = (verdict["params"]["axis_deg"] - warp + 90.0) % 180.0 - 90.0
@@ -80,6 +87,7 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     not_evaluated = [{"cause": c.name, "reason": c.not_evaluated_reason} for c in CAUSES.values() if not c.evaluated]
     baseline = {**sel.baseline, "model": "isotropic linear (bending length only)",
                 "bending_length_m": bending_length_m, "bending_length_source": base_source,
+                "bending_length_refinement": refinement,
                 "largest_residuals": largest_residuals(spectrum)}
     return {"baseline": baseline, "candidates": candidates, "verdict": verdict, "not_evaluated": not_evaluated,
             "repeatable_residual": sel.repeatable, "selection_rule": sel.rule, "locking": locking,

@@ -19,6 +19,7 @@ harmonics cancel in the differences.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -115,6 +116,52 @@ def _paired_mean(variant: list, base: list, k: int) -> np.ndarray:
     _, cv = harmonic_stack([p[0] for p in pairs], max(k, 2))
     _, cb = harmonic_stack([p[1] for p in pairs], max(k, 2))
     return (cv[:, :, k - 1] - cb[:, :, k - 1]).mean(axis=0)
+
+
+REFINE_FACTORS = (0.8, 1.0, 1.25)  # bending lengths simulated around the start point (x start)
+REFINE_LIMITS = (0.65, 1.55)  # how far (x start) the refined bending length may move
+
+
+def refine_bending_length(captures: Sequence[dict], start_m: float, meta, levels_z_m, seeds: Sequence[int],
+                          settings: SimSettings | None = None) -> tuple[float, dict]:
+    """The base model's bending length fitted to the captures' mean radius per level, by simulation with the
+    SAME simulator settings (mesh spacing, steps) as the responses.
+
+    Why: a start point from elsewhere (the expert database, another mesh) is off by 10-25 % for soft fabrics
+    at discovery's coarse mesh, and the locked harmonics' response to a cause scales with the bending
+    length (an anisotropy ratio comes out low when the base is too stiff). The mean radius a0/2 per level
+    hardly moves with anisotropy (the geometric-mean rigidity is kept) or a small offset, so it fixes the
+    bending length alone. Drapes at :data:`REFINE_FACTORS` x start, the mean radius interpolated linearly in
+    ln c (extrapolated up to :data:`REFINE_LIMITS`), least squares over the levels on a fine grid.
+    """
+    settings = settings or SimSettings()
+    meta_levels = list(levels_z_m)
+    factors = np.asarray(REFINE_FACTORS)
+    cs = start_m * factors
+    params = [base_params(float(c), meta) for c in cs for _ in seeds]
+    caps = simulate_captures(params, [s for _ in cs for s in seeds], meta_levels, meta, settings)
+    h_meas, _ = harmonic_stack(list(captures), 2)
+    target = h_meas.mean(axis=0)
+    profiles = []
+    for k in range(len(cs)):
+        ok = [x for x in caps[k * len(seeds):(k + 1) * len(seeds)] if x is not None]
+        if not ok:
+            return start_m, {"refined": False, "reason": f"every drape at {1000 * cs[k]:.1f} mm failed"}
+        profiles.append(harmonic_stack(ok, 2)[0].mean(axis=0))
+    profiles = np.array(profiles)  # (3, L) mean radius, m
+    x = np.log(factors)
+    grid = np.linspace(math.log(REFINE_LIMITS[0]), math.log(REFINE_LIMITS[1]), 181)
+    cost = []
+    for g in grid:
+        j = int(np.clip(np.searchsorted(x, g) - 1, 0, len(x) - 2))
+        f = (g - x[j]) / (x[j + 1] - x[j])
+        cost.append(float(np.sum((profiles[j] + f * (profiles[j + 1] - profiles[j]) - target) ** 2)))
+    best = float(np.exp(grid[int(np.argmin(cost))]))
+    c = start_m * best
+    return c, {"refined": True, "start_m": start_m, "factor": best, "simulations": len(params),
+               "at_limit": bool(best <= REFINE_LIMITS[0] * 1.001 or best >= REFINE_LIMITS[1] * 0.999),
+               "mean_radius_rms_mm": 1000 * math.sqrt(min(cost) / profiles.shape[1]),
+               "what": "mean radius a0/2 per level, simulated at the discovery's mesh spacing"}
 
 
 def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence[int],

@@ -225,8 +225,72 @@ class Selection:
     rule: dict = field(default_factory=dict)
 
 
-def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
-    """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces."""
+def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_base: np.ndarray,
+                        alpha: float) -> dict:
+    """The ``off_centre`` candidate from the per-capture placement offsets ``w`` (M,) complex, m, measured on
+    the meshes (:mod:`sim.discovery.placement`, no simulation).
+
+    Held out one capture at a time: the systematic offset is the mean of the other captures' offsets; it
+    predicts the held-out capture's offset (base: 0). Gain after the AIC-type penalty (2 parameters, 2 M real
+    observations) >= ``MIN_GAIN`` and the F test of a non-zero mean offset (isotropic scatter) at ``alpha``
+    make it significant. Where the offset response ``offset`` is given, the same held-out offsets also
+    predict the locked harmonics through it (``harmonics_gain``, reported and used to rank causes).
+    """
+    from sim.discovery.placement import mean_offset_test
+
+    m = len(w)
+    loo = np.array([np.delete(w, j).mean() for j in range(m)])
+    e0 = np.abs(w) ** 2
+    e1 = np.abs(w - loo) ** 2
+    penalty = 1.0 + 2.0 * 2 / (2 * m)
+    gain = 1.0 - e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
+    gain_pen = 1.0 - penalty * e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
+    stat, p_mean, sd = mean_offset_test(w)
+    mean = complex(w.mean())
+    params = {"dx_mm": 1000 * mean.real, "dy_mm": 1000 * mean.imag}
+    se = {"dx_mm": 1000 * jackknife(loo.real), "dy_mm": 1000 * jackknife(loo.imag)}
+    out = {"cause": "off_centre", "params": params, "params_se": se, "method": "placement (hanging-area moment)",
+           "placement_rms_mm": 1000 * math.sqrt(e1.mean()), "placement_base_rms_mm": 1000 * math.sqrt(e0.mean()),
+           "placement_scatter_sd_mm": 1000 * sd, "placement_f": stat,
+           "gain": gain, "gain_penalised": gain_pen, "p_value": paired_p(e0, e1),
+           "signature_rayleigh_rbar": abs(np.exp(1j * np.angle(w)).mean()), "signature_rayleigh_p": p_mean,
+           "signature_test": "F test of a non-zero mean placement offset",
+           "significant": bool(gain_pen >= MIN_GAIN and p_mean < alpha), "n_params": 2,
+           "_full": {"w": mean.conjugate(), "dx_mm": params["dx_mm"], "dy_mm": params["dy_mm"]}}
+    # what the placement locks in place: the repeatable 1st harmonic (no other cause of the catalogue has one;
+    # anisotropy is 2-fold symmetric), predicted held out by the other captures' mean. Its held-out error
+    # reduction ranks off_centre against the other causes on the same observable as theirs.
+    e_c1 = np.empty(m)
+    for j in range(m):
+        pred = np.zeros(c.shape[1:], dtype=complex)
+        pred[:, 0] = np.delete(c[:, :, 0], j, axis=0).mean(axis=0)
+        e_c1[j] = float(np.mean(0.5 * np.sum(np.abs(c[j] - pred) ** 2, axis=1)))
+    out["held_out_reduction_mm2"] = 1e6 * float((e_base - e_c1).mean())
+    if offset is not None:
+        # the response model's w is dx - i dy (its phase convention, see offset_model)
+        e_h = np.array([0.5 * np.sum(np.abs(c[j] - offset.predict({"w": loo[j].conjugate()})) ** 2, axis=1).mean()
+                        for j in range(m)])
+        out["rms_radial_mm"] = 1000 * math.sqrt(e_h.mean())
+        out["harmonics_gain"] = 1.0 - e_h.sum() / e_base.sum() if e_base.sum() > 0 else 0.0
+    return out
+
+
+def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.ndarray:
+    """The captures' locked harmonics with each capture's own placement effect on c_2 removed (through the
+    offset response at its measured offset): what is left of c_2 is the material's."""
+    out = c.copy()
+    for j in range(len(w)):
+        out[j, :, 1] -= offset.predict({"w": complex(w[j]).conjugate()})[:, 1]
+    return out
+
+
+def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None) -> Selection:
+    """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces.
+
+    With ``placements`` (per-capture offsets measured on the meshes), ``off_centre`` is judged on them
+    (:func:`placement_candidate`) instead of through its simulated response, and the other causes see the
+    2nd harmonics corrected for each capture's placement (:func:`correct_for_placement`).
+    """
     c = locked_coefficients(captures)
     m, n_levels = c.shape[0], c.shape[1]
     n_obs = m * n_levels * 4
@@ -234,20 +298,33 @@ def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
     e_rep, _ = held_out_errors(c, repeatable_model())
     bonferroni = ALPHA / max(len(models), 1)
 
-    def judge(errors, n_params):
+    def judge(errors, n_params, e_ref=e_base):
         penalty = 1.0 + 2.0 * n_params / n_obs
-        gain = 1.0 - errors.sum() / e_base.sum() if e_base.sum() > 0 else 0.0
-        gain_pen = 1.0 - penalty * errors.sum() / e_base.sum() if e_base.sum() > 0 else 0.0
-        return gain, gain_pen, paired_p(e_base, errors)
+        gain = 1.0 - errors.sum() / e_ref.sum() if e_ref.sum() > 0 else 0.0
+        gain_pen = 1.0 - penalty * errors.sum() / e_ref.sum() if e_ref.sum() > 0 else 0.0
+        return gain, gain_pen, paired_p(e_ref, errors)
 
     rep_gain, rep_pen, rep_p = judge(e_rep, 4 * n_levels)
     candidates = []
+    offset = next((x for x in models if x.name == "off_centre"), None)
+    c_material, e_base_material = c, e_base
+    if placements is not None:
+        placements = np.asarray(placements, dtype=complex)
+        if len(placements) != m:
+            raise InputError(f"{len(placements)} placement offsets for {m} captures")
+        candidates.append(placement_candidate(placements, c, offset, e_base, bonferroni))
+        if offset is not None:
+            c_material = correct_for_placement(c, placements, offset)
+            e_base_material, _ = held_out_errors(c_material, base_model(n_levels))
     for model in models:
-        e, fits = held_out_errors(c, model)
-        full = model.fit(c.mean(axis=0))
-        gain, gain_pen, p = judge(e, model.n_params)
+        if placements is not None and model.name == "off_centre":
+            continue
+        cm, eb = (c_material, e_base_material) if placements is not None else (c, e_base)
+        e, fits = held_out_errors(cm, model)
+        full = model.fit(cm.mean(axis=0))
+        gain, gain_pen, p = judge(e, model.n_params, eb)
         share = gain / rep_gain if rep_gain > 0 else 0.0
-        rbar, p_lock = rayleigh_test(np.angle([model.project(cj, full) for cj in c])) if model.project else (0.0, 1.0)
+        rbar, p_lock = rayleigh_test(np.angle([model.project(cj, full) for cj in cm])) if model.project else (0.0, 1.0)
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
@@ -256,16 +333,20 @@ def select(captures: Sequence[dict], models: Sequence[Model]) -> Selection:
             unc[k] = _axial_jackknife_deg(vals) if k == "axis_deg" else jackknife(vals)
         candidates.append({"cause": model.name, "params": params, "params_se": unc,
                            "rms_radial_mm": 1000 * math.sqrt(e.mean()), "gain": gain, "gain_penalised": gain_pen,
+                           "held_out_reduction_mm2": 1e6 * float((eb - e).mean()),
                            "p_value": p, "signature_rayleigh_rbar": rbar, "signature_rayleigh_p": p_lock,
                            "share_of_repeatable": share, "significant": significant,
                            "n_params": model.n_params, "_full": full})
-    best = max((x for x in candidates if x["significant"]), key=lambda x: x["gain_penalised"], default=None)
+    significant = [x for x in candidates if x["significant"]]
+    # rank on one observable: how much of the held-out locked-harmonic error (mm^2) each cause removes (the
+    # placement candidate's own gain is on its offsets, so its gains are not comparable with the others')
+    best = max(significant, key=lambda x: x["held_out_reduction_mm2"], default=None)
     repeatable = {"rms_radial_mm": 1000 * math.sqrt(e_rep.mean()), "gain": rep_gain, "gain_penalised": rep_pen,
                   "p_value": rep_p,
                   "significant": bool(rep_pen >= MIN_GAIN and _any_locked(c))}
     if best is not None:
         verdict = {"cause": best["cause"], "params": best["params"], "params_se": best["params_se"],
-                   "gain": best["gain"]}
+                   "gain": best["gain"], "also_significant": [x["cause"] for x in significant if x is not best]}
     elif repeatable["significant"]:
         verdict = {"cause": "unexplained", "params": {}, "gain": rep_gain,
                    "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}

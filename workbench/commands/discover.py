@@ -41,6 +41,7 @@ def _spread(items, n: int):
 def load_captures(path: Path, max_captures: int):
     """(captures at the fit levels, meta): a measure JSON as given, anything else measured here."""
     from scanner_io.meshio import SampleMeta, load_sample_set
+    from sim.discovery.placement import mesh_offset
     from sim.fitting.capture import FIT_LEVELS_Z_M, check_capture, measure_at_levels
 
     if path.suffix.lower() == ".json" and path.is_file():
@@ -60,7 +61,10 @@ def load_captures(path: Path, max_captures: int):
         if cap.mesh is None:
             raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and "
                              "discover on its JSON instead")
-        out.append(measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False))
+        measured = measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False)
+        w = mesh_offset(cap.mesh, sample.meta)  # where it was laid: read off the mesh, model-free
+        measured["placement_offset_m"] = [w.real, w.imag]
+        out.append(measured)
     return out, sample.meta
 
 

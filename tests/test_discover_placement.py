@@ -1,0 +1,75 @@
+"""Model-free placement offsets: read off simulated drapes, and the across-capture test of a systematic one."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from scanner_io.errors import InputError
+from scanner_io.meshio import SampleMeta
+from sim.discovery.placement import capture_offsets, hanging_area_offset, mean_offset_test
+from sim.discovery.select import anisotropy_model, offset_model, select
+from tests.test_discover_select import D_REF, P1, P2, Q2, T_REF, Z, captures_from, noisy
+
+
+def test_offset_is_read_off_simulated_drapes():
+    """The test draws the offset; the estimator sees only the draped meshes."""
+    from sim.discovery.response import base_params
+    from sim.drape import simulate_drapes
+
+    rng = np.random.default_rng(31)
+    meta = SampleMeta()
+    d, a = rng.uniform(0.002, 0.006), rng.uniform(0, 2 * math.pi)
+    truth = complex(d * math.cos(a), d * math.sin(a))
+    base = base_params(0.02, meta)
+    params = [base, dataclasses.replace(base, offset_x=truth.real, offset_y=truth.imag)]
+    batch = simulate_drapes(params, [3, 3], spacing=0.012, device="cpu", max_steps=12000, measure_meshes=False)
+    rp = 0.5 * meta.pedestal_diameter_m
+    centred, moved = (hanging_area_offset(x.vertices, x.faces, rp) for x in batch.drapes)
+    assert abs(centred) < 0.5e-3
+    assert abs(moved - truth) < 0.25 * abs(truth) + 0.3e-3  # a few % low for stiffer fabrics; see the docs
+    with pytest.raises(InputError):
+        hanging_area_offset(batch.drapes[0].vertices, batch.drapes[0].faces, 1.0)  # nothing hangs
+
+
+def test_mean_offset_test_holds_its_level_and_finds_a_systematic_offset():
+    rng = np.random.default_rng(4)
+    sd = 1e-3
+    p_null = [mean_offset_test(rng.normal(0, sd, 6) + 1j * rng.normal(0, sd, 6))[1] for _ in range(2000)]
+    assert 0.03 < np.mean(np.array(p_null) < 0.05) < 0.07  # its false-positive rate is its level
+    w = 3e-3 * np.exp(0.7j) + rng.normal(0, sd, 6) + 1j * rng.normal(0, sd, 6)
+    stat, p, s = mean_offset_test(w)
+    assert p < 1e-3 and 0.4e-3 < s < 2e-3
+    with pytest.raises(InputError):
+        mean_offset_test(w[:2])
+
+
+def _with_offsets(caps, w):
+    for c, x in zip(caps, w):
+        c["placement_offset_m"] = [x.real, x.imag]
+    return caps
+
+
+def test_selection_names_off_centre_from_placements_and_none_on_jitter():
+    models = [anisotropy_model(T_REF, P2), offset_model(D_REF, P1, Q2)]
+    rng = np.random.default_rng(21)
+    d = rng.uniform(2e-3, 6e-3) * np.exp(1j * rng.uniform(0, 2 * np.pi))
+    w = d + rng.normal(0, 1e-3, 6) + 1j * rng.normal(0, 1e-3, 6)
+    # the harmonics carry only noise: the offset must be found from the placements alone
+    caps = _with_offsets(captures_from(noisy(rng, 6, np.zeros((len(Z), 2), dtype=complex))), w)
+    placements = capture_offsets(caps)
+    sel = select(caps, models, placements)
+    assert sel.verdict["cause"] == "off_centre"
+    assert math.hypot(sel.verdict["params"]["dx_mm"] - 1000 * d.real,
+                      sel.verdict["params"]["dy_mm"] - 1000 * d.imag) < 2.0
+    named = 0
+    for trial in range(10):
+        rng = np.random.default_rng(200 + trial)
+        w = rng.normal(0, 1e-3, 6) + 1j * rng.normal(0, 1e-3, 6)
+        caps = _with_offsets(captures_from(noisy(rng, 6, np.zeros((len(Z), 2), dtype=complex))), w)
+        named += select(caps, models, capture_offsets(caps)).verdict["cause"] != "none"
+    assert named <= 1
+    assert capture_offsets(captures_from(noisy(rng, 3, np.zeros((len(Z), 2), dtype=complex)))) is None
