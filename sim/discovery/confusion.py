@@ -19,7 +19,25 @@ from pathlib import Path
 import numpy as np
 
 
-def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> dict:
+EVALUATED_CAUSES = ("none", "bending_anisotropy", "off_centre")
+NOT_EVALUATED_CAUSES = ("bias_shear_softness", "nonlinear_bending")
+
+
+def design(index: int, causes=EVALUATED_CAUSES) -> dict:
+    """The stratum of case ``index``: the cause cycles, then weak/strong magnitude, then soft/stiff fabric,
+    so that every 12 cases cover every (cause, magnitude bin, stiffness bin); values are drawn inside."""
+    from sim.discovery.synthetic import BENDING_LENGTH_RANGE_M, SOFT_STIFF_SPLIT_M
+
+    n = len(causes)
+    strong = (index // n) % 2 == 1
+    stiff = (index // (2 * n)) % 2 == 1
+    c_range = (SOFT_STIFF_SPLIT_M, BENDING_LENGTH_RANGE_M[1]) if stiff else (BENDING_LENGTH_RANGE_M[0], SOFT_STIFF_SPLIT_M)
+    return {"cause": causes[index % n], "strength_range": (0.5, 1.0) if strong else (0.0, 0.5),
+            "bending_length_range_m": c_range, "magnitude_bin": "strong" if strong else "weak",
+            "stiffness_bin": "stiff" if stiff else "soft"}
+
+
+def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, causes=EVALUATED_CAUSES) -> dict:
     from scanner_io.meshio import SampleMeta
     from sim.discovery.pipeline import discover_captures
     from sim.discovery.placement import mesh_offset
@@ -28,7 +46,9 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> d
     from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
 
     rng = np.random.default_rng([seed, index])
-    truth = draw_truth(rng)
+    stratum = design(index, causes)
+    truth = draw_truth(rng, causes=(stratum["cause"],), strength=float(rng.uniform(*stratum["strength_range"])),
+                       bending_length_range_m=stratum["bending_length_range_m"])
     t0 = time.perf_counter()
     meshes, meta = make_sample_set(truth, n_captures=n_captures, seed=int(rng.integers(2**31)), spacing=spacing)
     captures = []
@@ -42,11 +62,13 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01) -> d
                                seeds=[seed * 1000 + k for k in range(3)], settings=SimSettings(spacing=spacing))
     v = result["verdict"]
     row = {"case": index, "truth": truth.to_dict(), "verdict": v["cause"], "params": v.get("params", {}),
+           "also_significant": v.get("also_significant", []), "stratum": {k: stratum[k] for k in
+                                                                        ("magnitude_bin", "stiffness_bin")},
            "gain": v.get("gain"), "correct": v["cause"] == truth.cause, "generate_seconds": t1 - t0,
            "discover_seconds": result["seconds"], "base_bending_length_m": result["baseline"]["bending_length_m"],
            "base_refinement": result["baseline"].get("bending_length_refinement"),
            "repeatable_significant": result["repeatable_residual"]["significant"],
-           "candidates": [{k: c[k] for k in ("cause", "params", "gain", "signature_rayleigh_p", "significant")}
+           "candidates": [{k: c[k] for k in ("cause", "params", "gain", "signature_p", "significant")}
                           for c in result["candidates"]]}
     if truth.cause == "bending_anisotropy" and v["cause"] == truth.cause:
         row["ratio_error"] = v["params"]["ratio"] / truth.params["ratio"] - 1.0
@@ -64,30 +86,99 @@ def magnitude(truth: dict) -> float:
         return p["ratio"]
     if truth["cause"] == "off_centre":
         return math.hypot(p["dx_mm"], p["dy_mm"])
+    if truth["cause"] == "bias_shear_softness":
+        return p["shear_ratio"]
+    if truth["cause"] == "nonlinear_bending":
+        return p["softening"]
     return 0.0
 
 
+def _fmt_row(r: dict) -> str:
+    err = ("ratio %+.0f %%, axis %+.1f deg" % (100 * r["ratio_error"], r["axis_error_deg"]) if "ratio_error" in r
+           else "%.2f mm" % r["offset_error_mm"] if "offset_error_mm" in r else "")
+    params = ", ".join(f"{k} {v:.2f}" for k, v in r["params"].items())
+    also = ", ".join(r.get("also_significant", []))
+    st = r.get("stratum", {})
+    return (f"| {r['case']} | {r['truth']['cause']} | {magnitude(r['truth']):.2f} | {st.get('magnitude_bin', '')} | "
+            f"{1000 * r['truth']['bending_length_m']:.1f} | {st.get('stiffness_bin', '')} | {r['verdict']} | {params} | "
+            f"{also} | {err} | {r['discover_seconds']:.0f} | {r.get('cpu_seconds', float('nan')):.0f} |")
+
+
+def summary(rows: list) -> dict:
+    """The issue's goals measured on ``rows`` (evaluated causes only)."""
+    ev = [r for r in rows if r.get("evaluated", True)]
+    out = {"cases": len(ev), "correct": sum(r["correct"] for r in ev),
+           "cause_named_on_none": sum(1 for r in ev if r["truth"]["cause"] == "none" and r["verdict"] != "none")}
+    an = [r for r in ev if "ratio_error" in r]
+    off = [r for r in ev if "offset_error_mm" in r]
+    out["ratio_within_20"] = [sum(abs(r["ratio_error"]) <= 0.2 for r in an), len(an)]
+    out["axis_within_15"] = [sum(abs(r["axis_error_deg"]) <= 15 for r in an), len(an)]
+    out["offset_within_2mm"] = [sum(r["offset_error_mm"] <= 2.0 for r in off), len(off)]
+    for cause in ("bending_anisotropy", "off_centre"):
+        hit = [magnitude(r["truth"]) for r in ev if r["truth"]["cause"] == cause and r["correct"]]
+        miss = [magnitude(r["truth"]) for r in ev if r["truth"]["cause"] == cause and not r["correct"]]
+        out[f"{cause}_smallest_detected"] = min(hit) if hit else None
+        out[f"{cause}_largest_missed"] = max(miss) if miss else None
+        out[f"{cause}_missed"] = sorted(miss)
+    secs = sorted(r["discover_seconds"] for r in ev)
+    cpu = sorted(r.get("cpu_seconds", math.nan) for r in ev)
+    out["discover_seconds_median"], out["discover_seconds_max"] = secs[len(secs) // 2], secs[-1]
+    out["cpu_seconds_median"], out["cpu_seconds_max"] = cpu[len(cpu) // 2], cpu[-1]
+    by = {}
+    for r in ev:
+        for key in ("magnitude_bin", "stiffness_bin"):
+            b = r.get("stratum", {}).get(key)
+            if b:
+                hit = by.setdefault(b, [0, 0])
+                hit[0] += r["correct"]
+                hit[1] += 1
+    out["by_bin"] = by
+    out["secondary_named"] = sum(1 for r in ev if r.get("also_significant"))
+    return out
+
+
 def markdown(rows: list, meta: dict) -> str:
-    causes = sorted({r["truth"]["cause"] for r in rows} | {r["verdict"] for r in rows})
+    ev = [r for r in rows if r.get("evaluated", True)]
+    extra = [r for r in rows if not r.get("evaluated", True)]
+    causes = sorted({r["truth"]["cause"] for r in ev} | {r["verdict"] for r in ev})
     lines = ["# Discovery confusion table (generated cases)", "",
-             f"Generated by `python -m sim.discovery.confusion` ({meta['cases']} cases, {meta['captures']} captures "
-             f"each, spacing {1000 * meta['spacing']:.0f} mm, seed {meta['seed']}); rows: truth, columns: verdict.", "",
+             f"Generated by `python -m sim.discovery.confusion` ({len(ev)} cases of the evaluated causes + "
+             f"{len(extra)} of the not-evaluated ones, {meta['captures']} captures each, spacing "
+             f"{1000 * meta['spacing']:.0f} mm, generator seed {meta['seed']}, load average at start "
+             f"{meta.get('load_average', '?')}); rows: truth, columns: verdict.", "",
              "| truth \\ verdict | " + " | ".join(causes) + " |", "|---|" + "---|" * len(causes)]
     for t in causes:
-        counts = [sum(1 for r in rows if r["truth"]["cause"] == t and r["verdict"] == v) for v in causes]
+        counts = [sum(1 for r in ev if r["truth"]["cause"] == t and r["verdict"] == v) for v in causes]
         if sum(counts):
             lines.append(f"| {t} | " + " | ".join(str(c) for c in counts) + " |")
-    ok = sum(r["correct"] for r in rows)
-    lines += ["", f"Correct: {ok}/{len(rows)} ({100 * ok / len(rows):.0f} %). "
-              f"Cause named on a none case: {sum(1 for r in rows if r['truth']['cause'] == 'none' and r['verdict'] != 'none')}.",
-              "", "| case | truth | magnitude | c mm | verdict | params | error | seconds |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        err = ("ratio %+.0f %%, axis %+.1f deg" % (100 * r["ratio_error"], r["axis_error_deg"]) if "ratio_error" in r
-               else "%.2f mm" % r["offset_error_mm"] if "offset_error_mm" in r else "")
-        params = ", ".join(f"{k} {v:.2f}" for k, v in r["params"].items())
-        lines.append(f"| {r['case']} | {r['truth']['cause']} | {magnitude(r['truth']):.2f} | "
-                     f"{1000 * r['truth']['bending_length_m']:.1f} | {r['verdict']} | {params} | {err} | "
-                     f"{r['discover_seconds']:.0f} |")
+    s = summary(rows)
+    ok = s["correct"]
+    lines += ["", f"Correct: {ok}/{s['cases']} ({100 * ok / max(s['cases'], 1):.0f} %). Cause named on a none case: "
+              f"{s['cause_named_on_none']}. Cases where a second cause was also significant: {s['secondary_named']}.",
+              "", "Correct by stratum: " + ", ".join(f"{k} {v[0]}/{v[1]}" for k, v in sorted(s["by_bin"].items())) + ".",
+              "", "| case | truth | magnitude | bin | c mm | fabric | verdict | params | also significant | error | "
+              "seconds | cpu s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_fmt_row(r) for r in ev]
+    if extra:
+        lines += ["", "## Causes the method does not evaluate yet (not counted above)", "",
+                  "Hidden `bias_shear_softness` / `nonlinear_bending` (shear_ratio / softening as magnitude): what "
+                  "discovery says about them. `none` or `unexplained` is the honest answer while they are not in "
+                  "the candidate set; naming another cause would be a false discovery.", "",
+                  "| case | truth | magnitude | bin | c mm | fabric | verdict | params | also significant | error | "
+                  "seconds | cpu s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [_fmt_row(r) for r in extra]
+    lines += ["", "## Against the issue's goals", "", "| goal | measured |", "|---|---|",
+              f"| >= 90 % correct causes | {ok}/{s['cases']} = {100 * ok / max(s['cases'], 1):.0f} % |",
+              f"| no cause named on `none` | {s['cause_named_on_none']} named |",
+              f"| anisotropy ratio within 20 % | {s['ratio_within_20'][0]}/{s['ratio_within_20'][1]} detected |",
+              f"| anisotropy axis within 15 deg | {s['axis_within_15'][0]}/{s['axis_within_15'][1]} detected |",
+              f"| offset within 2 mm | {s['offset_within_2mm'][0]}/{s['offset_within_2mm'][1]} detected |",
+              f"| smallest detected | ratio {s['bending_anisotropy_smallest_detected']}, offset "
+              f"{s['off_centre_smallest_detected']} mm (missed: ratios {', '.join('%.2f' % x for x in s['bending_anisotropy_missed']) or '-'}; "
+              f"offsets {', '.join('%.2f' % x for x in s['off_centre_missed']) or '-'} mm) |",
+              f"| < 5 min per sample set | discover median {s['discover_seconds_median']:.0f} s, max "
+              f"{s['discover_seconds_max']:.0f} s wall; CPU median {s['cpu_seconds_median']:.0f} s, max "
+              f"{s['cpu_seconds_max']:.0f} s (generation included in CPU) |"]
     return "\n".join(lines) + "\n"
 
 
@@ -99,18 +190,28 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--spacing", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--extra-cases", type=int, default=4,
+                    help="cases that hide a cause discovery does not evaluate yet (reported apart)")
     args = ap.parse_args(argv)
+    import os
+
     from scanner_io.atomic import atomic_write_text
 
     rows = []
-    meta = {"cases": args.cases, "captures": args.captures, "spacing": args.spacing, "seed": args.seed}
-    for i in range(args.cases):
-        rows.append(run_case(i, args.seed, args.captures, args.spacing))
+    meta = {"cases": args.cases, "captures": args.captures, "spacing": args.spacing, "seed": args.seed,
+            "extra_cases": args.extra_cases, "load_average": "%.1f" % os.getloadavg()[0]}
+    jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
+           [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
+    for i, causes, evaluated in jobs:
+        t_cpu = time.process_time()
+        rows.append(run_case(i, args.seed, args.captures, args.spacing, causes=causes))
         r = rows[-1]
+        r["evaluated"], r["cpu_seconds"] = evaluated, time.process_time() - t_cpu
         sys.stderr.write(f"confusion: case {i} truth {r['truth']['cause']} ({magnitude(r['truth']):.2f}) -> "
                          f"{r['verdict']} {r['params']}\n")
         # partial results are written after every case: a long run that is cut off still leaves evidence
-        atomic_write_text(Path(args.json_out), json.dumps({"meta": meta, "rows": rows}, indent=1, default=str))
+        atomic_write_text(Path(args.json_out), json.dumps({"meta": meta, "summary": summary(rows), "rows": rows},
+                                                          indent=1, default=str))
         atomic_write_text(Path(args.md_out), markdown(rows, {**meta, "cases": len(rows)}))
     return 0
 

@@ -167,7 +167,7 @@ def discover_table(results: dict) -> str:
         se = v.get("params_se", {})
         if se:
             params += " (se " + ", ".join(f"{k} {x:.2f}" for k, x in se.items()) + ")"
-        cands = "; ".join(f"{c['cause']} {c['gain']:.2f}, p {c['signature_rayleigh_p']:.1e}" for c in r["candidates"])
+        cands = "; ".join(f"{c['cause']} {c['gain']:.2f}, p {c['signature_p']:.1e}" for c in r["candidates"])
         lines.append(f"| {name} | {r['captures']} | {1000 * b['bending_length_m']:.1f} (db start) | "
                      f"{b['rms_radial_mm']:.2f} | {b['noise_rms_radial_mm']:.2f} | {v['cause']} | {params} | "
                      f"{v['gain']:.2f} | {cands} | {r['seconds']:.0f} |")

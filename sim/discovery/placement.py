@@ -67,22 +67,8 @@ def capture_offsets(captures: Sequence[dict]) -> np.ndarray | None:
 
 
 def mean_offset_test(w: np.ndarray) -> tuple[float, float, float]:
-    """Is the mean placement offset of M captures non-zero? ``(F, p, per-axis sd)``.
+    """Is the mean placement offset of M captures non-zero? ``(F, p, per-axis sd)``: the F test of
+    :func:`sim.discovery.repeatability.isotropic_mean_test` (re-laying errors prefer no direction)."""
+    from sim.discovery.repeatability import isotropic_mean_test
 
-    F = M |mean|^2 / (2 s^2) with s^2 the pooled per-axis variance (2 (M - 1) degrees of freedom), F-distributed
-    with (2, 2 (M - 1)) under a zero mean. Assumes the scatter is isotropic (re-laying errors and node
-    positions prefer no direction): with few captures this is far more powerful than Hotelling's T^2, which
-    has to estimate a full covariance from them.
-    """
-    from scipy.stats import f as f_dist
-
-    w = np.asarray(w, dtype=complex)
-    m = len(w)
-    if m < 3:
-        raise InputError(f"a placement test needs at least 3 captures, got {m}")
-    mean = w.mean()
-    s2 = float(np.sum(np.abs(w - mean) ** 2)) / (2 * (m - 1))
-    if s2 == 0:
-        return (math.inf, 0.0, 0.0) if abs(mean) > 0 else (0.0, 1.0, 0.0)
-    stat = m * abs(mean) ** 2 / (2 * s2)
-    return float(stat), float(f_dist.sf(stat, 2, 2 * (m - 1))), math.sqrt(s2)
+    return isotropic_mean_test(w)

@@ -55,6 +55,29 @@ def _rayleigh_p_small(n: int, rbar: float) -> float:
     return float((count + 1) / (len(null) + 1))
 
 
+def isotropic_mean_test(z: np.ndarray) -> tuple[float, float, float]:
+    """Is the mean of M complex values non-zero, their scatter assumed isotropic? ``(F, p, per-axis sd)``.
+
+    F = M |mean|^2 / (2 s^2), s^2 the pooled per-axis variance (2 (M - 1) degrees of freedom), F-distributed
+    with (2, 2 (M - 1)) under a zero mean. Isotropic scatter is what random node positions and re-laying
+    errors give (they prefer no direction); with few captures the test is far more powerful than
+    Hotelling's T^2, which must estimate a full covariance, and than the Rayleigh test, which drops the
+    amplitudes (a capture whose nodes happened to cancel the pattern has a random phase but a small weight).
+    """
+    from scipy.stats import f as f_dist
+
+    z = np.asarray(z, dtype=complex).ravel()
+    m = len(z)
+    if m < 3:
+        raise InputError(f"a test of a repeatable mean needs at least 3 captures, got {m}")
+    mean = z.mean()
+    s2 = float(np.sum(np.abs(z - mean) ** 2)) / (2 * (m - 1))
+    if s2 == 0:
+        return (math.inf, 0.0, 0.0) if abs(mean) > 0 else (0.0, 1.0, 0.0)
+    stat = m * abs(mean) ** 2 / (2 * s2)
+    return float(stat), float(f_dist.sf(stat, 2, 2 * (m - 1))), math.sqrt(s2)
+
+
 def hotelling_mean_test(c: np.ndarray) -> tuple[float, float]:
     """(T², p-value) of Hotelling's test that the mean of the complex samples ``c`` (M,) is zero."""
     from scipy.stats import f as f_dist

@@ -166,7 +166,7 @@ capture-to-capture noise floor {b['noise_rms_radial_mm']:.2f} mm.</p>
 {_table(locking, ['harmonic', 'reference', 'rayleigh_rbar', 'rayleigh_p', 'hotelling_p', 'mean_direction_deg', 'mean_amplitude_mm', 'locked'])}
 <p><img src="locked_harmonics.png"></p>
 <h2>Candidates (leave one capture out)</h2>
-{_table(result['candidates'], ['cause', 'params', 'params_se', 'rms_radial_mm', 'gain', 'gain_penalised', 'signature_rayleigh_p', 'significant'])}
+{_table(result['candidates'], ['cause', 'params', 'params_se', 'rms_radial_mm', 'gain', 'gain_penalised', 'signature_p', 'significant'])}
 <p>Not evaluated: {html.escape('; '.join(f"{x['cause']}: {x['reason']}" for x in result['not_evaluated']))}</p>
 <p><img src="candidates.png"></p>
 </body></html>

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from scanner_io.errors import InputError
-from sim.discovery.repeatability import rayleigh_test
+from sim.discovery.repeatability import isotropic_mean_test, rayleigh_test
 from sim.discovery.residuals import harmonic_stack
 
 MIN_GAIN = 0.05
@@ -253,7 +253,7 @@ def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_ba
            "placement_rms_mm": 1000 * math.sqrt(e1.mean()), "placement_base_rms_mm": 1000 * math.sqrt(e0.mean()),
            "placement_scatter_sd_mm": 1000 * sd, "placement_f": stat,
            "gain": gain, "gain_penalised": gain_pen, "p_value": paired_p(e0, e1),
-           "signature_rayleigh_rbar": abs(np.exp(1j * np.angle(w)).mean()), "signature_rayleigh_p": p_mean,
+           "signature_rayleigh_rbar": abs(np.exp(1j * np.angle(w)).mean()), "signature_p": p_mean,
            "signature_test": "F test of a non-zero mean placement offset",
            "significant": bool(gain_pen >= MIN_GAIN and p_mean < alpha), "n_params": 2,
            "_full": {"w": mean.conjugate(), "dx_mm": params["dx_mm"], "dy_mm": params["dy_mm"]}}
@@ -324,7 +324,12 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         full = model.fit(cm.mean(axis=0))
         gain, gain_pen, p = judge(e, model.n_params, eb)
         share = gain / rep_gain if rep_gain > 0 else 0.0
-        rbar, p_lock = rayleigh_test(np.angle([model.project(cj, full) for cj in cm])) if model.project else (0.0, 1.0)
+        if model.project:
+            proj = np.array([model.project(cj, full) for cj in cm])
+            rbar = rayleigh_test(np.angle(proj))[0]
+            p_lock = isotropic_mean_test(proj)[1]
+        else:
+            rbar, p_lock = 0.0, 1.0
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
@@ -334,7 +339,8 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         candidates.append({"cause": model.name, "params": params, "params_se": unc,
                            "rms_radial_mm": 1000 * math.sqrt(e.mean()), "gain": gain, "gain_penalised": gain_pen,
                            "held_out_reduction_mm2": 1e6 * float((eb - e).mean()),
-                           "p_value": p, "signature_rayleigh_rbar": rbar, "signature_rayleigh_p": p_lock,
+                           "p_value": p, "signature_rayleigh_rbar": rbar, "signature_p": p_lock,
+                           "signature_test": "F test of a non-zero mean projection (isotropic scatter)",
                            "share_of_repeatable": share, "significant": significant,
                            "n_params": model.n_params, "_full": full})
     significant = [x for x in candidates if x["significant"]]

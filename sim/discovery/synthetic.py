@@ -40,12 +40,16 @@ class Truth:
         return dataclasses.asdict(self)
 
 
-def draw_truth(rng: np.random.Generator, causes: Sequence[str] = DEFAULT_CAUSES, strength: float | None = None) -> Truth:
+SOFT_STIFF_SPLIT_M = 0.02  # bending lengths below are "soft", above "stiff" (for stratified designs)
+
+
+def draw_truth(rng: np.random.Generator, causes: Sequence[str] = DEFAULT_CAUSES, strength: float | None = None,
+               bending_length_range_m: tuple[float, float] = BENDING_LENGTH_RANGE_M) -> Truth:
     """A random case. ``strength`` in [0, 1] scales the magnitude from barely detectable to strong (drawn
-    uniformly when None)."""
+    uniformly when None); the bending length is log-uniform in ``bending_length_range_m``."""
     cause = str(rng.choice(list(causes)))
     s = float(rng.uniform(0, 1)) if strength is None else float(strength)
-    c = float(math.exp(rng.uniform(*np.log(BENDING_LENGTH_RANGE_M))))
+    c = float(math.exp(rng.uniform(*np.log(bending_length_range_m))))
     warp = float(rng.choice([0.0, 0.0, 30.0, 90.0]))  # the declared warp, often the default
     if cause == "bending_anisotropy":
         params = {"ratio": float(math.exp(math.log(1.15) + s * (math.log(3.0) - math.log(1.15)))),
