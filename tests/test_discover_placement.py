@@ -73,3 +73,24 @@ def test_selection_names_off_centre_from_placements_and_none_on_jitter():
         named += select(caps, models, capture_offsets(caps)).verdict["cause"] != "none"
     assert named <= 1
     assert capture_offsets(captures_from(noisy(rng, 3, np.zeros((len(Z), 2), dtype=complex)))) is None
+
+
+def test_base_bending_length_is_refined_to_the_captures():
+    """The test draws the fabric's bending length; refinement starts 30 % off and sees only the captures."""
+    from scanner_io.meshio import mesh_from_arrays
+    from sim.discovery.response import SimSettings, base_params, refine_bending_length
+    from sim.drape import simulate_drapes
+    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
+
+    rng = np.random.default_rng(8)
+    truth = float(np.exp(rng.uniform(np.log(0.014), np.log(0.03))))
+    meta = SampleMeta()
+    settings = SimSettings(spacing=0.012, max_steps=12000)
+    batch = simulate_drapes([base_params(truth, meta)] * 3, [11, 12, 13], spacing=settings.spacing, device="cpu",
+                            max_steps=settings.max_steps, measure_meshes=False)
+    caps = [measure_at_levels(mesh_from_arrays(d.vertices, d.faces), meta, FIT_LEVELS_Z_M, check=False)
+            for d in batch.drapes]
+    start = truth * 1.3
+    c, info = refine_bending_length(caps, start, meta, FIT_LEVELS_Z_M, [0, 1], settings)
+    assert info["refined"] and not info["at_limit"]
+    assert abs(c / truth - 1) < 0.1 < abs(start / truth - 1)

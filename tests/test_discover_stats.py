@@ -147,3 +147,12 @@ def test_residual_spectrum_refuses_mismatched_levels():
         residual_spectrum(a, b)
     with pytest.raises(InputError):
         harmonic_stack([])
+
+
+def test_confusion_design_covers_every_stratum():
+    from sim.discovery.confusion import EVALUATED_CAUSES, design
+
+    strata = {(d["cause"], d["magnitude_bin"], d["stiffness_bin"]) for d in map(design, range(12))}
+    assert len(strata) == 12 and {s[0] for s in strata} == set(EVALUATED_CAUSES)
+    soft, stiff = design(0)["bending_length_range_m"], design(6)["bending_length_range_m"]
+    assert soft[1] <= stiff[0]
