@@ -94,3 +94,22 @@ def test_base_bending_length_is_refined_to_the_captures():
     c, info = refine_bending_length(caps, start, meta, FIT_LEVELS_Z_M, [0, 1], settings)
     assert info["refined"] and not info["at_limit"]
     assert abs(c / truth - 1) < 0.1 < abs(start / truth - 1)
+
+
+def test_specimens_are_held_out_whole():
+    """Each specimen is laid once with its own offset and re-draped three times: the specimens' offsets are
+    random (no systematic one), so with specimens as the units no cause may be named."""
+    models = [anisotropy_model(T_REF, P2), offset_model(D_REF, P1, Q2)]
+    named_by_specimen = named_by_capture = 0
+    for trial in range(8):
+        rng = np.random.default_rng(300 + trial)
+        specimen_offset = rng.normal(0, 1.5e-3, 4) + 1j * rng.normal(0, 1.5e-3, 4)
+        groups = np.repeat(np.arange(4), 3)
+        w = specimen_offset[groups] + rng.normal(0, 0.2e-3, 12) + 1j * rng.normal(0, 0.2e-3, 12)
+        caps = _with_offsets(captures_from(noisy(rng, 12, np.zeros((len(Z), 2), dtype=complex))), w)
+        named_by_specimen += select(caps, models, capture_offsets(caps), groups).verdict["cause"] != "none"
+        named_by_capture += select(caps, models, capture_offsets(caps)).verdict["cause"] != "none"
+    assert named_by_specimen <= 1
+    assert named_by_capture > named_by_specimen  # re-drapes treated as independent overstate the evidence
+    with pytest.raises(InputError):
+        select(caps, models, capture_offsets(caps), np.repeat(np.arange(2), 6))  # 2 specimens: too few

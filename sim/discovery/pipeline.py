@@ -51,6 +51,16 @@ def base_bending_length(captures: Sequence[dict], levels_z_m: Sequence[float]) -
         return DEFAULT_BENDING_LENGTH_M, f"default 20 mm (expert database unavailable: {exc})"
 
 
+def capture_groups(captures: Sequence[dict]) -> list | None:
+    """Specimen labels (``specimen`` in every capture dict) when they group the captures (some specimen
+    re-draped more than once, at least 3 specimens); else None: every capture is its own unit."""
+    labels = [c.get("specimen") for c in captures]
+    if any(x is None for x in labels):
+        return None
+    distinct = set(labels)
+    return labels if 3 <= len(distinct) < len(labels) else None
+
+
 def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | None = None,
                       base_source: str | None = None, seeds: Sequence[int] = (0, 1, 2),
                       settings: SimSettings | None = None) -> dict:
@@ -75,15 +85,22 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
-    sel = select(captures, models, capture_offsets(captures))
+    sel = select(captures, models, capture_offsets(captures), capture_groups(captures))
     simulations = resp.simulations + int(refinement.get("simulations", 0))
     verdict = sel.verdict
     if verdict["cause"] == "bending_anisotropy":
         verdict["params"]["axis_from_declared_warp_deg"] = (verdict["params"]["axis_deg"] - warp + 90.0) % 180.0 - 90.0
     candidates = []
+    largest_ratio = float(np.exp(np.max(resp.aniso_t)))
     for x in sel.candidates:
         x = {k: v for k, v in x.items() if k != "_full"}
+        if x["cause"] == "bending_anisotropy":
+            # past the largest simulated reference the response curve is extrapolated linearly: say so
+            x["extrapolated"] = bool(x["params"].get("ratio", 1.0) > largest_ratio)
         candidates.append(x)
+    if verdict["cause"] == "bending_anisotropy" and verdict["params"]["ratio"] > largest_ratio:
+        verdict["note"] = (f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
+                           "extrapolated there, so the ratio is a rough estimate (the axis is not affected)")
     not_evaluated = [{"cause": c.name, "reason": c.not_evaluated_reason} for c in CAUSES.values() if not c.evaluated]
     baseline = {**sel.baseline, "model": "isotropic linear (bending length only)",
                 "bending_length_m": bending_length_m, "bending_length_source": base_source,

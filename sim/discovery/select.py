@@ -167,18 +167,36 @@ def offset_model(d_ref: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> Model:
     return Model("off_centre", 2, fit, lambda p: predict_w(p["w"]), project)
 
 
-def held_out_errors(c: np.ndarray, model: Model) -> tuple[np.ndarray, list[dict]]:
-    """Per-capture held-out mean square radial error (m²) and the parameters fitted without each capture."""
+def folds(m: int, groups: Sequence | None = None) -> list[np.ndarray]:
+    """Index sets held out together: one capture each, or, where captures are grouped (re-drapes of one
+    specimen share its cut and are not independent), one group each."""
+    if groups is None:
+        return [np.array([j]) for j in range(m)]
+    g = np.asarray(groups)
+    if len(g) != m:
+        raise InputError(f"{len(g)} specimen labels for {m} captures")
+    return [np.flatnonzero(g == label) for label in dict.fromkeys(g.tolist())]
+
+
+def group_means(x: np.ndarray, fold_sets: list[np.ndarray]) -> np.ndarray:
+    """Mean of ``x`` (M, ...) over each fold: the independent units of the across-capture tests."""
+    return np.array([x[f].mean(axis=0) for f in fold_sets])
+
+
+def held_out_errors(c: np.ndarray, model: Model, groups: Sequence | None = None) -> tuple[np.ndarray, list[dict]]:
+    """Per-capture held-out mean square radial error (m²) and the parameters fitted without each capture
+    (without each group of captures where ``groups`` is given)."""
     m = c.shape[0]
-    if m < 3:
+    fold_sets = folds(m, groups)
+    if len(fold_sets) < 3:
         raise InputError(f"discovery needs at least 3 captures (re-drapes) to tell a repeatable pattern from noise; "
-                         f"got {m}")
+                         f"got {len(fold_sets)}" + (" specimens" if groups is not None else ""))
     errors, fits = np.empty(m), []
-    for j in range(m):
-        train = np.delete(c, j, axis=0).mean(axis=0)
+    for f in fold_sets:
+        train = np.delete(c, f, axis=0).mean(axis=0)
         p = model.fit(train)
-        d = c[j] - model.predict(p)
-        errors[j] = float(np.mean(0.5 * np.sum(np.abs(d) ** 2, axis=1)))
+        d = c[f] - model.predict(p)[None]
+        errors[f] = np.mean(0.5 * np.sum(np.abs(d) ** 2, axis=2), axis=1)
         fits.append(p)
     return errors, fits
 
@@ -209,7 +227,7 @@ def _axial_jackknife_deg(axes_deg: Sequence[float]) -> float:
     return jackknife(np.degrees(np.angle(np.exp(1j * (a - mean)))) / 2.0)
 
 
-def _any_locked(c: np.ndarray) -> bool:
+def _any_locked(c: np.ndarray) -> bool:  # c: (units, L, 2)
     """Is the 1st or the 2nd harmonic phase-locked across captures at any level (Rayleigh, Bonferroni over
     levels and the two harmonics)? Per level, because a locked profile may change sign down the levels."""
     n = c.shape[1] * 2
@@ -226,7 +244,7 @@ class Selection:
 
 
 def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_base: np.ndarray,
-                        alpha: float) -> dict:
+                        alpha: float, groups: Sequence | None = None) -> dict:
     """The ``off_centre`` candidate from the per-capture placement offsets ``w`` (M,) complex, m, measured on
     the meshes (:mod:`sim.discovery.placement`, no simulation).
 
@@ -239,16 +257,20 @@ def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_ba
     from sim.discovery.placement import mean_offset_test
 
     m = len(w)
-    loo = np.array([np.delete(w, j).mean() for j in range(m)])
+    fold_sets = folds(m, groups)
+    loo = np.empty(m, dtype=complex)
+    for f in fold_sets:
+        loo[f] = np.delete(w, f).mean()
+    loo_fold = np.array([loo[f[0]] for f in fold_sets])
     e0 = np.abs(w) ** 2
     e1 = np.abs(w - loo) ** 2
     penalty = 1.0 + 2.0 * 2 / (2 * m)
     gain = 1.0 - e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
     gain_pen = 1.0 - penalty * e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
-    stat, p_mean, sd = mean_offset_test(w)
+    stat, p_mean, sd = mean_offset_test(group_means(w, fold_sets))
     mean = complex(w.mean())
     params = {"dx_mm": 1000 * mean.real, "dy_mm": 1000 * mean.imag}
-    se = {"dx_mm": 1000 * jackknife(loo.real), "dy_mm": 1000 * jackknife(loo.imag)}
+    se = {"dx_mm": 1000 * jackknife(loo_fold.real), "dy_mm": 1000 * jackknife(loo_fold.imag)}
     out = {"cause": "off_centre", "params": params, "params_se": se, "method": "placement (hanging-area moment)",
            "placement_rms_mm": 1000 * math.sqrt(e1.mean()), "placement_base_rms_mm": 1000 * math.sqrt(e0.mean()),
            "placement_scatter_sd_mm": 1000 * sd, "placement_f": stat,
@@ -261,10 +283,10 @@ def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_ba
     # anisotropy is 2-fold symmetric), predicted held out by the other captures' mean. Its held-out error
     # reduction ranks off_centre against the other causes on the same observable as theirs.
     e_c1 = np.empty(m)
-    for j in range(m):
+    for f in fold_sets:
         pred = np.zeros(c.shape[1:], dtype=complex)
-        pred[:, 0] = np.delete(c[:, :, 0], j, axis=0).mean(axis=0)
-        e_c1[j] = float(np.mean(0.5 * np.sum(np.abs(c[j] - pred) ** 2, axis=1)))
+        pred[:, 0] = np.delete(c[:, :, 0], f, axis=0).mean(axis=0)
+        e_c1[f] = np.mean(0.5 * np.sum(np.abs(c[f] - pred[None]) ** 2, axis=2), axis=1)
     out["held_out_reduction_mm2"] = 1e6 * float((e_base - e_c1).mean())
     if offset is not None:
         # the response model's w is dx - i dy (its phase convention, see offset_model)
@@ -284,18 +306,21 @@ def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.nda
     return out
 
 
-def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None) -> Selection:
+def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None,
+           groups: Sequence | None = None) -> Selection:
     """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces.
 
     With ``placements`` (per-capture offsets measured on the meshes), ``off_centre`` is judged on them
     (:func:`placement_candidate`) instead of through its simulated response, and the other causes see the
-    2nd harmonics corrected for each capture's placement (:func:`correct_for_placement`).
+    2nd harmonics corrected for each capture's placement (:func:`correct_for_placement`). With ``groups``
+    (specimen labels), whole specimens are held out and the across-capture tests run on specimen means.
     """
     c = locked_coefficients(captures)
     m, n_levels = c.shape[0], c.shape[1]
     n_obs = m * n_levels * 4
-    e_base, _ = held_out_errors(c, base_model(n_levels))
-    e_rep, _ = held_out_errors(c, repeatable_model())
+    fold_sets = folds(m, groups)
+    e_base, _ = held_out_errors(c, base_model(n_levels), groups)
+    e_rep, _ = held_out_errors(c, repeatable_model(), groups)
     bonferroni = ALPHA / max(len(models), 1)
 
     def judge(errors, n_params, e_ref=e_base):
@@ -312,22 +337,22 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         placements = np.asarray(placements, dtype=complex)
         if len(placements) != m:
             raise InputError(f"{len(placements)} placement offsets for {m} captures")
-        candidates.append(placement_candidate(placements, c, offset, e_base, bonferroni))
+        candidates.append(placement_candidate(placements, c, offset, e_base, bonferroni, groups))
         if offset is not None:
             c_material = correct_for_placement(c, placements, offset)
-            e_base_material, _ = held_out_errors(c_material, base_model(n_levels))
+            e_base_material, _ = held_out_errors(c_material, base_model(n_levels), groups)
     for model in models:
         if placements is not None and model.name == "off_centre":
             continue
         cm, eb = (c_material, e_base_material) if placements is not None else (c, e_base)
-        e, fits = held_out_errors(cm, model)
+        e, fits = held_out_errors(cm, model, groups)
         full = model.fit(cm.mean(axis=0))
         gain, gain_pen, p = judge(e, model.n_params, eb)
         share = gain / rep_gain if rep_gain > 0 else 0.0
         if model.project:
             proj = np.array([model.project(cj, full) for cj in cm])
             rbar = rayleigh_test(np.angle(proj))[0]
-            p_lock = isotropic_mean_test(proj)[1]
+            p_lock = isotropic_mean_test(group_means(proj, fold_sets))[1]
         else:
             rbar, p_lock = 0.0, 1.0
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
@@ -349,7 +374,7 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     best = max(significant, key=lambda x: x["held_out_reduction_mm2"], default=None)
     repeatable = {"rms_radial_mm": 1000 * math.sqrt(e_rep.mean()), "gain": rep_gain, "gain_penalised": rep_pen,
                   "p_value": rep_p,
-                  "significant": bool(rep_pen >= MIN_GAIN and _any_locked(c))}
+                  "significant": bool(rep_pen >= MIN_GAIN and _any_locked(group_means(c, fold_sets)))}
     if best is not None:
         verdict = {"cause": best["cause"], "params": best["params"], "params_se": best["params_se"],
                    "gain": best["gain"], "also_significant": [x["cause"] for x in significant if x is not best]}
@@ -361,7 +386,9 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     baseline = {"rms_radial_mm": 1000 * math.sqrt(e_base.mean()),
                 "noise_rms_radial_mm": 1000 * math.sqrt(e_rep.mean()),
                 "rms_radial_mm_per_capture": (1000 * np.sqrt(e_base)).tolist(), "captures": m,
-                "levels": n_levels, "compared": "harmonics 1 and 2 of every level, held out one capture at a time"}
+                "levels": n_levels, "held_out_units": len(fold_sets),
+                "compared": "harmonics 1 and 2 of every level, held out one "
+                            + ("specimen (all its re-drapes)" if groups is not None else "capture") + " at a time"}
     rule = {"min_gain": MIN_GAIN, "alpha": ALPHA, "bonferroni_alpha": bonferroni,
             "penalty": "E x (1 + 2 p / n)", "n_observations": n_obs}
     return Selection(baseline, candidates, verdict, repeatable, rule)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -29,6 +30,10 @@ def add_parser(sub):
     p.add_argument("--max-captures", type=int, default=24, help="use at most this many captures (0 = all)")
     p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
     return p
+
+
+# re-drapes of one specimen share its cut, so discovery holds them out together (sim.discovery.select.folds)
+SPECIMEN_IN_NAME = re.compile(r"(?:sample|specimen)[_ -]?(\d+)", re.IGNORECASE)
 
 
 def _spread(items, n: int):
@@ -64,6 +69,9 @@ def load_captures(path: Path, max_captures: int):
         measured = measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False)
         w = mesh_offset(cap.mesh, sample.meta)  # where it was laid: read off the mesh, model-free
         measured["placement_offset_m"] = [w.real, w.imag]
+        specimen = SPECIMEN_IN_NAME.search(cap.name)  # e.g. the shared npz: Fabric_1_Sample_3_Capture_2.obj
+        if specimen:
+            measured["specimen"] = int(specimen.group(1))
         out.append(measured)
     return out, sample.meta
 
