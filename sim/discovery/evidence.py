@@ -161,18 +161,24 @@ def main(argv=None) -> int:
 
 def discover_table(results: dict) -> str:
     """Markdown table of ``workbench discover`` results on real fabrics (name -> discover JSON)."""
-    lines = ["| fabric | captures | base c mm (source) | base rms mm | noise mm | verdict | params | gain | "
-             "candidates (gain, signature p) | seconds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| fabric | captures (held-out units) | base c mm (x refinement) | base rms mm | noise mm | verdict | "
+             "params | also significant | candidates (gain, signature p, error removed mm²) | seconds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in sorted(results.items()):
         b, v = r["baseline"], r["verdict"]
         params = ", ".join(f"{k} {x:.2f}" for k, x in v.get("params", {}).items())
         se = v.get("params_se", {})
         if se:
             params += " (se " + ", ".join(f"{k} {x:.2f}" for k, x in se.items()) + ")"
-        cands = "; ".join(f"{c['cause']} {c['gain']:.2f}, p {c['signature_p']:.1e}" for c in r["candidates"])
-        lines.append(f"| {name} | {r['captures']} | {1000 * b['bending_length_m']:.1f} (db start) | "
-                     f"{b['rms_radial_mm']:.2f} | {b['noise_rms_radial_mm']:.2f} | {v['cause']} | {params} | "
-                     f"{v['gain']:.2f} | {cands} | {r['seconds']:.0f} |")
+        cands = "; ".join(f"{c['cause']} {c['gain']:.2f}, p {c['signature_p']:.1e}, "
+                          f"{c.get('held_out_reduction_mm2', float('nan')):.2f}" for c in r["candidates"])
+        ref = b.get("bending_length_refinement", {})
+        factor = f"x {ref['factor']:.2f}" if ref.get("refined") else "given"
+        note = " (extrapolated)" if "note" in v else ""
+        lines.append(f"| {name} | {r['captures']} ({b.get('held_out_units', r['captures'])}) | "
+                     f"{1000 * b['bending_length_m']:.1f} ({factor}) | {b['rms_radial_mm']:.2f} | "
+                     f"{b['noise_rms_radial_mm']:.2f} | {v['cause']} | {params}{note} | "
+                     f"{', '.join(v.get('also_significant', [])) or '-'} | {cands} | {r['seconds']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

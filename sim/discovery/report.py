@@ -110,7 +110,7 @@ def plot_locked(path: Path, captures: Sequence[dict], warp_angle_deg: float) -> 
 def plot_candidates(path: Path, result: dict) -> Path:
     plt = _plt()
     names = ["base"] + [c["cause"] for c in result["candidates"]] + ["repeatable (noise floor)"]
-    values = [result["baseline"]["rms_radial_mm"]] + [c["rms_radial_mm"] for c in result["candidates"]] + \
+    values = [result["baseline"]["rms_radial_mm"]] + [c.get("rms_radial_mm", float("nan")) for c in result["candidates"]] + \
              [result["repeatable_residual"]["rms_radial_mm"]]
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.bar(range(len(names)), values, color=["grey"] + ["C0" if c["significant"] else "C1"
@@ -155,7 +155,8 @@ def write_report(folder: Path, result: dict, captures: Sequence[dict], base_capt
 levels {', '.join(f'{1000 * z:.0f}' for z in result['levels_z_m'])} mm, declared warp {result['warp_angle_deg']:.1f} deg.</p>
 <h2>Verdict: {html.escape(v['cause'])}</h2>
 <p>Parameters: {html.escape(json.dumps(v.get('params', {})))}; standard errors (jackknife over captures):
-{html.escape(json.dumps(v.get('params_se', {})))}; held-out gain {v['gain']:.3f}.</p>
+{html.escape(json.dumps(v.get('params_se', {})))}; held-out gain {v['gain']:.3f}.
+Also significant: {html.escape(', '.join(v.get('also_significant', [])) or 'none')}. {html.escape(v.get('note', ''))}</p>
 <h2>What the base simulation gets wrong</h2>
 <p>Base: {html.escape(b['model'])}, bending length {1000 * b['bending_length_m']:.1f} mm
 ({html.escape(str(b['bending_length_source']))}). Held-out rms of harmonics 1-2: {b['rms_radial_mm']:.2f} mm;
@@ -165,8 +166,10 @@ capture-to-capture noise floor {b['noise_rms_radial_mm']:.2f} mm.</p>
 <h2>Repeatability across captures</h2>
 {_table(locking, ['harmonic', 'reference', 'rayleigh_rbar', 'rayleigh_p', 'hotelling_p', 'mean_direction_deg', 'mean_amplitude_mm', 'locked'])}
 <p><img src="locked_harmonics.png"></p>
-<h2>Candidates (leave one capture out)</h2>
-{_table(result['candidates'], ['cause', 'params', 'params_se', 'rms_radial_mm', 'gain', 'gain_penalised', 'signature_p', 'significant'])}
+<h2>Candidates ({html.escape(b.get('compared', 'held out'))})</h2>
+<p>off_centre with method "placement" is judged on the placement offsets read off the meshes (its gain is on
+those); causes are ranked by the held-out locked-harmonic error they remove (held_out_reduction_mm2).</p>
+{_table(result['candidates'], ['cause', 'method', 'params', 'params_se', 'rms_radial_mm', 'gain', 'gain_penalised', 'held_out_reduction_mm2', 'signature_p', 'significant'])}
 <p>Not evaluated: {html.escape('; '.join(f"{x['cause']}: {x['reason']}" for x in result['not_evaluated']))}</p>
 <p><img src="candidates.png"></p>
 </body></html>
