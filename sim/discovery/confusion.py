@@ -192,16 +192,36 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--extra-cases", type=int, default=4,
                     help="cases that hide a cause discovery does not evaluate yet (reported apart)")
+    ap.add_argument("--jobs", metavar="START:STOP", default=None,
+                    help="run only these cases (Python slice of the case list): shards of one table in parallel")
+    ap.add_argument("--merge", nargs="+", metavar="SHARD_JSON",
+                    help="write OUT from shard JSONs of the same table (rows by case, first shard wins) and stop")
     args = ap.parse_args(argv)
     import os
 
     from scanner_io.atomic import atomic_write_text
 
+    if args.merge:
+        shards = [json.loads(Path(f).read_text()) for f in args.merge]
+        by_case = {}
+        for sh in shards:
+            for r in sh["rows"]:
+                by_case.setdefault(r["case"], r)
+        rows = [by_case[k] for k in sorted(by_case)]
+        meta = {**shards[0]["meta"], "shards": len(shards),
+                "load_average": ", ".join(sh["meta"].get("load_average", "?") for sh in shards)}
+        atomic_write_text(Path(args.json_out), json.dumps({"meta": meta, "summary": summary(rows), "rows": rows},
+                                                          indent=1, default=str))
+        atomic_write_text(Path(args.md_out), markdown(rows, {**meta, "cases": len(rows)}))
+        return 0
     rows = []
     meta = {"cases": args.cases, "captures": args.captures, "spacing": args.spacing, "seed": args.seed,
             "extra_cases": args.extra_cases, "load_average": "%.1f" % os.getloadavg()[0]}
     jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
            [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
+    if args.jobs:
+        a, _, b = args.jobs.partition(":")
+        jobs = jobs[int(a) if a else None:int(b) if b else None]
     for i, causes, evaluated in jobs:
         t_cpu = time.process_time()
         rows.append(run_case(i, args.seed, args.captures, args.spacing, causes=causes))
