@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -31,6 +32,10 @@ def add_parser(sub):
     return p
 
 
+# re-drapes of one specimen share its cut, so discovery holds them out together (sim.discovery.select.folds)
+SPECIMEN_IN_NAME = re.compile(r"(?:sample|specimen)[_ -]?(\d+)", re.IGNORECASE)
+
+
 def _spread(items, n: int):
     if not n or len(items) <= n:
         return list(items)
@@ -41,6 +46,7 @@ def _spread(items, n: int):
 def load_captures(path: Path, max_captures: int):
     """(captures at the fit levels, meta): a measure JSON as given, anything else measured here."""
     from scanner_io.meshio import SampleMeta, load_sample_set
+    from sim.discovery.placement import mesh_offset
     from sim.fitting.capture import FIT_LEVELS_Z_M, check_capture, measure_at_levels
 
     if path.suffix.lower() == ".json" and path.is_file():
@@ -60,7 +66,13 @@ def load_captures(path: Path, max_captures: int):
         if cap.mesh is None:
             raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and "
                              "discover on its JSON instead")
-        out.append(measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False))
+        measured = measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False)
+        w = mesh_offset(cap.mesh, sample.meta)  # where it was laid: read off the mesh, model-free
+        measured["placement_offset_m"] = [w.real, w.imag]
+        specimen = SPECIMEN_IN_NAME.search(cap.name)  # e.g. the shared npz: Fabric_1_Sample_3_Capture_2.obj
+        if specimen:
+            measured["specimen"] = int(specimen.group(1))
+        out.append(measured)
     return out, sample.meta
 
 
