@@ -1,0 +1,118 @@
+"""What a try-on shows: how deep the garment goes into the body, how much it is stretched, and how the hem
+hangs.
+
+* ``penetration``: signed distance of every garment vertex to the body (Warp's mesh query, the same BVH the
+  solver uses; tests cross-check it with trimesh's independent signed distance).
+* ``edge_strain``: (l − l₀)/l₀ of every mesh edge against the flat pattern.
+* ``hem``: the hem's plan-view envelope about the body axis, R(φ) (the largest radius of the hem polyline
+  in each of ``HEM_BINS`` angle bins, the way a drape's shadow is its envelope); its tape-measure
+  circumference (the perimeter of the convex hull of the hem in plan view: what a tape laid around the
+  hanging skirt at the hem reads); and its nodes, counted by ``scanner_io.metrics.find_nodes`` exactly as a
+  Cusick drape's (prominence-filtered peaks of R(φ)).
+
+Only numpy and warp are needed, except the node count (scipy, through scanner_io); without scipy it is None.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.tryon.body import Body
+from sim.tryon.garment import Garment
+from sim.tryon.model import TryonModel
+from sim.tryon.settle import edge_strain
+
+HEM_BINS = 360
+
+
+def signed_distance(points: np.ndarray, body: Body, device: str = "cpu", max_dist: float = 1.0) -> np.ndarray:
+    """Signed distance (m) of each point to the body surface, negative inside (Warp mesh query)."""
+    import warp as wp
+
+    from sim.tryon import kernels as K
+    from sim.tryon.settle import load_kernels
+
+    load_kernels(device)
+    mesh = wp.Mesh(points=wp.array(body.vertices.astype(np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(body.faces.astype(np.int32).ravel(), dtype=wp.int32, device=device))
+    x = wp.array(points.astype(np.float32), dtype=wp.vec3, device=device)
+    out = wp.zeros(len(points), dtype=float, device=device)
+    wp.launch(K.signed_distance, dim=len(points), inputs=[mesh.id, x, float(max_dist), out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def convex_hull_perimeter(xy: np.ndarray) -> float:
+    """Perimeter of the 2-D convex hull (Andrew's monotone chain)."""
+    pts = np.unique(np.round(xy, 12), axis=0)
+    if len(pts) < 3:
+        return 0.0
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+    def half(points):
+        hull = []
+        for p in points:
+            while len(hull) >= 2 and np.cross(hull[-1] - hull[-2], p - hull[-2]) <= 0:
+                hull.pop()
+            hull.append(p)
+        return hull
+
+    hull = np.array(half(pts)[:-1] + half(pts[::-1])[:-1])
+    return float(np.linalg.norm(np.diff(np.vstack([hull, hull[:1]]), axis=0), axis=1).sum())
+
+
+def hem_profile(hem_points: np.ndarray, bins: int = HEM_BINS) -> np.ndarray:
+    """R(φ) of the hem's plan-view envelope at φ_k = (k + ½)·2π/bins: the hem polyline (closed) is resampled
+    every millimetre and each bin keeps its largest radius; empty bins are interpolated periodically."""
+    closed = np.vstack([hem_points, hem_points[:1]])[:, :2]
+    seg = np.diff(closed, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    pieces = [closed[k] + np.outer(np.arange(max(1, int(math.ceil(length[k] / 1e-3)))) /
+                                   max(1, int(math.ceil(length[k] / 1e-3))), seg[k]) for k in range(len(seg))]
+    pts = np.vstack(pieces)
+    phi = np.mod(np.arctan2(pts[:, 1], pts[:, 0]), 2 * math.pi)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    k = np.minimum((phi / (2 * math.pi) * bins).astype(int), bins - 1)
+    envelope = np.full(bins, -np.inf)
+    np.maximum.at(envelope, k, r)
+    filled = np.isfinite(envelope)
+    if not filled.all():
+        centres = (np.arange(bins) + 0.5) * 2 * math.pi / bins
+        envelope = np.interp(centres, centres[filled], envelope[filled], period=2 * math.pi)
+    return envelope
+
+
+def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np.ndarray,
+                  device: str = "cpu") -> dict:
+    """The numbers issue #9 asks for (SI in the computation; mm and % at the edge, as named)."""
+    sd = signed_distance(positions, body, device)
+    strain = edge_strain(positions, model.edges, model.rest_length)
+    free = ~(garment.pinned[model.edges[:, 0]] & garment.pinned[model.edges[:, 1]])
+    strain = strain[free]  # an edge between two pinned waistband vertices is held, not simulated
+    touches_waist = garment.pinned[model.edges[free, 0]] | garment.pinned[model.edges[free, 1]]
+    hem = positions[garment.hem]
+    profile = hem_profile(hem)
+    try:
+        from scanner_io.metrics import find_nodes
+
+        nodes = len(find_nodes(profile))
+    except ImportError:  # a bare numpy+warp machine: no scipy
+        nodes = None
+    hem_loop = np.vstack([hem, hem[:1]])
+    return {
+        "penetration_max_mm": float(max(0.0, -sd.min()) * 1e3),
+        "vertices_inside_body": int((sd < 0).sum()),
+        "min_clearance_mm": float(sd.min() * 1e3),
+        "strain_max_percent": float(np.abs(strain).max() * 100),
+        "strain_tension_max_percent": float(strain.max() * 100),
+        "strain_compression_max_percent": float(-strain.min() * 100),
+        "strain_p99_percent": float(np.percentile(np.abs(strain), 99) * 100),
+        "strain_max_away_from_waistband_percent": float(np.abs(strain[~touches_waist]).max() * 100),
+        "hem_circumference_mm": convex_hull_perimeter(hem[:, :2]) * 1e3,
+        "hem_mean_radius_mm": float(profile.mean() * 1e3),
+        "hem_radius_range_mm": float((profile.max() - profile.min()) * 1e3),
+        "hem_nodes": nodes,
+        "hem_length_3d_mm": float(np.linalg.norm(np.diff(hem_loop, axis=0), axis=1).sum() * 1e3),
+        "hem_height_mm": [float(hem[:, 2].min() * 1e3), float(hem[:, 2].max() * 1e3)],
+    }

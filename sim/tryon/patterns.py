@@ -1,0 +1,179 @@
+"""Flat pattern pieces of the garments, triangulated.
+
+Every piece is a band between a waist curve and the hem at a constant distance from it, triangulated by
+rings of points (offset curves) at spacing ≈ h that are zipped into triangles (no Delaunay library needed,
+and the waist and hem are exact rings of vertices):
+
+* the circular skirt is the band around the wearer's waist ellipse (perimeter = the waist measurement):
+  a full-circle skirt drafted to the body. (A round waist hole, the textbook draft, cannot be sewn to an
+  elliptical waist without straining the fabric: a flat band's edge keeps its geodesic curvature 2π/C,
+  and a curve in space can bound it without stretching only where its own curvature is at least that;
+  the waist ellipse at the front and back is flatter (b/a² ≈ 0.66 × 2π/C for an aspect of 0.75). The
+  round hole was tried first and left 4–6 % strain just below the waist.)
+* an A-line (flared) skirt panel is the development of half a truncated cone: an annular sector (a
+  trapezoid whose waist and hem are arcs, the way an A-line pattern is drafted); its waist arc has
+  geodesic curvature sin α · 2π/C, below the ellipse's curvature for any A-line.
+
+Coordinates are metres in the pattern plane.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Piece:
+    """One flat piece: vertices in the pattern plane, counter-clockwise triangles, and its named edges."""
+
+    name: str
+    uv: np.ndarray  # (n, 2) pattern-plane coordinates, m
+    param: np.ndarray  # (n,) the ring parameter: polar angle φ of a sector, ellipse parameter t of a band
+    depth: np.ndarray  # (n,) distance from the waist curve, m
+    faces: np.ndarray  # (f, 3) int, counter-clockwise in (u, v)
+    ring: np.ndarray  # (n,) ring index: 0 is the waist, the last is the hem
+    edges: dict  # name -> ordered vertex indices: "waist", "hem", and for sectors "start", "end" (φ0, φ1 sides)
+    periodic: bool
+    rho: np.ndarray | None = None  # (n,) polar radius of a sector piece (for its placement on a cone)
+
+
+def polar_piece(name: str, rho_in: float, rho_out: float, phi0: float, phi1: float, spacing: float) -> Piece:
+    """Triangulate the polar region; a range of 2π (or more) makes a periodic annulus."""
+    if not (0 < rho_in < rho_out and spacing > 0):
+        raise ValueError(f"pattern piece {name}: need 0 < inner radius < outer radius and a positive spacing")
+    periodic = phi1 - phi0 >= 2 * math.pi - 1e-12
+    n_rings = max(2, int(round((rho_out - rho_in) / spacing)) + 1)
+    radii = np.linspace(rho_in, rho_out, n_rings)
+    rings = []
+    for r in radii:
+        arc = r * (phi1 - phi0)
+        if periodic:
+            n = max(6, int(round(arc / spacing)))
+            rings.append(phi0 + (np.arange(n) + 0.5 * (len(rings) % 2)) * (2 * math.pi / n))
+        else:
+            n = max(2, int(round(arc / spacing)) + 1)
+            rings.append(np.linspace(phi0, phi1, n))
+    rho = np.concatenate([np.full(len(p), r) for p, r in zip(rings, radii)])
+    phi = np.concatenate(rings)
+    uv = np.stack([rho * np.cos(phi), rho * np.sin(phi)], axis=1)
+    piece = _ringed_piece(name, rings, uv, rho - rho_in, periodic)
+    piece.rho = rho
+    return piece
+
+
+def _ringed_piece(name: str, rings: list, uv: np.ndarray, depth: np.ndarray, periodic: bool) -> Piece:
+    start = np.cumsum([0] + [len(p) for p in rings])
+    faces = []
+    for k in range(len(rings) - 1):
+        faces.extend(_zip_rings(rings[k], rings[k + 1], start[k], start[k + 1], periodic))
+    ring = np.concatenate([np.full(len(p), k) for k, p in enumerate(rings)])
+    edges = {"waist": np.arange(start[0], start[1]), "hem": np.arange(start[-2], start[-1])}
+    if not periodic:
+        edges["start"] = start[:-1].copy()  # first vertex of every ring, waist to hem
+        edges["end"] = start[1:] - 1
+    return Piece(name=name, uv=uv, param=np.concatenate(rings), depth=depth,
+                 faces=np.asarray(faces, dtype=np.int64), ring=ring, edges=edges, periodic=periodic)
+
+
+def ellipse_band(name: str, a: float, b: float, length: float, spacing: float) -> Piece:
+    """The closed band between the ellipse (semi-axes a along u, b along v) and its outward offset at
+    distance ``length``: rings are offset curves at depths s_k, each sampled at equal arc length and
+    parametrised by the ellipse parameter t of the foot point (monotone along every ring of a convex curve)."""
+    if not (0 < b <= a and length > 0 and spacing > 0):
+        raise ValueError(f"pattern piece {name}: need semi-axes 0 < b <= a, a positive length and spacing")
+    fine = np.linspace(0.0, 2 * math.pi, 4097)
+    foot = np.stack([a * np.cos(fine), b * np.sin(fine)], axis=1)
+    normal = np.stack([b * np.cos(fine), a * np.sin(fine)], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    n_rings = max(2, int(round(length / spacing)) + 1)
+    rings, uv, depth = [], [], []
+    for k, s in enumerate(np.linspace(0.0, length, n_rings)):
+        curve = foot + s * normal
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
+        n = max(6, int(round(arc[-1] / spacing)))
+        target = (np.arange(n) + 0.5 * (k % 2)) * arc[-1] / n  # alternate rings offset by half a spacing
+        t = np.interp(target, arc, fine)
+        rings.append(t)
+        uv.append(np.stack([np.interp(t, fine, curve[:, 0]), np.interp(t, fine, curve[:, 1])], axis=1))
+        depth.append(np.full(n, s))
+    return _ringed_piece(name, rings, np.vstack(uv), np.concatenate(depth), periodic=True)
+
+
+def _zip_rings(pa: np.ndarray, pb: np.ndarray, oa: int, ob: int, periodic: bool) -> list:
+    """Triangles between an inner ring (angles ``pa``) and the next ring out (``pb``): walk both in φ and
+    always advance the ring whose next point comes first. Triangles (A_i, B_j, A_i+1) and (A_i, B_j, B_j+1)
+    are counter-clockwise for ρ outward and φ counter-clockwise."""
+    na, nb = len(pa), len(pb)
+    if periodic:
+        # start both walks at angle phi0 and go once around
+        pa_ext = np.concatenate([pa, pa[:1] + 2 * math.pi])
+        pb_ext = np.concatenate([pb, pb[:1] + 2 * math.pi])
+        ia = lambda i: oa + i % na  # noqa: E731
+        ib = lambda j: ob + j % nb  # noqa: E731
+        la, lb = na, nb
+    else:
+        pa_ext, pb_ext = pa, pb
+        ia = lambda i: oa + i  # noqa: E731
+        ib = lambda j: ob + j  # noqa: E731
+        la, lb = na - 1, nb - 1
+    tris = []
+    i = j = 0
+    while i < la or j < lb:
+        if j >= lb or (i < la and pa_ext[i + 1] <= pb_ext[j + 1]):
+            tris.append((ia(i), ib(j), ia(i + 1)))
+            i += 1
+        else:
+            tris.append((ia(i), ib(j), ib(j + 1)))
+            j += 1
+    return tris
+
+
+@dataclasses.dataclass
+class Pattern:
+    """The pieces of one garment and how they are sewn, and how they are placed on the body.
+
+    ``seams``: (piece a, edge of a, piece b, edge of b): vertex k of the one edge is sewn to vertex k of the
+    other. ``cone_sin``: the pieces are developments of a cone with half-opening angle α (sin α; 1 is the
+    flat plane of a circular skirt); ``theta0[piece]``: the body angle (from +x, the wearer's left side) at
+    which the piece's φ0 edge is placed."""
+
+    garment: str
+    pieces: list
+    seams: list
+    cone_sin: float
+    theta0: dict
+    waist_circumference: float
+    length: float
+
+
+def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, spacing: float) -> Pattern:
+    """A full-circle skirt drafted to the body: one flat band around the waist ellipse (semi-axes
+    ``waist_a``, ``waist_b``, perimeter ``waist``), ``length`` wide."""
+    piece = ellipse_band("skirt", waist_a, waist_b, length, spacing)
+    return Pattern("skirt", [piece], [], cone_sin=1.0, theta0={"skirt": 0.0}, waist_circumference=waist,
+                   length=length)
+
+
+def a_line_skirt(waist: float, hip_half_width: float, hip_drop: float, length: float, spacing: float,
+                 hip_ease: float = 0.015) -> Pattern:
+    """An A-line skirt of front and back panels sewn at both sides.
+
+    The skirt is the truncated cone that has the waist measurement at the waist and clears the widest point
+    of the hips (half-width ``hip_half_width``, ``hip_drop`` below the waist) by ``hip_ease``; each panel
+    is the development of half of it, an annular sector of angle π·sin α with the cone's half-angle α."""
+    r_w = waist / (2 * math.pi)
+    tan_a = (hip_half_width + hip_ease - r_w) / hip_drop
+    if tan_a <= 0:
+        raise ValueError("the hip is not wider than the waist: an A-line skirt needs a flare")
+    sin_a = tan_a / math.sqrt(1 + tan_a**2)
+    rho_in = r_w / sin_a  # slant distance from the cone's apex to the waist
+    half = math.pi * sin_a  # each panel spans half the development angle 2π sin α
+    front = polar_piece("front", rho_in, rho_in + length, -0.5 * half, 0.5 * half, spacing)
+    back = polar_piece("back", rho_in, rho_in + length, -0.5 * half, 0.5 * half, spacing)
+    # front panel centred on +y (the wearer's front), back on -y; sides are seams at x = ±a
+    seams = [("front", "end", "back", "start"), ("back", "end", "front", "start")]
+    return Pattern("a-line", [front, back], seams, cone_sin=sin_a, theta0={"front": 0.0, "back": math.pi},
+                   waist_circumference=waist, length=length)

@@ -1,0 +1,193 @@
+"""Settle a garment on the body: advance the model of ``sim.tryon.model`` to static equilibrium.
+
+One step (dt from the model):
+1. bending forces B·Wᵀ W x (linear, explicit) and gravity; symplectic Euler with implicit mass-proportional
+   damping predicts positions (the same update as ``sim.solver``);
+2. self-contact (every ``self_contact_every`` steps): vertices of different parts of the cloth closer than
+   ``thickness`` are pushed apart (Warp hash grid); done before the constraints so that they repair the
+   edges it moves;
+3. ``iterations`` times: an XPBD sweep over the membrane's distance constraints, Gauss–Seidel across the
+   edge colours (parallel inside a colour), a strain-limiting sweep (edges beyond ±``strain_limit`` are
+   projected back: the steep end of a woven fabric's tensile curve, which XPBD alone reaches only with
+   many more iterations), and a frictionless body-contact projection;
+4. body contact: signed distance from Warp's BVH mesh query, projection to ``contact_offset`` outside the
+   body, Coulomb friction;
+5. velocities from the position change (position-based dynamics).
+
+Convergence and instability use the drape solver's definitions (``sim.solver``): the window-averaged speed
+(the largest vertex displacement over ``check_every`` steps divided by their duration) below ``speed_tol``
+at two consecutive checks; non-finite positions, a speed above ``BLOWUP_SPEED`` or an edge strain above
+``BLOWUP_STRAIN`` raise ``InstabilityError`` naming the cause.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from sim.solver import BLOWUP_SPEED, BLOWUP_STRAIN, InstabilityError, quiet_warp
+from sim.tryon import kernels as K
+from sim.tryon.body import Body
+from sim.tryon.garment import Garment
+from sim.tryon.model import TryonModel
+
+DEFAULT_MAX_STEPS = 12000
+CONTACT_OFFSET = 1.0e-3  # m: cloth vertices are kept this far outside the body (half a fabric thickness)
+STRAIN_LIMIT = 0.01  # edges are kept within ±1 % of their rest length (strain limiting)
+THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
+
+_LOADED: set = set()
+
+
+@dataclasses.dataclass
+class SettleResult:
+    positions: np.ndarray  # (n, 3) float64
+    steps: int
+    converged: bool
+    speed: float  # window-averaged speed at the last check, m/s
+    seconds: float  # wall time of the stepping (compile excluded)
+    cpu_seconds: float  # process CPU time of the stepping
+    compile_seconds: float
+    sim_time: float  # simulated seconds
+    dt: float
+    history: list  # (steps, window speed m/s, max |edge strain|) per check
+    device: str
+
+
+def load_kernels(device: str) -> float:
+    """Compile (or load from Warp's kernel cache) the try-on kernel module; seconds spent."""
+    import warp as wp
+
+    if device in _LOADED:
+        return 0.0
+    quiet_warp()
+    t0 = time.perf_counter()
+    wp.load_module(K, device=device)
+    _LOADED.add(device)
+    return time.perf_counter() - t0
+
+
+def edge_strain(positions: np.ndarray, edges: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1) / rest - 1.0
+
+
+def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
+           iterations: int = 4, check_every: int = 100, speed_tol: float = 1e-3, self_contact: bool = True,
+           self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
+           progress: bool = False) -> SettleResult:
+    import warp as wp
+
+    compile_s = load_kernels(device)
+    p = model.params
+    dt = model.dt
+    n = garment.n_vertices
+    vec = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=wp.vec3, device=device)  # noqa: E731
+    flt = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=float, device=device)  # noqa: E731
+    x = vec(garment.positions)
+    x_rest = vec(garment.positions)
+    x_prev = vec(garment.positions)
+    v = wp.zeros(n, dtype=wp.vec3, device=device)
+    f = wp.zeros(n, dtype=wp.vec3, device=device)
+    dx = wp.zeros(n, dtype=wp.vec3, device=device)
+    inv_mass = flt(model.inv_mass)
+    edges = wp.array(model.edges, dtype=wp.int32, device=device)
+    rest = flt(model.rest_length)
+    alpha = flt(1.0 / (model.edge_stiffness * dt * dt))
+    lam = wp.zeros(len(model.edges), dtype=float, device=device)
+    bend_start = wp.array(model.bend_start, dtype=wp.int32, device=device)
+    bend_column = wp.array(model.bend_column, dtype=wp.int32, device=device)
+    bend_weight = flt(model.bend_weight)
+    body_mesh = wp.Mesh(points=vec(body.vertices),
+                        indices=wp.array(body.faces.astype(np.int32).ravel(), dtype=wp.int32, device=device))
+    # BVH query radius: the cost grows steeply with it (5 ms vs 23 µs per sweep of 700 vertices at 1 m vs
+    # 2 cm), and contact needs only points near the surface; a vertex moves far less than 2 cm per step
+    max_dist = 0.02
+    grid = wp.HashGrid(64, 64, 64, device=device) if self_contact else None
+    gravity = wp.vec3(0.0, 0.0, -float(p.gravity))
+    n_rows = len(model.bend_start) - 1
+
+    # Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch overhead otherwise.
+    def rec(kernel, dim, inputs):
+        return wp.launch(kernel, dim=dim, inputs=inputs, device=device, record_cmd=True)
+
+    forces = rec(K.bending_forces, n_rows, [x, bend_start, bend_column, bend_weight, float(p.bending_rigidity), f])
+    pred = rec(K.predict, n, [x, v, f, inv_mass, gravity, float(dt), float(p.damping), x_prev])
+    sweeps = [rec(K.solve_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
+                  [x, inv_mass, edges, rest, alpha, lam, int(model.colour_start[c])]) for c in range(model.n_colours)]
+    limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
+                  [x, inv_mass, edges, rest, float(strain_limit), int(model.colour_start[c])])
+              for c in range(model.n_colours)] if strain_limit > 0 else []
+    contact = rec(K.self_contact, n, [grid.id if grid else 0, x, x_rest, inv_mass, float(thickness), dx]) if grid else None
+    apply = rec(K.apply_delta, n, [x, dx])
+    collide = rec(K.collide_body, n, [body_mesh.id, x, x_prev, inv_mass, float(contact_offset), float(p.friction),
+                                      max_dist])
+    # inside the sweeps: contact as one more constraint (frictionless), so membrane and body agree
+    push_out = rec(K.collide_body, n, [body_mesh.id, x, x_prev, inv_mass, float(contact_offset), 0.0, max_dist])
+    velocity = rec(K.update_velocity, n, [x, x_prev, v, inv_mass, float(dt)])
+
+    # the placement may overlap the body at the hips: project out before the first step (no velocity)
+    wp.launch(K.collide_body, dim=n, inputs=[body_mesh.id, x, x_prev, inv_mass, float(contact_offset), 0.0, 0.5],
+              device=device)
+    x_prev.assign(x)
+
+    history = []
+    snap = x.numpy().astype(np.float64)
+    quiet = 0
+    converged = False
+    speed = float("nan")
+    steps = 0
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    next_report = t0 + 2.0
+    while steps < max_steps:
+        block = min(check_every, max_steps - steps)
+        for s in range(block):
+            f.zero_()
+            forces.launch()
+            pred.launch()
+            if grid is not None and (steps + s) % self_contact_every == 0:
+                grid.build(x, float(thickness))
+                contact.launch()
+                apply.launch()
+            lam.zero_()
+            for _ in range(iterations):
+                for sweep in sweeps:
+                    sweep.launch()
+                push_out.launch()
+                for sweep in limits:
+                    sweep.launch()
+            collide.launch()
+            velocity.launch()
+        steps += block
+        now = x.numpy().astype(np.float64)
+        why = None
+        if not np.all(np.isfinite(now)):
+            why = "non-finite positions"
+        else:
+            speed = float(np.linalg.norm(now - snap, axis=1).max() / (block * dt))
+            strain = float(np.abs(edge_strain(now, model.edges, model.rest_length)).max())
+            history.append((steps, speed, strain))
+            if speed > BLOWUP_SPEED:
+                why = f"energy blow-up: window speed {speed:.3g} m/s"
+            elif strain > BLOWUP_STRAIN:
+                why = f"energy blow-up: edge strain {strain:.2f}"
+        if why is not None:
+            raise InstabilityError(
+                f"garment diverged after {steps} steps ({why}) with time step {dt:.3g} s (bending limit "
+                f"{model.dt_bending_limit:.3g} s), membrane {model.membrane_stiffness:g} N/m, bending "
+                f"{p.bending_rigidity:.3g} N·m, density {p.areal_density:g} kg/m²")
+        snap = now
+        quiet = quiet + 1 if speed < speed_tol else 0
+        if progress and time.perf_counter() > next_report:
+            next_report = time.perf_counter() + 2.0
+            sys.stderr.write(f"tryon: {steps} steps, window speed {speed:.2e} m/s, max strain {history[-1][2]:.4f}\n")
+        if quiet >= 2:
+            converged = True
+            break
+    wp.synchronize_device(device)
+    return SettleResult(positions=snap, steps=steps, converged=converged, speed=speed,
+                        seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
+                        compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
