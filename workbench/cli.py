@@ -19,6 +19,7 @@ COMMANDS = (
     "serve",
     "scan", "emulate-frame",
     "simulate", "fit", "discover", "db",
+    "tryon",
 )
 
 

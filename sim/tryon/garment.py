@@ -35,6 +35,8 @@ class Garment:
     faces: np.ndarray  # (f, 3) int
     corner_uv: np.ndarray  # (f, 3, 2) flat pattern coordinates of each face's corners (rest shape), m
     pinned: np.ndarray  # (n,) bool: the waistband, held on the body's waist
+    anchor: np.ndarray  # (n, 3) the waist point nearest each vertex along the pattern (a pinned point)
+    tether: np.ndarray  # (n,) distance to it in the flat pattern, m: no unstretched shape puts it farther
     waist: np.ndarray  # ordered vertex indices around the waistband
     hem: np.ndarray  # ordered vertex indices around the hem
     seams: int  # number of sewn vertex pairs
@@ -68,7 +70,7 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
     rng = np.random.default_rng(seed)
     harmonics = rng.integers(2, 13, size=4)
     phases = rng.uniform(0, 2 * math.pi, size=4)
-    pos, uv, faces, offsets = [], [], [], {}
+    pos, uv, faces, offsets, anchors, tethers = [], [], [], {}, [], []
     n = 0
     for piece in pattern.pieces:
         offsets[piece.name] = n
@@ -76,6 +78,7 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
         if piece.rho is None:  # a flat piece drafted around the waist: lay it out as cut
             x = np.column_stack([piece.uv, np.full(len(depth), body.waist_z)])
             theta = np.arctan2(x[:, 1], x[:, 0])
+            anchors.append(np.column_stack([piece.foot_uv, np.full(len(depth), body.waist_z)]))
         else:  # a cone development: wrap it, then move its round waist onto the elliptical one
             theta = pattern.theta0[piece.name] + (piece.param - piece.param.min()) / sin_a
             r = piece.rho * sin_a
@@ -83,13 +86,18 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             shift = body.waist_point(theta) - np.stack([r_w * np.cos(theta), r_w * np.sin(theta),
                                                         np.full_like(theta, body.waist_z)], axis=1)
             x += shift * np.clip(1 - depth / WAIST_BLEND, 0, 1)[:, None]
+            anchors.append(body.waist_point(theta))
+        tethers.append(depth)
         wave = sum(np.cos(k * theta + p) for k, p in zip(harmonics, phases)) / 4
-        x[:, 2] += perturbation * wave * (depth / max(depth.max(), 1e-9)) ** 2
+        # along the cone's normal (vertical for the flat skirt), so that to first order it stretches nothing
+        normal = np.stack([cos_a * np.cos(theta), cos_a * np.sin(theta), np.full_like(theta, sin_a)], axis=1)
+        x += normal * (perturbation * wave * (depth / max(depth.max(), 1e-9)) ** 2)[:, None]
         pos.append(x)
         uv.append(piece.uv)
         faces.append(piece.faces + n)
         n += len(x)
     positions, all_uv, faces = np.vstack(pos), np.vstack(uv), np.vstack(faces)
+    anchor, tether = np.vstack(anchors), np.concatenate(tethers)
     corner_uv = all_uv[faces]
     # sew: every vertex of a seam's second edge becomes the matching vertex of its first edge
     target = np.arange(n)
@@ -108,7 +116,7 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
     new_index[keep] = np.arange(len(keep))
     remap = new_index[target]
     faces = remap[faces]
-    positions = positions[keep]
+    positions, anchor, tether = positions[keep], anchor[keep], tether[keep]
 
     def loop(edge: str) -> np.ndarray:
         order = []
@@ -124,4 +132,4 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
     pinned = np.zeros(len(positions), dtype=bool)
     pinned[waist] = True
     return Garment(name=garment, positions=positions, faces=faces, corner_uv=corner_uv, pinned=pinned,
-                   waist=waist, hem=hem, seams=seams, pattern=pattern)
+                   anchor=anchor, tether=tether, waist=waist, hem=hem, seams=seams, pattern=pattern)

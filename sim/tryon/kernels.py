@@ -159,3 +159,19 @@ def limit_edges(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), edg
     c = (target - length) / (wi + wj)
     x[i] = x[i] + wi * c * n
     x[j] = x[j] - wj * c * n
+
+
+@wp.kernel
+def tether(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), anchor: wp.array(dtype=wp.vec3),
+           max_length: wp.array(dtype=float)):
+    """Long-range attachment (Kim, Chentanez and Müller 2012): a vertex may not be farther from its waist
+    anchor than its distance along the flat pattern (times 1 + the strain limit). No unstretched shape
+    violates it, and it removes the stretch that a hanging cloth accumulates over a chain of edges which
+    a few Gauss–Seidel sweeps cannot take out."""
+    i = wp.tid()
+    if inv_mass[i] == 0.0:
+        return
+    d = x[i] - anchor[i]
+    length = wp.length(d)
+    if length > max_length[i]:
+        x[i] = anchor[i] + d * (max_length[i] / length)

@@ -25,6 +25,7 @@ from sim.tryon.model import TryonModel
 from sim.tryon.settle import edge_strain
 
 HEM_BINS = 360
+YOKE = 0.10  # m of pattern below the waist: where a flat skirt turns from the waist to hanging (see docs)
 
 
 def signed_distance(points: np.ndarray, body: Body, device: str = "cpu", max_dist: float = 1.0) -> np.ndarray:
@@ -50,10 +51,13 @@ def convex_hull_perimeter(xy: np.ndarray) -> float:
         return 0.0
     pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
 
+    def turn(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
     def half(points):
         hull = []
         for p in points:
-            while len(hull) >= 2 and np.cross(hull[-1] - hull[-2], p - hull[-2]) <= 0:
+            while len(hull) >= 2 and turn(hull[-2], hull[-1], p) <= 0:
                 hull.pop()
             hull.append(p)
         return hull
@@ -91,6 +95,7 @@ def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np
     free = ~(garment.pinned[model.edges[:, 0]] & garment.pinned[model.edges[:, 1]])
     strain = strain[free]  # an edge between two pinned waistband vertices is held, not simulated
     touches_waist = garment.pinned[model.edges[free, 0]] | garment.pinned[model.edges[free, 1]]
+    below_yoke = garment.tether[model.edges[free]].min(axis=1) > YOKE
     hem = positions[garment.hem]
     profile = hem_profile(hem)
     try:
@@ -109,6 +114,8 @@ def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np
         "strain_compression_max_percent": float(-strain.min() * 100),
         "strain_p99_percent": float(np.percentile(np.abs(strain), 99) * 100),
         "strain_max_away_from_waistband_percent": float(np.abs(strain[~touches_waist]).max() * 100),
+        "strain_max_below_yoke_percent": float(np.abs(strain[below_yoke]).max() * 100),
+        "yoke_m": YOKE,
         "hem_circumference_mm": convex_hull_perimeter(hem[:, :2]) * 1e3,
         "hem_mean_radius_mm": float(profile.mean() * 1e3),
         "hem_radius_range_mm": float((profile.max() - profile.min()) * 1e3),

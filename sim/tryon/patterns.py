@@ -38,6 +38,7 @@ class Piece:
     edges: dict  # name -> ordered vertex indices: "waist", "hem", and for sectors "start", "end" (φ0, φ1 sides)
     periodic: bool
     rho: np.ndarray | None = None  # (n,) polar radius of a sector piece (for its placement on a cone)
+    foot_uv: np.ndarray | None = None  # (n, 2) the waist point nearest each vertex in the pattern
 
 
 def polar_piece(name: str, rho_in: float, rho_out: float, phi0: float, phi1: float, spacing: float) -> Piece:
@@ -61,6 +62,7 @@ def polar_piece(name: str, rho_in: float, rho_out: float, phi0: float, phi1: flo
     uv = np.stack([rho * np.cos(phi), rho * np.sin(phi)], axis=1)
     piece = _ringed_piece(name, rings, uv, rho - rho_in, periodic)
     piece.rho = rho
+    piece.foot_uv = rho_in * uv / rho[:, None]
     return piece
 
 
@@ -89,7 +91,7 @@ def ellipse_band(name: str, a: float, b: float, length: float, spacing: float) -
     normal = np.stack([b * np.cos(fine), a * np.sin(fine)], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     n_rings = max(2, int(round(length / spacing)) + 1)
-    rings, uv, depth = [], [], []
+    rings, uv, depth, feet = [], [], [], []
     for k, s in enumerate(np.linspace(0.0, length, n_rings)):
         curve = foot + s * normal
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
@@ -99,7 +101,10 @@ def ellipse_band(name: str, a: float, b: float, length: float, spacing: float) -
         rings.append(t)
         uv.append(np.stack([np.interp(t, fine, curve[:, 0]), np.interp(t, fine, curve[:, 1])], axis=1))
         depth.append(np.full(n, s))
-    return _ringed_piece(name, rings, np.vstack(uv), np.concatenate(depth), periodic=True)
+        feet.append(np.stack([a * np.cos(t), b * np.sin(t)], axis=1))
+    piece = _ringed_piece(name, rings, np.vstack(uv), np.concatenate(depth), periodic=True)
+    piece.foot_uv = np.vstack(feet)
+    return piece
 
 
 def _zip_rings(pa: np.ndarray, pb: np.ndarray, oa: int, ob: int, periodic: bool) -> list:

@@ -9,7 +9,8 @@ One step (dt from the model):
 3. ``iterations`` times: an XPBD sweep over the membrane's distance constraints, Gauss–Seidel across the
    edge colours (parallel inside a colour), a strain-limiting sweep (edges beyond ±``strain_limit`` are
    projected back: the steep end of a woven fabric's tensile curve, which XPBD alone reaches only with
-   many more iterations), and a frictionless body-contact projection;
+   many more iterations), a frictionless body-contact projection, and long-range attachments to the
+   waistband (``kernels.tether``);
 4. body contact: signed distance from Warp's BVH mesh query, projection to ``contact_offset`` outside the
    body, Coulomb friction;
 5. velocities from the position change (position-based dynamics).
@@ -120,6 +121,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
                   [x, inv_mass, edges, rest, float(strain_limit), int(model.colour_start[c])])
               for c in range(model.n_colours)] if strain_limit > 0 else []
+    tethers = rec(K.tether, n, [x, inv_mass, vec(garment.anchor),
+                                flt(garment.tether * (1.0 + max(strain_limit, 0.0)))])
     contact = rec(K.self_contact, n, [grid.id if grid else 0, x, x_rest, inv_mass, float(thickness), dx]) if grid else None
     apply = rec(K.apply_delta, n, [x, dx])
     collide = rec(K.collide_body, n, [body_mesh.id, x, x_prev, inv_mass, float(contact_offset), float(p.friction),
@@ -159,6 +162,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 push_out.launch()
                 for sweep in limits:
                     sweep.launch()
+                tethers.launch()
             collide.launch()
             velocity.launch()
         steps += block

@@ -1,4 +1,4 @@
-"""``workbench bench [sim|scan|fit|measure|gui|all] --json OUT``: benchmarks with committed result files.
+"""``workbench bench [sim|scan|fit|measure|gui|tryon|all] --json OUT``: benchmarks with committed result files.
 
 Each suite is a module ``workbench/bench/<suite>.py`` with ``run(args) -> dict``; the options below are
 shared by all suites. Results carry the machine they ran on, so committed files can be compared honestly.
@@ -12,7 +12,7 @@ import os
 import platform
 import time
 
-SUITES = ("measure", "sim", "scan", "fit", "gui")
+SUITES = ("measure", "sim", "scan", "fit", "gui", "tryon")
 
 
 def _available() -> list[str]:

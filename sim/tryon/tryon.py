@@ -1,0 +1,98 @@
+"""One try-on from end to end: body from measurements, garment from its pattern, settle, measure, export.
+
+``run_tryon`` is what the CLI, the benchmark and the GUI call; ``write_scene`` writes the settled garment
+and the body as GLB (two named meshes) or PLY (one mesh, vertex colours tell garment from body)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from sim.params import ClothParams
+from sim.tryon.body import Body, BodyMeasurements, make_body
+from sim.tryon.garment import DEFAULT_LENGTH, Garment, make_garment
+from sim.tryon.metrics import tryon_metrics
+from sim.tryon.model import DEFAULT_MEMBRANE, TryonModel, build_model
+from sim.tryon.settle import DEFAULT_MAX_STEPS, SettleResult, settle
+
+DEFAULT_SPACING = 0.02  # m, garment mesh spacing
+GARMENT_COLOUR = (235, 120, 40, 255)
+BODY_COLOUR = (200, 190, 180, 255)
+
+
+@dataclasses.dataclass
+class TryonResult:
+    body: Body
+    garment: Garment
+    model: TryonModel
+    result: SettleResult
+    metrics: dict
+    seconds: float
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.result.positions
+
+    def summary(self) -> dict:
+        r, p = self.result, self.model.params
+        return {
+            "garment": self.garment.name, "converged": bool(r.converged), "steps": int(r.steps),
+            "sim_time_s": float(r.sim_time), "dt_s": float(r.dt), "final_speed_m_s": float(r.speed),
+            "settle_seconds": float(r.seconds), "settle_cpu_seconds": float(r.cpu_seconds),
+            "compile_seconds": float(r.compile_seconds), "seconds": float(self.seconds), "device": r.device,
+            "vertices": int(self.garment.n_vertices), "faces": int(len(self.garment.faces)),
+            "edges": int(len(self.model.edges)), "seam_vertex_pairs": int(self.garment.seams),
+            "body": dataclasses.asdict(self.body.measurements),
+            "bending_length_mm": float(p.bending_length * 1e3), "bending_rigidity_Nm": float(p.bending_rigidity),
+            "areal_density_kg_m2": float(p.areal_density),
+            "membrane_stiffness_N_m": float(self.model.membrane_stiffness),
+            "metrics": self.metrics,
+        }
+
+
+def run_tryon(params: ClothParams, garment: str = "skirt", body: BodyMeasurements | None = None,
+              length: float = DEFAULT_LENGTH, spacing: float = DEFAULT_SPACING, seed: int = 0,
+              device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
+              membrane_stiffness: float = DEFAULT_MEMBRANE, progress: bool = False, **settle_options) -> TryonResult:
+    t0 = time.perf_counter()
+    the_body = make_body(body)
+    the_garment = make_garment(garment, the_body, length=length, spacing=spacing, seed=seed)
+    model = build_model(the_garment, params, membrane_stiffness=membrane_stiffness)
+    result = settle(model, the_garment, the_body, device=device, max_steps=max_steps, progress=progress,
+                    **settle_options)
+    metrics = tryon_metrics(the_garment, model, the_body, result.positions, device=device)
+    return TryonResult(body=the_body, garment=the_garment, model=model, result=result, metrics=metrics,
+                       seconds=time.perf_counter() - t0)
+
+
+def scene_meshes(result: TryonResult, offset=(0.0, 0.0, 0.0)):
+    """(garment, body) as trimesh meshes, shifted by ``offset`` (m)."""
+    import trimesh
+
+    shift = np.asarray(offset, dtype=float)
+    garment = trimesh.Trimesh(result.positions + shift, result.garment.faces, process=False)
+    body = trimesh.Trimesh(result.body.vertices + shift, result.body.faces, process=False)
+    garment.visual.vertex_colors = np.tile(GARMENT_COLOUR, (len(garment.vertices), 1))
+    body.visual.vertex_colors = np.tile(BODY_COLOUR, (len(body.vertices), 1))
+    return garment, body
+
+
+def write_scene(result: TryonResult, path: str) -> None:
+    """GLB: a scene with meshes 'garment' and 'body'; PLY (or OBJ/STL): one mesh of both, the garment's
+    vertices first (``summary()["vertices"]`` of them)."""
+    import trimesh
+
+    from scanner_io.atomic import atomic_write
+
+    garment, body = scene_meshes(result)
+    suffix = path.rsplit(".", 1)[-1].lower()
+    if suffix == "glb":
+        scene = trimesh.Scene()
+        scene.add_geometry(garment, geom_name="garment", node_name="garment")
+        scene.add_geometry(body, geom_name="body", node_name="body")
+        atomic_write(path, lambda tmp: scene.export(str(tmp), file_type="glb"))
+    else:
+        both = trimesh.util.concatenate([garment, body])
+        atomic_write(path, lambda tmp: both.export(str(tmp), file_type=suffix))

@@ -1,0 +1,117 @@
+"""Try-on physics pieces against analytic cases: the bending energy means B (N·m), patterns, body, sewing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.params import ClothParams
+from sim.tryon.body import BodyError, BodyMeasurements, ellipse_semi_axes, make_body
+from sim.tryon.garment import make_garment
+from sim.tryon.metrics import convex_hull_perimeter, hem_profile
+from sim.tryon.model import bending_energy, bending_stencils, build_model, triangle_areas
+from sim.tryon.patterns import ellipse_band, polar_piece
+
+
+def _roll_onto_cylinder(uv: np.ndarray, radius: float, angle: float) -> np.ndarray:
+    """Isometric map of the plane onto a cylinder of the given radius whose axis is at ``angle``."""
+    c, s = math.cos(angle), math.sin(angle)
+    u, v = uv[:, 0] * c + uv[:, 1] * s, -uv[:, 0] * s + uv[:, 1] * c
+    return np.stack([radius * np.sin(u / radius), v, radius * (1 - np.cos(u / radius))], axis=1)
+
+
+@pytest.mark.parametrize("spacing, tolerance", [(0.03, 0.015), (0.015, 0.004)])
+@pytest.mark.parametrize("radius", [0.1, 0.3])
+@pytest.mark.parametrize("angle", [0.0, 0.7])
+def test_bending_energy_of_a_cylinder_is_half_B_kappa_squared_per_area(spacing, tolerance, radius, angle):
+    """A flat pattern rolled (isometrically) onto a cylinder of curvature 1/R stores ½ B/R² per unit area of
+    the vertices that carry bending, in any direction, and less error at finer spacing."""
+    piece = polar_piece("annulus", 0.11, 0.61, 0.0, 2 * math.pi, spacing)
+    n = len(piece.uv)
+    start, column, weight, rows = bending_stencils(piece.faces, piece.uv[piece.faces], n)
+    area = np.zeros(n)
+    np.add.at(area, piece.faces.ravel(), np.repeat(triangle_areas(piece.uv[piece.faces]) / 3, 3))
+    B = 2.3e-5
+    flat = np.column_stack([piece.uv, np.zeros(n)])
+    assert bending_energy(flat, start, column, weight, B) < 1e-12 * B  # flat costs nothing
+    rolled = _roll_onto_cylinder(piece.uv, radius, angle)
+    expected = 0.5 * B / radius**2 * area[rows].sum()
+    assert bending_energy(rolled, start, column, weight, B) == pytest.approx(expected, rel=tolerance)
+
+
+def test_bending_energy_is_invariant_to_rigid_motion_and_quadratic():
+    piece = ellipse_band("band", 0.13, 0.095, 0.3, 0.03)
+    n = len(piece.uv)
+    start, column, weight, _ = bending_stencils(piece.faces, piece.uv[piece.faces], n)
+    rng = np.random.default_rng(1)
+    x = np.column_stack([piece.uv, np.zeros(n)]) + 0.01 * rng.standard_normal((n, 3))
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    e = bending_energy(x, start, column, weight, 1.0)
+    assert bending_energy(x @ q.T + [0.3, -1.0, 2.0], start, column, weight, 1.0) == pytest.approx(e, rel=1e-9)
+    flat = np.column_stack([piece.uv, np.zeros(n)])
+    assert bending_energy(flat + 2 * (x - flat), start, column, weight, 1.0) == pytest.approx(4 * e, rel=1e-9)
+
+
+def test_patterns_tile_their_regions():
+    sector = polar_piece("panel", 0.4, 0.9, -0.3, 0.3, 0.02)
+    area = triangle_areas(sector.uv[sector.faces]).sum()
+    assert area == pytest.approx(0.5 * (0.9**2 - 0.4**2) * 0.6, rel=2e-3)
+    band = ellipse_band("band", 0.127, 0.095, 0.5, 0.02)
+    perimeter = np.linalg.norm(np.diff(np.vstack([band.uv[band.edges["waist"]], band.uv[band.edges["waist"][:1]]]),
+                                       axis=0), axis=1).sum()
+    # offset band of a convex curve: area = P·L + π L²
+    assert triangle_areas(band.uv[band.faces]).sum() == pytest.approx(perimeter * 0.5 + math.pi * 0.25, rel=3e-3)
+
+
+def test_body_is_closed_and_has_the_measured_girths():
+    m = BodyMeasurements(height=1.70, bust=0.92, waist=0.72, hip=1.00)
+    body = make_body(m, ring_spacing=0.02, n_around=48)
+    mesh = body.trimesh()
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    for z, girth in ((body.waist_z, m.waist), (body.hip_z, m.hip)):
+        a, b = body.section(z)
+        t = np.linspace(0, 2 * np.pi, 20001)
+        perimeter = np.linalg.norm(np.diff(np.stack([a * np.cos(t), b * np.sin(t)], 1), axis=0), axis=1).sum()
+        assert perimeter == pytest.approx(girth, rel=1e-4)
+    a, b = ellipse_semi_axes(1.0, 0.6)
+    assert b == pytest.approx(0.6 * a)
+    with pytest.raises(BodyError):
+        BodyMeasurements.parse("height=168")  # centimetres, not metres
+    with pytest.raises(BodyError):
+        BodyMeasurements.parse("waist=abc")
+
+
+@pytest.mark.parametrize("garment", ["skirt", "a-line"])
+def test_garment_is_sewn_placed_without_strain_and_fits_the_waist(garment):
+    body = make_body(ring_spacing=0.02, n_around=48)
+    g = make_garment(garment, body, spacing=0.03)
+    model = build_model(g, ClothParams.from_bending_length(0.02))
+    # one connected piece: sewn seams leave no duplicate vertices along the sides
+    import trimesh
+
+    mesh = trimesh.Trimesh(g.positions, g.faces, process=False)
+    assert len(mesh.split(only_watertight=False)) == 1
+    assert mesh.euler_number == 0  # a tube (annulus topology): waist and hem are the two boundary loops
+    if garment == "a-line":
+        assert g.seams > 0
+    waist = g.positions[g.waist]
+    band = np.linalg.norm(np.diff(np.vstack([waist, waist[:1]]), axis=0), axis=1).sum()
+    assert band == pytest.approx(body.measurements.waist, rel=0.01)
+    strain = np.linalg.norm(g.positions[model.edges[:, 0]] - g.positions[model.edges[:, 1]], axis=1) / model.rest_length - 1
+    far = g.tether[model.edges].min(axis=1) > 0.06  # beyond the waistband's fade-in (A-line)
+    assert np.abs(strain[far]).max() < 6e-3  # chords on the cone and the 2 mm waviness: well inside ±1 %
+    assert np.all(np.linalg.norm(g.positions - g.anchor, axis=1) <= g.tether * 1.001 + 1e-6)
+    assert model.dt <= model.dt_bending_limit
+
+
+def test_hem_measures_of_known_curves():
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    circle = np.stack([0.3 * np.cos(t), 0.3 * np.sin(t), np.zeros_like(t)], 1)
+    assert convex_hull_perimeter(circle[:, :2]) == pytest.approx(2 * np.pi * 0.3, rel=1e-3)
+    assert hem_profile(circle) == pytest.approx(np.full(360, 0.3), rel=1e-3)
+    from scanner_io.metrics import find_nodes
+
+    wavy = np.stack([(0.3 + 0.03 * np.cos(7 * t)) * np.cos(t), (0.3 + 0.03 * np.cos(7 * t)) * np.sin(t), 0 * t], 1)
+    assert len(find_nodes(hem_profile(wavy))) == 7
