@@ -44,7 +44,7 @@ class TryonResult:
             "compile_seconds": float(r.compile_seconds), "seconds": float(self.seconds), "device": r.device,
             "vertices": int(self.garment.n_vertices), "faces": int(len(self.garment.faces)),
             "edges": int(len(self.model.edges)), "seam_vertex_pairs": int(self.garment.seams),
-            "body": dataclasses.asdict(self.body.measurements),
+            "body": dataclasses.asdict(self.body.measurements), "waist_height_m": float(self.body.waist_z),
             "bending_length_mm": float(p.bending_length * 1e3), "bending_rigidity_Nm": float(p.bending_rigidity),
             "areal_density_kg_m2": float(p.areal_density),
             "membrane_stiffness_N_m": float(self.model.membrane_stiffness),
