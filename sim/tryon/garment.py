@@ -26,6 +26,7 @@ from sim.tryon.patterns import Pattern, a_line_skirt, circular_skirt
 WAIST_BLEND = 0.05  # m over which the waistband's move onto the waist ellipse fades out
 GARMENTS = ("skirt", "a-line")
 DEFAULT_LENGTH = 0.50  # m, waist to hem (knee length on the default body)
+DEFAULT_SPACING = 0.02  # m, garment mesh spacing
 
 
 @dataclasses.dataclass

@@ -35,7 +35,7 @@ def predict(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), f: wp.array(
 @wp.kernel
 def solve_edges(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), edges: wp.array2d(dtype=wp.int32),
                 rest: wp.array(dtype=float), alpha: wp.array(dtype=float), lam: wp.array(dtype=float),
-                offset: int):
+                compression_softening: float, offset: int):
     """One XPBD iteration of the distance constraints of one colour (no two share a vertex):
     Δλ = (−C − α̃λ)/(w_i + w_j + α̃), α̃ = compliance/dt², stored in ``alpha``."""
     e = wp.tid() + offset
@@ -45,10 +45,14 @@ def solve_edges(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), edg
     wj = inv_mass[j]
     d = x[i] - x[j]
     length = wp.length(d)
-    denom = wi + wj + alpha[e]
+    # a fabric buckles rather than shortens: in compression the edge is softer by ``compression_softening``
+    a = alpha[e]
+    if length < rest[e]:
+        a = a * compression_softening
+    denom = wi + wj + a
     if length < 1.0e-12 or denom == 0.0:
         return
-    dl = (rest[e] - length - alpha[e] * lam[e]) / denom
+    dl = (rest[e] - length - a * lam[e]) / denom
     lam[e] = lam[e] + dl
     n = d / length
     x[i] = x[i] + wi * dl * n
@@ -140,7 +144,7 @@ def signed_distance(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), max_dist: float
 
 @wp.kernel
 def limit_edges(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), edges: wp.array2d(dtype=wp.int32),
-                rest: wp.array(dtype=float), limit: float, offset: int):
+                rest: wp.array(dtype=float), limit: float, compression_limit: float, offset: int):
     """Strain limiting (Provot 1995) for one colour: an edge longer than (1 + limit)·l₀ or shorter than
     (1 − limit)·l₀ is projected back to that bound — the steep end of a woven fabric's tensile curve."""
     e = wp.tid() + offset
@@ -152,7 +156,7 @@ def limit_edges(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), edg
     length = wp.length(d)
     if length < 1.0e-12 or wi + wj == 0.0:
         return
-    target = wp.clamp(length, (1.0 - limit) * rest[e], (1.0 + limit) * rest[e])
+    target = wp.clamp(length, (1.0 - compression_limit) * rest[e], (1.0 + limit) * rest[e])
     if target == length:
         return
     n = d / length

@@ -38,6 +38,8 @@ from sim.tryon.model import TryonModel
 DEFAULT_MAX_STEPS = 12000
 CONTACT_OFFSET = 1.0e-3  # m: cloth vertices are kept this far outside the body (half a fabric thickness)
 STRAIN_LIMIT = 0.01  # edges are kept within ±1 % of their rest length (strain limiting)
+COMPRESSION_LIMIT = 0.01  # and never shorter than 1 % below it
+COMPRESSION_SOFTENING = 1.0  # compliance factor of an edge in compression (1: as stiff as in tension)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 
 _LOADED: set = set()
@@ -77,7 +79,8 @@ def edge_strain(positions: np.ndarray, edges: np.ndarray, rest: np.ndarray) -> n
 
 def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
            iterations: int = 4, check_every: int = 100, speed_tol: float = 1e-3, self_contact: bool = True,
-           self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
+           self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT,
+           compression_limit: float = COMPRESSION_LIMIT, compression_softening: float = COMPRESSION_SOFTENING, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
            progress: bool = False) -> SettleResult:
     import warp as wp
 
@@ -117,9 +120,11 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     forces = rec(K.bending_forces, n_rows, [x, bend_start, bend_column, bend_weight, float(p.bending_rigidity), f])
     pred = rec(K.predict, n, [x, v, f, inv_mass, gravity, float(dt), float(p.damping), x_prev])
     sweeps = [rec(K.solve_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
-                  [x, inv_mass, edges, rest, alpha, lam, int(model.colour_start[c])]) for c in range(model.n_colours)]
+                  [x, inv_mass, edges, rest, alpha, lam, float(compression_softening), int(model.colour_start[c])])
+              for c in range(model.n_colours)]
     limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
-                  [x, inv_mass, edges, rest, float(strain_limit), int(model.colour_start[c])])
+                  [x, inv_mass, edges, rest, float(strain_limit), float(compression_limit),
+                   int(model.colour_start[c])])
               for c in range(model.n_colours)] if strain_limit > 0 else []
     tethers = rec(K.tether, n, [x, inv_mass, vec(garment.anchor),
                                 flt(garment.tether * (1.0 + max(strain_limit, 0.0)))])

@@ -12,12 +12,11 @@ import numpy as np
 
 from sim.params import ClothParams
 from sim.tryon.body import Body, BodyMeasurements, make_body
-from sim.tryon.garment import DEFAULT_LENGTH, Garment, make_garment
+from sim.tryon.garment import DEFAULT_LENGTH, DEFAULT_SPACING, Garment, make_garment
 from sim.tryon.metrics import tryon_metrics
 from sim.tryon.model import DEFAULT_MEMBRANE, TryonModel, build_model
 from sim.tryon.settle import DEFAULT_MAX_STEPS, SettleResult, settle
 
-DEFAULT_SPACING = 0.02  # m, garment mesh spacing
 GARMENT_COLOUR = (235, 120, 40, 255)
 BODY_COLOUR = (200, 190, 180, 255)
 

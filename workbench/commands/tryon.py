@@ -15,9 +15,9 @@ MESH_SUFFIXES = (".glb", ".ply", ".obj", ".stl")
 
 
 def add_parser(sub):
-    from sim.tryon.garment import DEFAULT_LENGTH, GARMENTS
+    # light modules only (numpy): every CLI call builds every parser, so no Warp import here
+    from sim.tryon.garment import DEFAULT_LENGTH, DEFAULT_SPACING, GARMENTS
     from sim.tryon.model import DEFAULT_MEMBRANE
-    from sim.tryon.tryon import DEFAULT_SPACING
 
     p = sub.add_parser("tryon", help="drape a garment on a mannequin with fitted cloth parameters",
                        description=__doc__)
