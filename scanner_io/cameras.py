@@ -121,6 +121,7 @@ class FolderCamera(Camera):
         self.index = int(index)
 
     def _read(self, path: Path) -> np.ndarray:
+        path = scanfolder.find_frame(path)  # .pgm or .png, whichever the folder holds
         if not path.is_file():
             raise InputError(f"playback folder {self.folder} has no {path.relative_to(self.folder)}")
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -132,11 +133,11 @@ class FolderCamera(Camera):
         return self._read(scanfolder.level_image(self.folder, level, self.index, laser_on))
 
     def capture_calibration(self) -> np.ndarray | None:
-        path = scanfolder.calibration_image(self.folder, self.index)
+        path = scanfolder.find_frame(scanfolder.calibration_image(self.folder, self.index))
         return self._read(path) if path.is_file() else None
 
     def capture_checkerboard(self, view: int) -> np.ndarray | None:
-        path = scanfolder.checkerboard_image(self.folder, self.index, view)
+        path = scanfolder.find_frame(scanfolder.checkerboard_image(self.folder, self.index, view))
         return self._read(path) if path.is_file() else None
 
 
@@ -149,7 +150,8 @@ def folder_cameras(folder: str, rig) -> list[FolderCamera]:
     images = root / scanfolder.IMAGES
     if not images.is_dir():
         raise InputError(f"camera spec folder:{folder}: no {scanfolder.IMAGES}/ folder with stored frames there")
-    indices = sorted({int(p.name.split("_cam")[1].split("_")[0]) for p in images.glob("L*_cam*_laser-*.png")})
+    indices = sorted({int(p.name.split("_cam")[1].split("_")[0]) for fmt in scanfolder.FRAME_FORMATS
+                      for p in images.glob(f"L*_cam*_laser-*.{fmt}")})
     if not indices:
         raise InputError(f"camera spec folder:{folder}: {images} holds no L??_cam?_laser-on/off.png frames")
     serials = {}

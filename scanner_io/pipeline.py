@@ -62,12 +62,16 @@ def _say(progress: Progress, message: str) -> None:
 
 
 def read_image(path: Path, expected_wh: tuple[int, int] | None = None) -> np.ndarray:
-    """Read a grey frame (PNG 8/16 bit; colour is converted), checking that it exists, decodes and has the
-    rig's size."""
-    path = Path(path)
+    """Read a grey frame (binary PGM or PNG, 8/16 bit; colour is converted), checking that it exists,
+    decodes and has the rig's size. ``path`` names the frame; the stored file may be its .pgm or .png
+    variant (:func:`scanner_io.scanfolder.find_frame`)."""
+    path = sf.find_frame(path)
     if not path.is_file():
-        raise InputError(f"missing image {path}")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        raise InputError(f"missing image {path.with_suffix('')}.{{{','.join(sf.FRAME_FORMATS)}}}")
+    if path.suffix == ".pgm":
+        img = sf.read_pgm(path)  # a fifth of OpenCV's PGM decoding time: header, then one read
+    else:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"image {path} is corrupt or not an image file")
     if img.ndim == 3:
@@ -78,11 +82,9 @@ def read_image(path: Path, expected_wh: tuple[int, int] | None = None) -> np.nda
     return img
 
 
-def _write_png(path: Path, img: np.ndarray) -> None:
-    ok, data = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise RuntimeError(f"could not encode {path}")
-    atomic_write_bytes(path, data.tobytes())
+def write_frame(path: Path, img: np.ndarray) -> None:
+    """Store a frame atomically in the format its extension names (scanfolder.FRAME_FORMATS)."""
+    atomic_write_bytes(path, sf.encode_frame(img, Path(path).suffix.lstrip(".")))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -91,32 +93,49 @@ def _write_png(path: Path, img: np.ndarray) -> None:
 
 def render_virtual_scan(mesh, out_dir, rig: RigDescription | None = None, seed: int = 0, levels_z=None,
                         checker_views: int | None = None, progress: Progress = None, sample: dict | None = None,
-                        workers: int = 2) -> Path:
-    """Render a complete scan folder of ``mesh`` on the virtual rig (no frame, no runner)."""
+                        workers: int = 2, frame_format: str = "pgm", level_plan: str = "rig") -> Path:
+    """Render a complete scan folder of ``mesh`` on the virtual rig (no frame, no runner). Frames are
+    stored as ``frame_format`` ('pgm': fast to read; 'png': half the size). ``level_plan``: 'rig' scans
+    the rig's levels (or ``levels_z``); 'hem' first runs the coarse pre-pass that finds the hem band and
+    refines those levels there (scanner_io/levelplan.py; recorded in scan.json under ``prepass``)."""
+    from scanner_io import levelplan
+
+    if frame_format not in sf.FRAME_FORMATS:
+        raise InputError(f"unknown frame format '{frame_format}' (use one of {', '.join(sf.FRAME_FORMATS)})")
+    if level_plan not in ("rig", "hem"):
+        raise InputError(f"unknown level plan '{level_plan}' (use 'rig' or 'hem')")
     from scanner_io.render import VirtualRig
 
     rig = rig or load_rig()
     if levels_z is not None:
         rig = rig.with_levels(levels_z)
+    pre = None
+    if level_plan == "hem":
+        pre = levelplan.virtual_prepass(mesh, rig, seed=seed)
+        rig = rig.with_levels(levelplan.refine_levels(rig.levels_z, pre))
+        _say(progress, f"pre-pass: hem band {1000 * pre.full_z:.1f} .. {1000 * (pre.hem_low_z or 0):.1f} mm, "
+                       f"{len(rig.levels_z)} levels ({pre.seconds['cpu']:.1f} s CPU)")
     out = Path(out_dir)
     (out / sf.IMAGES).mkdir(parents=True, exist_ok=True)
     vr = VirtualRig(rig, mesh, seed=seed)
     views = int(rig.checkerboard.get("views", 10) if checker_views is None else checker_views)
     jobs = []
     for c in range(len(rig.cameras)):
-        jobs.append((sf.calibration_image(out, c), lambda c=c: vr.render_calibration(c)))
+        jobs.append((sf.calibration_image(out, c, frame_format), lambda c=c: vr.render_calibration(c)))
         for j in range(views):
-            jobs.append((sf.checkerboard_image(out, c, j), lambda c=c, j=j: vr.render_checkerboard(c, j)))
+            jobs.append((sf.checkerboard_image(out, c, j, frame_format),
+                         lambda c=c, j=j: vr.render_checkerboard(c, j)))
     for k, z in enumerate(rig.levels_z):
         for c in range(len(rig.cameras)):
             for on in (False, True):
-                jobs.append((sf.level_image(out, k, c, on), lambda c=c, z=z, on=on: vr.render_level(c, z, on)))
+                jobs.append((sf.level_image(out, k, c, on, frame_format),
+                             lambda c=c, z=z, on=on: vr.render_level(c, z, on)))
     for k in rig.levels_z:  # cut the mesh once per level before the threads share the cache
         vr._curve(k)
 
     def run(job):
         path, render = job
-        _write_png(path, render())
+        write_frame(path, render())
 
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max(1, workers)) as pool:
@@ -131,7 +150,10 @@ def render_virtual_scan(mesh, out_dir, rig: RigDescription | None = None, seed: 
               "cameras": [{"index": c.index, "serial": c.serial, "spec": "virtual"} for c in rig.cameras],
               "levels": [{"index": k, "z_m": float(z), "z_confirmed_m": float(z), "status": "captured"}
                          for k, z in enumerate(rig.levels_z)],
-              "calibration_images": True, "checkerboard_views": views, "rendered_by": "render_virtual_scan"}
+              "calibration_images": True, "checkerboard_views": views, "frame_format": frame_format,
+              "level_plan": level_plan, "rendered_by": "render_virtual_scan"}
+    if pre is not None:
+        record["prepass"] = pre.to_dict()
     atomic_write_json(out / sf.SCAN_JSON, record)
     return out
 
@@ -165,7 +187,7 @@ def calibrate_scan(scan_dir: Path, rig: RigDescription, record: dict, method: st
     warnings: list[str] = []
     views = int(record.get("checkerboard_views", 0) or 0)
     if views == 0:
-        views = len(list((scan_dir / sf.IMAGES).glob("checker_cam0_*.png")))
+        views = sf.count_frames(scan_dir / sf.IMAGES, "checker_cam0_*")
     used = method
     if method == "improved" and views < 3:
         used = "improved_nodist"
@@ -275,13 +297,13 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     from scanner_io.measure import analyse_sections, summarise
     from scanner_io.meshio import SampleMeta
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     scan_dir = Path(scan_dir)
     record = _read_record(scan_dir)
     rig = rig_from_dict(record["rig"], source=f"{scan_dir / sf.SCAN_JSON} rig")
     calibs, cal_doc, warnings = calibrate_scan(scan_dir, rig, record, method, progress)
     atomic_write_json(scan_dir / sf.CALIBRATION_JSON, cal_doc)
-    t_cal = time.perf_counter() - t0
+    t_cal, c_cal = time.perf_counter() - t0, time.process_time() - c0
     levels = [lv for lv in record["levels"] if lv.get("status") == "captured"]
     skipped = [lv for lv in record["levels"] if lv.get("status") != "captured"]
     for lv in skipped:
@@ -291,7 +313,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
         raise InputError(f"{scan_dir}: no captured levels to process")
     merged: list[MergedSection] = []
     per_level = []
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     for i, lv in enumerate(levels):
         m, warn, stats = extract_level(scan_dir, rig, calibs, lv, workers)
         warnings.extend(warn)
@@ -300,7 +322,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                           "coverage": m.coverage, "coverage_deg": 360.0 * m.coverage, "points_per_camera": stats})
         _say(progress, f"level {i + 1}/{len(levels)}: z = {1000 * m.z:.1f} mm, {len(m.xy)} points, "
                        f"coverage {100 * m.coverage:.0f} %")
-    t_stripes = time.perf_counter() - t1
+    t_stripes, c_stripes = time.perf_counter() - t1, time.process_time() - c1
     # Levels for the surface: from the top down to the first level below the cloth. That empty level
     # still says something (the hem ends above it everywhere), so it is kept, closed by the curtain, as
     # the outline of all that hangs above it; further empty levels would be copies of it.
@@ -348,7 +370,10 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                         "coverage_median": float(np.median([p["coverage"] for p in per_level])),
                         "warnings": warnings,
                         "seconds": {"calibration": t_cal, "stripes_and_merge": t_stripes,
-                                    "total": time.perf_counter() - t0}}}
+                                    "total": time.perf_counter() - t0},
+                        # CPU time of this process (all threads): what the stages cost on an idle machine
+                        "cpu_seconds": {"calibration": c_cal, "stripes_and_merge": c_stripes,
+                                        "total": time.process_time() - c0}}}
     atomic_write_json(scan_dir / sf.METRICS_JSON, metrics)
     for w in warnings:
         _say(progress, f"warning: {w}")

@@ -255,23 +255,34 @@ def _reject_isolated(uv, strength, normal, min_length: float = 10.0, min_rel_str
     """Drop centres that do not belong to a stretch of stripe at least ``min_length`` px long, and centres
     weaker than ``min_rel_strength`` of their stretch's median.
 
-    Centres are drawn into a mask, joined across one-pixel gaps, and grouped into connected pieces; a hot
-    pixel, a speck of dust or a glint gives a compact piece, the laser curve a long one. Where the curve
-    ends (the hem, or the fabric hiding it) the blurred stripe runs on past the end with a falling
-    contrast, which is exactly half the stripe's at the true end: the strength test cuts that cap.
+    Centres are grouped into connected pieces: each centre's pixel grown by one pixel (3 x 3), pieces
+    joined where the grown pixels touch (8-connected), i.e. centres whose pixels are at most 3 apart in x
+    and in y (one-pixel gaps are bridged). A hot pixel, a speck of dust or a glint gives a compact piece,
+    the laser curve a long one. The groups come from a k-d tree and a sparse graph, not a mask of the
+    points' bounding box (which on a 24-MP frame is most of the frame). Where the curve ends (the hem, or
+    the fabric hiding it) the blurred stripe runs on past the end with a falling contrast, which is
+    exactly half the stripe's at the true end: the strength test cuts that cap.
     """
     if len(uv) == 0:
         return uv, strength, normal
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
     ij = np.rint(uv).astype(np.int64)
-    lo = ij.min(axis=0) - 2
-    ij -= lo
-    w, h = ij.max(axis=0) + 3
-    mask = np.zeros((h, w), np.uint8)
-    mask[ij[:, 1], ij[:, 0]] = 1
-    mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    extent = np.hypot(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) - 2
-    piece = lab[ij[:, 1], ij[:, 0]]
+    pix, first = np.unique(ij, axis=0, return_inverse=True)  # distinct pixels; centres share theirs
+    first = first.ravel()
+    pairs = cKDTree(pix).query_pairs(3.0, p=np.inf, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(pix), len(pix)))
+    n, lab_pix = connected_components(graph, directed=False)
+    piece = lab_pix[first]
+    # extent of a piece: the diagonal of its grown pixels' bounding box, less the growth
+    lo = np.full((n, 2), np.iinfo(np.int64).max)
+    hi = np.full((n, 2), np.iinfo(np.int64).min)
+    np.minimum.at(lo, lab_pix, pix)
+    np.maximum.at(hi, lab_pix, pix)
+    size = hi - lo + 3
+    extent = np.hypot(size[:, 0], size[:, 1]) - 2
     order = np.argsort(piece, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(piece, minlength=n))]
     med = np.zeros(n)

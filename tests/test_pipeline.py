@@ -101,7 +101,8 @@ def _variant(scan_dir, tmp_path):
 
 
 def _replace(path, image=None, data: bytes | None = None):
-    path.unlink()
+    """Put a new frame at ``path`` in place of the stored one (whatever its format)."""
+    sf.find_frame(path).unlink()
     if data is not None:
         path.write_bytes(data)
     else:
@@ -117,6 +118,32 @@ def test_corrupt_and_wrongly_sized_images_are_input_errors(scan, tmp_path):
     _replace(sf.level_image(v, 3, 1, True), np.zeros((100, 150), np.uint8))
     with pytest.raises(InputError, match="100x150|150x100"):
         process_scan(v, progress=lambda m: None)
+    # a PGM cut short (a copy interrupted) is corrupt too, not a frame padded with garbage
+    good = sf.encode_frame(np.zeros((1000, 1500), np.uint8), "pgm")
+    _replace(sf.level_image(v, 3, 1, True, "pgm"), data=good[:-1500])
+    with pytest.raises(InputError, match="corrupt"):
+        process_scan(v, progress=lambda m: None)
+    sf.find_frame(sf.level_image(v, 3, 1, True)).unlink()
+    with pytest.raises(InputError, match="missing image .*L03_cam1_laser-on"):
+        process_scan(v, progress=lambda m: None)
+
+
+def test_frames_read_the_same_from_pgm_and_png(scan, tmp_path):
+    """The virtual rig writes PGM (fast to read); folders that hold PNG frames (older scans, the runner)
+    read to the same pixels."""
+    from scanner_io.pipeline import read_image
+
+    out, _ = scan
+    stored = sf.find_frame(sf.level_image(out, 2, 0, True))
+    assert stored.suffix == ".pgm"
+    pgm = read_image(stored, (1500, 1000))
+    png_path = tmp_path / "L02_cam0_laser-on.png"
+    png_path.write_bytes(sf.encode_frame(pgm, "png"))
+    assert np.array_equal(read_image(png_path, (1500, 1000)), pgm)
+    assert np.array_equal(cv2.imread(str(stored), cv2.IMREAD_UNCHANGED), pgm)  # a standard PGM
+    deep = (pgm.astype(np.uint16) * 257)  # 16-bit frames: big-endian in the file, native in memory
+    (tmp_path / "deep.pgm").write_bytes(sf.encode_frame(deep, "pgm"))
+    assert np.array_equal(read_image(tmp_path / "deep.pgm"), deep)
 
 
 def test_missing_calibration_element_is_an_input_error(scan, tmp_path):
@@ -138,7 +165,8 @@ def test_lost_views_are_warnings_that_state_the_coverage(scan, tmp_path):
     levels = json.loads((v / sf.SCAN_JSON).read_text())["levels"]
     for lv in levels:  # camera 3 sees no laser at all (laser-on = its laser-off frame)
         k = lv["index"]
-        _replace(sf.level_image(v, k, 3, True), cv2.imread(str(sf.level_image(out, k, 3, False)), cv2.IMREAD_UNCHANGED))
+        _replace(sf.level_image(v, k, 3, True),
+                 cv2.imread(str(sf.find_frame(sf.level_image(out, k, 3, False))), cv2.IMREAD_UNCHANGED))
     _replace(sf.level_image(v, 1, 0, True), np.full((1000, 1500), 255, np.uint8))  # blown out
     _replace(sf.level_image(v, 2, 1, True), np.zeros((1000, 1500), np.uint8))  # black
     metrics = process_scan(v, progress=lambda m: None)
@@ -159,7 +187,7 @@ def test_a_camera_moved_after_calibration_is_reported(scan, tmp_path):
     assert not any("moved" in w for w in full["scan"]["warnings"])
     v = _variant(out, tmp_path)
     shift = np.float32([[1, 0, 0], [0, 1, 12]])  # camera 2 tilted by 12 px after calibration
-    for p in (out / sf.IMAGES).glob("L*_cam2_laser-*.png"):
+    for p in (out / sf.IMAGES).glob("L*_cam2_laser-*.*"):
         im = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
         _replace(v / sf.IMAGES / p.name, cv2.warpAffine(im, shift, (im.shape[1], im.shape[0])))
     metrics = process_scan(v, progress=lambda m: None)

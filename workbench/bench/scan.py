@@ -14,6 +14,7 @@ resolution with the rig's noise and k1 = -0.1 and processed with each calibratio
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sys
@@ -42,12 +43,12 @@ def load_capture(fabric: int, capture: int):
     return trimesh.Trimesh(v, f, process=False)
 
 
-def _cached_scan(mesh, tag: str, scale: float, seed: int, views: int) -> Path:
+def _cached_scan(mesh, tag: str, scale: float, seed: int, views: int, level_plan: str = "rig") -> Path:
     from scanner_io.pipeline import render_virtual_scan
     from scanner_io.rig import load_rig
 
     root = Path(os.environ.get("DRAPE_BENCH_CACHE", Path(tempfile.gettempdir()) / "drape-bench-scan"))
-    out = root / f"{tag}_s{scale}_seed{seed}_v{views}"
+    out = root / (f"{tag}_s{scale}_seed{seed}_v{views}" + ("" if level_plan == "rig" else f"_{level_plan}"))
     if (out / "scan.json").is_file():
         return out
     if out.exists():
@@ -55,7 +56,7 @@ def _cached_scan(mesh, tag: str, scale: float, seed: int, views: int) -> Path:
     t0 = time.perf_counter()
     _say(f"rendering {out.name} (once; cached for later runs)")
     render_virtual_scan(mesh, out, load_rig().scaled(scale), seed=seed, checker_views=views,
-                        progress=lambda m: _say(m))
+                        progress=lambda m: _say(m), level_plan=level_plan)
     _say(f"rendered in {time.perf_counter() - t0:.0f} s")
     return out
 
@@ -93,9 +94,13 @@ def section_errors(scan_dir: Path, mesh) -> list[dict]:
     return rows
 
 
-def accuracy(fabrics=((1, 0), (5, 0), (8, 0)), scale: float = 0.25, seed: int = 0, views: int = 8,
-             methods=("paper", "improved", "improved_nodist")) -> dict:
-    """The ablation: each method's section rms (mm), DC error (points) and nodes, per drape."""
+ACCURACY_DRAPES = ((1, 0), (5, 0), (8, 0), (5, 40), (6, 0))
+
+
+def accuracy(fabrics=ACCURACY_DRAPES, scale: float = 0.25, seed: int = 0, views: int = 8,
+             methods=("paper", "improved", "improved_nodist"), plans=("rig", "hem")) -> dict:
+    """The ablation: each method's section rms (mm), DC error (points) and nodes, per drape, with the rig's
+    fixed levels; and with the levels refined by the hem pre-pass ('hem', improved calibration only)."""
     from scanner_io.measure import analyse_mesh
     from scanner_io.pipeline import process_scan
 
@@ -105,21 +110,25 @@ def accuracy(fabrics=((1, 0), (5, 0), (8, 0)), scale: float = 0.25, seed: int = 
         for fabric, capture in fabrics:
             mesh = load_capture(fabric, capture)
             ref = analyse_mesh(mesh)
-            scan = _cached_scan(mesh, f"fabric{fabric:02d}_c{capture}", scale, seed, views)
-            for method in methods:
-                v = _variant(scan, work / f"{fabric}_{capture}_{method}")
+            runs = [("rig", m) for m in methods] if "rig" in plans else []
+            runs += [(p, "improved") for p in plans if p != "rig"]
+            for plan, method in runs:
+                scan = _cached_scan(mesh, f"fabric{fabric:02d}_c{capture}", scale, seed, views, plan)
+                v = _variant(scan, work / f"{fabric}_{capture}_{method}_{plan}")
                 t0 = time.perf_counter()
                 metrics = process_scan(v, progress=lambda m: None, method=method)
                 cap = metrics["captures"][0]
                 levels = section_errors(v, mesh)
-                row = {"fabric": fabric, "capture": capture, "method": method,
+                record = json.loads((v / "scan.json").read_text())
+                row = {"fabric": fabric, "capture": capture, "method": method, "level_plan": plan,
+                       "levels_scanned": len(record["levels"]), "prepass": record.get("prepass"),
                        "section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
                        "section_rms_mm_max": float(np.max([lv["rms_mm"] for lv in levels])),
                        "dc_percent": cap["dc_percent"], "dc_percent_surface": cap.get("dc_percent_surface"),
                        "dc_percent_mesh": ref.dc_mesh, "dc_error": cap["dc_percent"] - ref.dc_mesh,
                        "nodes": cap["nodes"], "nodes_mesh": len(ref.nodes), "levels": levels,
                        "seconds": time.perf_counter() - t0}
-                _say(f"fabric {fabric} capture {capture} {method}: section rms {row['section_rms_mm_median']:.3f} mm, "
+                _say(f"fabric {fabric} capture {capture} {method} {plan} ({row['levels_scanned']} levels): section rms {row['section_rms_mm_median']:.3f} mm, "
                      f"DC {row['dc_percent']:.2f} vs {ref.dc_mesh:.2f}, nodes {row['nodes']} vs {row['nodes_mesh']}")
                 results.append(row)
     finally:
@@ -128,72 +137,131 @@ def accuracy(fabrics=((1, 0), (5, 0), (8, 0)), scale: float = 0.25, seed: int = 
             "seed": seed, "rows": results}
 
 
-def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, capture: int = 0) -> dict:
-    """Process a 4-camera x 10-level scan and time its stages."""
+def _with_format(scan_dir: Path, fmt: str) -> Path:
+    """The cached scan ``scan_dir`` with every frame stored as ``fmt`` (converted once, losslessly, into a
+    sibling folder; the pixels are checked to be identical)."""
+    from scanner_io import scanfolder as sf
+    from scanner_io.pipeline import read_image, write_frame
+
+    frames = sorted((scan_dir / sf.IMAGES).iterdir())
+    if all(p.suffix == "." + fmt for p in frames):
+        return scan_dir
+    out = scan_dir.with_name(f"{scan_dir.name}_{fmt}")
+    if (out / sf.SCAN_JSON).is_file():
+        return out
+    if out.exists():
+        shutil.rmtree(out)
+    (out / sf.IMAGES).mkdir(parents=True)
+    _say(f"storing {len(frames)} frames of {scan_dir.name} as {fmt}")
+    for p in frames:
+        img = read_image(p)
+        target = out / sf.IMAGES / f"{p.stem}.{fmt}"
+        write_frame(target, img)
+        if not np.array_equal(read_image(target), img):
+            raise RuntimeError(f"{target}: {fmt} did not store the frame losslessly")
+    shutil.copy(scan_dir / sf.SCAN_JSON, out / sf.SCAN_JSON)  # last: marks the copy complete
+    return out
+
+
+def _clock():
+    return time.perf_counter(), time.process_time()
+
+
+def _since(start) -> dict:
+    """Wall and CPU seconds (this process, all threads) since ``start``."""
+    return {"wall_s": time.perf_counter() - start[0], "cpu_s": time.process_time() - start[1]}
+
+
+def timing(scale: float = 1.0, seed: int = 0, views: int = 4, fabric: int = 1, capture: int = 0,
+           formats=("pgm", "png")) -> dict:
+    """Process a 4-camera x 10-level scan folder, its frames stored in each of ``formats``, and time its
+    stages (wall and CPU); also frame decoding alone and the stripe stage on frames in memory."""
     from concurrent.futures import ThreadPoolExecutor
 
     from scanner_io import scanfolder as sf
-    from scanner_io.pipeline import (calibrate_scan, camera_azimuths, process_scan, read_image, _read_record)
+    from scanner_io.measure import analyse_mesh
     from scanner_io.merge import merge_views
+    from scanner_io.pipeline import _read_record, calibrate_scan, camera_azimuths, process_scan, read_image
     from scanner_io.rig import rig_from_dict
-    from scanner_io.stripes import FrameProblem, stripe_points
+    from scanner_io.stripes import FrameProblem, check_frame, stripe_points
 
     mesh = load_capture(fabric, capture)
+    ref = analyse_mesh(mesh)
     scan = _cached_scan(mesh, f"fabric{fabric:02d}_c{capture}", scale, seed, views)
     work = Path(tempfile.mkdtemp(prefix="drape-bench-timing-"))
+    result = {"load_average_start": list(os.getloadavg()), "formats": {}}
     try:
-        v = _variant(scan, work / "scan")
-        t0 = time.perf_counter()
-        metrics = process_scan(v, progress=lambda m: None)
-        total = time.perf_counter() - t0
-        sec = metrics["scan"]["seconds"]
-        levels = section_errors(v, mesh)
-        from scanner_io.measure import analyse_mesh
-
-        ref = analyse_mesh(mesh)
-        acc = {"section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
-               "dc_percent": metrics["captures"][0]["dc_percent"], "dc_percent_mesh": ref.dc_mesh,
-               "nodes": metrics["captures"][0]["nodes"], "nodes_mesh": len(ref.nodes), "levels": levels}
-        record = _read_record(v)
-        rig = rig_from_dict(record["rig"])
+        for fmt in formats:
+            v = _variant(_with_format(scan, fmt), work / f"scan_{fmt}")
+            record = _read_record(v)
+            rig = rig_from_dict(record["rig"])
+            keys = [(lv["index"], cam.index, on) for lv in record["levels"] for cam in rig.cameras for on in (True, False)]
+            paths = [sf.level_image(v, k, c, on) for k, c, on in keys]
+            size = sum(sf.find_frame(p).stat().st_size for p in paths)
+            for p in paths:  # warm the page cache alike for every format (a scan just written is in it)
+                sf.find_frame(p).read_bytes()
+            start = _clock()
+            for p in paths:
+                read_image(p, rig.cameras[0].resolution)
+            decode_1 = _since(start)
+            start = _clock()
+            with ThreadPoolExecutor(2) as pool:
+                list(pool.map(lambda p: read_image(p, rig.cameras[0].resolution), paths))
+            decode_2 = _since(start)
+            load = os.getloadavg()
+            start = _clock()
+            metrics = process_scan(v, progress=lambda m: None)
+            total = _since(start)
+            sec, cpu = metrics["scan"]["seconds"], metrics["scan"]["cpu_seconds"]
+            levels = section_errors(v, mesh)
+            cap = metrics["captures"][0]
+            row = {"frame_bytes_total": size, "frames": len(paths),
+                   "decode_1_thread": decode_1, "decode_2_threads": decode_2,
+                   "process_scan_total": total,
+                   "calibration": {"wall_s": sec["calibration"], "cpu_s": cpu["calibration"]},
+                   "stripes_merge_with_decode": {"wall_s": sec["stripes_and_merge"], "cpu_s": cpu["stripes_and_merge"]},
+                   "load_average_at_process_scan": list(load)}
+            row["frames_to_metrics"] = {k: total[k] - row["calibration"][k] for k in ("wall_s", "cpu_s")}
+            row["geometry_core_and_writing"] = {k: row["frames_to_metrics"][k] - row["stripes_merge_with_decode"][k]
+                                                for k in ("wall_s", "cpu_s")}
+            row["accuracy"] = {"section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
+                               "dc_percent": cap["dc_percent"], "dc_percent_mesh": ref.dc_mesh,
+                               "nodes": cap["nodes"], "nodes_mesh": len(ref.nodes)}
+            _say(f"{fmt}: frames -> metrics {row['frames_to_metrics']['wall_s']:.1f} s wall, "
+                 f"{row['frames_to_metrics']['cpu_s']:.1f} s CPU; decoding {decode_1['cpu_s']:.1f} s CPU; "
+                 f"calibration {sec['calibration']:.1f} s (load {load[0]:.1f})")
+            result["formats"][fmt] = row
+        # the stripe stage on frames already in memory (as a camera backend hands them over)
         calibs, _, _ = calibrate_scan(v, rig, record, "improved", progress=lambda m: None)
-        frames = {}
-        t1 = time.perf_counter()
-        for lv in record["levels"]:
-            for cam in rig.cameras:
-                for on in (True, False):
-                    frames[(lv["index"], cam.index, on)] = read_image(sf.level_image(v, lv["index"], cam.index, on),
-                                                                     cam.resolution)
-        decode_1thread = time.perf_counter() - t1
+        frames = {key: read_image(p, rig.cameras[0].resolution) for key, p in zip(keys, paths)}
 
         def one(key):
             k, c = key
             try:
+                check_frame(frames[(k, c, True)], "bench")
                 sp = stripe_points(frames[(k, c, True)], frames[(k, c, False)])
             except FrameProblem:  # a level below the cloth: nothing lit (process_scan warns about it)
                 return k, c, np.zeros((0, 2))
             return k, c, calibs[c].image_to_plane(sp.uv)
 
-        keys = [(lv["index"], cam.index) for lv in record["levels"] for cam in rig.cameras]
-        t2 = time.perf_counter()
+        pairs = [(lv["index"], cam.index) for lv in record["levels"] for cam in rig.cameras]
+        start = _clock()
         with ThreadPoolExecutor(2) as pool:
-            out = list(pool.map(one, keys))
+            out = list(pool.map(one, pairs))
         az = camera_azimuths(rig)
         for lv in record["levels"]:
             merge_views([(xy, c) for k, c, xy in out if k == lv["index"]], az)
-        in_memory = time.perf_counter() - t2
+        in_memory = _since(start)
         w, h = rig.cameras[0].resolution
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    result = {"cameras": len(rig.cameras), "levels": len(record["levels"]), "frame_px": [w, h],
-              "megapixels": w * h / 1e6, "frames": 2 * len(keys),
-              "seconds_process_scan_total": total, "seconds_calibration": sec["calibration"],
-              "seconds_stripes_merge_with_png_decode": sec["stripes_and_merge"],
-              "seconds_geometry_core": total - sec["calibration"] - sec["stripes_and_merge"],
-              "seconds_png_decode_single_thread": decode_1thread,
-              "seconds_stripes_merge_in_memory_2_threads": in_memory,
-              "goal_seconds": 20.0, "accuracy": acc}
-    result["goal_met_excluding_calibration"] = (total - sec["calibration"]) < 20.0
+    result.update({"cameras": len(rig.cameras), "levels": len(record["levels"]), "frame_px": [w, h],
+                   "megapixels": w * h / 1e6, "frames": 2 * len(pairs),
+                   "stripes_merge_in_memory_2_threads": in_memory, "goal_seconds": 20.0,
+                   "load_average_end": list(os.getloadavg())})
+    best = result["formats"][formats[0]]["frames_to_metrics"]
+    result["goal_met_cpu"] = best["cpu_s"] < 20.0
+    result["goal_met_wall"] = best["wall_s"] < 20.0
     return result
 
 
@@ -202,9 +270,11 @@ def run(args) -> dict:
     seed = int(getattr(args, "seed", 0))
     out = {"timing": timing(scale=0.25 if quick else 1.0, seed=seed, views=3)}
     t = out["timing"]
-    _say(f"timing: process_scan {t['seconds_process_scan_total']:.1f} s (calibration {t['seconds_calibration']:.1f} s, "
-         f"stripes+merge {t['seconds_stripes_merge_with_png_decode']:.1f} s with PNG decoding, "
-         f"{t['seconds_stripes_merge_in_memory_2_threads']:.1f} s from memory)")
+    for fmt, row in t["formats"].items():
+        _say(f"timing ({fmt} frames): frames to metrics {row['frames_to_metrics']['wall_s']:.1f} s wall, "
+             f"{row['frames_to_metrics']['cpu_s']:.1f} s CPU; calibration {row['calibration']['wall_s']:.1f} s")
+    _say(f"stripes + merge from memory: {t['stripes_merge_in_memory_2_threads']['wall_s']:.1f} s wall, "
+         f"{t['stripes_merge_in_memory_2_threads']['cpu_s']:.1f} s CPU")
     out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ((1, 0), (5, 0), (8, 0)), scale=0.25, seed=seed)
     return out
 
