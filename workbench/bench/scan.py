@@ -275,7 +275,7 @@ def run(args) -> dict:
              f"{row['frames_to_metrics']['cpu_s']:.1f} s CPU; calibration {row['calibration']['wall_s']:.1f} s")
     _say(f"stripes + merge from memory: {t['stripes_merge_in_memory_2_threads']['wall_s']:.1f} s wall, "
          f"{t['stripes_merge_in_memory_2_threads']['cpu_s']:.1f} s CPU")
-    out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ((1, 0), (5, 0), (8, 0)), scale=0.25, seed=seed)
+    out["accuracy"] = accuracy(fabrics=((1, 0),) if quick else ACCURACY_DRAPES, scale=0.25, seed=seed)
     return out
 
 
@@ -287,14 +287,17 @@ def markdown_report(result: dict) -> str:
         w, h = acc["resolution"]
         lines += [f"Scans of real cusick_bdp drapes on the virtual rig at {w} x {h} px per camera "
                   f"(a quarter of the rig's 24 MP per side), rig noise model, lens distortion k1 = "
-                  f"{acc['distortion_k1']}, seed {acc['seed']}, 10 levels from -3 to -60 mm. Section rms: "
-                  f"distance of every merged stripe point to the exact mesh slice (trimesh cut), rms per level, "
-                  f"median over the levels that hold cloth. DC error: scan's dc_percent minus the DC of the "
-                  f"mesh's own shadow (scanner_io.metrics.shadow_area_mesh).", "",
-                  "| drape | calibration | section rms (mm), median | worst level (mm) | DC scan | DC mesh | DC error | nodes scan / mesh |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  f"{acc['distortion_k1']}, seed {acc['seed']}. Level plans: `rig` = the rig's 10 levels from -3 to "
+                  f"-60 mm; `hem` = a coarse pre-pass (600 x 400 px frames every 2 mm) finds the hem band, then "
+                  f"the rig's levels down to the hem's lowest point plus 5 levels across the band "
+                  f"(scanner_io/levelplan.py). Section rms: distance of every merged stripe point to the exact "
+                  f"mesh slice (trimesh cut), rms per level, median over the levels that hold cloth. DC error: "
+                  f"scan's dc_percent minus the DC of the mesh's own shadow (scanner_io.metrics.shadow_area_mesh).", "",
+                  "| drape | levels | calibration | section rms (mm), median | worst level (mm) | DC scan | DC mesh | DC error | nodes scan / mesh |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for r in acc["rows"]:
-            lines.append(f"| fabric {r['fabric']:02d} capture {r['capture']} | {r['method']} | "
+            lines.append(f"| fabric {r['fabric']:02d} capture {r['capture']} | {r.get('level_plan', 'rig')} "
+                         f"({r.get('levels_scanned', 10)}) | {r['method']} | "
                          f"{r['section_rms_mm_median']:.3f} | {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
                          f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} |")
         lines += ["", "Methods: `paper` = corner regression (Eq. 4) + 4-point homography with p8 = 1 (Eq. 3) in raw "
@@ -302,23 +305,31 @@ def markdown_report(result: dict) -> str:
                   "DLT refined over all edge points; `improved_nodist` = the improved method without the "
                   "distortion step.", ""]
     t = result.get("timing")
-    if t:
+    if t and "formats" in t:
+        load = ", ".join(f"{x:.1f}" for x in t["load_average_start"])
         lines += ["# Processing time", "",
                   f"{t['cameras']} cameras x {t['levels']} levels of {t['frame_px'][0]} x {t['frame_px'][1]} px "
-                  f"({t['megapixels']:.1f} MP) frames, laser-on and laser-off ({t['frames']} frames), on "
-                  f"{result.get('machine', {}).get('cpu_model', 'this CPU')} "
-                  f"({result.get('machine', {}).get('cpu_count', '?')} cores, shared).", "",
-                  "| stage | seconds |", "|---|---|",
-                  f"| calibration (4 cameras, element + checkerboard views) | {t['seconds_calibration']:.1f} |",
-                  f"| stripes + plane mapping + merge, PNG decoding included | {t['seconds_stripes_merge_with_png_decode']:.1f} |",
-                  f"| geometry core (Fourier, surface, metrics) and writing | {t['seconds_geometry_core']:.1f} |",
-                  f"| **process_scan total** | **{t['seconds_process_scan_total']:.1f}** |",
-                  f"| PNG decoding alone (1 thread, {t['frames']} frames) | {t['seconds_png_decode_single_thread']:.1f} |",
-                  f"| stripes + mapping + merge on frames in memory (2 threads) | {t['seconds_stripes_merge_in_memory_2_threads']:.1f} |",
-                  ""]
-        if "accuracy" in t:
-            a = t["accuracy"]
-            lines += [f"Accuracy of this full-resolution scan: section rms {a['section_rms_mm_median']:.3f} mm "
-                      f"(median over levels), DC {a['dc_percent']:.2f} vs mesh {a['dc_percent_mesh']:.2f}, "
-                      f"nodes {a['nodes']} vs {a['nodes_mesh']}.", ""]
+                  f"({t['megapixels']:.1f} MP) frames, laser-on and laser-off ({t['frames']} frames) read from a scan "
+                  f"folder, on {result.get('machine', {}).get('cpu_model', 'this CPU')} "
+                  f"({result.get('machine', {}).get('cpu_count', '?')} cores, shared: load average {load} at the "
+                  f"start). CPU time is this process's, all threads: what the work costs on an idle machine; wall "
+                  f"time is what it took on the shared one.", "",
+                  "| frames stored as | MB on disk | decoding 80 frames, CPU (1 thread) | frames to metrics, CPU | frames to metrics, wall | load at the run | calibration, wall / CPU |",
+                  "|---|---|---|---|---|---|---|"]
+        for fmt, row in t["formats"].items():
+            f2m = row["frames_to_metrics"]
+            lines.append(f"| {fmt} | {row['frame_bytes_total'] / 1e6:.0f} | {row['decode_1_thread']['cpu_s']:.1f} s "
+                         f"({row['decode_1_thread']['wall_s']:.1f} s wall) | **{f2m['cpu_s']:.1f} s** | "
+                         f"{f2m['wall_s']:.1f} s | {row['load_average_at_process_scan'][0]:.1f} | "
+                         f"{row['calibration']['wall_s']:.1f} s / {row['calibration']['cpu_s']:.1f} s |")
+        mem = t["stripes_merge_in_memory_2_threads"]
+        lines += ["", f"'Frames to metrics' is `process_scan` less its calibration: reading and checking the 80 frames, "
+                  f"stripes, plane mapping, merge, the geometry core and writing sections.npz, surface.ply and "
+                  f"metrics.json. The stripe stage alone on frames already in memory: {mem['cpu_s']:.1f} s CPU "
+                  f"({mem['wall_s']:.1f} s wall, 2 threads). Goal: 20 s.", ""]
+        first = next(iter(t["formats"].values()))
+        a = first["accuracy"]
+        lines += [f"Accuracy of this full-resolution scan: section rms {a['section_rms_mm_median']:.3f} mm "
+                  f"(median over levels), DC {a['dc_percent']:.2f} vs mesh {a['dc_percent_mesh']:.2f}, "
+                  f"nodes {a['nodes']} vs {a['nodes_mesh']}.", ""]
     return "\n".join(lines) + "\n"
