@@ -1,0 +1,77 @@
+"""Perfect-scanner study of level plans (docs/imaging.md, benchmarks/results/imaging_accuracy.md notes).
+
+Exact mesh slices (no imaging) of 30 cusick_bdp captures (fabrics 1-10, captures 0, 20, 40) go through the
+scan's own merge, hem curtain and geometry core (scanner_io.merge.curtain_profiles, measure.analyse_sections),
+for several level plans; DC error against the mesh's own shadow. Results: imaging_levelplan_study.json
+(plan -> DC error per capture, points). Run: PYTHONPATH=. python benchmarks/results/imaging_levelplan_study.py
+(about 25 CPU-minutes). Plans: rig = the rig's 10 levels; preN = N levels evenly from -3 mm to the lowest
+2-mm pre-pass height that still hits fabric; rig+band5 = what levelplan.refine_levels does (rig levels down
+to the hem bottom, one below, 5 across the band); up4+band6 = 4 levels above the band, 6 across it.
+Hem extrapolation: merge.hem_increments (the pipeline's 'measured' mode).
+"""
+import sys, time, json
+import numpy as np
+from workbench.bench.scan import load_capture
+from scanner_io.sections import slice_levels, hem_edges
+from scanner_io.merge import MergedSection, curtain_profiles, angular_coverage
+from scanner_io.measure import analyse_sections
+from scanner_io.metrics import drape_coefficient, shadow_area_mesh
+from scanner_io.meshio import SampleMeta
+
+RIG = np.array([-0.003, -0.00933, -0.01567, -0.022, -0.02833, -0.03467, -0.041, -0.04733, -0.05367, -0.06])
+
+def points(sec, step=1e-4):
+    if sec.segments is None or len(sec.segments) == 0:
+        return np.zeros((0, 2))
+    a, b = sec.segments[:, 0, :2], sec.segments[:, 1, :2]
+    L = np.linalg.norm(b - a, axis=1)
+    n = np.maximum(1, np.ceil(L / step).astype(int))
+    out = [a]
+    for k in range(1, n.max()):
+        sel = n > k
+        t = (k / n[sel])[:, None]
+        out.append(a[sel] + t * (b[sel] - a[sel]))
+    return np.vstack(out)
+
+def merged_at(mesh, zs):
+    secs = slice_levels(mesh, zs, curtain=False)
+    out = []
+    for z, s in zip(zs, secs):
+        xy = points(s)
+        phi = np.mod(np.arctan2(xy[:, 1], xy[:, 0]), 2*np.pi) if len(xy) else np.zeros(0)
+        out.append(MergedSection(float(z), xy, np.zeros(len(xy), int), angular_coverage(phi)))
+    return out
+
+def dc_from(merged, meta, mode="measured"):
+    below = sorted(merged, key=lambda m: -m.z)
+    lit = [i for i, m in enumerate(below) if len(m.xy) > 0]
+    usable = below[: lit[-1] + 2]
+    phi_c, r_c, filled = curtain_profiles(usable, hem_extrapolation=mode)
+    sections = [(phi_c[np.isfinite(rr)], rr[np.isfinite(rr)]) for rr in r_c]
+    a = analyse_sections([m.z for m in usable], sections, meta)
+    return a.dc_surface, len(a.nodes)
+
+if __name__ == "__main__":
+    meta = SampleMeta()
+    res = {}
+    for f in range(1, 11):
+        for c in (0, 20, 40):
+            mesh = load_capture(f, c)
+            dcm = drape_coefficient(shadow_area_mesh(mesh, pedestal_radius_m=meta.pedestal_radius_m))
+            grid = -np.arange(0.003, 0.080, 0.002)
+            cov = np.array([m.coverage for m in merged_at(mesh, grid)])
+            z_low = grid[cov > 0].min()
+            full = grid[cov >= 0.999]
+            z_top = full.min() if len(full) else grid[0]
+            plans = {"rig": RIG, "pre10": np.linspace(-0.003, z_low, 10), "pre15": np.linspace(-0.003, z_low, 15),
+                     "pre20": np.linspace(-0.003, z_low, 20),
+                     "rig+band5": np.unique(np.r_[RIG[RIG > z_low - 0.0064], np.linspace(z_top, z_low, 5)])[::-1],
+                     "up4+band6": np.r_[np.linspace(-0.003, z_top, 5)[:-1], np.linspace(z_top, z_low, 6)]}
+            row = {}
+            for name, zs in plans.items():
+                merged = merged_at(mesh, zs)
+                row[f"{name}/measured"] = dc_from(merged, meta, "measured")[0] - dcm
+            res[f"{f}_{c}"] = {"dcm": dcm, "zmin": float(mesh.vertices[:, 2].min()), "z_low": float(z_low),
+                               "z_top": float(z_top), "err": row}
+            print(f, c, {k: round(v, 2) for k, v in row.items()}, flush=True)
+    json.dump(res, open("imaging_levelplan_study.json", "w"), indent=1)
