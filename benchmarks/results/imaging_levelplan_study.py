@@ -9,10 +9,10 @@ for several level plans; DC error against the mesh's own shadow. Results: imagin
 to the hem bottom, one below, 5 across the band); up4+band6 = 4 levels above the band, 6 across it.
 Hem extrapolation: merge.hem_increments (the pipeline's 'measured' mode).
 """
-import sys, time, json
+import json
 import numpy as np
 from workbench.bench.scan import load_capture
-from scanner_io.sections import slice_levels, hem_edges
+from scanner_io.sections import slice_levels
 from scanner_io.merge import MergedSection, curtain_profiles, angular_coverage
 from scanner_io.measure import analyse_sections
 from scanner_io.metrics import drape_coefficient, shadow_area_mesh
