@@ -134,6 +134,8 @@ def is_scan_folder(path: str | Path) -> bool:
 #    "cameras": [{"index", "serial", "backend", "spec", "exposure_s"}],
 #    "levels": [{"index", "z_m", "z_confirmed_m", "status", "captured_at"}],
 #    "calibration_images": bool, "checkerboard_views": int,
+#    "frame_format": "pgm"|"png" (optional; readers take whichever file is there),
+#    "level_plan": "rig"|"hem", "prepass": {...} (optional; scanner_io/levelplan.py PrePass.to_dict()),
 #    "drape_mesh": path or null, "last_error": null or {"message", "frame_state", "level"}}
 #
 # ``status`` of the scan: planned -> scanning -> captured -> processed, or interrupted / failed.
