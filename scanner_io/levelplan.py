@@ -98,6 +98,23 @@ def refine_levels(levels_z, pre: PrePass, extra: int = EXTRA_LEVELS) -> np.ndarr
     return np.sort(np.r_[above, keep, below])[::-1]
 
 
+HEM_PLAN_LEVELS = 20
+
+
+def levels_to_hem(levels_z, pre: PrePass, n: int = HEM_PLAN_LEVELS) -> np.ndarray:
+    """``n`` levels evenly spaced from the highest planned level down to the hem's lowest point as the
+    pre-pass found it (the geometry core's rule for a mesh, ``sections.choose_levels``, with the hem
+    found by the scanner). With levels this dense and the hem curtain on fine angular bins
+    (``process_scan(curtain_bins=2880)``) the hem extrapolation converges on real drapes; with 10 levels
+    or 0.5-degree bins it does not (benchmarks/results/imaging_accuracy.md). Without fabric in the
+    pre-pass the plan is returned as is."""
+    planned = np.sort(np.asarray(levels_z, float))[::-1]
+    low = pre.hem_low_z
+    if low is None:
+        return planned
+    return np.linspace(planned[0], low, int(n))
+
+
 def design_calibration(cam):
     """A :class:`~scanner_io.calibration.CameraCalibration` from the rig description's own camera model
     (intrinsics, distortion, pose): what the virtual rig was designed to be. Good to well under a degree

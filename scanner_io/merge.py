@@ -338,3 +338,17 @@ def curtain_profiles(sections: list[MergedSection], bins: int = 720, hem_extrapo
     if return_interpolated:
         return phi, r, filled, interpolated
     return phi, r, filled
+
+
+def resample_profiles(r, filled, factor: int):
+    """Profiles (L, factor x n) on fine bins -> (L, n) coarse bins (``factor`` even): the value at each
+    coarse bin centre, interpolated between the two fine bins either side of it (a bin maximum would
+    bias the area upwards); a coarse bin is curtain-filled if any of its fine bins is. Returns
+    (phi (n,), r (L, n), filled (L, n))."""
+    n = r.shape[1] // factor
+    a, b = factor // 2 - 1, factor // 2  # the fine bins that straddle the coarse centre
+    ra, rb = r[:, a::factor][:, :n], r[:, b::factor][:, :n]
+    with np.errstate(invalid="ignore"):
+        out = np.where(np.isfinite(ra) & np.isfinite(rb), 0.5 * (ra + rb), np.where(np.isfinite(ra), ra, rb))
+    fill = filled.reshape(filled.shape[0], n, factor).any(axis=2)
+    return (np.arange(n) + 0.5) * 2 * np.pi / n, out, fill

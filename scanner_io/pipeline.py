@@ -39,7 +39,7 @@ from scanner_io import scanfolder as sf
 from scanner_io.atomic import atomic_write, atomic_write_bytes, atomic_write_json
 from scanner_io.calibration import METHODS, CameraCalibration, calibrate_camera, calibrate_lens
 from scanner_io.errors import InputError
-from scanner_io.merge import MergedSection, curtain_profiles, merge_views
+from scanner_io.merge import MergedSection, curtain_profiles, merge_views, resample_profiles
 from scanner_io.rig import RigDescription, load_rig, rig_from_dict
 from scanner_io.stripes import FrameProblem, check_frame, stripe_points
 
@@ -96,23 +96,25 @@ def render_virtual_scan(mesh, out_dir, rig: RigDescription | None = None, seed: 
                         workers: int = 2, frame_format: str = "pgm", level_plan: str = "rig") -> Path:
     """Render a complete scan folder of ``mesh`` on the virtual rig (no frame, no runner). Frames are
     stored as ``frame_format`` ('pgm': fast to read; 'png': half the size). ``level_plan``: 'rig' scans
-    the rig's levels (or ``levels_z``); 'hem' first runs the coarse pre-pass that finds the hem band and
-    refines those levels there (scanner_io/levelplan.py; recorded in scan.json under ``prepass``)."""
+    the rig's levels (or ``levels_z``); 'hem' first runs the coarse pre-pass that finds the hem and scans
+    20 levels evenly down to its lowest point; 'hem_band' keeps the planned levels and adds 5 across the
+    hem band (scanner_io/levelplan.py; the pre-pass is recorded in scan.json under ``prepass``)."""
     from scanner_io import levelplan
 
     if frame_format not in sf.FRAME_FORMATS:
         raise InputError(f"unknown frame format '{frame_format}' (use one of {', '.join(sf.FRAME_FORMATS)})")
-    if level_plan not in ("rig", "hem"):
-        raise InputError(f"unknown level plan '{level_plan}' (use 'rig' or 'hem')")
+    if level_plan not in ("rig", "hem", "hem_band"):
+        raise InputError(f"unknown level plan '{level_plan}' (use 'rig', 'hem' or 'hem_band')")
     from scanner_io.render import VirtualRig
 
     rig = rig or load_rig()
     if levels_z is not None:
         rig = rig.with_levels(levels_z)
     pre = None
-    if level_plan == "hem":
+    if level_plan != "rig":
         pre = levelplan.virtual_prepass(mesh, rig, seed=seed)
-        rig = rig.with_levels(levelplan.refine_levels(rig.levels_z, pre))
+        plan = levelplan.levels_to_hem if level_plan == "hem" else levelplan.refine_levels
+        rig = rig.with_levels(plan(rig.levels_z, pre))
         _say(progress, f"pre-pass: hem band {1000 * pre.full_z:.1f} .. {1000 * (pre.hem_low_z or 0):.1f} mm, "
                        f"{len(rig.levels_z)} levels ({pre.seconds['cpu']:.1f} s CPU)")
     out = Path(out_dir)
@@ -292,8 +294,14 @@ def write_sections(path: Path, merged: list[MergedSection], analysis=None, profi
     atomic_write(path, write)
 
 
-def process_scan(scan_dir, progress: Progress = None, method: str = "improved", workers: int = 2) -> dict:
-    """Process a captured scan folder; writes calibration.json, sections.npz, surface.ply, metrics.json."""
+def process_scan(scan_dir, progress: Progress = None, method: str = "improved", workers: int = 2,
+                 curtain_bins: int = 720) -> dict:
+    """Process a captured scan folder; writes calibration.json, sections.npz, surface.ply, metrics.json.
+
+    ``curtain_bins``: angular bins for the hem curtain (a multiple of 720). Finer bins place the hem's
+    crossings of the levels closer to where they are (at 0.5-degree bins a jagged hem makes runs of 1-3
+    bins, and the run-end rule then overestimates the flare); the profiles are resampled to 720 bins
+    after, with gaps up to 3 fine bins (too few points per bin) closed by interpolation first."""
     from scanner_io.measure import analyse_sections, summarise
     from scanner_io.meshio import SampleMeta
 
@@ -343,7 +351,12 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                       areal_density_kg_m2=s.get("areal_density_kg_m2"),
                       warp_angle_deg=float(s.get("warp_angle_deg") or 0.0))
     # open arcs below the hem are closed by the hem's curtain, as the geometry core closes mesh sections
-    phi_c, r_c, filled = curtain_profiles(usable, hem_extrapolation="measured")
+    if curtain_bins % 720:
+        raise InputError(f"curtain_bins must be a multiple of 720, got {curtain_bins}")
+    phi_c, r_c, filled = curtain_profiles(usable, bins=curtain_bins, hem_extrapolation="measured",
+                                          max_gap_bins=3 if curtain_bins > 720 else 0)
+    if curtain_bins > 720:
+        phi_c, r_c, filled = resample_profiles(r_c, filled, curtain_bins // 720)
     sections = []
     for m, rr, ff in zip(usable, r_c, filled):
         ok = np.isfinite(rr)

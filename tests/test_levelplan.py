@@ -78,3 +78,12 @@ def test_unknown_level_plan_is_an_input_error(tmp_path):
 
     with pytest.raises(InputError, match="level plan"):
         render_virtual_scan(None, tmp_path / "x", level_plan="densest")
+
+
+def test_levels_to_hem_are_even_down_to_the_hem_bottom():
+    pre = lp.prepass(_hem_band(-0.020, -0.0405), -0.003, -0.08, step=0.002)
+    z = lp.levels_to_hem(RIG_LEVELS, pre, n=20)
+    assert len(z) == 20 and z[0] == pytest.approx(-0.003) and z[-1] == pytest.approx(pre.hem_low_z)
+    np.testing.assert_allclose(np.diff(z), np.diff(z)[0])
+    empty = lp.prepass(lambda z: 0.0, -0.003, -0.02, step=0.002)
+    np.testing.assert_allclose(lp.levels_to_hem(RIG_LEVELS, empty), RIG_LEVELS)

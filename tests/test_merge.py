@@ -106,3 +106,19 @@ def test_blocked_views_are_interpolated_in_z():
     gap = (phi > 0.52) & (phi < 0.83)
     assert interp[1][gap].all() and not filled[1].any()
     np.testing.assert_allclose(rr[1][gap], 0.10 + 0.3 * 0.015, atol=1e-6)
+
+
+def test_resampled_fine_profiles_are_the_profile_at_the_coarse_bin_centres():
+    from scanner_io.merge import resample_profiles
+
+    fine = 2880
+    phi_f = (np.arange(fine) + 0.5) * 2 * np.pi / fine
+    r = np.vstack([0.12 + 0.01 * np.cos(8 * phi_f), 0.11 + 0.0 * phi_f])
+    r[1, 100:140] = np.nan  # a stretch no level reached stays unreached
+    filled = np.zeros_like(r, bool)
+    filled[0, 5] = True
+    phi, out, fill = resample_profiles(r, filled, fine // 720)
+    np.testing.assert_allclose(phi, (np.arange(720) + 0.5) * 2 * np.pi / 720)
+    np.testing.assert_allclose(out[0], 0.12 + 0.01 * np.cos(8 * phi), atol=2e-6)  # linear between neighbours
+    assert np.isnan(out[1, 26:34]).all() and np.isfinite(out[1, :25]).all()
+    assert fill[0, 1] and fill.sum() == 1

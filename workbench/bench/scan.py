@@ -116,11 +116,13 @@ def accuracy(fabrics=ACCURACY_DRAPES, scale: float = 0.25, seed: int = 0, views:
                 scan = _cached_scan(mesh, f"fabric{fabric:02d}_c{capture}", scale, seed, views, plan)
                 v = _variant(scan, work / f"{fabric}_{capture}_{method}_{plan}")
                 t0 = time.perf_counter()
-                metrics = process_scan(v, progress=lambda m: None, method=method)
+                # the hem plan's dense levels go with a hem curtain on fine angular bins (levelplan.levels_to_hem)
+                bins = 2880 if plan == "hem" else 720
+                metrics = process_scan(v, progress=lambda m: None, method=method, curtain_bins=bins)
                 cap = metrics["captures"][0]
                 levels = section_errors(v, mesh)
                 record = json.loads((v / "scan.json").read_text())
-                row = {"fabric": fabric, "capture": capture, "method": method, "level_plan": plan,
+                row = {"fabric": fabric, "capture": capture, "method": method, "level_plan": plan, "curtain_bins": bins,
                        "levels_scanned": len(record["levels"]), "prepass": record.get("prepass"),
                        "section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
                        "section_rms_mm_max": float(np.max([lv["rms_mm"] for lv in levels])),
