@@ -7,7 +7,10 @@ for several level plans; DC error against the mesh's own shadow. Results: imagin
 (about 25 CPU-minutes). Plans: rig = the rig's 10 levels; preN = N levels evenly from -3 mm to the lowest
 2-mm pre-pass height that still hits fabric; rig+band5 = what levelplan.refine_levels does (rig levels down
 to the hem bottom, one below, 5 across the band); up4+band6 = 4 levels above the band, 6 across it.
-Hem extrapolation: merge.hem_increments (the pipeline's 'measured' mode).
+Hem extrapolation: merge.hem_increments (the pipeline's 'measured' mode). This version runs the two plans
+that matter through the same steps as process_scan (curtain, gap fill and resampling for fine bins,
+analyse_sections): rig (10 levels, 720 bins) and pre20 (20 levels evenly to the hem bottom, 2880 bins);
+the other plans in the JSON (720 bins, envelope DC) came from its first version (git history, 922fc4a).
 """
 import json
 import numpy as np
@@ -51,6 +54,20 @@ def dc_from(merged, meta, mode="measured"):
     a = analyse_sections([m.z for m in usable], sections, meta)
     return a.dc_surface, len(a.nodes)
 
+from scanner_io.merge import resample_profiles
+
+
+def dc_pipeline(merged, bins):
+    below = sorted(merged, key=lambda m: -m.z)
+    lit = [i for i, m in enumerate(below) if len(m.xy) > 0]
+    usable = below[: lit[-1] + 2]
+    phi_c, r_c, filled = curtain_profiles(usable, bins=bins, hem_extrapolation="measured", max_gap_bins=3 if bins > 720 else 0)
+    if bins > 720:
+        phi_c, r_c, filled = resample_profiles(r_c, filled, bins // 720)
+    sections = [(phi_c[np.isfinite(rr)], rr[np.isfinite(rr)]) for rr in r_c]
+    a = analyse_sections([m.z for m in usable], sections, SampleMeta())
+    return a.dc_surface, len(a.nodes)
+
 if __name__ == "__main__":
     meta = SampleMeta()
     res = {}
@@ -61,17 +78,15 @@ if __name__ == "__main__":
             grid = -np.arange(0.003, 0.080, 0.002)
             cov = np.array([m.coverage for m in merged_at(mesh, grid)])
             z_low = grid[cov > 0].min()
-            full = grid[cov >= 0.999]
-            z_top = full.min() if len(full) else grid[0]
-            plans = {"rig": RIG, "pre10": np.linspace(-0.003, z_low, 10), "pre15": np.linspace(-0.003, z_low, 15),
-                     "pre20": np.linspace(-0.003, z_low, 20),
-                     "rig+band5": np.unique(np.r_[RIG[RIG > z_low - 0.0064], np.linspace(z_top, z_low, 5)])[::-1],
-                     "up4+band6": np.r_[np.linspace(-0.003, z_top, 5)[:-1], np.linspace(z_top, z_low, 6)]}
             row = {}
-            for name, zs in plans.items():
-                merged = merged_at(mesh, zs)
-                row[f"{name}/measured"] = dc_from(merged, meta, "measured")[0] - dcm
-            res[f"{f}_{c}"] = {"dcm": dcm, "zmin": float(mesh.vertices[:, 2].min()), "z_low": float(z_low),
-                               "z_top": float(z_top), "err": row}
+            for name, zs, bins in (("pre20/2880", np.linspace(-0.003, z_low, 20), 2880), ("rig/720", RIG, 720)):
+                try:
+                    row[name] = dc_pipeline(merged_at(mesh, zs), bins)[0] - dcm
+                except Exception as exc:
+                    row[name] = float("nan"); print("err", f, c, name, exc)
+            res[f"{f}_{c}"] = {"dcm": dcm, "z_low": float(z_low), "err": row}
             print(f, c, {k: round(v, 2) for k, v in row.items()}, flush=True)
-    json.dump(res, open("imaging_levelplan_study.json", "w"), indent=1)
+            json.dump(res, open("imaging_levelplan_study_2880.json", "w"), indent=1)
+    for n in ("pre20/2880", "rig/720"):
+        e = np.array([v["err"][n] for v in res.values()])
+        print(n, "within 0.5:", int((abs(e) <= 0.5).sum()), "/", len(e), "max %.2f rms %.2f mean %+.2f" % (np.nanmax(abs(e)), np.sqrt(np.nanmean(e**2)), np.nanmean(e)))

@@ -98,9 +98,10 @@ ACCURACY_DRAPES = ((1, 0), (5, 0), (8, 0), (5, 40), (6, 0))
 
 
 def accuracy(fabrics=ACCURACY_DRAPES, scale: float = 0.25, seed: int = 0, views: int = 8,
-             methods=("paper", "improved", "improved_nodist"), plans=("rig", "hem")) -> dict:
+             methods=("paper", "improved", "improved_nodist"), plans=("rig", "hem_band", "hem")) -> dict:
     """The ablation: each method's section rms (mm), DC error (points) and nodes, per drape, with the rig's
-    fixed levels; and with the levels refined by the hem pre-pass ('hem', improved calibration only)."""
+    fixed levels; and with the level plans that start with the hem pre-pass ('hem_band', 'hem'; improved
+    calibration only)."""
     from scanner_io.measure import analyse_mesh
     from scanner_io.pipeline import process_scan
 
@@ -135,6 +136,8 @@ def accuracy(fabrics=ACCURACY_DRAPES, scale: float = 0.25, seed: int = 0, views:
                 results.append(row)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    results.sort(key=lambda r: (ACCURACY_DRAPES.index((r["fabric"], r["capture"]))
+                                if (r["fabric"], r["capture"]) in ACCURACY_DRAPES else 99, r["level_plan"] != "rig"))
     return {"scale": scale, "resolution": [int(6000 * scale), int(4000 * scale)], "distortion_k1": -0.1,
             "seed": seed, "rows": results}
 
@@ -290,16 +293,18 @@ def markdown_report(result: dict) -> str:
         lines += [f"Scans of real cusick_bdp drapes on the virtual rig at {w} x {h} px per camera "
                   f"(a quarter of the rig's 24 MP per side), rig noise model, lens distortion k1 = "
                   f"{acc['distortion_k1']}, seed {acc['seed']}. Level plans: `rig` = the rig's 10 levels from -3 to "
-                  f"-60 mm; `hem` = a coarse pre-pass (600 x 400 px frames every 2 mm) finds the hem band, then "
-                  f"the rig's levels down to the hem's lowest point plus 5 levels across the band "
-                  f"(scanner_io/levelplan.py). Section rms: distance of every merged stripe point to the exact "
+                  f"-60 mm, hem curtain on 720 bins; `hem_band` = a coarse pre-pass (600 x 400 px frames every 2 mm) "
+                  f"finds the hem band, then the rig's levels down to the hem's lowest point plus 5 levels across the "
+                  f"band, 720 bins; `hem` = the same pre-pass, then 20 levels evenly from -3 mm down to the hem's "
+                  f"lowest point, hem curtain on 2880 bins (scanner_io/levelplan.py, process_scan(curtain_bins)). "
+                  f"Section rms: distance of every merged stripe point to the exact "
                   f"mesh slice (trimesh cut), rms per level, median over the levels that hold cloth. DC error: "
                   f"scan's dc_percent minus the DC of the mesh's own shadow (scanner_io.metrics.shadow_area_mesh).", "",
                   "| drape | levels | calibration | section rms (mm), median | worst level (mm) | DC scan | DC mesh | DC error | nodes scan / mesh |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for r in acc["rows"]:
             lines.append(f"| fabric {r['fabric']:02d} capture {r['capture']} | {r.get('level_plan', 'rig')} "
-                         f"({r.get('levels_scanned', 10)}) | {r['method']} | "
+                         f"({r.get('levels_scanned', 10)}, {r.get('curtain_bins', 720)} bins) | {r['method']} | "
                          f"{r['section_rms_mm_median']:.3f} | {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
                          f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} |")
         lines += ["", "Methods: `paper` = corner regression (Eq. 4) + 4-point homography with p8 = 1 (Eq. 3) in raw "
