@@ -13,10 +13,12 @@ level sits far above the hem's lowest point. A real scanner can look first:
 2. **Hem band** (:class:`PrePass`): ``hem_low_z`` is the lowest height where the laser still hits fabric
    (the hem's lowest point lies less than a step below it); ``full_z`` is the lowest height whose coverage
    is still complete (the hem's highest point is below it, give or take a step).
-3. **Levels** (:func:`refine_levels`): the planned levels above the hem's lowest point, the first planned
-   level below it (empty: it closes the hem curtain), and ``extra`` more spread evenly across the hem band
-   from ``full_z`` down to ``hem_low_z``, so that the lowest section sits on the hem's lowest point and
-   the band, where the outline is decided, is sampled about twice as densely.
+3. **Levels** (:func:`levels_to_hem`, the ``hem`` plan): 20 levels evenly from the top planned level down
+   to ``hem_low_z``, to be processed with the hem curtain on 0.125-degree bins
+   (``process_scan(curtain_bins=2880)``): DC within 0.5 points on 30 of 30 real drapes with exact slices
+   and on 5 of 5 scanned ones (benchmarks/results/imaging_accuracy.md). :func:`refine_levels` (the
+   ``hem_band`` plan: the planned levels plus ``extra`` across the band) did not help and is kept for
+   comparison.
 
 On the virtual rig, :func:`virtual_prepass` runs the pre-pass with the VirtualRig's own frames at a tenth
 of the resolution (600 x 400 px), mapped by the design calibration (:func:`design_calibration`); a real

@@ -87,3 +87,44 @@ def test_levels_to_hem_are_even_down_to_the_hem_bottom():
     np.testing.assert_allclose(np.diff(z), np.diff(z)[0])
     empty = lp.prepass(lambda z: 0.0, -0.003, -0.02, step=0.002)
     np.testing.assert_allclose(lp.levels_to_hem(RIG_LEVELS, empty), RIG_LEVELS)
+
+
+def _exact_scan(mesh, levels):
+    """What a perfect scanner merges at ``levels``: the exact mesh slices, as points 0.1 mm apart."""
+    from scanner_io.merge import MergedSection, angular_coverage
+    from scanner_io.sections import slice_levels
+
+    out = []
+    for z, sec in zip(levels, slice_levels(mesh, levels, curtain=False)):
+        segs = sec.segments if sec.segments is not None else np.zeros((0, 2, 2))
+        a, b = segs[:, 0, :2], segs[:, 1, :2]
+        n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / 1e-4).astype(int))
+        xy = np.vstack([a] + [a[n > k] + (k / n[n > k])[:, None] * (b - a)[n > k] for k in range(1, n.max(initial=1))])
+        phi = np.mod(np.arctan2(xy[:, 1], xy[:, 0]), 2 * np.pi)
+        out.append(MergedSection(float(z), xy, np.zeros(len(xy), int), angular_coverage(phi)))
+    return out
+
+
+def _dc_error(mesh, merged, bins):
+    from scanner_io.measure import analyse_sections
+    from scanner_io.merge import curtain_profiles, resample_profiles
+    from scanner_io.metrics import drape_coefficient, shadow_area_mesh
+
+    lit = [i for i, m in enumerate(merged) if len(m.xy)]
+    usable = merged[: lit[-1] + 2]
+    phi, r, filled = curtain_profiles(usable, bins=bins, max_gap_bins=3 if bins > 720 else 0)
+    if bins > 720:
+        phi, r, filled = resample_profiles(r, filled, bins // 720)
+    dc = analyse_sections([m.z for m in usable], [(phi[np.isfinite(x)], x[np.isfinite(x)]) for x in r]).dc_surface
+    return dc - drape_coefficient(shadow_area_mesh(mesh, pedestal_radius_m=0.09))
+
+
+def test_the_hem_plan_gets_the_dc_where_the_rig_levels_miss_it(shared_data):
+    """A perfect scanner on a real drape (fabric 8 capture 0): the rig's 10 levels on 0.5-degree bins miss
+    its DC by 0.7 points; 20 levels down to the hem bottom with the curtain on 0.125-degree bins get it."""
+    mesh = cusick_capture(shared_data, fabric=8, capture=0)
+    rig_error = _dc_error(mesh, _exact_scan(mesh, RIG_LEVELS), 720)
+    assert abs(rig_error) > 0.5
+    pre = lp.prepass(lambda z: _exact_scan(mesh, [z])[0].coverage, -0.003, -0.08)
+    hem_error = _dc_error(mesh, _exact_scan(mesh, lp.levels_to_hem(RIG_LEVELS, pre)), 2880)
+    assert abs(hem_error) < 0.25
