@@ -121,6 +121,58 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     return row
 
 
+CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stable_dt bound (see clamp_arrays)
+
+
+def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0)) -> np.ndarray:
+    """(ncell, 3) per-node clamp data of one cloth for the step kernel: (weight of the x-line bending
+    triplet centred on the node, the same for the y-line, 1.0 if the node is held by the clamp).
+    ``rotation``: (cos, sin) of the grid's rotation in the pedestal frame (kernels.P_COS, P_SIN).
+
+    The clamp holds the sample flat for r < ``clamp_r`` (rest radius in the pedestal frame). Every node
+    stands for the h × h cell around it, so a node is held when the inner part of its cell is clamped,
+    r < clamp_r + h/2; the cells of free nodes then lie wholly outside the clamp. Along a grid line, the
+    bending triplet centred on the last held node K (neighbour K+1 free) is the rotational spring
+    between the clamped line and the first free segment; in the strip discretisation (cantilever test)
+    it stands for the bending of a whole cell of beam, flexibility h/B. Here only the part of K's cell
+    beyond the clamp bends, of length l = h/2 - s with s the distance from K to the clamp circle along the
+    line, so its weight is h/l: the discrete clamp then lies on the clamp circle at every resolution
+    instead of up to 1.5 h inside it (a DC bias of ~1 point per mm of clamp radius). l -> 0 (a stiff
+    spring) is capped at 6, which keeps every node's Gershgorin row within the bound that
+    :func:`stable_dt` uses (a first free node's line row is then 6 + 10 <= 16 of the interior's 16); a
+    line that meets the circle at a grazing angle gets at least 0.5.
+    """
+    cw = np.zeros((grid.ncell, 3))
+    cw[:, :2] = 1.0
+    if clamp_r <= 0:
+        return cw
+    h, nx, ny = grid.h, grid.nx, grid.ny
+    active = grid.active
+    xy = rest[:, :2]
+    held = active & (np.hypot(xy[:, 0], xy[:, 1]) < clamp_r + 0.5 * h)
+    cw[:, 2] = held
+    lo, hi = CLAMP_WEIGHT_RANGE
+    free = np.zeros((ny + 2, nx + 2), dtype=bool)
+    free[1:-1, 1:-1] = (active & ~held).reshape(ny, nx)
+    for axis, (di, dj) in enumerate(((1, 0), (0, 1))):
+        plus = free[1 + dj:1 + dj + ny, 1 + di:1 + di + nx].reshape(-1)
+        minus = free[1 - dj:1 - dj + ny, 1 - di:1 - di + nx].reshape(-1)
+        edge = held & (plus != minus)  # on the clamp line along this axis (interior and one-node-wide: plain)
+        sign = np.where(plus, 1.0, -1.0)[edge]
+        d = np.zeros((len(sign), 2))
+        d[:, 0 if axis == 0 else 1] = sign  # unit vector along the line towards the free side, grid frame
+        c, s_ = rotation
+        d = np.stack([c * d[:, 0] - s_ * d[:, 1], s_ * d[:, 0] + c * d[:, 1]], axis=1)  # pedestal frame
+        p = xy[edge]
+        pd = np.einsum("ij,ij->i", p, d)
+        disc = pd * pd - np.einsum("ij,ij->i", p, p) + clamp_r * clamp_r
+        s = -pd + np.sqrt(np.maximum(disc, 0.0))  # distance from K to the clamp circle along the line
+        free_len = 0.5 * h - s
+        w = np.where(free_len <= h / hi, hi, np.clip(h / np.maximum(free_len, 1e-30), lo, hi))
+        cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
+    return cw
+
+
 def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
     """(ncell, 3) flat rest positions of one cloth in the pedestal frame."""
     uv = grid.material_coords()
@@ -166,19 +218,37 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     init = rest.copy()
     for b, (p, seed) in enumerate(zip(params, seeds)):
         init[b, :, 2] += perturbation(rest[b], p, seed)
-    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device)
+    clamp = np.concatenate([clamp_arrays(grid, rest[b], float(rows[b, K.P_CLAMP]),
+                                         (float(rows[b, K.P_COS]), float(rows[b, K.P_SIN]))) for b in range(len(params))])
+    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
+                  clamp=clamp.astype(np.float32))
     return model, init.reshape(-1, 3)
 
 
 def build_strip_model(params: list[ClothParams], length: float, width: float, spacing: float,
-                      device: str = "cpu", dt: float | None = None) -> tuple[Model, np.ndarray]:
+                      device: str = "cpu", dt: float | None = None,
+                      clamp_line: float | None = None) -> tuple[Model, np.ndarray]:
     """Cantilevered strips (no pedestal), clamped horizontally at x = 0, free length
-    :func:`strip_free_length` (``length`` rounded to whole spacings)."""
+    :func:`strip_free_length` (``length`` rounded to whole spacings).
+
+    ``clamp_line`` (m, within half a spacing of 0): instead of holding whole columns, clamp the strip for
+    x < clamp_line with the drape's clamp discretisation (:func:`clamp_arrays` on a circle of 1 km radius,
+    i.e. a straight clamp line across the strip); the free length is then
+    ``strip_free_length(grid, 3) - clamp_line``. Tests the clamp between grid nodes against the elastica."""
     for p in params:
         p.validate()
-    grid = strip_grid(length, width, spacing)
+    grid = strip_grid(length, width, spacing, clamped_columns=2 if clamp_line is None else 3)
+    if clamp_line is not None:  # no fixed columns: the clamp array holds the nodes
+        grid.mask = neighbour_flags(np.ones(grid.ncell, dtype=bool), np.zeros(grid.ncell, dtype=bool),
+                                    grid.nx, grid.ny)
     rows = np.stack([param_row(p, spacing, dt, pedestal=False) for p in params])
     rows[:, K.P_COS], rows[:, K.P_SIN], rows[:, K.P_OX], rows[:, K.P_OY] = 1.0, 0.0, 0.0, 0.0
     rest = np.stack([rest_positions(grid, r) for r in rows])
-    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device)
+    clamp = None
+    if clamp_line is not None:
+        big = 1000.0  # m: the clamp circle's centre lies far on -x, so x < clamp_line is inside it
+        shifted = rest[0] + np.array([big - clamp_line, 0.0, 0.0])
+        clamp = np.concatenate([clamp_arrays(grid, shifted, big)] * len(params)).astype(np.float32)
+    model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
+                  clamp=clamp)
     return model, rest.reshape(-1, 3).copy()

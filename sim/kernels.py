@@ -111,10 +111,12 @@ def pedestal_sdf(p: wp.vec3, rp: float, re: float):
 
 
 @wp.func
-def line_bend(x: wp.array(dtype=wp.vec3), fl: int, tid: int, stride: int, fm: int, fp: int, f2m: int, f2p: int,
-              xi: wp.vec3, k: float, soft: float):
+def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), axis: int, fl: int, tid: int, stride: int,
+              fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
     """Force on a node from the three second-difference triplets along one grid direction (neighbour
-    ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2."""
+    ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2, times the
+    clamp weight ``cw[centre][axis]`` of the triplet's centre (1 except at clamped nodes on the clamp line,
+    builder.clamp_arrays; only the end triplets can be centred on a clamped node, a clamped node has no force)."""
     f = wp.vec3(0.0)
     xm = xi
     xp = xi
@@ -127,10 +129,10 @@ def line_bend(x: wp.array(dtype=wp.vec3), fl: int, tid: int, stride: int, fm: in
         f = f + 2.0 * soft_weight(k, soft, d) * d
     if (fl & f2m) != 0:  # end of the triplet (i-2, i-1, i): coefficient 1 (f2m implies fm)
         d = x[tid - 2 * stride] - 2.0 * xm + xi
-        f = f - soft_weight(k, soft, d) * d
+        f = f - cw[tid - stride][axis] * soft_weight(k, soft, d) * d
     if (fl & f2p) != 0:
         d = xi - 2.0 * xp + x[tid + 2 * stride]
-        f = f - soft_weight(k, soft, d) * d
+        f = f - cw[tid + stride][axis] * soft_weight(k, soft, d) * d
     return f
 
 
@@ -145,10 +147,11 @@ def twist_cell(x: wp.array(dtype=wp.vec3), i00: int, nx: int, sign: float, k: fl
 @wp.kernel
 def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
-                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32),
+                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec3),
                 nx: int, ny: int, ncell: int, icx: float, icy: float, record: int,
                 stats: wp.array2d(dtype=wp.float32)):
-    """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact)."""
+    """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact).
+    ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped)."""
     tid = wp.tid()
     b = tid // ncell
     c = tid - b * ncell
@@ -166,18 +169,10 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
         x_out[tid] = xi
         v_out[tid] = wp.vec3(0.0)
         return
-    clamp_r = prm[b, P_CLAMP]
-    if clamp_r > 0.0:
-        i = c % nx
-        j = c // nx
-        u = (float(i) - icx) * h
-        w = (float(j) - icy) * h
-        rx = prm[b, P_COS] * u - prm[b, P_SIN] * w + prm[b, P_OX]
-        ry = prm[b, P_SIN] * u + prm[b, P_COS] * w + prm[b, P_OY]
-        if rx * rx + ry * ry < clamp_r * clamp_r:  # held between the pedestal and the upper disc
-            x_out[tid] = xi
-            v_out[tid] = wp.vec3(0.0)
-            return
+    if cw[tid][2] > 0.5:  # held between the pedestal and the upper disc (builder.clamp_arrays)
+        x_out[tid] = xi
+        v_out[tid] = wp.vec3(0.0)
+        return
 
     mass = prm[b, P_MASS]
     ks = prm[b, P_KS]
@@ -201,8 +196,8 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     if (m & F_MM) != 0:
         f = f + spring_force(xi, x[tid - nx - 1], kd, diag)
     soft = prm[b, P_SOFT]
-    f = f + line_bend(x, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
-    f = f + line_bend(x, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
+    f = f + line_bend(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
+    f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
     kt = prm[b, P_BT]
     if (m & F_CMM) != 0:
         f = f + twist_cell(x, tid - nx - 1, nx, 1.0, kt, soft)

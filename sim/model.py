@@ -55,8 +55,10 @@ class Model:
     prm: np.ndarray
     rest: np.ndarray  # (B, ncell, 3) float64 rest positions in the pedestal frame
     device: str
+    clamp: np.ndarray | None = None  # (B*ncell, 3) float32: x-/y-line clamp weights, held flag (builder.clamp_arrays)
     mask_wp: object = None
     prm_wp: object = None
+    clamp_wp: object = None
 
     @property
     def n_cloths(self) -> int:
@@ -75,4 +77,9 @@ class Model:
 
         self.mask_wp = wp.array(self.grid.mask.astype(np.int32), dtype=wp.int32, device=self.device)
         self.prm_wp = wp.array(self.prm.astype(np.float32), dtype=wp.float32, device=self.device)
+        clamp = self.clamp
+        if clamp is None:  # nothing clamped: unit weights
+            clamp = np.zeros((self.n_cloths * self.grid.ncell, 3), dtype=np.float32)
+            clamp[:, :2] = 1.0
+        self.clamp_wp = wp.array(clamp.astype(np.float32), dtype=wp.vec3, device=self.device)
         return self

@@ -126,7 +126,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         for record in (0, 1):
             launches[direction, record] = wp.launch(
                 K.step_kernel, dim=dim, device=device, record_cmd=True,
-                inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, g.nx, g.ny, g.ncell,
+                inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny, g.ncell,
                         float(g.icx), float(g.icy), record, stats])
 
     def chunk(n: int):

@@ -53,3 +53,21 @@ def test_cantilever_orthotropic_warp(ratio):
     b = 0.2 * 9.81 * 0.02 ** 3
     c_warp = _cantilever_c(ClothParams(bending_rigidity=b, areal_density=0.2, bending_ratio=ratio), 0.04, 0.004)
     assert c_warp == pytest.approx(0.02 * ratio ** (1 / 6), rel=0.03)
+
+
+@pytest.mark.parametrize("frac", [-0.45, 0.4])
+def test_cantilever_clamped_between_grid_nodes(frac):
+    # the drape's clamp (sim.builder.clamp_arrays) holds nodes whose cell reaches into the clamp and weights
+    # the triplet on the clamp line by h / (free part of the cell): the strip must bend from the clamp
+    # line itself, wherever it falls between two nodes (with unit weights these two cases are off by -10 %
+    # and -7 % in the bending length)
+    h, c = 0.004, 0.02
+    model, init = build_strip_model([ClothParams.from_bending_length(c)], 0.04, 0.012, h, clamp_line=frac * h)
+    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
+    assert res.converged[0]
+    g = model.grid
+    pos = res.positions[0].reshape(g.ny, g.nx, 3)
+    last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
+    tip = last + 0.5 * (last - before)
+    c_sim = elastica.bending_length_from_tip(strip_free_length(g, 3) - frac * h, -tip[2])
+    assert abs(c_sim / c - 1) < 0.015, f"clamp at {frac:+} h: bending length {c_sim * 1e3:.2f} mm vs {c * 1e3:.0f} mm"
