@@ -110,8 +110,8 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     row[K.P_MU] = p.friction
     row[K.P_RP] = 0.5 * p.pedestal_diameter if pedestal else 0.0
     row[K.P_RE] = p.edge_radius
-    # the upper disc of the tester clamps the flat part of the pedestal top
-    clamp_r = (0.5 * p.pedestal_diameter - p.edge_radius) if p.clamp_radius is None else p.clamp_radius
+    # the tester's upper disc has the pedestal's diameter: the sample is clamped up to the pedestal's edge
+    clamp_r = 0.5 * p.pedestal_diameter if p.clamp_radius is None else p.clamp_radius
     row[K.P_CLAMP] = clamp_r if (p.clamp and pedestal) else 0.0
     row[K.P_SOFT] = p.softening * p.bending_length / h**2
     row[K.P_G] = p.gravity

@@ -25,7 +25,7 @@ P_DT = 8  # time step (s)
 P_MU = 9  # friction coefficient
 P_RP = 10  # pedestal radius (m), 0 = no pedestal
 P_RE = 11  # pedestal edge rounding radius (m)
-P_CLAMP = 12  # clamp radius (m), 0 = no clamp
+P_CLAMP = 12  # clamp radius (m), 0 = no clamp; the kernel reads the held nodes from builder.clamp_arrays
 P_SOFT = 13  # softening s*c/h^2 (1/m): stencil stiffness / (1 + P_SOFT*|d|)
 P_G = 14  # gravity (m/s^2)
 P_COS = 15  # grid rotation cos

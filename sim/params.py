@@ -61,8 +61,9 @@ class ClothParams:
     sample_diameter: float = 0.30  # m
     pedestal_diameter: float = 0.18  # m
     edge_radius: float = 0.003  # m, rounding of the pedestal's top edge
-    clamp: bool = True  # the tester's upper disc clamps the sample on the flat part of the pedestal
-    clamp_radius: float | None = None  # m; None: pedestal radius minus edge radius
+    # the tester clamps the sample between the pedestal and an upper disc of the same diameter (18 cm)
+    clamp: bool = True
+    clamp_radius: float | None = None  # m; None: the pedestal radius (the clamp ends where the pedestal does)
     offset_x: float = 0.0  # m, placement offset of the sample centre from the pedestal axis
     offset_y: float = 0.0  # m
     grid_angle_deg: float = 0.0  # extra rotation of the grid (and the material axes) about the sample centre
@@ -120,6 +121,10 @@ class ClothParams:
         for name in ("offset_x", "offset_y", "bending_axis_deg", "grid_angle_deg"):
             if not math.isfinite(getattr(self, name)):
                 raise _input_error(f"{name} must be finite")
+        if self.clamp_radius is not None and not (math.isfinite(self.clamp_radius)
+                                                  and 0 < self.clamp_radius < 0.5 * self.sample_diameter):
+            raise _input_error(f"clamp radius must be positive and smaller than the sample radius, "
+                               f"got {self.clamp_radius!r}")
         if self.pedestal_diameter >= self.sample_diameter:
             raise _input_error(f"pedestal diameter {self.pedestal_diameter} m must be smaller than the sample "
                                f"diameter {self.sample_diameter} m")

@@ -62,23 +62,49 @@ def mean_dc_pair(c, seeds, a: dict, b: dict) -> dict:
     return out
 
 
+def refinement(lengths, seeds, spacings) -> dict:
+    """Mean DC over seeds at each spacing, and its change from the first (coarsest) spacing."""
+    out = {}
+    for c in lengths:
+        rows = {}
+        for h in spacings:
+            params = [ClothParams.from_bending_length(c) for _ in seeds]
+            batch, r = _run(params, list(seeds), h)
+            rows[str(h)] = {"dc": [x["dc_percent"] for x in r], "nodes": [x["nodes"] for x in r],
+                            "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
+                            "dc_mean": float(np.mean([x["dc_percent"] for x in r])),
+                            "particles": batch.particles_per_drape, "cpu_seconds": batch.cpu_seconds}
+            _log(f"refinement c = {c * 100:g} cm, h = {h * 1e3:g} mm: DC {rows[str(h)]['dc_mean']:.2f} "
+                 f"nodes {rows[str(h)]['nodes']}")
+        base = rows[str(spacings[0])]["dc_mean"]
+        for h in spacings:
+            rows[str(h)]["difference_points"] = rows[str(h)]["dc_mean"] - base
+        out[str(c)] = rows
+    return {"seeds": list(seeds), "spacings_m": list(spacings), "by_bending_length": out}
+
+
 def cantilever_table(cases) -> list[dict]:
+    """Cantilever strips (c, free length, h[, clamp line as a fraction of h]) against the elastica. With a
+    clamp line the strip is held by the drape's clamp discretisation (builder.clamp_arrays) between nodes."""
     from sim import elastica
     from sim.builder import build_strip_model, strip_free_length
     from sim.solver import solve
 
     rows = []
-    for c, length, h in cases:
+    for case in cases:
+        c, length, h = case[:3]
+        frac = case[3] if len(case) > 3 else None
         p = ClothParams.from_bending_length(c)
-        model, init = build_strip_model([p], length, 0.012, h)
+        model, init = build_strip_model([p], length, 0.012, h, clamp_line=None if frac is None else frac * h)
         res = solve(model, init, max_steps=200000, speed_tol=2e-5)
         g = model.grid
         pos = res.positions[0].reshape(g.ny, g.nx, 3)
         tip = pos[:, -1].mean(0) + 0.5 * (pos[:, -1].mean(0) - pos[:, -2].mean(0))
-        L = strip_free_length(g)
+        L = strip_free_length(g) if frac is None else strip_free_length(g, 3) - frac * h
         c_el = elastica.bending_length_from_tip(L, -tip[2])
         c_pe = elastica.peirce_bending_length(L, tip[0], -tip[2])
         rows.append({"bending_length_m": c, "free_length_m": L, "spacing_m": h, "tip_drop_m": float(-tip[2]),
+                     "clamp_line_fraction_of_h": frac,
                      "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
                      "c_peirce_m": c_pe, "peirce_error_percent": 100 * (c_pe / c - 1),
                      "converged": bool(res.converged[0])})
@@ -122,7 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", nargs="*", default=None,
-                    help="subset of: curve refinement rotation density cantilever")
+                    help="subset of: curve refinement rotation density stiffness cantilever")
     args = ap.parse_args(argv)
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
@@ -141,10 +167,7 @@ def main(argv=None) -> int:
             plot_curve(out["dc_curve"], args.plot)
     few = seeds[:4]
     if "refinement" in parts:
-        out["refinement"] = {}
-        for c in (0.012, 0.02, 0.03):
-            _log(f"refinement at c = {c * 100:g} cm: 6 mm vs 3 mm")
-            out["refinement"][str(c)] = mean_dc_pair(c, seeds[:3], {"spacing": 0.006}, {"spacing": 0.003})
+        out["refinement"] = refinement((0.012, 0.02, 0.03), seeds[:3], (0.006, 0.004, 0.003))
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
@@ -167,7 +190,9 @@ def main(argv=None) -> int:
                                                   "dc_mean": float(np.mean([r["dc_percent"] for r in rows]))}
     if "cantilever" in parts:
         out["cantilever"] = cantilever_table([(0.02, 0.04, 0.004), (0.02, 0.04, 0.002), (0.02, 0.06, 0.003),
-                                              (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004)])
+                                              (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004),
+                                              (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
+                                              (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
     out["seconds"] = time.perf_counter() - t0
     _save(out, args.json)
     return 0
