@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from sim.builder import DEFAULT_SPACING
-from sim.drape import simulate_drapes
+from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
 from sim.params import ClothParams
 
 
@@ -69,7 +69,8 @@ def refinement(lengths, seeds, spacings) -> dict:
         rows = {}
         for h in spacings:
             params = [ClothParams.from_bending_length(c) for _ in seeds]
-            batch, r = _run(params, list(seeds), h)
+            # the time step shrinks with h: give every spacing the same simulated-time budget
+            batch, r = _run(params, list(seeds), h, max_steps=int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h)))
             rows[str(h)] = {"dc": [x["dc_percent"] for x in r], "nodes": [x["nodes"] for x in r],
                             "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
                             "dc_mean": float(np.mean([x["dc_percent"] for x in r])),
