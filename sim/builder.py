@@ -215,11 +215,13 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     area_per_node = math.pi * (0.5 * params[0].sample_diameter) ** 2 / grid.n_active
     rows = np.stack([param_row(p, spacing, dt, node_area=area_per_node) for p in params])
     rest = np.stack([rest_positions(grid, r) for r in rows])
+    clamp = np.stack([clamp_arrays(grid, rest[b], float(rows[b, K.P_CLAMP]),
+                                   (float(rows[b, K.P_COS]), float(rows[b, K.P_SIN]))) for b in range(len(params))])
     init = rest.copy()
     for b, (p, seed) in enumerate(zip(params, seeds)):
-        init[b, :, 2] += perturbation(rest[b], p, seed)
-    clamp = np.concatenate([clamp_arrays(grid, rest[b], float(rows[b, K.P_CLAMP]),
-                                         (float(rows[b, K.P_COS]), float(rows[b, K.P_SIN]))) for b in range(len(params))])
+        # held nodes stay flat in the clamp (those beyond the pedestal radius would otherwise keep a trace of it)
+        init[b, :, 2] += np.where(clamp[b, :, 2] > 0.5, 0.0, perturbation(rest[b], p, seed))
+    clamp = clamp.reshape(-1, 3)
     model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
                   clamp=clamp.astype(np.float32))
     return model, init.reshape(-1, 3)

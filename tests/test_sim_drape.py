@@ -12,6 +12,7 @@ from sim.params import ClothParams
 from sim.solver import solve
 
 COARSE = 0.008
+DRAPE = 0.006  # m: the default spacing; at 8 mm (R_c / h = 11) the clamp staircase locks every drape to 8 nodes
 
 
 def test_dimensional_invariance_of_equilibrium():
@@ -31,7 +32,7 @@ def test_dimensional_invariance_of_equilibrium():
 def test_dc_rises_and_nodes_fall_with_bending_length():
     lengths = [0.008, 0.015, 0.03]
     params = [ClothParams.from_bending_length(c) for c in lengths for _ in range(2)]
-    batch = simulate_drapes(params, [0, 1] * len(lengths), spacing=COARSE)
+    batch = simulate_drapes(params, [0, 1] * len(lengths), spacing=DRAPE)
     assert all(d.converged for d in batch.drapes)
     dc = np.array([d.dc_percent for d in batch.drapes]).reshape(len(lengths), 2).mean(axis=1)
     nodes = np.array([d.nodes for d in batch.drapes]).reshape(len(lengths), 2).mean(axis=1)
