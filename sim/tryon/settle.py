@@ -81,7 +81,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            iterations: int = 4, check_every: int = 100, speed_tol: float = 1e-3, self_contact: bool = True,
            self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT,
            compression_limit: float = COMPRESSION_LIMIT, compression_softening: float = COMPRESSION_SOFTENING, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
-           progress: bool = False) -> SettleResult:
+           progress: bool = False, use_graph: bool | None = None) -> SettleResult:
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -150,13 +150,13 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     t0 = time.perf_counter()
     c0 = time.process_time()
     next_report = t0 + 2.0
-    while steps < max_steps:
-        block = min(check_every, max_steps - steps)
-        for s in range(block):
+    def advance(first: int, count: int) -> None:
+        """``count`` steps starting at step number ``first`` (which fixes the self-contact phase)."""
+        for s in range(count):
             f.zero_()
             forces.launch()
             pred.launch()
-            if grid is not None and (steps + s) % self_contact_every == 0:
+            if grid is not None and (first + s) % self_contact_every == 0:
                 grid.build(x, float(thickness))
                 contact.launch()
                 apply.launch()
@@ -170,6 +170,29 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 tethers.launch()
             collide.launch()
             velocity.launch()
+
+    # CUDA graph: a block of ``check_every`` steps is ~40·check_every launches, which on a GPU would cost more
+    # in launch overhead than in work for a garment of a few thousand vertices; it is captured once and
+    # replayed (as sim.solver does). The graph holds the same launches in the same order, so the result is
+    # the one of the direct path. A block's self-contact phase is the same for every block when
+    # check_every is a multiple of self_contact_every; otherwise no graph is used.
+    if use_graph is None:
+        use_graph = wp.get_device(device).is_cuda
+    use_graph = bool(use_graph) and check_every % self_contact_every == 0
+    graph = None
+    if use_graph and grid is not None:
+        grid.reserve(n)  # the grid's buffers must exist before the capture (no allocation inside it)
+
+    while steps < max_steps:
+        block = min(check_every, max_steps - steps)
+        if use_graph and block == check_every:
+            if graph is None:
+                with wp.ScopedCapture(device=device) as capture:
+                    advance(steps, block)
+                graph = capture.graph
+            wp.capture_launch(graph)
+        else:
+            advance(steps, block)
         steps += block
         now = x.numpy().astype(np.float64)
         why = None
