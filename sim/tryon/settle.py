@@ -187,10 +187,16 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         block = min(check_every, max_steps - steps)
         if use_graph and block == check_every:
             if graph is None:
-                with wp.ScopedCapture(device=device) as capture:
+                try:
+                    with wp.ScopedCapture(device=device) as capture:
+                        advance(steps, block)
+                    graph = capture.graph
+                except Exception as exc:  # noqa: BLE001 - a driver without capture support: step directly
+                    sys.stderr.write(f"tryon: graph capture failed ({exc}); stepping without a graph\n")
+                    use_graph = False
                     advance(steps, block)
-                graph = capture.graph
-            wp.capture_launch(graph)
+            if graph is not None:
+                wp.capture_launch(graph)
         else:
             advance(steps, block)
         steps += block
