@@ -80,22 +80,36 @@ def _ringed_piece(name: str, rings: list, uv: np.ndarray, depth: np.ndarray, per
                  faces=np.asarray(faces, dtype=np.int64), ring=ring, edges=edges, periodic=periodic)
 
 
-def ellipse_band(name: str, a: float, b: float, length: float, spacing: float) -> Piece:
+def graded_depths(length: float, spacing: float, waist_ratio: float, depth: float):
+    """Ring depths 0 = s_0 < … < s_K = ``length`` whose gaps follow the local spacing
+    h(s) = spacing·(r + (1 − r)·min(s/depth, 1)), r = ``waist_ratio`` (r = 1: uniform). Returns (s, h(s))."""
+    fine = np.linspace(0.0, length, 2001)
+    h = spacing * (waist_ratio + (1.0 - waist_ratio) * np.minimum(fine / depth, 1.0)) if depth > 0 \
+        else np.full_like(fine, spacing)
+    u = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (1 / h[1:] + 1 / h[:-1]))])  # ∫ ds / h
+    n_rings = max(2, int(round(u[-1])) + 1)
+    s = np.interp(np.linspace(0.0, u[-1], n_rings), u, fine)
+    return s, np.interp(s, fine, h)
+
+
+def ellipse_band(name: str, a: float, b: float, length: float, spacing: float, waist_ratio: float = 1.0,
+                 refine_depth: float = 0.0) -> Piece:
     """The closed band between the ellipse (semi-axes a along u, b along v) and its outward offset at
     distance ``length``: rings are offset curves at depths s_k, each sampled at equal arc length and
-    parametrised by the ellipse parameter t of the foot point (monotone along every ring of a convex curve)."""
-    if not (0 < b <= a and length > 0 and spacing > 0):
+    parametrised by the ellipse parameter t of the foot point (monotone along every ring of a convex curve).
+    With ``waist_ratio`` < 1 the mesh is finer near the waist (spacing ``waist_ratio``·``spacing`` there,
+    growing linearly to ``spacing`` at ``refine_depth``): see ``circular_skirt``."""
+    if not (0 < b <= a and length > 0 and spacing > 0 and 0 < waist_ratio <= 1):
         raise ValueError(f"pattern piece {name}: need semi-axes 0 < b <= a, a positive length and spacing")
     fine = np.linspace(0.0, 2 * math.pi, 4097)
     foot = np.stack([a * np.cos(fine), b * np.sin(fine)], axis=1)
     normal = np.stack([b * np.cos(fine), a * np.sin(fine)], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    n_rings = max(2, int(round(length / spacing)) + 1)
     rings, uv, depth, feet = [], [], [], []
-    for k, s in enumerate(np.linspace(0.0, length, n_rings)):
+    for k, (s, h) in enumerate(zip(*graded_depths(length, spacing, waist_ratio, refine_depth))):
         curve = foot + s * normal
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
-        n = max(6, int(round(arc[-1] / spacing)))
+        n = max(6, int(round(arc[-1] / h)))
         target = (np.arange(n) + 0.5 * (k % 2)) * arc[-1] / n  # alternate rings offset by half a spacing
         t = np.interp(target, arc, fine)
         rings.append(t)
@@ -154,10 +168,20 @@ class Pattern:
     length: float
 
 
-def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, spacing: float) -> Pattern:
+WAIST_RATIO = 0.5  # circular skirt: mesh spacing at the waist relative to the nominal one
+REFINE_DEPTH = 0.12  # m below the waist over which it grows back to the nominal spacing
+
+
+def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, spacing: float,
+                   waist_ratio: float = WAIST_RATIO, refine_depth: float = REFINE_DEPTH) -> Pattern:
     """A full-circle skirt drafted to the body: one flat band around the waist ellipse (semi-axes
-    ``waist_a``, ``waist_b``, perimeter ``waist``), ``length`` wide."""
-    piece = ellipse_band("skirt", waist_a, waist_b, length, spacing)
+    ``waist_a``, ``waist_b``, perimeter ``waist``), ``length`` wide.
+
+    The mesh is finer just below the waist: there each ring of the band is much longer than the body's girth
+    under it (a ring s below the waist is C + 2πs long), so the skirt gathers into folds that start right
+    under the waistband, with a period of a few centimetres; at the nominal spacing they are not resolved
+    and the edges there are compressed instead (membrane locking)."""
+    piece = ellipse_band("skirt", waist_a, waist_b, length, spacing, waist_ratio, refine_depth)
     return Pattern("skirt", [piece], [], cone_sin=1.0, theta0={"skirt": 0.0}, waist_circumference=waist,
                    length=length)
 

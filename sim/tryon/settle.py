@@ -6,14 +6,18 @@ One step (dt from the model):
 2. self-contact (every ``self_contact_every`` steps): vertices of different parts of the cloth closer than
    ``thickness`` are pushed apart (Warp hash grid); done before the constraints so that they repair the
    edges it moves;
-3. ``iterations`` times: an XPBD sweep over the membrane's distance constraints, Gauss–Seidel across the
-   edge colours (parallel inside a colour), a strain-limiting sweep (edges beyond ±``strain_limit`` are
-   projected back: the steep end of a woven fabric's tensile curve, which XPBD alone reaches only with
-   many more iterations), a frictionless body-contact projection, and long-range attachments to the
-   waistband (``kernels.tether``);
-4. body contact: signed distance from Warp's BVH mesh query, projection to ``contact_offset`` outside the
-   body, Coulomb friction;
+3. body contact with friction on the predicted (inertial) motion: signed distance from Warp's BVH mesh
+   query, projection to ``contact_offset`` outside the body, Coulomb friction (before the constraints, so
+   that friction cannot revert their corrections);
+4. ``iterations`` times: an XPBD sweep over the membrane's distance constraints, Gauss–Seidel across the
+   edge colours (parallel inside a colour), a strain-limiting sweep (edges beyond +``strain_limit`` or
+   −``compression_limit`` are projected back: the steep end of a woven fabric's tensile curve, which XPBD
+   alone reaches only with many more iterations), long-range attachments to the waistband
+   (``kernels.tether``) and a frictionless body-contact projection (last, so no vertex ends inside);
 5. velocities from the position change (position-based dynamics).
+
+``bound_residual`` (the largest violation of the strain bounds at the end) measures how well the
+iterations satisfied the constraints.
 
 Convergence and instability use the drape solver's definitions (``sim.solver``): the window-averaged speed
 (the largest vertex displacement over ``check_every`` steps divided by their duration) below ``speed_tol``
@@ -38,8 +42,8 @@ from sim.tryon.model import TryonModel
 DEFAULT_MAX_STEPS = 12000
 CONTACT_OFFSET = 1.0e-3  # m: cloth vertices are kept this far outside the body (half a fabric thickness)
 STRAIN_LIMIT = 0.01  # edges are kept within ±1 % of their rest length (strain limiting)
-COMPRESSION_LIMIT = 0.01  # and never shorter than 1 % below it
-COMPRESSION_SOFTENING = 1.0  # compliance factor of an edge in compression (1: as stiff as in tension)
+COMPRESSION_LIMIT = 0.019  # and never shorter than 1.9 % below it (within the 2 % goal)
+COMPRESSION_SOFTENING = 30.0  # an edge in compression is 30 × more compliant than in tension (see docs)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 
 _LOADED: set = set()
@@ -58,6 +62,9 @@ class SettleResult:
     dt: float
     history: list  # (steps, window speed m/s, max |edge strain|) per check
     device: str
+    # how far the final state is from satisfying the hard strain bounds: the largest amount (strain, not %)
+    # by which an edge is longer than (1 + strain_limit)·l₀ or shorter than (1 − compression_limit)·l₀
+    bound_residual: float = 0.0
 
 
 def load_kernels(device: str) -> float:
@@ -160,15 +167,19 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 grid.build(x, float(thickness))
                 contact.launch()
                 apply.launch()
+            # friction acts on the step's inertial motion (before the constraints), so that it cannot undo
+            # the constraints' corrections: applied after them it reverted their tangential part at every
+            # contact vertex, which left the strain bounds unmet there and made the equilibrium depend on
+            # the iteration count
+            collide.launch()
             lam.zero_()
             for _ in range(iterations):
                 for sweep in sweeps:
                     sweep.launch()
-                push_out.launch()
                 for sweep in limits:
                     sweep.launch()
                 tethers.launch()
-            collide.launch()
+                push_out.launch()
             velocity.launch()
 
     # CUDA graph: a block of ``check_every`` steps is ~40·check_every launches, which on a GPU would cost more
@@ -226,6 +237,10 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             converged = True
             break
     wp.synchronize_device(device)
-    return SettleResult(positions=snap, steps=steps, converged=converged, speed=speed,
+    free = (model.inv_mass[model.edges] > 0).any(axis=1)  # an edge of two pinned vertices is held, not solved
+    strain = edge_strain(snap, model.edges[free], model.rest_length[free])
+    residual = float(np.maximum(strain - strain_limit, -compression_limit - strain).clip(min=0.0).max()) \
+        if strain_limit > 0 else float("nan")
+    return SettleResult(bound_residual=residual, positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)

@@ -39,6 +39,7 @@ class TryonResult:
         return {
             "garment": self.garment.name, "converged": bool(r.converged), "steps": int(r.steps),
             "sim_time_s": float(r.sim_time), "dt_s": float(r.dt), "final_speed_m_s": float(r.speed),
+            "strain_bound_residual_percent": float(r.bound_residual * 100),
             "settle_seconds": float(r.seconds), "settle_cpu_seconds": float(r.cpu_seconds),
             "compile_seconds": float(r.compile_seconds), "seconds": float(self.seconds), "device": r.device,
             "vertices": int(self.garment.n_vertices), "faces": int(len(self.garment.faces)),
