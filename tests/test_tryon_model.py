@@ -12,7 +12,7 @@ from sim.tryon.body import BodyError, BodyMeasurements, ellipse_semi_axes, make_
 from sim.tryon.garment import make_garment
 from sim.tryon.metrics import convex_hull_perimeter, hem_profile
 from sim.tryon.model import bending_energy, bending_stencils, build_model, triangle_areas
-from sim.tryon.patterns import ellipse_band, polar_piece
+from sim.tryon.patterns import ellipse_band, graded_depths, polar_piece
 
 
 def _roll_onto_cylinder(uv: np.ndarray, radius: float, angle: float) -> np.ndarray:
@@ -118,3 +118,25 @@ def test_hem_measures_of_known_curves():
 
     wavy = np.stack([(0.3 + 0.03 * np.cos(7 * t)) * np.cos(t), (0.3 + 0.03 * np.cos(7 * t)) * np.sin(t), 0 * t], 1)
     assert len(find_nodes(hem_profile(wavy))) == 7
+
+
+def test_circular_skirt_mesh_is_finer_at_the_waist():
+    """The band's rings follow h(s) = h·(r + (1 − r)·min(s/D, 1)): spacing r·h at the waist, h from D on,
+    both along the band (ring gaps) and around it (vertices per ring), and the rings still span the band."""
+    h, ratio, depth, length = 0.03, 0.5, 0.12, 0.4
+    s, local = graded_depths(length, h, ratio, depth)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(length)
+    gaps = np.diff(s)
+    assert gaps[0] == pytest.approx(ratio * h, rel=0.15)
+    assert gaps[-1] == pytest.approx(h, rel=0.15)
+    assert np.all(np.diff(gaps[s[1:] < depth]) > -1e-9)  # coarsens monotonically down to the depth D
+    piece = ellipse_band("skirt", 0.13, 0.10, length, h, ratio, depth)
+    uniform = ellipse_band("skirt", 0.13, 0.10, length, h)
+    waist_ring, hem_ring = (piece.ring == 0).sum(), (piece.ring == piece.ring.max()).sum()
+    assert waist_ring == pytest.approx(2 * (uniform.ring == 0).sum(), abs=1)
+    assert hem_ring == (uniform.ring == uniform.ring.max()).sum()
+    waist = piece.uv[piece.edges["waist"]]
+    perimeter = np.linalg.norm(np.diff(np.vstack([waist, waist[:1]]), axis=0), axis=1).sum()
+    # the graded rings still tile the offset band: area = P·L + π L²
+    assert triangle_areas(piece.uv[piece.faces]).sum() == pytest.approx(perimeter * length + math.pi * length**2,
+                                                                        rel=3e-3)
