@@ -168,7 +168,7 @@ class Pattern:
     length: float
 
 
-WAIST_RATIO = 0.5  # circular skirt: mesh spacing at the waist relative to the nominal one
+WAIST_RATIO = 1.0  # circular skirt: mesh spacing at the waist relative to the nominal one (1: uniform; see docs)
 REFINE_DEPTH = 0.12  # m below the waist over which it grows back to the nominal spacing
 
 
@@ -177,10 +177,10 @@ def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, 
     """A full-circle skirt drafted to the body: one flat band around the waist ellipse (semi-axes
     ``waist_a``, ``waist_b``, perimeter ``waist``), ``length`` wide.
 
-    The mesh is finer just below the waist: there each ring of the band is much longer than the body's girth
-    under it (a ring s below the waist is C + 2πs long), so the skirt gathers into folds that start right
-    under the waistband, with a period of a few centimetres; at the nominal spacing they are not resolved
-    and the edges there are compressed instead (membrane locking)."""
+    ``waist_ratio`` < 1 makes the mesh finer just below the waist, where each ring of the band is much
+    longer than the body's girth under it (a ring s below the waist is C + 2πs long), so the skirt gathers
+    into folds right under the waistband. Tried at 0.5 over 12 cm (3 cm mesh): the largest compression
+    stayed the same (3.1 %) and the stiff skirt had not settled after 8000 steps, so it is off by default."""
     piece = ellipse_band("skirt", waist_a, waist_b, length, spacing, waist_ratio, refine_depth)
     return Pattern("skirt", [piece], [], cone_sin=1.0, theta0={"skirt": 0.0}, waist_circumference=waist,
                    length=length)
