@@ -267,3 +267,171 @@ def window_kernel(x: wp.array(dtype=wp.vec3), x_snap: wp.array(dtype=wp.vec3), m
     xi = x[tid]
     wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - x_snap[tid]))
     x_snap[tid] = xi
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Fast step (the default, sim.solver.solve(kernel="fast")): the same physics as step_kernel, operation for
+# operation, with a memory layout and thread mapping chosen for the GPU:
+# * structure-of-arrays state, x[k, node] (k = 0, 1, 2): a warp reading one component of 32 consecutive nodes
+#   touches one 128-byte line, where a vec3 array (Warp's vec3 has 4-byte alignment, so it loads as three
+#   scalars) spreads each of the ~75 scalar neighbour loads over three to four lines;
+# * one thread per *moving* node from an index list (``nodes``: global node numbers b*ncell + c): no threads
+#   for grid cells outside the circle or for nodes held by the clamp (the solver keeps both ping-pong buffers
+#   equal there, so skipping them changes nothing), and the solver drops converged cloths from the list;
+# * each per-cloth parameter is read once.
+# Neighbour addressing stays on the grid (tid -/+ 1, tid -/+ nx), exactly as in step_kernel.
+# If the physics of step_kernel changes, make the same change here (tests/test_sim_kernels_fast.py
+# compares the two).
+# ---------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def ld3(a: wp.array2d(dtype=wp.float32), i: int):
+    return wp.vec3(a[0, i], a[1, i], a[2, i])
+
+
+@wp.func
+def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
+    a[0, i] = p[0]
+    a[1, i] = p[1]
+    a[2, i] = p[2]
+
+
+@wp.func
+def line_bend_soa(x: wp.array2d(dtype=wp.float32), cw: wp.array2d(dtype=wp.float32), axis: int, fl: int, tid: int,
+                  stride: int, fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
+    """line_bend on the structure-of-arrays state (cw[axis, node] = the clamp weight)."""
+    f = wp.vec3(0.0)
+    xm = xi
+    xp = xi
+    if (fl & fm) != 0:
+        xm = ld3(x, tid - stride)
+    if (fl & fp) != 0:
+        xp = ld3(x, tid + stride)
+    if (fl & fm) != 0 and (fl & fp) != 0:
+        d = xm - 2.0 * xi + xp
+        f = f + 2.0 * soft_weight(k, soft, d) * d
+    if (fl & f2m) != 0:
+        d = ld3(x, tid - 2 * stride) - 2.0 * xm + xi
+        f = f - cw[axis, tid - stride] * soft_weight(k, soft, d) * d
+    if (fl & f2p) != 0:
+        d = xi - 2.0 * xp + ld3(x, tid + 2 * stride)
+        f = f - cw[axis, tid + stride] * soft_weight(k, soft, d) * d
+    return f
+
+
+@wp.func
+def twist_cell_soa(x: wp.array2d(dtype=wp.float32), i00: int, nx: int, sign: float, k: float, soft: float):
+    t = ld3(x, i00) - ld3(x, i00 + 1) - ld3(x, i00 + nx) + ld3(x, i00 + nx + 1)
+    return -sign * soft_weight(k, soft, t) * t
+
+
+@wp.kernel
+def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.float32),
+                     v: wp.array2d(dtype=wp.float32), x_out: wp.array2d(dtype=wp.float32),
+                     v_out: wp.array2d(dtype=wp.float32), mask: wp.array(dtype=wp.int32),
+                     prm: wp.array2d(dtype=wp.float32), cw: wp.array2d(dtype=wp.float32), nx: int, ncell: int,
+                     record: int, stats: wp.array2d(dtype=wp.float32)):
+    """step_kernel for the nodes listed in ``nodes``, on (3, N) structure-of-arrays state and clamp data."""
+    tid = nodes[wp.tid()]
+    b = tid // ncell
+    c = tid - b * ncell
+    m = mask[c]
+    if (m & 1) == 0:
+        return
+    xi = ld3(x, tid)
+    vi = ld3(v, tid)
+    if prm[b, P_FROZEN] > 0.5 or (m & F_FIXED) != 0 or cw[2, tid] > 0.5:  # frozen, rig clamp, held
+        st3(x_out, tid, xi)
+        st3(v_out, tid, wp.vec3(0.0))
+        return
+    h = prm[b, P_H]
+    mass = prm[b, P_MASS]
+    ks = prm[b, P_KS]
+    kd = prm[b, P_KD]
+    g = prm[b, P_G]
+    diag = h * 1.41421356237
+    f = wp.vec3(0.0, 0.0, -mass * g)
+    if (m & F_XP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
+    if (m & F_XM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
+    if (m & F_YP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
+    if (m & F_YM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
+    if (m & F_PP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, diag)
+    if (m & F_MP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx - 1), kd, diag)
+    if (m & F_PM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx + 1), kd, diag)
+    if (m & F_MM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
+    soft = prm[b, P_SOFT]
+    f = f + line_bend_soa(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
+    f = f + line_bend_soa(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
+    kt = prm[b, P_BT]
+    if (m & F_CMM) != 0:
+        f = f + twist_cell_soa(x, tid - nx - 1, nx, 1.0, kt, soft)
+    if (m & F_CPM) != 0:
+        f = f + twist_cell_soa(x, tid - nx, nx, -1.0, kt, soft)
+    if (m & F_CMP) != 0:
+        f = f + twist_cell_soa(x, tid - 1, nx, -1.0, kt, soft)
+    if (m & F_CPP) != 0:
+        f = f + twist_cell_soa(x, tid, nx, 1.0, kt, soft)
+
+    dt = prm[b, P_DT]
+    damp = prm[b, P_DAMP]
+    vn = (vi + f * (dt / mass)) / (1.0 + damp * dt)
+    xn = xi + vn * dt
+
+    rp = prm[b, P_RP]
+    s = wp.vec4(0.0, 0.0, 1.0, 1.0)
+    if rp > 0.0:
+        s = pedestal_sdf(xn, rp, prm[b, P_RE])
+    if s[3] < 0.0:  # contact: rarely taken (the overhang's nodes are off the pedestal)
+        mu = prm[b, P_MU]
+        n = wp.vec3(s[0], s[1], s[2])
+        xn = xn - n * s[3]
+        vnn = wp.dot(vn, n)
+        vt = vn - n * vnn
+        removed = wp.max(-vnn, 0.0)
+        vt_len = wp.length(vt)
+        vt_new = wp.vec3(0.0)
+        if vt_len > mu * removed:
+            vt_new = vt * (1.0 - mu * removed / vt_len)
+        xn = xn + (vt_new - vt) * dt
+        vn = vt_new + n * wp.max(vnn, 0.0)
+
+    st3(x_out, tid, xn)
+    st3(v_out, tid, vn)
+    if record != 0:
+        strain = float(0.0)
+        if (m & F_XP) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid + 1) - xi) / h - 1.0))
+        if (m & F_XM) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid - 1) - xi) / h - 1.0))
+        if (m & F_YP) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid + nx) - xi) / h - 1.0))
+        if (m & F_YM) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid - nx) - xi) / h - 1.0))
+        resid = wp.length((vn - vi) / dt + vn * damp) / g
+        speed = wp.length(vn)
+        ok = wp.isfinite(xn) and wp.isfinite(vn)
+        if not ok:
+            stats[b, S_BAD] = 1.0
+        else:
+            wp.atomic_max(stats, b, S_RESID, resid)
+            wp.atomic_max(stats, b, S_SPEED, speed)
+            wp.atomic_max(stats, b, S_STRAIN, strain)
+
+
+@wp.kernel
+def window_kernel_soa(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.float32),
+                      x_snap: wp.array2d(dtype=wp.float32), ncell: int, stats: wp.array2d(dtype=wp.float32)):
+    """window_kernel for the listed (moving) nodes on the structure-of-arrays state."""
+    tid = nodes[wp.tid()]
+    xi = ld3(x, tid)
+    wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - ld3(x_snap, tid)))
+    st3(x_snap, tid, xi)

@@ -59,6 +59,7 @@ class Model:
     mask_wp: object = None
     prm_wp: object = None
     clamp_wp: object = None
+    clamp_soa_wp: object = None  # the same as (3, B*ncell) float32 for kernels.step_kernel_fast
 
     @property
     def n_cloths(self) -> int:
@@ -82,4 +83,16 @@ class Model:
             clamp = np.zeros((self.n_cloths * self.grid.ncell, 3), dtype=np.float32)
             clamp[:, :2] = 1.0
         self.clamp_wp = wp.array(clamp.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.clamp_soa_wp = wp.array(np.ascontiguousarray(clamp.astype(np.float32).T), dtype=wp.float32,
+                                     device=self.device)
         return self
+
+    def moving_nodes(self) -> np.ndarray:
+        """(B, ncell) bool: the nodes the step moves (in the sample, neither rig-clamped nor held by the
+        clamp). The others keep their initial position and zero velocity."""
+        g = self.grid
+        moving = np.broadcast_to(((g.mask & MASK_ACTIVE) != 0) & ((g.mask & MASK_FIXED) == 0),
+                                 (self.n_cloths, g.ncell)).copy()
+        if self.clamp is not None:
+            moving &= ~(self.clamp[:, 2].reshape(self.n_cloths, g.ncell) > 0.5)
+        return moving

@@ -97,12 +97,21 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
-          history: list | None = None, use_graph: bool | None = None) -> SolveResult:
+          history: list | None = None, use_graph: bool | None = None, kernel: str = "fast",
+          block_dim: int | None = None, skip_held: bool = True) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
-    ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only)."""
+    ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only).
+    ``kernel``: "fast" (kernels.step_kernel_fast: structure-of-arrays state, threads only for moving nodes of
+    unconverged cloths) or "reference" (kernels.step_kernel, one thread per grid cell); same physics.
+    ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
+    threads for the held nodes too (for the benchmark's attribution of the speed-up)."""
     import warp as wp
+
+    if kernel not in ("fast", "reference"):
+        raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")
+    fast = kernel == "fast"
 
     device = model.device
     compile_s = load_kernels(device)
@@ -110,24 +119,46 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         model.upload()
     B, g = model.n_cloths, model.grid
     check_every = max(2, int(check_every) // 2 * 2)  # even: the ping-pong buffers end where they started
-    a = State.from_numpy(init, device)
-    b_state = State.like(a)
+    a = State.from_numpy(init, device, soa=fast)
+    # the fast kernel skips held nodes (and converged cloths): both buffers must agree there from the start
+    b_state = a.copy() if fast else State.like(a)
     stats = wp.zeros((B, K.NSTAT), dtype=wp.float32, device=device)
     snap = wp.clone(a.x)
     prm = model.prm.copy()
     prm[:, K.P_FROZEN] = 0.0
     model.prm_wp.assign(prm)
     dim = B * g.ncell
-
-    # Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
-    # small batches, so the argument packing is done once, for both buffer directions and record flags.
+    if fast:
+        listed = model.moving_nodes() if skip_held else np.broadcast_to(g.active, (B, g.ncell))
+    launch_opts = {} if block_dim is None else {"block_dim": int(block_dim)}
     launches = {}
-    for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
-        for record in (0, 1):
-            launches[direction, record] = wp.launch(
-                K.step_kernel, dim=dim, device=device, record_cmd=True,
-                inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny, g.ncell,
-                        float(g.icx), float(g.icy), record, stats])
+    window = None
+
+    def pack_launches():
+        """Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
+        small batches, so the argument packing is done once, for both buffer directions and record flags.
+        The fast kernel's node list holds the moving nodes of the cloths that still run."""
+        nonlocal window
+        if fast:
+            nodes = wp.array(np.flatnonzero(listed & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
+                             dtype=wp.int32, device=device)
+            window = (K.window_kernel_soa, len(nodes), [nodes, a.x, snap, g.ncell, stats])
+        else:
+            window = (K.window_kernel, dim, [a.x, snap, model.mask_wp, g.ncell, stats])
+        for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
+            for record in (0, 1):
+                if fast:
+                    launches[direction, record] = wp.launch(
+                        K.step_kernel_fast, dim=len(nodes), device=device, record_cmd=True, **launch_opts,
+                        inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_soa_wp,
+                                g.nx, g.ncell, record, stats])
+                else:
+                    launches[direction, record] = wp.launch(
+                        K.step_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
+                        inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny,
+                                g.ncell, float(g.icx), float(g.icy), record, stats])
+
+    pack_launches()
 
     def chunk(n: int):
         for s in range(n):
@@ -156,7 +187,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             wp.capture_launch(graph)
         else:
             chunk(n)
-        wp.launch(K.window_kernel, dim=dim, device=device, inputs=[a.x, snap, model.mask_wp, g.ncell, stats])
+        wp.launch(window[0], dim=window[1], device=device, inputs=window[2])
         done += n
         st = stats.numpy()
         live = (prm[:, K.P_FROZEN] < 0.5)
@@ -187,6 +218,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                 changed = True
         if changed:
             model.prm_wp.assign(prm)
+            if fast and not np.all(prm[:, K.P_FROZEN] > 0.5):  # drop the frozen cloths' nodes: re-pack, re-capture
+                pack_launches()
+                graph = None
         if progress and time.perf_counter() > next_report:
             next_report = time.perf_counter() + 2.0
             sys.stderr.write(f"simulate: {done} steps, {int(converged.sum())}/{B} converged, "
