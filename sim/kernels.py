@@ -10,6 +10,8 @@ and CUDA) and writes the next state into a second buffer.
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
 # Columns of the per-cloth parameter table (float32). Kept in sync with sim/model.py.
@@ -272,9 +274,10 @@ def window_kernel(x: wp.array(dtype=wp.vec3), x_snap: wp.array(dtype=wp.vec3), m
 # ---------------------------------------------------------------------------------------------------------
 # Fast step (the default, sim.solver.solve(kernel="fast")): the same physics as step_kernel, operation for
 # operation, with a memory layout and thread mapping chosen for the GPU:
-# * structure-of-arrays state, x[k, node] (k = 0, 1, 2): a warp reading one component of 32 consecutive nodes
-#   touches one 128-byte line, where a vec3 array (Warp's vec3 has 4-byte alignment, so it loads as three
-#   scalars) spreads each of the ~75 scalar neighbour loads over three to four lines;
+# * on CUDA a structure-of-arrays state, x[k, node] (k = 0, 1, 2): a warp reading one component of 32
+#   consecutive nodes touches one 128-byte line, where a vec3 array (Warp's vec3 has 4-byte alignment, so it
+#   loads as three scalars) spreads each of the ~75 scalar neighbour loads over three to four lines; on the
+#   CPU (one thread, where a node's three components in one line is what counts) the vec3 layout;
 # * one thread per *moving* node from an index list (``nodes``: global node numbers b*ncell + c): no threads
 #   for grid cells outside the circle or for nodes held by the clamp (the solver keeps both ping-pong buffers
 #   equal there, so skipping them changes nothing), and the solver drops converged cloths from the list;
@@ -291,6 +294,11 @@ def ld3(a: wp.array2d(dtype=wp.float32), i: int):
 
 
 @wp.func
+def ld3(a: wp.array(dtype=wp.vec3), i: int):  # noqa: F811 (a Warp overload: the vec3 layout)
+    return a[i]
+
+
+@wp.func
 def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
     a[0, i] = p[0]
     a[1, i] = p[1]
@@ -298,9 +306,24 @@ def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
 
 
 @wp.func
-def line_bend_soa(x: wp.array2d(dtype=wp.float32), cw: wp.array2d(dtype=wp.float32), axis: int, fl: int, tid: int,
-                  stride: int, fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
-    """line_bend on the structure-of-arrays state (cw[axis, node] = the clamp weight)."""
+def st3(a: wp.array(dtype=wp.vec3), i: int, p: wp.vec3):  # noqa: F811
+    a[i] = p
+
+
+@wp.func
+def clamp_at(cw: wp.array2d(dtype=wp.float32), k: int, i: int):
+    return cw[k, i]
+
+
+@wp.func
+def clamp_at(cw: wp.array(dtype=wp.vec3), k: int, i: int):  # noqa: F811
+    return cw[i][k]
+
+
+@wp.func
+def line_bend_fast(x: Any, cw: Any, axis: int, fl: int, tid: int, stride: int, fm: int, fp: int, f2m: int,
+                   f2p: int, xi: wp.vec3, k: float, soft: float):
+    """line_bend for either layout (x and cw both structure-of-arrays or both vec3)."""
     f = wp.vec3(0.0)
     xm = xi
     xp = xi
@@ -313,26 +336,25 @@ def line_bend_soa(x: wp.array2d(dtype=wp.float32), cw: wp.array2d(dtype=wp.float
         f = f + 2.0 * soft_weight(k, soft, d) * d
     if (fl & f2m) != 0:
         d = ld3(x, tid - 2 * stride) - 2.0 * xm + xi
-        f = f - cw[axis, tid - stride] * soft_weight(k, soft, d) * d
+        f = f - clamp_at(cw, axis, tid - stride) * soft_weight(k, soft, d) * d
     if (fl & f2p) != 0:
         d = xi - 2.0 * xp + ld3(x, tid + 2 * stride)
-        f = f - cw[axis, tid + stride] * soft_weight(k, soft, d) * d
+        f = f - clamp_at(cw, axis, tid + stride) * soft_weight(k, soft, d) * d
     return f
 
 
 @wp.func
-def twist_cell_soa(x: wp.array2d(dtype=wp.float32), i00: int, nx: int, sign: float, k: float, soft: float):
+def twist_cell_fast(x: Any, i00: int, nx: int, sign: float, k: float, soft: float):
     t = ld3(x, i00) - ld3(x, i00 + 1) - ld3(x, i00 + nx) + ld3(x, i00 + nx + 1)
     return -sign * soft_weight(k, soft, t) * t
 
 
 @wp.kernel
-def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.float32),
-                     v: wp.array2d(dtype=wp.float32), x_out: wp.array2d(dtype=wp.float32),
-                     v_out: wp.array2d(dtype=wp.float32), mask: wp.array(dtype=wp.int32),
-                     prm: wp.array2d(dtype=wp.float32), cw: wp.array2d(dtype=wp.float32), nx: int, ncell: int,
-                     record: int, stats: wp.array2d(dtype=wp.float32)):
-    """step_kernel for the nodes listed in ``nodes``, on (3, N) structure-of-arrays state and clamp data."""
+def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any, v_out: Any,
+                     mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int,
+                     ncell: int, record: int, stats: wp.array2d(dtype=wp.float32)):
+    """step_kernel for the nodes listed in ``nodes``; state and clamp data either (3, N) structure-of-arrays
+    float32 (the GPU layout) or (N,) vec3 (the CPU layout: one cache line per neighbour)."""
     tid = nodes[wp.tid()]
     b = tid // ncell
     c = tid - b * ncell
@@ -341,7 +363,7 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.flo
         return
     xi = ld3(x, tid)
     vi = ld3(v, tid)
-    if prm[b, P_FROZEN] > 0.5 or (m & F_FIXED) != 0 or cw[2, tid] > 0.5:  # frozen, rig clamp, held
+    if prm[b, P_FROZEN] > 0.5 or (m & F_FIXED) != 0 or clamp_at(cw, 2, tid) > 0.5:  # frozen, rig clamp, held
         st3(x_out, tid, xi)
         st3(v_out, tid, wp.vec3(0.0))
         return
@@ -369,17 +391,17 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.flo
     if (m & F_MM) != 0:
         f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
     soft = prm[b, P_SOFT]
-    f = f + line_bend_soa(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
-    f = f + line_bend_soa(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
+    f = f + line_bend_fast(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
+    f = f + line_bend_fast(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
     kt = prm[b, P_BT]
     if (m & F_CMM) != 0:
-        f = f + twist_cell_soa(x, tid - nx - 1, nx, 1.0, kt, soft)
+        f = f + twist_cell_fast(x, tid - nx - 1, nx, 1.0, kt, soft)
     if (m & F_CPM) != 0:
-        f = f + twist_cell_soa(x, tid - nx, nx, -1.0, kt, soft)
+        f = f + twist_cell_fast(x, tid - nx, nx, -1.0, kt, soft)
     if (m & F_CMP) != 0:
-        f = f + twist_cell_soa(x, tid - 1, nx, -1.0, kt, soft)
+        f = f + twist_cell_fast(x, tid - 1, nx, -1.0, kt, soft)
     if (m & F_CPP) != 0:
-        f = f + twist_cell_soa(x, tid, nx, 1.0, kt, soft)
+        f = f + twist_cell_fast(x, tid, nx, 1.0, kt, soft)
 
     dt = prm[b, P_DT]
     damp = prm[b, P_DAMP]
@@ -428,10 +450,16 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.flo
 
 
 @wp.kernel
-def window_kernel_soa(nodes: wp.array(dtype=wp.int32), x: wp.array2d(dtype=wp.float32),
-                      x_snap: wp.array2d(dtype=wp.float32), ncell: int, stats: wp.array2d(dtype=wp.float32)):
-    """window_kernel for the listed (moving) nodes on the structure-of-arrays state."""
+def window_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, x_snap: Any, ncell: int,
+                       stats: wp.array2d(dtype=wp.float32)):
+    """window_kernel for the listed (moving) nodes, either layout."""
     tid = nodes[wp.tid()]
     xi = ld3(x, tid)
     wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - ld3(x_snap, tid)))
     st3(x_snap, tid, xi)
+
+
+# the two layouts of the fast kernels, compiled with the module
+for _t in (wp.array2d(dtype=wp.float32), wp.array(dtype=wp.vec3)):
+    wp.overload(step_kernel_fast, {"x": _t, "v": _t, "x_out": _t, "v_out": _t, "cw": _t})
+    wp.overload(window_kernel_fast, {"x": _t, "x_snap": _t})

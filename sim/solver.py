@@ -98,7 +98,7 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, kernel: str = "fast",
-          block_dim: int | None = None, skip_held: bool = True) -> SolveResult:
+          block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
@@ -106,7 +106,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     ``kernel``: "fast" (kernels.step_kernel_fast: structure-of-arrays state, threads only for moving nodes of
     unconverged cloths) or "reference" (kernels.step_kernel, one thread per grid cell); same physics.
     ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
-    threads for the held nodes too (for the benchmark's attribution of the speed-up)."""
+    threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
+    on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up."""
     import warp as wp
 
     if kernel not in ("fast", "reference"):
@@ -115,11 +116,13 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
 
     device = model.device
     compile_s = load_kernels(device)
+    if soa is None:
+        soa = wp.get_device(device).is_cuda
     if model.mask_wp is None:
         model.upload()
     B, g = model.n_cloths, model.grid
     check_every = max(2, int(check_every) // 2 * 2)  # even: the ping-pong buffers end where they started
-    a = State.from_numpy(init, device, soa=fast)
+    a = State.from_numpy(init, device, soa=fast and soa)
     # the fast kernel skips held nodes (and converged cloths): both buffers must agree there from the start
     b_state = a.copy() if fast else State.like(a)
     stats = wp.zeros((B, K.NSTAT), dtype=wp.float32, device=device)
@@ -142,7 +145,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         if fast:
             nodes = wp.array(np.flatnonzero(listed & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
                              dtype=wp.int32, device=device)
-            window = (K.window_kernel_soa, len(nodes), [nodes, a.x, snap, g.ncell, stats])
+            window = (K.window_kernel_fast, len(nodes), [nodes, a.x, snap, g.ncell, stats])
         else:
             window = (K.window_kernel, dim, [a.x, snap, model.mask_wp, g.ncell, stats])
         for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
@@ -150,7 +153,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                 if fast:
                     launches[direction, record] = wp.launch(
                         K.step_kernel_fast, dim=len(nodes), device=device, record_cmd=True, **launch_opts,
-                        inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_soa_wp,
+                        inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp,
+                                model.clamp_soa_wp if a.soa else model.clamp_wp,
                                 g.nx, g.ncell, record, stats])
                 else:
                     launches[direction, record] = wp.launch(

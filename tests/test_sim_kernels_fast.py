@@ -1,5 +1,5 @@
-"""The fast step kernel (kernels.step_kernel_fast: structure-of-arrays state, threads for the moving nodes of
-unconverged cloths only) against the reference kernel (kernels.step_kernel), on the CPU: same physics, so the
+"""The fast step kernel (kernels.step_kernel_fast: threads for the moving nodes of unconverged cloths only,
+structure-of-arrays state on CUDA, vec3 on the CPU) against the reference kernel (kernels.step_kernel), on the CPU: same physics, so the
 same positions and statistics within float32 round-off (on the CPU they come out bit-identical)."""
 
 from __future__ import annotations
@@ -16,13 +16,14 @@ from sim.solver import solve
 ROUND_OFF = 1e-6  # m: float32 positions near 0.15 m have an ulp of ~1.5e-8 m
 
 
-def _both(model, init, **kw):
+def _both(model, init, soa=None, **kw):
     ref = solve(model, init, kernel="reference", **kw)
-    fast = solve(model, init, kernel="fast", **kw)
+    fast = solve(model, init, kernel="fast", soa=soa, **kw)
     return ref, fast
 
 
-def test_fast_kernel_matches_reference_over_fixed_steps():
+@pytest.mark.parametrize("soa", [False, True], ids=["vec3", "structure-of-arrays"])
+def test_fast_kernel_matches_reference_over_fixed_steps(soa):
     # every branch of the step: anisotropic and nonlinear bending, soft shear, off-centre placement, rotated
     # grid, no clamp (frictional contact only), the default clamp
     base = ClothParams.from_bending_length(0.02)
@@ -33,7 +34,7 @@ def test_fast_kernel_matches_reference_over_fixed_steps():
                                   grid_angle_deg=20.0),
               dataclasses.replace(base, clamp=False)]
     model, init = build_drape_model(params, [0, 1, 2, 3], spacing=0.01)
-    ref, fast = _both(model, init, max_steps=300, speed_tol=0.0, check_every=100)
+    ref, fast = _both(model, init, soa=soa, max_steps=300, speed_tol=0.0, check_every=100)
     active = model.grid.active
     moved = np.abs(ref.positions - init.reshape(ref.positions.shape))[:, active].max()
     assert moved > 1e-3  # the cloths really moved: the comparison is not between two initial states
@@ -47,7 +48,7 @@ def test_fast_kernel_same_equilibrium_with_converged_cloths_dropped():
     # two bending lengths converge at different checks: the fast solver drops the first from its node list
     params = [ClothParams.from_bending_length(c) for c in (0.01, 0.035)]
     model, init = build_drape_model(params, [0, 1], spacing=0.01)
-    ref, fast = _both(model, init, check_every=200)
+    ref, fast = _both(model, init, soa=True, check_every=200)
     assert ref.converged.all() and fast.converged.all()
     assert ref.steps[0] != ref.steps[1]
     np.testing.assert_array_equal(fast.steps, ref.steps)

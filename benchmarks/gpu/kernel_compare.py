@@ -5,8 +5,9 @@ one (kernels.step_kernel_fast) and its variants, and their agreement on the GPU.
 
 Needs only numpy and warp. Throughput = active particles x steps / wall seconds of sim.solver.solve with a
 fixed step count (speed_tol = 0, check_every = 200, as workbench.bench.sim), after a 400-step warm-up (graph
-capture), compile excluded. Variants: ``reference``; ``fast_all_active`` (fast kernel, threads also for held
-nodes: the layout change alone); ``fast`` (the default: moving nodes only) at several block sizes.
+capture), compile excluded. Variants: ``reference`` (also at block size 128); ``fast_vec3`` (fast kernel, moving
+nodes only, vec3 layout: the thread compaction alone); ``fast_all_active`` (structure-of-arrays, threads also
+for held nodes: the layout change alone); ``fast`` (the CUDA default: both) at several block sizes.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 KNOWN_BANDWIDTH = {"H100 80GB HBM3": 3.35e12, "H100 PCIe": 2.0e12, "H100 NVL": 3.9e12, "H200": 4.8e12}
 VARIANTS = [("reference", {"kernel": "reference"}),
             ("reference_bd128", {"kernel": "reference", "block_dim": 128}),
+            ("fast_vec3", {"kernel": "fast", "soa": False}),
             ("fast_all_active", {"kernel": "fast", "skip_held": False}),
             ("fast", {"kernel": "fast"}),
             ("fast_bd64", {"kernel": "fast", "block_dim": 64}),
