@@ -5,7 +5,7 @@ one (kernels.step_kernel_fast) and its variants, and their agreement on the GPU.
 
 Needs only numpy and warp. Throughput = active particles x steps / wall seconds of sim.solver.solve with a
 fixed step count (speed_tol = 0, check_every = 200, as workbench.bench.sim), after a 400-step warm-up (graph
-capture), compile excluded. Variants: ``reference`` (also at block size 128); ``fast_vec3`` (fast kernel, moving
+capture), compile excluded. Variants: ``reference``; ``fast_vec3`` (fast kernel, moving
 nodes only, vec3 layout: the thread compaction alone); ``fast_all_active`` (structure-of-arrays, threads also
 for held nodes: the layout change alone); ``fast`` (the CUDA default: both) at several block sizes.
 """
@@ -24,11 +24,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 
 KNOWN_BANDWIDTH = {"H100 80GB HBM3": 3.35e12, "H100 PCIe": 2.0e12, "H100 NVL": 3.9e12, "H200": 4.8e12}
 VARIANTS = [("reference", {"kernel": "reference"}),
-            ("reference_bd128", {"kernel": "reference", "block_dim": 128}),
             ("fast_vec3", {"kernel": "fast", "soa": False}),
             ("fast_all_active", {"kernel": "fast", "skip_held": False}),
             ("fast", {"kernel": "fast"}),
-            ("fast_bd64", {"kernel": "fast", "block_dim": 64}),
             ("fast_bd128", {"kernel": "fast", "block_dim": 128}),
             ("fast_bd512", {"kernel": "fast", "block_dim": 512})]
 
@@ -55,7 +53,7 @@ def main(argv=None):
     ap.add_argument("--json", default="-")
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--batches", default=None, help="comma-separated batch sizes (default 1..4000; --quick 1,10,100)")
     args = ap.parse_args(argv)
     quiet_warp()
