@@ -14,6 +14,10 @@ from typing import Any
 
 import warp as wp
 
+# Nothing differentiates through these kernels: without the adjoint code the module compiles in about a third
+# of the time (sm_90: the backward step kernels were 3.5x the forward ones' code).
+wp.set_module_options({"enable_backward": False})
+
 # Columns of the per-cloth parameter table (float32). Kept in sync with sim/model.py.
 P_H = 0  # grid spacing (m)
 P_MASS = 1  # particle mass (kg)

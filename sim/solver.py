@@ -29,6 +29,9 @@ from sim.state import State
 
 BLOWUP_SPEED = 30.0  # m/s: a falling 30 cm drape never exceeds ~2 m/s
 BLOWUP_STRAIN = 0.5  # springs stretched by 50 % mean the explicit step has diverged
+# The step kernel solve uses unless told: "reference" (kernels.step_kernel) until the fast kernel's GPU speed-up
+# is measured (benchmarks/gpu/kernel_compare.py); both give the same result (tests/test_sim_kernels_fast.py).
+DEFAULT_KERNEL = "reference"
 
 
 class InstabilityError(RuntimeError):
@@ -97,19 +100,21 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
-          history: list | None = None, use_graph: bool | None = None, kernel: str = "fast",
+          history: list | None = None, use_graph: bool | None = None, kernel: str | None = None,
           block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
     ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only).
-    ``kernel``: "fast" (kernels.step_kernel_fast: structure-of-arrays state, threads only for moving nodes of
-    unconverged cloths) or "reference" (kernels.step_kernel, one thread per grid cell); same physics.
+    ``kernel``: "fast" (kernels.step_kernel_fast: threads only for moving nodes of unconverged cloths,
+    structure-of-arrays state on CUDA) or "reference" (kernels.step_kernel, one thread per grid cell); same
+    physics. None: DEFAULT_KERNEL.
     ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
     threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
     on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up."""
     import warp as wp
 
+    kernel = DEFAULT_KERNEL if kernel is None else kernel
     if kernel not in ("fast", "reference"):
         raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")
     fast = kernel == "fast"

@@ -205,7 +205,10 @@ def run(args) -> dict:
         raise InputError("bench sim --device cuda: no CUDA device is available here")
     dev = wp.get_device(device)
     spacing = DEFAULT_SPACING
+    from sim.solver import DEFAULT_KERNEL
+
     result = {"device": device, "device_name": dev.name, "warp": wp.__version__, "spacing_m": spacing,
+              "kernel": DEFAULT_KERNEL,
               "load_average_at_start": os.getloadavg()}
     if dev.is_cuda:
         result["gpu"] = {"name": dev.name, "arch": getattr(dev, "arch", None),
@@ -261,8 +264,14 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kernel", choices=["reference", "fast"], default=None,
+                    help="step kernel for every solve (default: sim.solver.DEFAULT_KERNEL)")
     ap.add_argument("--json", default="-")
     args = ap.parse_args(argv)
+    if args.kernel:
+        import sim.solver
+
+        sim.solver.DEFAULT_KERNEL = args.kernel
     result = {"machine": machine_info(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "suites": {"sim": run(args)}}
     text = json.dumps(result, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
     if args.json == "-":
