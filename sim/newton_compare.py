@@ -2,7 +2,8 @@
 in ``workbench bench sim``. Optional: needs ``pip install newton``.
 
 Same problem as sim/: the same nodes (grid cut to the disc, with our seeded perturbation), density,
-clamp (nodes within R_p - edge radius held, here with zero mass), a cylinder pedestal of radius R_p
+clamp (at the pedestal radius like sim/'s default: the nodes that sim.builder.clamp_arrays holds,
+r < R_c + h/2, here with zero mass; Newton has no sub-cell clamp weights), a cylinder pedestal of radius R_p
 (Newton has no rounded edge), friction, and the same stopping rule (window-averaged max speed below
 ``speed_tol`` at two consecutive checks). Newton's cloth is a triangle membrane with dihedral-angle
 bending, E = ½ ke L_e θ² per edge, so ke is not a rigidity: on this right-triangle grid a cylindrical bend
@@ -41,8 +42,10 @@ def newton_drape(p: ClothParams, seed: int = 0, spacing: float = DEFAULT_SPACING
                            density=p.areal_density, tri_ke=p.stretch_stiffness, tri_ka=p.stretch_stiffness,
                            tri_kd=1e-3, edge_ke=p.bending_rigidity / (BEND_FACTOR * spacing), edge_kd=0.0,
                            particle_radius=1e-3)
-    clamp_r = 0.5 * p.pedestal_diameter - p.edge_radius
-    for i in np.flatnonzero(r_rest < clamp_r):
+    # the same held nodes as sim/ (builder.clamp_arrays): clamp at R_c (default the pedestal radius), a node
+    # held when the inner part of its cell is clamped
+    clamp_r = 0.5 * p.pedestal_diameter if p.clamp_radius is None else p.clamp_radius
+    for i in np.flatnonzero(r_rest < clamp_r + 0.5 * spacing):
         builder.particle_mass[i] = 0.0
     height = 0.1
     builder.add_shape_cylinder(-1, xform=wp.transform(wp.vec3(0.0, 0.0, -height - 1e-3), wp.quat_identity()),
