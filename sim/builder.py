@@ -124,9 +124,11 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
 CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stable_dt bound (see clamp_arrays)
 
 
-def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0)) -> np.ndarray:
-    """(ncell, 3) per-node clamp data of one cloth for the step kernel: (weight of the x-line bending
-    triplet centred on the node, the same for the y-line, 1.0 if the node is held by the clamp).
+def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0),
+                 weight_twist: bool = True) -> np.ndarray:
+    """(ncell, 4) per-node clamp data of one cloth for the step kernel: (weight of the x-line bending
+    triplet centred on the node, the same for the y-line, 1.0 if the node is held by the clamp, weight of
+    the twist stencil of the cell whose lower-left corner is the node: :func:`twist_weights`).
     ``rotation``: (cos, sin) of the grid's rotation in the pedestal frame (kernels.P_COS, P_SIN).
 
     The clamp holds the sample flat for r < ``clamp_r`` (rest radius in the pedestal frame). Every node
@@ -142,8 +144,8 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
     :func:`stable_dt` uses (a first free node's line row is then 6 + 10 <= 16 of the interior's 16); a
     line that meets the circle at a grazing angle gets at least 0.5.
     """
-    cw = np.zeros((grid.ncell, 3))
-    cw[:, :2] = 1.0
+    cw = np.ones((grid.ncell, 4))
+    cw[:, 2] = 0.0
     if clamp_r <= 0:
         return cw
     h, nx, ny = grid.h, grid.nx, grid.ny
@@ -170,7 +172,42 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
         free_len = 0.5 * h - s
         w = np.where(free_len <= h / hi, hi, np.clip(h / np.maximum(free_len, 1e-30), lo, hi))
         cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
+    if weight_twist:
+        cw[:, 3] = twist_weights(grid, xy, held, clamp_r)
     return cw
+
+
+TWIST_WEIGHT_RANGE = (0.5, 4.0)  # twist weights of the cells across the clamp (see twist_weights)
+
+
+def twist_weights(grid: Grid, xy: np.ndarray, held: np.ndarray, clamp_r: float) -> np.ndarray:
+    """(ncell,) weight of the twist stencil of the cell whose lower-left corner is each node: h_n / l for
+    the cells that straddle the clamp circle (some corners held, some free), 1 elsewhere.
+
+    The twist stencil t = x00 - x10 - x01 + x11 measures the change of the slope across the cell between
+    its two columns (or rows), as if the slope changed over the cell's width. In a cell that straddles the
+    clamp the held corners have zero slope up to the clamp circle, so the slope changes only between the
+    clamp and the cell's outermost corner, over l = (outermost corner's rest radius) - R_c instead of over the
+    cell's width along the clamp normal n, h_n = h (|n_x| + |n_y|). The twist energy of the cell then scales
+    with h_n / l, the same rule as the line triplets' h / (free part of the cell) in :func:`clamp_arrays`
+    (for a clamp along a grid line it is exact: the slope of column K+1 changes from the clamp at X_c over
+    x_{K+1} - X_c). Clipped to TWIST_WEIGHT_RANGE; 4 keeps every free node's Gershgorin row within the
+    interior's (a cell with three held corners adds 1 x its weight to the free corner's row, an interior
+    cell 4; checked for 3-6 mm grids)."""
+    w = np.ones(grid.ncell)
+    nx, ny, h = grid.nx, grid.ny, grid.h
+    n = np.arange(grid.ncell)
+    idx = n[(n % nx < nx - 1) & (n // nx < ny - 1)]
+    corners = np.stack([idx, idx + 1, idx + nx, idx + nx + 1], axis=1)
+    held_c = held[corners]
+    straddle = grid.active[corners].all(axis=1) & held_c.any(axis=1) & ~held_c.all(axis=1)
+    idx, corners = idx[straddle], corners[straddle]
+    centre = xy[corners].mean(axis=1)
+    normal = centre / np.maximum(np.hypot(centre[:, :1], centre[:, 1:]), 1e-30)
+    width = h * (np.abs(normal[:, 0]) + np.abs(normal[:, 1]))  # the cell's extent along the clamp normal
+    free_len = np.hypot(xy[corners, 0], xy[corners, 1]).max(axis=1) - clamp_r
+    w[idx] = np.clip(width / np.maximum(free_len, 1e-30), *TWIST_WEIGHT_RANGE)
+    return w
 
 
 def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
@@ -221,7 +258,7 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     for b, (p, seed) in enumerate(zip(params, seeds)):
         # held nodes stay flat in the clamp (those beyond the pedestal radius would otherwise keep a trace of it)
         init[b, :, 2] += np.where(clamp[b, :, 2] > 0.5, 0.0, perturbation(rest[b], p, seed))
-    clamp = clamp.reshape(-1, 3)
+    clamp = clamp.reshape(-1, 4)
     model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
                   clamp=clamp.astype(np.float32))
     return model, init.reshape(-1, 3)

@@ -111,7 +111,7 @@ def pedestal_sdf(p: wp.vec3, rp: float, re: float):
 
 
 @wp.func
-def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), axis: int, fl: int, tid: int, stride: int,
+def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), axis: int, fl: int, tid: int, stride: int,
               fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
     """Force on a node from the three second-difference triplets along one grid direction (neighbour
     ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2, times the
@@ -137,21 +137,24 @@ def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), axis: int
 
 
 @wp.func
-def twist_cell(x: wp.array(dtype=wp.vec3), i00: int, nx: int, sign: float, k: float, soft: float):
+def twist_cell(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), i00: int, nx: int, sign: float, k: float,
+               soft: float):
     """Force on one corner of cell with lower-left node i00 from its mixed difference t = x00 - x10 - x01 + x11
-    (energy k/2 |t|^2); ``sign`` is +1 on the 00/11 diagonal, -1 on 10/01."""
+    (energy k/2 |t|^2 times the cell's clamp weight ``cw[i00][3]``, 1 except across the clamp circle,
+    builder.twist_weights); ``sign`` is +1 on the 00/11 diagonal, -1 on 10/01."""
     t = x[i00] - x[i00 + 1] - x[i00 + nx] + x[i00 + nx + 1]
-    return -sign * soft_weight(k, soft, t) * t
+    return -sign * cw[i00][3] * soft_weight(k, soft, t) * t
 
 
 @wp.kernel
 def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
-                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec3),
+                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec4),
                 nx: int, ny: int, ncell: int, icx: float, icy: float, record: int,
                 stats: wp.array2d(dtype=wp.float32)):
     """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact).
-    ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped)."""
+    ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped, twist
+    weight of the cell whose lower-left corner is the node)."""
     tid = wp.tid()
     b = tid // ncell
     c = tid - b * ncell
@@ -200,13 +203,13 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
     kt = prm[b, P_BT]
     if (m & F_CMM) != 0:
-        f = f + twist_cell(x, tid - nx - 1, nx, 1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - nx - 1, nx, 1.0, kt, soft)
     if (m & F_CPM) != 0:
-        f = f + twist_cell(x, tid - nx, nx, -1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - nx, nx, -1.0, kt, soft)
     if (m & F_CMP) != 0:
-        f = f + twist_cell(x, tid - 1, nx, -1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - 1, nx, -1.0, kt, soft)
     if (m & F_CPP) != 0:
-        f = f + twist_cell(x, tid, nx, 1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid, nx, 1.0, kt, soft)
 
     dt = prm[b, P_DT]
     damp = prm[b, P_DAMP]

@@ -55,7 +55,7 @@ class Model:
     prm: np.ndarray
     rest: np.ndarray  # (B, ncell, 3) float64 rest positions in the pedestal frame
     device: str
-    clamp: np.ndarray | None = None  # (B*ncell, 3) float32: x-/y-line clamp weights, held flag (builder.clamp_arrays)
+    clamp: np.ndarray | None = None  # (B*ncell, 4) float32: x-/y-line clamp weights, held flag, twist weight (builder.clamp_arrays)
     mask_wp: object = None
     prm_wp: object = None
     clamp_wp: object = None
@@ -79,7 +79,7 @@ class Model:
         self.prm_wp = wp.array(self.prm.astype(np.float32), dtype=wp.float32, device=self.device)
         clamp = self.clamp
         if clamp is None:  # nothing clamped: unit weights
-            clamp = np.zeros((self.n_cloths * self.grid.ncell, 3), dtype=np.float32)
-            clamp[:, :2] = 1.0
-        self.clamp_wp = wp.array(clamp.astype(np.float32), dtype=wp.vec3, device=self.device)
+            clamp = np.ones((self.n_cloths * self.grid.ncell, 4), dtype=np.float32)
+            clamp[:, 2] = 0.0
+        self.clamp_wp = wp.array(clamp.astype(np.float32), dtype=wp.vec4, device=self.device)
         return self

@@ -71,3 +71,22 @@ def test_cantilever_clamped_between_grid_nodes(frac):
     tip = last + 0.5 * (last - before)
     c_sim = elastica.bending_length_from_tip(strip_free_length(g, 3) - frac * h, -tip[2])
     assert abs(c_sim / c - 1) < 0.015, f"clamp at {frac:+} h: bending length {c_sim * 1e3:.2f} mm vs {c * 1e3:.0f} mm"
+
+
+@pytest.mark.parametrize("frac", [-0.45, 0.0, 0.4])
+def test_twist_weights_across_a_straight_clamp(frac):
+    # a clamp along a grid line at x = X_c between nodes: the twist cells between the last held column K and
+    # the first free one change their slope over x_{K+1} - X_c instead of h, so they get h / (x_{K+1} - X_c);
+    # every other cell keeps weight 1 (sim.builder.twist_weights)
+    h = 0.004
+    model, _ = build_strip_model([ClothParams.from_bending_length(0.02)], 0.04, 0.012, h, clamp_line=frac * h)
+    g = model.grid
+    cw = model.clamp.reshape(g.ny, g.nx, 4)
+    x = model.rest[0].reshape(g.ny, g.nx, 3)[0, :, 0]
+    held = cw[0, :, 2] > 0.5
+    k = int(np.flatnonzero(held).max())
+    assert held[:k + 1].all() and not held[k + 1:].any()
+    expected = h / (x[k + 1] - frac * h)
+    assert cw[:-1, k, 3] == pytest.approx(np.full(g.ny - 1, expected), rel=1e-4)
+    others = np.delete(cw[:-1, :-1, 3], k, axis=1)
+    assert np.all(others == 1.0)
