@@ -114,6 +114,52 @@ def cantilever_table(cases) -> list[dict]:
     return rows
 
 
+def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True) -> dict:
+    """A cantilever strip along the grid's diagonal, clamped by the drape's clamp discretisation
+    (builder.clamp_arrays on a 1 km circle, i.e. a straight clamp line across the strip at 45° to the grid).
+    Where the clamp runs diagonally the twist stencils carry half of the rigidity, so this checks the twist
+    weights of the cells across the clamp (``weight_twist=False``: unit twist weights). The strip's free
+    edges are staircases at 45°, whose truncated stencils soften a band of width ~h: the error has a 1/width
+    part, so compare widths (docs/simulator.md)."""
+    import math
+
+    from sim import builder as SB
+    from sim import elastica
+    from sim import kernels as K
+    from sim.model import Grid, Model
+    from sim.solver import solve
+
+    n = int(2 * (length + width) / h) + 8
+    ic = (n - 1) / 2.0
+    j, i = np.divmod(np.arange(n * n), n)
+    u, v = (i - ic) * h, (j - ic) * h
+    xi, eta = (u + v) / math.sqrt(2), (v - u) / math.sqrt(2)  # along and across the strip
+    clamp_xi = -0.5 * length  # the clamp line; the strip runs from 3 h before it to xi = length/2
+    active = (xi > clamp_xi - 3 * h) & (xi < 0.5 * length) & (np.abs(eta) < 0.5 * width)
+    grid = Grid(nx=n, ny=n, h=h, icx=ic, icy=ic, mask=SB.neighbour_flags(active, np.zeros_like(active), n, n))
+    p = ClothParams.from_bending_length(c)
+    row = SB.param_row(p, h, pedestal=False)
+    row[K.P_COS], row[K.P_SIN], row[K.P_OX], row[K.P_OY] = 1.0, 0.0, 0.0, 0.0
+    rest = SB.rest_positions(grid, row)
+    big = 1000.0  # m: a clamp circle centred far behind the clamp line along -diagonal
+    shifted = rest + (big - clamp_xi) * np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
+    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist).astype(np.float32)
+    model = Model(grid=grid, params=[p], prm=row[None].astype(np.float32), rest=rest[None], device="cpu", clamp=clamp)
+    res = solve(model, rest.copy(), max_steps=200000, speed_tol=2e-5)
+    z = res.positions[0][:, 2]
+    level = np.round((u + v) / h).astype(int)  # nodes lie on diagonal levels h/sqrt(2) apart
+    last = level[active].max()
+    z_last, z_prev = z[active & (level == last)].mean(), z[active & (level == last - 1)].mean()
+    tip = z_last + 0.5 * (z_last - z_prev)  # each level stands for a slab h/sqrt(2) thick
+    free = last * h / math.sqrt(2) + 0.5 * h / math.sqrt(2) - clamp_xi
+    c_el = elastica.bending_length_from_tip(free, -tip)
+    _log(f"diagonal cantilever c={c * 1e3:.0f} mm width={width * 1e3:.0f} mm h={h * 1e3:.0f} mm twist weights "
+         f"{weight_twist}: c_sim={c_el * 1e3:.2f} mm ({100 * (c_el / c - 1):+.2f} %)")
+    return {"bending_length_m": c, "free_length_m": free, "width_m": width, "spacing_m": h,
+            "weight_twist": weight_twist, "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
+            "converged": bool(res.converged[0])}
+
+
 def plot_curve(curve: dict, path: str, real_range=(15.0, 77.0)) -> None:
     import matplotlib
 
@@ -149,7 +195,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", nargs="*", default=None,
-                    help="subset of: curve refinement rotation density stiffness cantilever")
+                    help="subset of: curve refinement rotation density stiffness cantilever diagonal")
     args = ap.parse_args(argv)
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
@@ -194,6 +240,9 @@ def main(argv=None) -> int:
                                               (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004),
                                               (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
                                               (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
+    if "diagonal" in parts:  # not in the default set: run with --only diagonal
+        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=t)
+                                      for w in (0.032, 0.064) for t in (False, True)]
     out["seconds"] = time.perf_counter() - t0
     _save(out, args.json)
     return 0
