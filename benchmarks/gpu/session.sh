@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One lent-GPU session of the drape workbench (numpy + warp + the staged wheels; see benchmarks/gpu/README.md).
-#   bash benchmarks/gpu/session.sh db     # re-simulate the expert database, measure it in parallel, fit the 10 fabrics on CUDA
+#   bash benchmarks/gpu/session.sh db     # re-simulate the expert database and measure it in parallel
+#   bash benchmarks/gpu/session.sh fit    # fit the 10 real fabrics on CUDA (carry .gpudata), timed
 #   bash benchmarks/gpu/session.sh bench  # simulator benchmark (with Newton) and the try-on benchmark on CUDA
 # Writes into $OUT. Expects the staged bundle installed in /tmp/site (benchmarks/gpu/README.md).
 set -euo pipefail
@@ -26,6 +27,8 @@ db)
   cp /tmp/work/expert_db.sqlite "$OUT/expert_db.sqlite" && cp /tmp/work/expert_db.sqlite assets/expert_db.sqlite
   echo "{\"simulate_s\": $((t1 - t0)), \"ingest_s\": $((t2 - t1))}" > "$OUT/db_times.json"
   python3 -m workbench db info > "$OUT/db_info.json"
+  ;;
+fit)  # after `db` on the same machine (it fits with the rebuilt assets/expert_db.sqlite)
   python3 benchmarks/gpu/fit_timing.py --device cuda --data .gpudata/cusick_bdp --json "$OUT/fit_cuda.json" 2>>"$OUT/log.txt"
   ;;
 bench)
