@@ -50,6 +50,13 @@ class Camera:
     def capture(self, level: int, laser_on: bool) -> np.ndarray:
         raise NotImplementedError
 
+    def capture_preview(self, size_wh: tuple[int, int], laser_on: bool) -> np.ndarray:
+        """A low-resolution frame ``size_wh`` (w, h) pixels for the hem pre-pass (workbench/runner.py), which
+        only needs to know over which angles the laser hits fabric. Default: a full frame area-averaged
+        down (what a camera's binned live view gives); a backend with a live view may override it."""
+        image = self.capture(level=-1, laser_on=laser_on)
+        return cv2.resize(image, tuple(int(v) for v in size_wh), interpolation=cv2.INTER_AREA)
+
     def capture_calibration(self) -> np.ndarray | None:
         """The calibration element in the laser plane, if this backend can provide it."""
         return None
@@ -93,14 +100,35 @@ class VirtualCamera(Camera):
         self.index = int(index)
         self.frame = frame
 
-    def capture(self, level: int, laser_on: bool) -> np.ndarray:
+    def _confirmed_z(self, laser_on: bool) -> float:
         z = self.frame.position_z_m
         if z is None:
             raise CameraError("the frame has not confirmed a position yet (home it and wait for Idle)")
         if bool(self.frame.laser_on) != bool(laser_on):
             raise CameraError(f"asked for a laser-{'on' if laser_on else 'off'} frame but the frame reports "
                               f"the laser {'on' if self.frame.laser_on else 'off'}")
+        return z
+
+    def capture(self, level: int, laser_on: bool) -> np.ndarray:
+        z = self._confirmed_z(laser_on)
         return self.vr.render_level(camera=self.index, frame_z=z, laser_on=bool(self.frame.laser_on))
+
+    def capture_preview(self, size_wh: tuple[int, int], laser_on: bool) -> np.ndarray:
+        """Rendered at the preview resolution directly (rendering 24 MP to throw most of it away would cost
+        ~100x more), with its own noise seed, exactly as ``levelplan.virtual_prepass`` renders it."""
+        from scanner_io.levelplan import PREVIEW_SEED_OFFSET
+        from scanner_io.render import VirtualRig
+
+        z = self._confirmed_z(laser_on)
+        w = int(size_wh[0])
+        if getattr(self, "_preview", None) is None or self._preview.rig.cameras[self.index].resolution[0] != w:
+            low = self.vr.rig.scaled(w / self.vr.rig.cameras[self.index].resolution[0])
+            self._preview = VirtualRig(low, self.vr.mesh, seed=self.vr.seed + PREVIEW_SEED_OFFSET)
+        image = self._preview.render_level(camera=self.index, frame_z=z, laser_on=bool(self.frame.laser_on))
+        if image.shape[::-1] != tuple(int(v) for v in size_wh):
+            raise CameraError(f"preview of camera {self.index} is {image.shape[1]} x {image.shape[0]} px, "
+                              f"asked for {size_wh[0]} x {size_wh[1]}")
+        return image
 
     def capture_calibration(self) -> np.ndarray:
         return self.vr.render_calibration(camera=self.index)

@@ -148,6 +148,7 @@ def coverage_from_frames(frames, calibs, camera_azimuth: dict, r_max: float, z: 
 
 
 PREVIEW_WIDTH_PX = 600
+PREVIEW_SEED_OFFSET = 7919  # the virtual pre-pass frames get their own noise, not the scan's
 
 
 def virtual_prepass(mesh, rig, seed: int = 0, width_px: int = PREVIEW_WIDTH_PX, step: float = PREPASS_STEP_M) -> PrePass:
@@ -160,7 +161,7 @@ def virtual_prepass(mesh, rig, seed: int = 0, width_px: int = PREVIEW_WIDTH_PX, 
 
     t0, c0 = time.perf_counter(), time.process_time()
     low = rig.scaled(width_px / rig.cameras[0].resolution[0])
-    vr = VirtualRig(low, mesh, seed=seed + 7919)  # its own noise, not the scan's
+    vr = VirtualRig(low, mesh, seed=seed + PREVIEW_SEED_OFFSET)  # its own noise, not the scan's
     calibs = {cam.index: design_calibration(cam) for cam in low.cameras}
     azimuth = {cam.index: float(np.arctan2(cam.position[1], cam.position[0])) for cam in low.cameras}
     r_max = 0.5 * rig.sample_diameter_m + 0.01

@@ -8,7 +8,9 @@ series, surface and drape metrics (DESIGN §1, §4).
                      "sample": {"name", "sample_diameter_m", "pedestal_diameter_m", "areal_density_kg_m2",
                                 "warp_angle_deg"},          # every field optional
                      "checkerboard_views": N, ...}           # 0: no lens calibration possible
-    DIR/images/     L{k:02d}_cam{c}_laser-{on,off}.png, calib_cam{c}.png, checker_cam{c}_{j:02d}.png
+                     "level_plan": "hem"|"rig", "curtain_bins": 2880|720, ...} # optional: the bins of the plan
+    DIR/images/     L{k:02d}_cam{c}_laser-{on,off}.pgm, calib_cam{c}.pgm, checker_cam{c}_{j:02d}.pgm
+                    (or .png: whichever the folder holds)
 
 and writes, atomically, ``calibration.json`` (per camera: intrinsics, distortion, homography, reprojection
 and edge errors, for the chosen method and for the paper's method), ``sections.npz`` (see
@@ -294,20 +296,37 @@ def write_sections(path: Path, merged: list[MergedSection], analysis=None, profi
     atomic_write(path, write)
 
 
+def curtain_bins_for(record: dict) -> int:
+    """The hem curtain's bins for a scan record: its own ``curtain_bins`` (the scan runner stores them),
+    else 2880 for the ``hem`` plan (20 levels to the hem) and 720 for fixed levels: the bin width belongs
+    with the level plan (benchmarks/results/imaging_accuracy.md)."""
+    bins = record.get("curtain_bins")
+    if bins is None:
+        bins = 2880 if record.get("level_plan") == "hem" else 720
+    try:
+        bins = int(bins)
+    except (TypeError, ValueError):
+        raise InputError(f"scan.json: curtain_bins must be a multiple of 720, got {bins!r}") from None
+    return bins
+
+
 def process_scan(scan_dir, progress: Progress = None, method: str = "improved", workers: int = 2,
-                 curtain_bins: int = 720) -> dict:
+                 curtain_bins: int | None = None) -> dict:
     """Process a captured scan folder; writes calibration.json, sections.npz, surface.ply, metrics.json.
 
     ``curtain_bins``: angular bins for the hem curtain (a multiple of 720). Finer bins place the hem's
     crossings of the levels closer to where they are (at 0.5-degree bins a jagged hem makes runs of 1-3
     bins, and the run-end rule then overestimates the flare); the profiles are resampled to 720 bins
-    after, with gaps up to 3 fine bins (too few points per bin) closed by interpolation first."""
+    after, with gaps up to 3 fine bins (too few points per bin) closed by interpolation first. ``None``:
+    the bins that go with the scan's level plan (:func:`curtain_bins_for`)."""
     from scanner_io.measure import analyse_sections, summarise
     from scanner_io.meshio import SampleMeta
 
     t0, c0 = time.perf_counter(), time.process_time()
     scan_dir = Path(scan_dir)
     record = _read_record(scan_dir)
+    if curtain_bins is None:
+        curtain_bins = curtain_bins_for(record)
     rig = rig_from_dict(record["rig"], source=f"{scan_dir / sf.SCAN_JSON} rig")
     calibs, cal_doc, warnings = calibrate_scan(scan_dir, rig, record, method, progress)
     atomic_write_json(scan_dir / sf.CALIBRATION_JSON, cal_doc)
@@ -351,7 +370,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                       areal_density_kg_m2=s.get("areal_density_kg_m2"),
                       warp_angle_deg=float(s.get("warp_angle_deg") or 0.0))
     # open arcs below the hem are closed by the hem's curtain, as the geometry core closes mesh sections
-    if curtain_bins % 720:
+    if curtain_bins <= 0 or curtain_bins % 720:
         raise InputError(f"curtain_bins must be a multiple of 720, got {curtain_bins}")
     phi_c, r_c, filled = curtain_profiles(usable, bins=curtain_bins, hem_extrapolation="measured",
                                           max_gap_bins=3 if curtain_bins > 720 else 0)
@@ -380,6 +399,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
         warnings.append(f"the levels cover only {100 * seen:.0f} % of the turn; dc_percent interpolates the rest")
     metrics = {"captures": [capture], "summary": summarise([capture]),
                "scan": {"calibration_method": cal_doc["method"], "levels": per_level,
+                        "level_plan": record.get("level_plan", "rig"), "curtain_bins": curtain_bins,
                         "coverage_median": float(np.median([p["coverage"] for p in per_level])),
                         "warnings": warnings,
                         "seconds": {"calibration": t_cal, "stripes_and_merge": t_stripes,

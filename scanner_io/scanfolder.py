@@ -136,6 +136,7 @@ def is_scan_folder(path: str | Path) -> bool:
 #    "calibration_images": bool, "checkerboard_views": int,
 #    "frame_format": "pgm"|"png" (optional; readers take whichever file is there),
 #    "level_plan": "rig"|"hem", "prepass": {...} (optional; scanner_io/levelplan.py PrePass.to_dict()),
+#    "curtain_bins": 720|2880, "hem_levels": int|null (optional; the runner's plan, workbench/runner.py),
 #    "drape_mesh": path or null, "last_error": null or {"message", "frame_state", "level"}}
 #
 # ``status`` of the scan: planned -> scanning -> captured -> processed, or interrupted / failed.

@@ -1,6 +1,25 @@
 """The scan runner: plan the levels, home the frame, then per level move, wait for Idle, take laser-off and
 laser-on frames from every camera, and store them; finally process the scan.
 
+Level plans (``level_plan``):
+
+- ``hem`` (the default): after homing, a coarse **pre-pass** steps the frame down from the top planned level
+  by 2 mm, fires the laser once per height and captures one low-resolution preview pair per camera
+  (``Camera.capture_preview``), whose stripes, mapped into the plane by the rig description's camera model
+  (``levelplan.design_calibration``) and merged, give the angular coverage there; it stops after two
+  heights without fabric. Then ``hem_levels`` (20) levels evenly from the top planned level down to the
+  lowest height that still hit fabric (``levelplan.levels_to_hem``), processed with the hem curtain on
+  2880 bins. On real cusick_bdp drapes this is what gets the DC within 0.5 points
+  (benchmarks/results/imaging_accuracy.md, imaging_cli_accuracy.md).
+- ``rig``: the rig's fixed levels (or ``levels_z``), hem curtain on 720 bins; also whenever explicit
+  ``levels_z`` are given.
+
+The plan, the pre-pass and the curtain bins are stored in scan.json (``level_plan``, ``prepass``,
+``curtain_bins``) before the first level is captured, so a resumed scan uses the same levels and
+``process_scan`` the same bins. A scan interrupted during the pre-pass has no levels yet; its resume runs
+the pre-pass again. Level and calibration frames are stored as binary PGM (``frame_format``; PNG for a
+resumed scan that started with PNG frames): ~50x cheaper to decode than PNG (docs/imaging.md).
+
 Storage is crash-safe by construction: every file goes through :mod:`scanner_io.atomic`, and a level is
 marked ``captured`` in scan.json only after all of its frames are on disk. A run that stops for any
 reason (ALARM, disconnect, SIGKILL) leaves finished levels marked and the rest ``pending``;
@@ -11,7 +30,7 @@ Only one scan runs at a time: the runner holds an exclusive ``flock`` on the sca
 frame, on the frame's port (released by the kernel even when the process is killed).
 
 Progress goes to ``progress(event)`` (CLI progress bar, GUI), with ``event`` a dict:
-``{"stage": "plan"|"calibration"|"home"|"level"|"process"|"done"|"error", "done": int, "total": int,
+``{"stage": "plan"|"calibration"|"home"|"prepass"|"level"|"process"|"done"|"error", "done": int, "total": int,
 "level": int|None, "z_m": float|None, "message": str}``.
 """
 
@@ -30,6 +49,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from scanner_io import levelplan
 from scanner_io import scanfolder as sf
 from scanner_io.atomic import atomic_write_bytes
 from scanner_io.cameras import CameraError
@@ -38,6 +58,11 @@ from scanner_io.frame.geometry import FrameGeometry
 from scanner_io.frame.grbl import FrameError
 
 Progress = Callable[[dict], None]
+
+LEVEL_PLANS = ("hem", "rig")
+# The hem curtain's angular bins that go with each plan: 2880 resolve the hem between 20 dense levels;
+# with the rig's 10 levels they are worse than 720 (benchmarks/results/imaging_accuracy.md).
+CURTAIN_BINS = {"hem": 2880, "rig": 720}
 
 
 def _now() -> str:
@@ -59,6 +84,13 @@ def plan_levels(rig, n: int | None = None, levels_z=None) -> list[float]:
     if z.ndim != 1 or z.size == 0 or not np.all(np.isfinite(z)):
         raise InputError("levels must be a non-empty list of finite heights in metres")
     return [round(float(v), 6) for v in z]
+
+
+def check_level_plan(level_plan: str, hem_levels: int) -> None:
+    if level_plan not in LEVEL_PLANS:
+        raise InputError(f"unknown level plan '{level_plan}' (use {' or '.join(LEVEL_PLANS)})")
+    if level_plan == "hem" and int(hem_levels) < 2:
+        raise InputError(f"the hem plan needs at least 2 levels (top and hem), got --levels {hem_levels}")
 
 
 def check_out_folder(out: Path, resume: bool) -> None:
@@ -120,6 +152,8 @@ def frame_lock_path(port: str, folder: Path) -> Path:
 
 
 def encode_png(image: np.ndarray) -> bytes:
+    """PNG bytes of a frame (kept for callers of the runner's earlier API; frames now go through
+    ``scanfolder.encode_frame``)."""
     ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise CameraError("could not encode a frame as PNG")
@@ -132,12 +166,22 @@ class ScanRunner:
     def __init__(self, out, *, rig, frame, cameras, levels_z: list[float] | None = None, seed: int = 0,
                  sample: dict | None = None, resume: bool = False, catalogue=None,
                  progress: Progress | None = None, process: bool = True, drape_mesh: str | None = None,
-                 extra_locks: list[ScanLock] = (), frame_kind: str = "virtual", log=None):
+                 extra_locks: list[ScanLock] = (), frame_kind: str = "virtual", log=None,
+                 level_plan: str = "hem", hem_levels: int = levelplan.HEM_PLAN_LEVELS,
+                 preview_width_px: int = levelplan.PREVIEW_WIDTH_PX, frame_format: str = "pgm"):
         self.out = Path(out)
         self.rig = rig
         self.frame = frame
         self.cameras = list(cameras)
         self.levels_z = levels_z
+        # Explicit levels are a fixed plan: nothing to look for first.
+        self.level_plan = "rig" if levels_z is not None else level_plan
+        check_level_plan(self.level_plan, hem_levels)
+        self.hem_levels = int(hem_levels)
+        self.preview_width_px = int(preview_width_px)
+        if frame_format not in sf.FRAME_FORMATS:
+            raise InputError(f"unknown frame format '{frame_format}' (use one of {', '.join(sf.FRAME_FORMATS)})")
+        self.frame_format = frame_format
         self.seed = int(seed)
         self.sample = dict(sample or {})
         self.resume = resume
@@ -185,6 +229,9 @@ class ScanRunner:
             "levels": [{"index": k, "z_m": z, "z_confirmed_m": None, "status": sf.LEVEL_PENDING,
                         "captured_at": None} for k, z in enumerate(levels)],
             "calibration_images": False, "checkerboard_views": 0,
+            "frame_format": self.frame_format, "level_plan": self.level_plan,
+            "curtain_bins": CURTAIN_BINS[self.level_plan], "prepass": None,
+            "hem_levels": self.hem_levels if self.level_plan == "hem" else None,
             "drape_mesh": self.drape_mesh, "last_error": None,
         }
 
@@ -203,11 +250,28 @@ class ScanRunner:
             if record.get("seed", self.seed) != self.seed:
                 raise InputError(f"--resume: the scan in {self.out} used --seed {record.get('seed')}; resume it "
                                  f"with the same seed")
+            # The stored plan wins: a resumed scan takes the same levels (and frames in the same format).
+            self.level_plan = record.get("level_plan", "rig")
+            self.hem_levels = int(record.get("hem_levels") or self.hem_levels)
+            self.frame_format = record.get("frame_format", "png")
+            self._check_cameras_can_prepass(record)
             removed = sf.remove_temporaries(self.out)
             if removed:
                 self.log(f"removed {removed} temporary file(s) left by the interrupted run")
             return record
-        return self._new_record(plan_levels(self.rig, levels_z=self.levels_z))
+        record = self._new_record([] if self.level_plan == "hem" else plan_levels(self.rig, levels_z=self.levels_z))
+        self._check_cameras_can_prepass(record)
+        return record
+
+    def _needs_prepass(self, record: dict) -> bool:
+        return record.get("level_plan") == "hem" and not record["levels"]
+
+    def _check_cameras_can_prepass(self, record: dict) -> None:
+        if self._needs_prepass(record):
+            playback = [cam.spec for cam in self.cameras if getattr(cam, "kind", "") == "folder"]
+            if playback:
+                raise InputError(f"the hem level plan needs a pre-pass, which playback cameras ({playback[0]}) "
+                                 f"cannot take; pass --level-plan rig or --levels-z for playback")
 
     # ----------------------------------------------------------------- the scan
     def run(self) -> dict:
@@ -242,7 +306,9 @@ class ScanRunner:
         record = self._prepare()
         levels = record["levels"]
         self.geometry.check_levels([lv["z_m"] for lv in levels])
-        if not sf.pending_levels(record):
+        if self._needs_prepass(record):
+            self.geometry.check_levels([max(self.rig.levels_z)])
+        elif not sf.pending_levels(record):
             return self._finish_without_frame(record)
         # Bad input (wrong port, not a GRBL device, levels beyond the controller's own travel $132) must
         # fail before anything is written, so connect and check first. A frame the caller already
@@ -251,7 +317,8 @@ class ScanRunner:
         if self._own_connection:
             self.frame.connect()
         try:
-            self.geometry.check_levels([lv["z_m"] for lv in levels], getattr(self.frame, "travel_m", None))
+            self.geometry.check_levels([lv["z_m"] for lv in levels] or [max(self.rig.levels_z)],
+                                       getattr(self.frame, "travel_m", None))
         except InputError:
             if self._own_connection:
                 self.frame.close()
@@ -260,8 +327,12 @@ class ScanRunner:
         # A resumed scan may run on another port (the frame re-enumerated): record where it runs now.
         self.record["frame"].update(kind=self.frame_kind, port=getattr(self.frame, "url", None),
                                     firmware=getattr(self.frame, "version", None))
-        self._emit("plan", f"{len(levels)} levels, {len(sf.pending_levels(self.record))} to capture, "
-                           f"{len(self.cameras)} cameras")
+        if self._needs_prepass(record):
+            self._emit("plan", f"hem plan: pre-pass first, then {self.hem_levels} levels to the hem; "
+                               f"{len(self.cameras)} cameras")
+        else:
+            self._emit("plan", f"{len(levels)} levels ({record.get('level_plan', 'rig')} plan), "
+                               f"{len(sf.pending_levels(self.record))} to capture, {len(self.cameras)} cameras")
         self.record["status"] = sf.SCAN_SCANNING
         self.record["last_error"] = None
         self._save()
@@ -270,6 +341,9 @@ class ScanRunner:
             self._capture_calibration()
             self._emit("home", "homing the frame")
             self.frame.home()
+            if self._needs_prepass(self.record):
+                self._prepass()
+            levels = self.record["levels"]
             for level in levels:
                 if level["status"] == sf.LEVEL_CAPTURED:
                     continue
@@ -315,6 +389,55 @@ class ScanRunner:
         self._emit("done", f"scan {record['id']} {record['status']}")
         return result
 
+    def _prepass(self) -> None:
+        """The hem pre-pass (see the module notes): coverage at 2 mm steps from the top planned level down,
+        then the levels to the hem, stored in scan.json before any level is captured."""
+        import time
+
+        t0, c0 = time.perf_counter(), time.process_time()
+        width = min(self.preview_width_px, self.rig.cameras[0].resolution[0])
+        low = self.rig.scaled(width / self.rig.cameras[0].resolution[0])
+        calibs = {c: levelplan.design_calibration(cam) for c, cam in enumerate(low.cameras)}
+        azimuth = {c: float(np.arctan2(cam.position[1], cam.position[0])) for c, cam in enumerate(low.cameras)}
+        r_max = 0.5 * self.rig.sample_diameter_m + 0.01
+        # Lowest height the pre-pass may visit: the rig's travel and the controller's own ($132).
+        travel = min(self.geometry.travel_m, getattr(self.frame, "travel_m", None) or np.inf)
+        z_limit = max(float(self.rig.travel_z[0]), self.geometry.z_home_m - travel)
+        top = float(max(self.rig.levels_z))
+
+        def coverage_at(z: float) -> float:
+            self._emit("prepass", f"pre-pass: z = {z * 1000:.1f} mm")
+            self.frame.move_to(self.geometry.quantise(z))
+            self.frame.wait_idle()
+            shots = {}
+            for laser_on in (False, True):
+                self.frame.laser(laser_on)
+                shots[laser_on] = list(self._capture.map(
+                    lambda c: self.cameras[c].capture_preview(low.cameras[c].resolution, laser_on=laser_on),
+                    range(len(self.cameras))))
+            self.frame.laser(False)
+            frames = [(c, shots[True][c], shots[False][c]) for c in range(len(self.cameras))]
+            return levelplan.coverage_from_frames(frames, calibs, azimuth, r_max, self.frame.position_z_m)
+
+        pre = levelplan.prepass(coverage_at, top, z_limit)
+        pre.seconds = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+        info = dict(pre.to_dict(), preview_px=list(low.cameras[0].resolution), calibration="design")
+        if pre.hem_low_z is None:
+            # Nothing hangs in the laser below the top level: scan the rig's levels as a fixed plan.
+            self.log("warning: the pre-pass saw no fabric below the top level; scanning the rig's levels")
+            z = plan_levels(self.rig)
+            self.record["curtain_bins"] = CURTAIN_BINS["rig"]
+        else:
+            z = plan_levels(self.rig, levels_z=levelplan.levels_to_hem(self.rig.levels_z, pre, self.hem_levels))
+        self.record["prepass"] = info
+        self.record["levels"] = [{"index": k, "z_m": v, "z_confirmed_m": None, "status": sf.LEVEL_PENDING,
+                                  "captured_at": None} for k, v in enumerate(z)]
+        self.geometry.check_levels(z, getattr(self.frame, "travel_m", None))
+        self._save()
+        low_txt = "none" if pre.hem_low_z is None else f"{pre.hem_low_z * 1000:.1f} mm"
+        self._emit("plan", f"pre-pass: {len(pre.heights_z)} heights, hem bottom {low_txt}; {len(z)} levels "
+                           f"from {z[0] * 1000:.1f} to {z[-1] * 1000:.1f} mm")
+
     def _interrupted(self, exc: BaseException, level: dict | None) -> None:
         # After a frame fault GRBL has already cut the spindle (laser) output, or the frame is gone;
         # otherwise (camera failure, Stop) switch the laser off ourselves.
@@ -347,12 +470,14 @@ class ScanRunner:
             c, cam = item
             image = cam.capture_calibration()
             if image is not None:
-                atomic_write_bytes(sf.calibration_image(self.out, c), encode_png(image))
+                atomic_write_bytes(sf.calibration_image(self.out, c, self.frame_format),
+                                   sf.encode_frame(image, self.frame_format))
             for j in range(views):
                 board = cam.capture_checkerboard(j)
                 if board is None:
                     return False
-                atomic_write_bytes(sf.checkerboard_image(self.out, c, j), encode_png(board))
+                atomic_write_bytes(sf.checkerboard_image(self.out, c, j, self.frame_format),
+                                   sf.encode_frame(board, self.frame_format))
             return True
 
         complete = all(self._capture.map(one_camera, enumerate(self.cameras)))
@@ -376,7 +501,8 @@ class ScanRunner:
 
         def store(item) -> None:
             (c, laser_on), image = item
-            atomic_write_bytes(sf.level_image(self.out, k, c, laser_on), encode_png(image))
+            atomic_write_bytes(sf.level_image(self.out, k, c, laser_on, self.frame_format),
+                               sf.encode_frame(image, self.frame_format))
 
         list(self._pool.map(store, frames.items()))
         level["z_confirmed_m"] = self.frame.position_z_m
@@ -392,6 +518,7 @@ class ScanRunner:
             self.log("note: scanner_io.pipeline is not available; the scan is captured but not processed")
             return None
         self._emit("process", "processing: calibration, stripes, sections, surface, metrics")
+        # process_scan takes the curtain bins that go with the plan from scan.json ("curtain_bins")
         metrics = process_scan(self.out, progress=lambda message: self._emit("process", str(message)))
         self.record["status"] = sf.SCAN_PROCESSED
         self._save()

@@ -3,6 +3,12 @@
     workbench scan --out DIR [--rig virtual] [--drape-mesh MESH] [--levels N] [--seed S]
     workbench scan --out DIR --rig serial --port PATH_OR_URL --camera SPEC[,SPEC...] [--resume]
 
+Level plans (--level-plan): hem (default) runs a coarse pre-pass first (2 mm steps, preview frames) to
+find the hem, then scans N levels (--levels, default 20) evenly from the top level down to the hem's lowest
+point, processed with the hem curtain on 2880 bins; rig scans the rig's fixed levels (or N of them spread
+over the rig's range), 720 bins. --levels-z gives explicit heights (a fixed plan). A resumed scan keeps its
+stored plan. Frames are stored as binary PGM.
+
 Exit codes: 0 done, 2 bad input (nothing moved), 3 the hardware failed mid-scan (ALARM, lost response,
 disconnect, camera): the finished levels are kept and ``--resume`` continues the scan.
 """
@@ -28,7 +34,12 @@ def add_parser(sub):
     p.add_argument("--rig-file", metavar="JSON", help="rig description (default assets/rig_virtual.json)")
     p.add_argument("--drape-mesh", metavar="MESH", help="drape the virtual cameras photograph "
                                                         "(default assets/demo_drape.ply)")
-    p.add_argument("--levels", type=int, metavar="N", help="number of levels, spread over the rig's range")
+    p.add_argument("--levels", type=int, metavar="N", help="number of levels: with the hem plan from the top "
+                                                         "level down to the hem (default 20), with the rig "
+                                                         "plan spread over the rig's range")
+    p.add_argument("--level-plan", choices=("hem", "rig"), default=None,
+                   help="hem (default): pre-pass to find the hem, then levels down to it; rig: the rig's "
+                        "fixed levels")
     p.add_argument("--levels-z", metavar="Z,Z,...", help="explicit level heights in metres (pedestal frame)")
     p.add_argument("--seed", type=int, help="seed of the virtual rig's noise (default 0)")
     p.add_argument("--port", metavar="PATH_OR_URL", help="frame serial port or pyserial URL (--rig serial)")
@@ -89,6 +100,7 @@ def _levels_z(text: str | None):
 
 def run(args):
     from scanner_io import cameras as cam_mod
+    from scanner_io import levelplan
     from scanner_io import scanfolder as sf
     from scanner_io.cameras import CameraError
     from scanner_io.frame import FrameError, FrameGeometry, GrblFrame, VirtualFrame
@@ -111,9 +123,16 @@ def run(args):
     levels_z = _levels_z(args.levels_z)
     if args.levels is not None and levels_z is not None:
         raise InputError("give --levels or --levels-z, not both")
+    if args.level_plan == "hem" and levels_z is not None:
+        raise InputError("give --level-plan hem or --levels-z, not both (explicit heights are a fixed plan)")
 
     runner_mod.check_out_folder(out, args.resume)     # before anything slow (mesh, cameras, frame)
     previous = sf.read_scan_json(out) if args.resume else None
+    if previous is not None and args.level_plan and args.level_plan != previous.get("level_plan", "rig"):
+        raise InputError(f"--resume: the scan in {out} uses the {previous.get('level_plan', 'rig')} level plan; "
+                         f"leave out --level-plan to continue it as planned")
+    level_plan = (previous.get("level_plan", "rig") if previous is not None else args.level_plan) or "hem"
+    hem_levels = levelplan.HEM_PLAN_LEVELS
     if previous is not None:
         # Resume with exactly what the scan started with: its rig (resolution included), mesh and seed.
         rig = rig_from_dict(previous["rig"], source=f"{out / sf.SCAN_JSON} (rig)")
@@ -125,7 +144,14 @@ def run(args):
             rig = rig.scaled(args.scale)
         seed = 0 if args.seed is None else args.seed
         mesh_path = args.drape_mesh
-    if args.levels is not None:
+    if level_plan == "hem" and levels_z is None:
+        # levels are planned after the pre-pass, on the frame; --levels N is how many
+        if args.levels is not None:
+            if previous is not None:
+                raise InputError("--resume: a hem-plan scan keeps its stored levels; leave out --levels")
+            hem_levels = args.levels
+        runner_mod.check_level_plan("hem", hem_levels)
+    elif args.levels is not None:
         levels_z = runner_mod.plan_levels(rig, n=args.levels)
     elif levels_z is None and previous is None:
         levels_z = runner_mod.plan_levels(rig)
@@ -162,7 +188,7 @@ def run(args):
             out, rig=rig, frame=frame, cameras=cameras, levels_z=levels_z, seed=seed, sample=sample,
             resume=args.resume, catalogue=catalogue, progress=progress, process=not args.no_process,
             drape_mesh=str(Path(mesh_path).resolve()) if mesh_path else None, extra_locks=extra_locks,
-            frame_kind=args.rig, log=_log)
+            frame_kind=args.rig, log=_log, level_plan=level_plan, hem_levels=hem_levels)
         try:
             result = runner.run()
         except (FrameError, CameraError) as exc:
