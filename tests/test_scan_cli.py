@@ -16,7 +16,10 @@ import pytest
 from scanner_io import scanfolder as sf
 from conftest import REPO, run_cli
 
-SMALL = ["--levels", "3", "--scale", "0.1", "--quiet"]
+# The frame and folder tests scan the rig's fixed levels (their G-code line counts depend on it); the
+# default hem plan (a pre-pass first) has its own tests below.
+SMALL = ["--levels", "3", "--level-plan", "rig", "--scale", "0.1", "--quiet"]
+HEM_SMALL = ["--levels", "3", "--scale", "0.1", "--quiet"]
 # Driver lines per session: $$, $H, G90, G21, G4 P0, then 8 per level (G0, G4 P0, M5, G4 P0, M3, G4 P0, M5,
 # G4 P0): line 14 is the move to the second level.
 SECOND_LEVEL_MOVE = 14
@@ -24,6 +27,7 @@ SECOND_LEVEL_MOVE = 14
 
 # One copy of the rig description for the whole module, so that scans compared with each other share it.
 RIG_COPY: list[Path] = []
+HEM_RIG: list[Path] = []     # the same rig with its top level near the demo drape's hem: a short pre-pass
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -33,8 +37,13 @@ def rig_file(tmp_path_factory):
     rig.setdefault("checkerboard", {})["views"] = 3      # fewer lens-calibration views: a smaller test
     path.write_text(json.dumps(rig))
     RIG_COPY[:] = [path]
+    hem = path.with_name("rig_hem.json")
+    rig["frame"]["levels_z_m"] = [-0.036, -0.05]
+    hem.write_text(json.dumps(rig))
+    HEM_RIG[:] = [hem]
     yield path
     RIG_COPY.clear()
+    HEM_RIG.clear()
 
 
 class Emulator:
@@ -71,7 +80,8 @@ def scan(out, *args, cat=None):
 
 
 def images_of(folder: Path) -> dict[str, bytes]:
-    return {p.name: p.read_bytes() for p in sorted((Path(folder) / sf.IMAGES).glob("*.png"))}
+    return {p.name: p.read_bytes() for fmt in sf.FRAME_FORMATS
+            for p in sorted((Path(folder) / sf.IMAGES).glob(f"*.{fmt}"))}
 
 
 def one_error_line(proc) -> str:
@@ -127,7 +137,10 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
     (["--levels", "3", "--levels-z=-0.01"], "not both"),
     (["--camera", "webcam"], "unknown camera spec 'webcam'"),
     (["--rig", "serial", "--camera", "virtual"], "needs --port"),
-    (["--levels", "0"], "at least 1"),
+    (["--levels", "0", "--level-plan", "rig"], "at least 1"),
+    (["--levels", "1"], "the hem plan needs at least 2 levels"),
+    (["--level-plan", "hem", "--levels-z=-0.01,-0.02"], "not both"),
+    (["--level-plan", "densest"], "invalid choice"),
     (["--scale", "2"], "--scale must be in (0, 1]"),
 ])
 def test_bad_input_exit_2(tmp_path, args, message):
@@ -272,3 +285,35 @@ def test_bad_frames_in_a_captured_folder_exit_2(captured, tmp_path, damage, mess
     proc = scan(out, "--resume", "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert message in one_error_line(proc)
+
+
+def test_default_scan_runs_the_prepass_and_processes_with_the_plans_bins(tmp_path):
+    """``workbench scan`` without a plan: pre-pass, levels to the hem, PGM frames, 2880 curtain bins."""
+    out = tmp_path / "hem"
+    proc = run_cli("scan", "--out", str(out), "--catalogue", str(tmp_path / "c.sqlite"), "--rig-file",
+                   str(HEM_RIG[0]), *HEM_SMALL, "--json", "-", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    record = sf.read_scan_json(out)
+    pre = record["prepass"]
+    assert record["level_plan"] == "hem" and record["frame_format"] == "pgm" and pre["hem_low_z_m"] < -0.05
+    z = [lv["z_m"] for lv in record["levels"]]
+    assert len(z) == 3 and z[0] == -0.036 and z[-1] == pytest.approx(pre["hem_low_z_m"], abs=1e-6)
+    assert all(c > 0 for c in pre["coverage"][:-2]) and pre["coverage"][-2:] == [0.0, 0.0]
+    names = set(images_of(out))
+    assert len(names) == 3 * 8 + 4 + 4 * 3 and all(n.endswith(".pgm") for n in names)
+    assert result["status"] == "processed" and result["metrics"]["scan"]["curtain_bins"] == 2880
+    assert result["metrics"]["captures"][0]["nodes"] > 0
+
+
+def test_resume_keeps_the_stored_plan(baseline, tmp_path):
+    proc = scan(baseline, "--resume", "--level-plan", "hem", "--no-process", "--quiet")
+    assert proc.returncode == 2 and "leave out --level-plan" in one_error_line(proc)
+
+
+def test_playback_cameras_cannot_take_the_prepass(baseline, tmp_path, emulator):
+    emu = emulator()
+    proc = scan(tmp_path / "replay", *HEM_SMALL, "--no-process", "--rig", "serial", "--port", emu.port,
+                "--camera", f"folder:{baseline}")
+    assert proc.returncode == 2 and "--level-plan rig" in one_error_line(proc)
+    assert not (tmp_path / "replay").exists()
