@@ -3,7 +3,7 @@ laser-on frames from every camera, and store them; finally process the scan.
 
 Level plans (``level_plan``):
 
-- ``hem`` (the default): after homing, a coarse **pre-pass** steps the frame down from the top planned level
+- ``hem`` (``workbench scan``'s default): after homing, a coarse **pre-pass** steps the frame down from the top planned level
   by 2 mm, fires the laser once per height and captures one low-resolution preview pair per camera
   (``Camera.capture_preview``), whose stripes, mapped into the plane by the rig description's camera model
   (``levelplan.design_calibration``) and merged, give the angular coverage there; it stops after two
@@ -11,8 +11,9 @@ Level plans (``level_plan``):
   lowest height that still hit fabric (``levelplan.levels_to_hem``), processed with the hem curtain on
   2880 bins. On real cusick_bdp drapes this is what gets the DC within 0.5 points
   (benchmarks/results/imaging_accuracy.md, imaging_cli_accuracy.md).
-- ``rig``: the rig's fixed levels (or ``levels_z``), hem curtain on 720 bins; also whenever explicit
-  ``levels_z`` are given.
+- ``rig`` (the runner's own default, so that existing callers such as the GUI keep their behaviour until
+  they ask for ``hem``): the rig's fixed levels (or ``levels_z``), hem curtain on 720 bins; also whenever
+  explicit ``levels_z`` are given.
 
 The plan, the pre-pass and the curtain bins are stored in scan.json (``level_plan``, ``prepass``,
 ``curtain_bins``) before the first level is captured, so a resumed scan uses the same levels and
@@ -167,7 +168,7 @@ class ScanRunner:
                  sample: dict | None = None, resume: bool = False, catalogue=None,
                  progress: Progress | None = None, process: bool = True, drape_mesh: str | None = None,
                  extra_locks: list[ScanLock] = (), frame_kind: str = "virtual", log=None,
-                 level_plan: str = "hem", hem_levels: int = levelplan.HEM_PLAN_LEVELS,
+                 level_plan: str = "rig", hem_levels: int = levelplan.HEM_PLAN_LEVELS,
                  preview_width_px: int = levelplan.PREVIEW_WIDTH_PX, frame_format: str = "pgm"):
         self.out = Path(out)
         self.rig = rig

@@ -74,8 +74,8 @@ def scan_drape(fabric: int, capture: int, work: Path, scale: float, level_plan: 
            "level_plan": record.get("level_plan"), "curtain_bins": metrics["scan"].get("curtain_bins"),
            "frame_format": record.get("frame_format"), "levels_scanned": len(record["levels"]),
            "levels_z_m": [lv["z_m"] for lv in record["levels"]],
-           "prepass": {k: pre.get(k) for k in ("hem_low_z_m", "full_coverage_z_m", "preview_px", "seconds")}
-           if pre else None,
+           "prepass": dict({k: pre.get(k) for k in ("hem_low_z_m", "full_coverage_z_m", "preview_px", "seconds")},
+                           heights=len(pre.get("heights_z_m", []))) if pre else None,
            "mesh_z_min_m": float(mesh.vertices[:, 2].min()),
            "section_rms_mm_median": float(np.median([lv["rms_mm"] for lv in levels])),
            "section_rms_mm_max": float(np.max([lv["rms_mm"] for lv in levels])),
@@ -89,25 +89,36 @@ def scan_drape(fabric: int, capture: int, work: Path, scale: float, level_plan: 
     return row
 
 
+def _prepass_cell(row: dict) -> str:
+    pre = row.get("prepass")
+    if not pre:
+        return "-"
+    return f"{pre['heights']}, {pre['seconds']['cpu']:.1f} / {pre['seconds']['wall']:.0f}"
+
+
 def markdown(rows: list[dict], scale: float) -> str:
     res = rows[0].get("resolution_px") if rows else None
     plan = rows[0]["level_plan"] if rows else "hem"
     lines = ["# `workbench scan` end to end on real drapes", "",
-             f"The product's command on the virtual rig ({res[0]} x {res[1]} px per camera, rig noise model, "
+             f"The product's command on the virtual rig ({res[0]} x {res[1]} px per camera"
+             + ("" if scale == 1.0 else f", i.e. `--scale {scale}` of the command's default 6000 x 4000 px")
+             + ", rig noise model, "
              f"lens distortion k1 = -0.1, seed 0), level plan `{plan}` (the default: a pre-pass of preview "
              "frames every 2 mm finds the hem, then 20 levels evenly from -3 mm to the hem's lowest point; "
              "frames stored as PGM; hem curtain on the plan's bins), processed by the same command. DC error: "
              "the scan's dc_percent minus the DC of the mesh's own shadow; nodes against the mesh's "
              "(scanner_io.measure.analyse_mesh); section rms: distance of every merged stripe point to the "
              "exact mesh slice, rms per level, median (and worst) over the levels that hold cloth.", "",
-             "| drape | levels (plan, bins) | hem found / mesh lowest (mm) | section rms median / worst (mm) "
-             "| DC scan | DC mesh | DC error | nodes scan / mesh | scan CPU / wall (s) | load |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| drape | levels (plan, bins) | hem found / mesh lowest (mm) | pre-pass heights, CPU / wall (s) "
+             "| section rms median / worst (mm) | DC scan | DC mesh | DC error | nodes scan / mesh "
+             "| scan CPU / wall (s) | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         hem = r["prepass"]["hem_low_z_m"] if r["prepass"] else None
         lines.append(
             f"| fabric {r['fabric']:02d} capture {r['capture']} | {r['levels_scanned']} ({r['level_plan']}, "
             f"{r['curtain_bins']}) | {'-' if hem is None else f'{1000 * hem:.1f}'} / {1000 * r['mesh_z_min_m']:.1f} | "
+            f"{_prepass_cell(r)} | "
             f"{r['section_rms_mm_median']:.3f} / {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
             f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} | "
             f"{r['scan_cpu_s']:.0f} / {r['scan_wall_s']:.0f} | {r['load_average_at_start'][0]:.1f} |")
@@ -131,8 +142,13 @@ def main(argv=None) -> int:
     ap.add_argument("--drapes", default=",".join(f"{f}:{c}" for f, c in DRAPES), help="FABRIC:CAPTURE,...")
     ap.add_argument("--json", required=True)
     ap.add_argument("--md")
+    ap.add_argument("--md-from", metavar="JSON", help="only rewrite --md from this JSON (no scans)")
     ap.add_argument("--keep", help="keep the scan folders in this folder (default: a temporary one, removed)")
     args = ap.parse_args(argv)
+    if args.md_from:
+        doc = json.loads(Path(args.md_from).read_text())
+        Path(args.md).write_text(markdown(doc["rows"], doc["scale"]))
+        return 0
     drapes = [tuple(int(v) for v in item.split(":")) for item in args.drapes.split(",") if item]
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="drape-scan-cli-"))
     work.mkdir(parents=True, exist_ok=True)
