@@ -303,11 +303,9 @@ def curtain_bins_for(record: dict) -> int:
     bins = record.get("curtain_bins")
     if bins is None:
         bins = 2880 if record.get("level_plan") == "hem" else 720
-    try:
-        bins = int(bins)
-    except (TypeError, ValueError):
-        raise InputError(f"scan.json: curtain_bins must be a multiple of 720, got {bins!r}") from None
-    return bins
+    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins <= 0 or bins % 720:
+        raise InputError(f"scan.json: curtain_bins must be a positive multiple of 720, got {bins!r}")
+    return int(bins)
 
 
 def process_scan(scan_dir, progress: Progress = None, method: str = "improved", workers: int = 2,
@@ -327,6 +325,8 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     record = _read_record(scan_dir)
     if curtain_bins is None:
         curtain_bins = curtain_bins_for(record)
+    if not isinstance(curtain_bins, (int, np.integer)) or curtain_bins <= 0 or curtain_bins % 720:
+        raise InputError(f"curtain_bins must be a positive multiple of 720, got {curtain_bins!r}")
     rig = rig_from_dict(record["rig"], source=f"{scan_dir / sf.SCAN_JSON} rig")
     calibs, cal_doc, warnings = calibrate_scan(scan_dir, rig, record, method, progress)
     atomic_write_json(scan_dir / sf.CALIBRATION_JSON, cal_doc)
@@ -370,8 +370,6 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
                       areal_density_kg_m2=s.get("areal_density_kg_m2"),
                       warp_angle_deg=float(s.get("warp_angle_deg") or 0.0))
     # open arcs below the hem are closed by the hem's curtain, as the geometry core closes mesh sections
-    if curtain_bins <= 0 or curtain_bins % 720:
-        raise InputError(f"curtain_bins must be a multiple of 720, got {curtain_bins}")
     phi_c, r_c, filled = curtain_profiles(usable, bins=curtain_bins, hem_extrapolation="measured",
                                           max_gap_bins=3 if curtain_bins > 720 else 0)
     if curtain_bins > 720:

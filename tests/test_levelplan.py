@@ -128,3 +128,25 @@ def test_the_hem_plan_gets_the_dc_where_the_rig_levels_miss_it(shared_data):
     pre = lp.prepass(lambda z: _exact_scan(mesh, [z])[0].coverage, -0.003, -0.08)
     hem_error = _dc_error(mesh, _exact_scan(mesh, lp.levels_to_hem(RIG_LEVELS, pre)), 2880)
     assert abs(hem_error) < 0.25
+
+
+def test_the_curtain_bins_go_with_the_level_plan():
+    from scanner_io.pipeline import curtain_bins_for
+
+    assert curtain_bins_for({"level_plan": "hem"}) == 2880          # 20 levels to the hem
+    assert curtain_bins_for({"level_plan": "rig"}) == 720
+    assert curtain_bins_for({}) == 720                              # a folder from before the plans
+    assert curtain_bins_for({"level_plan": "hem", "curtain_bins": 1440}) == 1440   # stored bins win
+    for bad in (1000, 0, "2880", -720, True):
+        with pytest.raises(InputError, match="multiple of 720"):
+            curtain_bins_for({"curtain_bins": bad})
+
+
+def test_process_scan_refuses_bad_bins_before_any_work(tmp_path):
+    import json
+
+    from scanner_io.pipeline import process_scan
+
+    (tmp_path / "scan.json").write_text(json.dumps({"levels": [], "rig": {}, "curtain_bins": 1000}))
+    with pytest.raises(InputError, match="multiple of 720"):
+        process_scan(tmp_path)
