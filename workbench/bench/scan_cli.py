@@ -96,6 +96,23 @@ def _prepass_cell(row: dict) -> str:
     return f"{pre['heights']}, {pre['seconds']['cpu']:.1f} / {pre['seconds']['wall']:.0f}"
 
 
+def _table(rows: list[dict]) -> list[str]:
+    lines = ["| drape | levels (plan, bins) | hem found / mesh lowest (mm) | pre-pass heights, CPU / wall (s) "
+             "| section rms median / worst (mm) | DC scan | DC mesh | DC error | nodes scan / mesh "
+             "| scan CPU / wall (s) | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        hem = r["prepass"]["hem_low_z_m"] if r["prepass"] else None
+        lines.append(
+            f"| fabric {r['fabric']:02d} capture {r['capture']} | {r['levels_scanned']} ({r['level_plan']}, "
+            f"{r['curtain_bins']}) | {'-' if hem is None else f'{1000 * hem:.1f}'} / {1000 * r['mesh_z_min_m']:.1f} | "
+            f"{_prepass_cell(r)} | "
+            f"{r['section_rms_mm_median']:.3f} / {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
+            f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} | "
+            f"{r['scan_cpu_s']:.0f} / {r['scan_wall_s']:.0f} | {r['load_average_at_start'][0]:.1f} |")
+    return lines
+
+
 def markdown(rows: list[dict], scale: float) -> str:
     res = rows[0].get("resolution_px") if rows else None
     plan = rows[0]["level_plan"] if rows else "hem"
@@ -109,19 +126,7 @@ def markdown(rows: list[dict], scale: float) -> str:
              "the scan's dc_percent minus the DC of the mesh's own shadow; nodes against the mesh's "
              "(scanner_io.measure.analyse_mesh); section rms: distance of every merged stripe point to the "
              "exact mesh slice, rms per level, median (and worst) over the levels that hold cloth.", "",
-             "| drape | levels (plan, bins) | hem found / mesh lowest (mm) | pre-pass heights, CPU / wall (s) "
-             "| section rms median / worst (mm) | DC scan | DC mesh | DC error | nodes scan / mesh "
-             "| scan CPU / wall (s) | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        hem = r["prepass"]["hem_low_z_m"] if r["prepass"] else None
-        lines.append(
-            f"| fabric {r['fabric']:02d} capture {r['capture']} | {r['levels_scanned']} ({r['level_plan']}, "
-            f"{r['curtain_bins']}) | {'-' if hem is None else f'{1000 * hem:.1f}'} / {1000 * r['mesh_z_min_m']:.1f} | "
-            f"{_prepass_cell(r)} | "
-            f"{r['section_rms_mm_median']:.3f} / {r['section_rms_mm_max']:.3f} | {r['dc_percent']:.2f} | "
-            f"{r['dc_percent_mesh']:.2f} | {r['dc_error']:+.2f} | {r['nodes']} / {r['nodes_mesh']} | "
-            f"{r['scan_cpu_s']:.0f} / {r['scan_wall_s']:.0f} | {r['load_average_at_start'][0]:.1f} |")
+             *_table(rows)]
     within = sum(abs(r["dc_error"]) <= 0.5 for r in rows)
     exact = sum(r["nodes"] == r["nodes_mesh"] for r in rows)
     lines += ["", f"DC within 0.5 points on {within} of {len(rows)}; nodes exact on {exact} of {len(rows)}; "
@@ -135,6 +140,26 @@ def markdown(rows: list[dict], scale: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+def document(doc: dict) -> str:
+    """The committed page: the main run, then any extra runs stored beside it in the JSON
+    (``higher_resolution``: the same command at a finer --scale; ``rig_plan``: with --level-plan rig)."""
+    text = markdown(doc["rows"], doc["scale"])
+    extra = doc.get("higher_resolution")
+    if extra:
+        r0 = extra["rows"][0]
+        text += (f"\n## The same command at {r0['resolution_px'][0]} x {r0['resolution_px'][1]} px "
+                 f"(`--scale {extra['scale']}`)\n\n" + "\n".join(_table(extra["rows"])) + "\n\n"
+                 f"Reproduce: `python -m workbench.bench.scan_cli --scale {extra['scale']} --drapes "
+                 + ",".join(f"{r['fabric']}:{r['capture']}" for r in extra["rows"]) + " --json OUT.json`\n")
+    rig = doc.get("rig_plan")
+    if rig:
+        text += ("\n## The same drapes with `--level-plan rig` (the rig's 10 fixed levels, 720 bins: what "
+                 "`workbench scan` did before)\n\n" + "\n".join(_table(rig["rows"])) + "\n\n"
+                 f"Reproduce: `python -m workbench.bench.scan_cli --scale {rig['scale']} --level-plan rig "
+                 "--json OUT.json`\n")
+    return text
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scale", type=float, default=1.0, help="--scale passed to workbench scan (default 1: 24 MP)")
@@ -146,8 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", help="keep the scan folders in this folder (default: a temporary one, removed)")
     args = ap.parse_args(argv)
     if args.md_from:
-        doc = json.loads(Path(args.md_from).read_text())
-        Path(args.md).write_text(markdown(doc["rows"], doc["scale"]))
+        Path(args.md).write_text(document(json.loads(Path(args.md_from).read_text())))
         return 0
     drapes = [tuple(int(v) for v in item.split(":")) for item in args.drapes.split(",") if item]
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="drape-scan-cli-"))
