@@ -234,7 +234,7 @@ def test_folder_playback_rescan_is_identical(baseline, setup, tmp_path):
     assert images_of(out) == images_of(baseline[0])
     # playback cannot take a pre-pass: the hem plan says so before anything is stored
     with pytest.raises(InputError, match="pre-pass"):
-        ScanRunner(tmp_path / "replay-hem", rig=rig, frame=frame, cameras=cams, process=False).run()
+        ScanRunner(tmp_path / "replay-hem", rig=rig, frame=frame, cameras=cams, process=False, level_plan="hem").run()
     assert not (tmp_path / "replay-hem").exists()
 
 
