@@ -157,6 +157,9 @@ def document(doc: dict) -> str:
                  "`workbench scan` did before)\n\n" + "\n".join(_table(rig["rows"])) + "\n\n"
                  f"Reproduce: `python -m workbench.bench.scan_cli --scale {rig['scale']} --level-plan rig "
                  "--json OUT.json`\n")
+    if extra or rig:
+        text += ("\nThe extra sections are separate runs of the commands shown, stored in the same JSON under "
+                 "`higher_resolution` and `rig_plan`; `--md-from JSON --md OUT.md` rebuilds this page from it.\n")
     return text
 
 
