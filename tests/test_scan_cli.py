@@ -138,7 +138,7 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
     (["--camera", "webcam"], "unknown camera spec 'webcam'"),
     (["--rig", "serial", "--camera", "virtual"], "needs --port"),
     (["--levels", "0", "--level-plan", "rig"], "at least 1"),
-    (["--levels", "1"], "the hem plan needs at least 2 levels"),
+    (["--level-plan", "hem", "--levels", "1"], "the hem plan needs at least 2 levels"),
     (["--level-plan", "hem", "--levels-z=-0.01,-0.02"], "not both"),
     (["--level-plan", "densest"], "invalid choice"),
     (["--scale", "2"], "--scale must be in (0, 1]"),
@@ -317,3 +317,13 @@ def test_playback_cameras_cannot_take_the_prepass(baseline, tmp_path, emulator):
                 "--camera", f"folder:{baseline}")
     assert proc.returncode == 2 and "--level-plan rig" in one_error_line(proc)
     assert not (tmp_path / "replay").exists()
+
+
+def test_one_level_is_the_top_level_without_a_prepass(tmp_path):
+    """``--levels 1`` (the GUI's Capture) keeps working under the default plan: the top level, no pre-pass."""
+    out = tmp_path / "one"
+    proc = scan(out, "--levels", "1", "--scale", "0.1", "--quiet", "--no-process")
+    assert proc.returncode == 0, proc.stderr
+    record = sf.read_scan_json(out)
+    assert record["level_plan"] == "rig" and record["prepass"] is None
+    assert [lv["z_m"] for lv in record["levels"]] == [-0.003]

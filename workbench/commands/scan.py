@@ -132,6 +132,9 @@ def run(args):
         raise InputError(f"--resume: the scan in {out} uses the {previous.get('level_plan', 'rig')} level plan; "
                          f"leave out --level-plan to continue it as planned")
     level_plan = (previous.get("level_plan", "rig") if previous is not None else args.level_plan) or "hem"
+    if previous is None and args.level_plan is None and args.levels == 1:
+        # One level is the top level under either plan (the GUI's Capture): nothing for a pre-pass to find.
+        level_plan = "rig"
     hem_levels = levelplan.HEM_PLAN_LEVELS
     if previous is not None:
         # Resume with exactly what the scan started with: its rig (resolution included), mesh and seed.
