@@ -10,7 +10,7 @@ import pytest
 from sim.params import ClothParams
 from sim.tryon.tryon import run_tryon
 
-COARSE = dict(spacing=0.03, length=0.40, max_steps=6000)
+COARSE = dict(spacing=0.03, length=0.40, max_steps=12000)  # the solver's default cap: a fall from flat can take 8500
 pytestmark = pytest.mark.slow  # two 3 cm skirts to equilibrium: ~45 s of CPU (more wall time on a shared box)
 
 
