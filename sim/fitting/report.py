@@ -1,6 +1,6 @@
 """Fit the 10 real fabrics of the shared Cusick data and write the committed table and plots.
 
-    python -m sim.fitting.report [--fabrics 1 2 ...] [--out benchmarks/results] [--seed 0]
+    python -m sim.fitting.report [--fabrics 1 2 ...] [--out benchmarks/results] [--seed 0] [--fits GPU_FITS.json]
 
 Writes ``fit_fabrics.json`` (every fit JSON), ``fit_fabrics_floor.json`` (the repeatability floor of the
 rms over all captures of each fabric, :mod:`sim.fitting.floor`), ``fit_fabrics.md`` (the tables) and
@@ -185,7 +185,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="benchmarks/results")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fit-args", default="", help="extra 'workbench fit' options, one string")
+    ap.add_argument("--fits", default=None,
+                    help="take the fits from this benchmarks/gpu/fit_timing.py JSON (e.g. run on a GPU) instead of fitting")
     args = ap.parse_args(argv)
+    done = json.loads(Path(args.fits).read_text())["fits"] if args.fits else {}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path, floor_path = out / "fit_fabrics.json", out / "fit_fabrics_floor.json"
@@ -196,9 +199,10 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         sys.stderr.write(f"report: fitting {name}\n")
         path = Path(args.data) / f"{name}.npz"
-        fit = fit_fabric(path, args.seed, args.fit_args.split())
+        fit = done[name]["fit"] if name in done else fit_fabric(path, args.seed, args.fit_args.split())
         fits[name] = json.loads(json.dumps(fit, default=float))
-        floors[name] = fabric_floor(path)
+        if name not in floors or not args.fits:  # the floor depends only on the real captures
+            floors[name] = fabric_floor(path)
         plot_fabric(fit, out / f"fit_{name}.png", name, floors[name])
         results_path.write_text(json.dumps(dict(sorted(fits.items())), indent=1))
         floor_path.write_text(json.dumps(dict(sorted(floors.items())), indent=1))
