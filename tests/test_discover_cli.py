@@ -51,7 +51,8 @@ def test_discover_names_a_hidden_anisotropy(tmp_path, cli):
     assert {"rms_radial_mm"} <= set(result["baseline"])
     for c in result["candidates"]:
         assert {"cause", "params", "rms_radial_mm", "gain", "significant"} <= set(c)
-    assert {x["cause"] for x in result["not_evaluated"]} == {"bias_shear_softness", "nonlinear_bending"}
+    assert result["not_evaluated"] == []
+    assert {"bias_shear_softness", "nonlinear_bending"} <= {c["cause"] for c in result["candidates"]}
     # meshes in: the placement is read off them, and off_centre is judged on it
     assert any(c["cause"] == "off_centre" and c.get("method", "").startswith("placement") for c in result["candidates"])
     assert result["baseline"]["bending_length_refinement"]["refined"]

@@ -66,7 +66,7 @@ def test_catalogue_maps_every_cause_onto_cloth_params():
         cause("bending_anisotropy").cloth_params(base, {"ratio": 2.0})
     with pytest.raises(InputError):
         cause("wrinkles")
-    assert not CAUSES["nonlinear_bending"].evaluated and CAUSES["nonlinear_bending"].not_evaluated_reason
+    assert all(c.evaluated for c in CAUSES.values())  # every catalogue cause is a candidate
 
 
 @pytest.mark.parametrize("ratio,axis", [(1.6, 20.0), (2.8, 135.0)])

@@ -80,16 +80,14 @@ CAUSES: dict[str, Cause] = {c.name: c for c in (
           "placement offset of the sample centre from the pedestal axis", True),
     Cause("bias_shear_softness",
           (Parameter("shear_ratio", "", 0.02, 1.0, 1.0),),
-          "4th harmonic locked to the material axes; changed mean radius",
-          "low in-plane shear stiffness: the bias directions are compliant", False,
-          "its signature (a warp-locked 4th harmonic and a changed mean radius) is confounded with the bending "
-          "length; it needs a joint refit of the bending length, not implemented yet"),
+          "drape profile: the top level pulled in and the mean-radius slope down the levels changed, at the "
+          "bending length that fits the rest (no locked phase)",
+          "low in-plane shear stiffness: the bias directions are compliant", True),
     Cause("nonlinear_bending",
           (Parameter("softening", "", 0.0, 5.0, 0.0),),
-          "mean-radius profile over the levels and node count (no locked phase)",
-          "curvature-dependent bending stiffness M = B k / (1 + s c k)", False,
-          "it changes no locked harmonic; it trades against the bending length in the mean-radius profile and "
-          "needs a joint refit of the bending length, not implemented yet"),
+          "drape profile: lower node-harmonic amplitudes than the bending length that fits the mean radius "
+          "(no locked phase)",
+          "curvature-dependent bending stiffness M = B k / (1 + s c k)", True),
 )}
 
 VERDICTS = ("none", *CAUSES, "unexplained")

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 
-EVALUATED_CAUSES = ("none", "bending_anisotropy", "off_centre")
-NOT_EVALUATED_CAUSES = ("bias_shear_softness", "nonlinear_bending")
+EVALUATED_CAUSES = ("none", "bending_anisotropy", "off_centre", "bias_shear_softness", "nonlinear_bending")
+NOT_EVALUATED_CAUSES = ()  # every catalogue cause is evaluated now; kept for --extra-cases
 
 
 def design(index: int, causes=EVALUATED_CAUSES) -> dict:
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--spacing", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--extra-cases", type=int, default=4,
+    ap.add_argument("--extra-cases", type=int, default=0,
                     help="cases that hide a cause discovery does not evaluate yet (reported apart)")
     ap.add_argument("--jobs", metavar="START:STOP", default=None,
                     help="run only these cases (Python slice of the case list): shards of one table in parallel")

@@ -27,7 +27,7 @@ from sim.discovery.placement import capture_offsets
 from sim.discovery.repeatability import locking_table
 from sim.discovery.residuals import largest_residuals, residual_spectrum, spectrum_json
 from sim.discovery.response import SimSettings, measure_responses, refine_bending_length
-from sim.discovery.select import anisotropy_model, offset_model, select
+from sim.discovery.select import MIN_GAIN, anisotropy_model, offset_model, select
 
 DEFAULT_BENDING_LENGTH_M = 0.02
 
@@ -38,9 +38,16 @@ def base_bending_length(captures: Sequence[dict], levels_z_m: Sequence[float]) -
         from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
         from sim.fitting.start import group_sets, start_point
 
-        with ExpertDatabase(DEFAULT_DATABASE) as db:
-            db_levels = db.meta().get("levels_z_m")
-            rows = db.drapes()
+        for attempt in range(20):  # another process reading the same SQLite file may hold a lock briefly
+            try:
+                with ExpertDatabase(DEFAULT_DATABASE) as db:
+                    db_levels = db.meta().get("levels_z_m")
+                    rows = db.drapes()
+                break
+            except InputError as exc:
+                if "locked" not in str(exc) or attempt == 19:
+                    raise
+                time.sleep(0.5)
         if db_levels is None or len(db_levels) != len(levels_z_m) or \
                 max(abs(a - b) for a, b in zip(db_levels, levels_z_m)) > 1e-6:
             return DEFAULT_BENDING_LENGTH_M, "default 20 mm (the captures' levels differ from the expert database's)"
@@ -81,11 +88,38 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
         bending_length_m, refinement = refine_bending_length(captures, start, meta, levels, list(seeds), settings)
         if refinement["refined"]:
             base_source += f", refined by simulation to the mean radius per level (x {refinement['factor']:.2f})"
-    resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings)
+    # the profile causes' references (and, where no refinement drapes exist, bending lengths around the base)
+    import dataclasses
+
+    from sim.discovery.profile import PROFILE_CAUSES, build_curves, profile_candidates, reference_changes, \
+        reference_magnitudes
+    from sim.discovery.response import base_params
+
+    from sim.discovery.profile import PROFILE_G_STEPS
+
+    extra = []
+    for dg in PROFILE_G_STEPS:
+        c_ref = bending_length_m * math.exp(dg)
+        if dg != 0.0:
+            extra.append((f"c/{dg}", base_params(c_ref, meta)))
+        extra += [(f"{cause}/{dg}/{k}", dataclasses.replace(base_params(c_ref, meta), **ch).validate())
+                  for cause in PROFILE_CAUSES for k, ch in enumerate(reference_changes(cause))]
+    if not refinement.get("_groups"):
+        extra += [(f"c/{math.log(f)}", base_params(bending_length_m * f, meta)) for f in (0.8,)]
+    resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings, extra=extra)
+    c_groups = list(refinement.pop("_groups", None) or []) + \
+        [(bending_length_m * math.exp(float(label[2:])), caps) for label, caps in resp.extra.items()
+         if label.startswith("c/")]
+    c_groups.append((bending_length_m, resp.base_all))
+    curves = build_curves(c_groups, bending_length_m, resp.base_all,
+                          {cause: [(dg, float(m), resp.extra[f"{cause}/{dg}/{k}"]) for dg in PROFILE_G_STEPS
+                                   for k, m in enumerate(reference_magnitudes(cause))] for cause in PROFILE_CAUSES})
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
-    sel = select(captures, models, capture_offsets(captures), capture_groups(captures))
+    groups = capture_groups(captures)
+    sel = select(captures, models, capture_offsets(captures), groups,
+                 profile=lambda fold_sets, alpha: profile_candidates(captures, curves, fold_sets, MIN_GAIN, alpha))
     simulations = resp.simulations + int(refinement.get("simulations", 0))
     verdict = sel.verdict
     if verdict["cause"] == "bending_anisotropy":
@@ -108,6 +142,6 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
                 "largest_residuals": largest_residuals(spectrum)}
     return {"baseline": baseline, "candidates": candidates, "verdict": verdict, "not_evaluated": not_evaluated,
             "repeatable_residual": sel.repeatable, "selection_rule": sel.rule, "locking": locking,
-            "residual_spectrum": spectrum_json(spectrum), "responses": resp.to_dict(),
+            "residual_spectrum": spectrum_json(spectrum), "responses": {**resp.to_dict(), "profile": curves.to_dict()},
             "levels_z_m": levels, "warp_angle_deg": warp, "captures": len(captures),
             "_base_captures": resp.base_captures, "simulations": simulations, "seconds": time.perf_counter() - t0}

@@ -59,6 +59,8 @@ class Responses:
     base_captures: list  # capture dicts of the base drapes (for the residual spectrum and plots)
     simulations: int
     seconds: float
+    base_all: list = dataclasses.field(default_factory=list)  # base drapes by seed (None where failed)
+    extra: dict = dataclasses.field(default_factory=dict)  # label -> capture list by seed (extra variants)
 
     def to_dict(self) -> dict:
         mm = lambda a: [[[1000 * v.real, 1000 * v.imag] for v in row] for row in a]
@@ -158,21 +160,25 @@ def refine_bending_length(captures: Sequence[dict], start_m: float, meta, levels
         cost.append(float(np.sum((profiles[j] + f * (profiles[j + 1] - profiles[j]) - target) ** 2)))
     best = float(np.exp(grid[int(np.argmin(cost))]))
     c = start_m * best
+    groups = [(float(cs[k]), caps[k * len(seeds):(k + 1) * len(seeds)]) for k in range(len(cs))]
     return c, {"refined": True, "start_m": start_m, "factor": best, "simulations": len(params),
+               "_groups": groups,
                "at_limit": bool(best <= REFINE_LIMITS[0] * 1.001 or best >= REFINE_LIMITS[1] * 0.999),
                "mean_radius_rms_mm": 1000 * math.sqrt(min(cost) / profiles.shape[1]),
                "what": "mean radius a0/2 per level, simulated at the discovery's mesh spacing"}
 
 
 def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence[int],
-                      settings: SimSettings | None = None) -> Responses:
+                      settings: SimSettings | None = None, extra: Sequence[tuple[str, ClothParams]] = ()) -> Responses:
     """One Warp batch: the base, the anisotropy references (stiffer along x) and the offset references
-    (moved along +x), every one with ``seeds``."""
+    (moved along +x), every one with ``seeds``; plus ``extra`` variants (label, ClothParams), whose
+    capture lists come back in ``Responses.extra`` by label (the profile causes' references)."""
     settings = settings or SimSettings()
     t0 = time.perf_counter()
     base = base_params(bending_length_m, meta)
     variants = [base] + [dataclasses.replace(base, bending_ratio=r) for r in RATIOS] + \
-               [dataclasses.replace(base, offset_x=d) for d in OFFSETS_M]
+               [dataclasses.replace(base, offset_x=d) for d in OFFSETS_M] + \
+               [p for _, p in extra]
     params = [p for p in variants for _ in seeds]
     all_seeds = [s for _ in variants for s in seeds]
     if settings.progress:
@@ -185,10 +191,11 @@ def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence
     if sum(c is not None for c in b) == 0:
         raise InputError("every base simulation failed; the bending length is outside what the simulator can drape")
     aniso = groups[1:1 + len(RATIOS)]
-    offs = groups[1 + len(RATIOS):]
+    offs = groups[1 + len(RATIOS):1 + len(RATIOS) + len(OFFSETS_M)]
+    extra_caps = {label: g for (label, _), g in zip(extra, groups[1 + len(RATIOS) + len(OFFSETS_M):])}
     return Responses(levels_z_m=list(levels_z_m), bending_length_m=bending_length_m, seeds=list(seeds),
                      aniso_t=np.log(RATIOS), aniso_p2=np.array([_paired_mean(g, b, 2) for g in aniso]),
                      offset_d=np.asarray(OFFSETS_M), offset_p1=np.array([_paired_mean(g, b, 1) for g in offs]),
                      offset_p2=np.array([_paired_mean(g, b, 2) for g in offs]),
                      base_captures=[c for c in b if c is not None], simulations=len(params),
-                     seconds=time.perf_counter() - t0)
+                     seconds=time.perf_counter() - t0, base_all=b, extra=extra_caps)

@@ -307,13 +307,18 @@ def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.nda
 
 
 def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None,
-           groups: Sequence | None = None) -> Selection:
+           groups: Sequence | None = None, profile: Callable | None = None) -> Selection:
     """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces.
 
     With ``placements`` (per-capture offsets measured on the meshes), ``off_centre`` is judged on them
     (:func:`placement_candidate`) instead of through its simulated response, and the other causes see the
     2nd harmonics corrected for each capture's placement (:func:`correct_for_placement`). With ``groups``
     (specimen labels), whole specimens are held out and the across-capture tests run on specimen means.
+    With ``profile`` ((fold sets, alpha) -> (null, candidates), :func:`sim.discovery.profile.profile_candidates`),
+    the causes that move no locked harmonic are judged on the drape's profile, as a second family: each
+    family is tested at ``ALPHA`` (Bonferroni inside it), and a profile cause is named only when no locked
+    cause is significant (a locked harmonic is the more specific evidence; an anisotropic or off-centre
+    drape's profile is only roughly the isotropic one's).
     """
     c = locked_coefficients(captures)
     m, n_levels = c.shape[0], c.shape[1]
@@ -372,6 +377,14 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     # rank on one observable: how much of the held-out locked-harmonic error (mm^2) each cause removes (the
     # placement candidate's own gain is on its offsets, so its gains are not comparable with the others')
     best = max(significant, key=lambda x: x["held_out_reduction_mm2"], default=None)
+    profile_null = None
+    if profile is not None:
+        profile_null, prof = profile(fold_sets, ALPHA / 2)
+        candidates.extend(prof)
+        prof_sig = [x for x in prof if x["significant"]]
+        significant += prof_sig
+        if best is None:  # the profile family: ranked by its own held-out gain (both causes have 1 parameter)
+            best = max(prof_sig, key=lambda x: x["gain_penalised"], default=None)
     repeatable = {"rms_radial_mm": 1000 * math.sqrt(e_rep.mean()), "gain": rep_gain, "gain_penalised": rep_pen,
                   "p_value": rep_p,
                   "significant": bool(rep_pen >= MIN_GAIN and _any_locked(group_means(c, fold_sets)))}
@@ -391,4 +404,8 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                             + ("specimen (all its re-drapes)" if groups is not None else "capture") + " at a time"}
     rule = {"min_gain": MIN_GAIN, "alpha": ALPHA, "bonferroni_alpha": bonferroni,
             "penalty": "E x (1 + 2 p / n)", "n_observations": n_obs}
+    if profile_null is not None:
+        baseline["profile"] = profile_null
+        rule["profile_family"] = {"alpha": ALPHA, "bonferroni_alpha": ALPHA / 2,
+                                  "order": "a profile cause is named only when no locked cause is significant"}
     return Selection(baseline, candidates, verdict, repeatable, rule)

@@ -25,7 +25,7 @@ PLACEMENT_JITTER_M = 0.001  # sd of the per-capture placement error (each axis)
 AXIS_JITTER_DEG = 3.0  # sd of the per-capture laying angle of the warp
 VERTEX_NOISE_M = 0.0003  # sd of the scanner's surface noise per vertex
 BENDING_LENGTH_RANGE_M = (0.012, 0.04)
-DEFAULT_CAUSES = ("none", "bending_anisotropy", "off_centre")  # those discovery can evaluate today
+DEFAULT_CAUSES = ("none", "bending_anisotropy", "off_centre", "bias_shear_softness", "nonlinear_bending")
 
 
 @dataclass

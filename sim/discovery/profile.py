@@ -1,0 +1,276 @@
+"""Causes that move no locked harmonic: ``nonlinear_bending`` and ``bias_shear_softness``, fitted jointly with
+the bending length on the drape's PROFILE.
+
+Neither cause breaks the drape's symmetry, so neither has a phase-locked 1st or 2nd harmonic; what they
+change is the shape of the drape over the levels. Measured by simulation (docs/discovery.md, "Profile
+causes"): softening (M = B k / (1 + s c k)) lowers the mean radius like a shorter bending length does, but
+it also lowers the node harmonics' amplitude, which a shorter bending length hardly moves at c = 13 mm;
+soft bias shear pulls the top level (5 mm below the rim, which the bending length hardly moves) inwards and
+changes the mean-radius profile's slope down the levels. So the profile of one capture is the feature
+vector
+
+    x = [mean radius a0/2 per level (L), rms amplitude of the free harmonics k >= 3 per level (L)]   (m)
+
+and a profile model predicts it from the bending length (ln c: ``g``) and the cause's magnitude ``m``
+(softening s; 1 - shear_ratio), both through simulation with common random numbers:
+
+    x(g, m) = X_c(g) + D(m),
+
+X_c the isotropic drape's profile interpolated linearly in ln c between simulated bending lengths, D(m)
+the cause's paired profile change at the base bending length, interpolated linearly in m from D(0) = 0.
+The null ("the bending length alone") fits g only. Both are compared held out (one capture or specimen at
+a time) in units of the per-feature noise (capture-to-capture sd, floored), with the AIC-type penalty.
+Significant when the penalised gain is >= ``MIN_GAIN`` and the per-capture residuals of the null point
+along the cause's profile change (orthogonal to the bending length's): a one-sided t-test of their mean
+projection whose variance adds the response simulations' own seed scatter to the capture scatter, so a
+simulated curve that is off by its seed noise is not taken for a cause.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sim.discovery.residuals import harmonic_stack
+
+# references of each profile cause: magnitude m and the ClothParams change that makes it
+SOFTENINGS = (0.7, 2.0)  # softening s
+SHEAR_SOFTNESS = (0.5, 0.85)  # m = 1 - shear_ratio (shear_ratio 0.5, 0.15)
+FEATURE_FLOOR_M = 0.0003  # noise floor per feature (the scanner's vertex noise): a feature is never trusted more
+PROFILE_CAUSES = ("nonlinear_bending", "bias_shear_softness")
+
+
+def reference_changes(cause: str) -> list[dict]:
+    """The ClothParams fields of each reference of ``cause`` (in magnitude order)."""
+    if cause == "nonlinear_bending":
+        return [{"softening": s} for s in SOFTENINGS]
+    if cause == "bias_shear_softness":
+        return [{"shear_ratio": 1.0 - m} for m in SHEAR_SOFTNESS]
+    raise ValueError(f"{cause} is not a profile cause")
+
+
+def reference_magnitudes(cause: str) -> np.ndarray:
+    return np.asarray(SOFTENINGS if cause == "nonlinear_bending" else SHEAR_SOFTNESS, dtype=float)
+
+
+def magnitude_to_params(cause: str, m: float) -> dict:
+    """DESIGN §5 parameters of the cause at magnitude ``m``."""
+    return {"softening": float(m)} if cause == "nonlinear_bending" else {"shear_ratio": float(1.0 - m)}
+
+
+def profile_features(captures: Sequence[dict]) -> np.ndarray:
+    """(M, 2L): mean radius per level, then the rms amplitude of harmonics k >= 3 per level (m)."""
+    h, c = harmonic_stack(list(captures), None)
+    free = np.sqrt(0.5 * np.sum(np.abs(c[:, :, 2:]) ** 2, axis=2))
+    return np.concatenate([h, free], axis=1)
+
+
+def _lerp(xs: np.ndarray, ys: np.ndarray, x: float) -> np.ndarray:
+    """Piecewise linear through (xs, ys) (xs increasing), linear extrapolation from the end segments."""
+    j = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(xs) - 2))
+    f = (x - xs[j]) / (xs[j + 1] - xs[j])
+    return ys[j] + f * (ys[j + 1] - ys[j])
+
+
+PROFILE_G_STEPS = (0.0, 0.3)  # ln c offsets from the base at which each cause's references are simulated
+
+
+@dataclass
+class ProfileCurves:
+    """The simulated profiles: the isotropic drape over ln c, and each cause's change over its magnitude at
+    two bending lengths (the base and e^0.3 x base: a softened or shear-soft drape is fitted by a SHORTER
+    isotropic bending length, so the truth lies above the base)."""
+
+    ln_c: np.ndarray  # (C,) increasing
+    x_c: np.ndarray  # (C, F) mean profile of the isotropic drapes
+    base_ln_c: float  # the bending length the cause changes were simulated at
+    seed_var: np.ndarray  # (F,) variance over seeds of one simulated drape's features (at the base)
+    n_seeds: int
+    causes: dict  # cause -> (magnitudes (R,), ln c of the reference rows (G,), changes (G, R, F))
+
+    def base(self, g: float) -> np.ndarray:
+        return _lerp(self.ln_c, self.x_c, g)
+
+    def change(self, cause: str, m: float, g: float | None = None) -> np.ndarray:
+        """The cause's profile change at magnitude m and bending length ln c = g: linear in m from 0 at each
+        simulated bending length, then linear in g between them (extrapolated past them)."""
+        mags, gs, d = self.causes[cause]
+        xs = np.concatenate([[0.0], mags])
+        rows = [_lerp(xs, np.concatenate([np.zeros((1, d.shape[2])), d[k]]), m) for k in range(len(gs))]
+        if len(gs) == 1 or g is None:
+            return rows[0]
+        return _lerp(np.asarray(gs), np.array(rows), g)
+
+    def to_dict(self) -> dict:
+        return {"bending_lengths_m": np.exp(self.ln_c).tolist(), "base_bending_length_m": math.exp(self.base_ln_c),
+                "features": "mean radius per level, then rms of harmonics >= 3 per level",
+                "profile_mm": (1000 * self.x_c).round(3).tolist(),
+                "changes_mm": {k: {"magnitudes": v[0].tolist(), "bending_lengths_m": np.exp(v[1]).tolist(),
+                                   "change": (1000 * v[2]).round(3).tolist()} for k, v in self.causes.items()}}
+
+
+def _paired_change(variant: list, base: list) -> np.ndarray | None:
+    pairs = [(v, b) for v, b in zip(variant, base) if v is not None and b is not None]
+    if not pairs:
+        return None
+    return (profile_features([p[0] for p in pairs]) - profile_features([p[1] for p in pairs])).mean(axis=0)
+
+
+def build_curves(c_groups: Sequence[tuple[float, list]], base_c: float, base_caps: list,
+                 cause_groups: dict) -> ProfileCurves:
+    """Curves from simulated capture dicts: ``c_groups`` [(bending length, captures)] of isotropic drapes
+    (the base drapes included), ``cause_groups`` {cause: [(ln c offset, magnitude, captures)]}, every list
+    the same seeds in the same order (None where a drape failed); each cause change is paired with the
+    isotropic drapes at its own bending length (which must be in ``c_groups``)."""
+    by_c, caps_by_c = {}, {}
+    for c, caps in c_groups:
+        ok = [x for x in caps if x is not None]
+        if ok:
+            key = round(math.log(c), 6)
+            by_c[key] = profile_features(ok).mean(axis=0)
+            caps_by_c[key] = caps
+    ln_c = np.array(sorted(by_c))
+    x_c = np.array([by_c[k] for k in ln_c])
+    base_ok = [x for x in base_caps if x is not None]
+    fb = profile_features(base_ok)
+    seed_var = fb.var(axis=0, ddof=1) if len(base_ok) > 1 else np.zeros(fb.shape[1])
+    g0 = math.log(base_c)
+    causes = {}
+    for cause, refs in cause_groups.items():
+        offsets = sorted({dg for dg, _, _ in refs})
+        mags = sorted({m for _, m, _ in refs})
+        table, ok_offsets = [], []
+        for dg in offsets:
+            iso = caps_by_c.get(round(g0 + dg, 6))
+            row = [_paired_change(caps, iso) if iso is not None else None
+                   for m in mags for d, mm, caps in refs if d == dg and mm == m]
+            if len(row) == len(mags) and all(r is not None for r in row):
+                table.append(row)
+                ok_offsets.append(g0 + dg)
+        if table:
+            causes[cause] = (np.asarray(mags), np.asarray(ok_offsets), np.asarray(table))
+    return ProfileCurves(ln_c, x_c, g0, seed_var, len(base_ok), causes)
+
+
+G_SPAN = 0.6  # how far (in ln c) from the base the joint fit may move the bending length
+
+
+def _grids(curves: ProfileCurves, cause: str | None):
+    """The fit's grid: g (ln c) around the base, m from 0 to 1.5 x the largest reference (shear softness at
+    most 0.98), and the model's profiles on it, (G, M, F); cached on the curves."""
+    cache = curves.__dict__.setdefault("_grid_cache", {})
+    if cause not in cache:
+        gs = curves.base_ln_c + np.linspace(-G_SPAN, G_SPAN, 241)
+        base = np.array([curves.base(g) for g in gs])  # (G, F)
+        if cause is None:
+            ms = np.array([0.0])
+            model = base[:, None, :]
+        else:
+            top = 1.5 * float(curves.causes[cause][0].max())
+            ms = np.linspace(0.0, min(top, 0.98) if cause == "bias_shear_softness" else top, 61)
+            mags, g_ref, d = curves.causes[cause]
+            xs = np.concatenate([[0.0], mags])
+            rows = np.array([[_lerp(xs, np.concatenate([np.zeros((1, d.shape[2])), d[k]]), m) for m in ms]
+                             for k in range(len(g_ref))])  # (Gref, M, F)
+            if len(g_ref) == 1:
+                change = np.broadcast_to(rows[0][None], (len(gs), len(ms), rows.shape[2]))
+            else:
+                change = np.array([_lerp(np.asarray(g_ref), rows, g) for g in gs])
+            model = base[:, None, :] + change
+        cache[cause] = (gs, ms, model)
+    return cache[cause]
+
+
+def fit_profile(curves: ProfileCurves, target: np.ndarray, weights: np.ndarray, cause: str | None) -> dict:
+    """Weighted least squares of ``target`` (F,) over g (and the cause's magnitude m >= 0), on a grid."""
+    gs, ms, model = _grids(curves, cause)
+    cost = np.sum(((model - target) * weights) ** 2, axis=2)  # (G, M)
+    k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return {"g": float(gs[k]), "m": float(ms[j]), "cost": float(cost[k, j])}
+
+
+def predict(curves: ProfileCurves, fit: dict, cause: str | None) -> np.ndarray:
+    return curves.base(fit["g"]) + (curves.change(cause, fit["m"], fit["g"]) if cause is not None else 0.0)
+
+
+def feature_weights(x: np.ndarray, fold_sets: Sequence[np.ndarray]) -> np.ndarray:
+    """1 / per-feature noise: the scatter of the held-out units (specimen means where grouped), floored."""
+    units = np.array([x[f].mean(axis=0) for f in fold_sets])
+    sd = units.std(axis=0, ddof=1) if len(units) > 1 else np.zeros(x.shape[1])
+    return 1.0 / np.sqrt(sd ** 2 + FEATURE_FLOOR_M ** 2)
+
+
+def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_sets: Sequence[np.ndarray],
+                       min_gain: float, alpha: float) -> tuple[dict, list[dict]]:
+    """The null (bending length alone) and one candidate per profile cause, held out fold by fold."""
+    from scipy.stats import t as student_t
+
+    from sim.discovery.select import jackknife
+
+    x = profile_features(captures)
+    m_caps, n_feat = x.shape
+    w = feature_weights(x, fold_sets)
+    n_obs = m_caps * n_feat
+
+    def held_out(cause):
+        e = np.empty(m_caps)
+        fits = []
+        for f in fold_sets:
+            p = fit_profile(curves, np.delete(x, f, axis=0).mean(axis=0), w, cause)
+            e[f] = np.sum(((x[f] - predict(curves, p, cause)[None]) * w) ** 2, axis=1)
+            fits.append(p)
+        return e, fits
+
+    e0, fits0 = held_out(None)
+    full0 = fit_profile(curves, x.mean(axis=0), w, None)
+    null = {"bending_length_m": math.exp(full0["g"]), "held_out_error": float(e0.mean()),
+            "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits0]),
+            "what": "profile (mean radius and free-harmonic rms per level) fitted by the bending length alone"}
+    # residuals of the null, per held-out unit (specimen means where grouped)
+    resid = np.array([x[f].mean(axis=0) for f in fold_sets]) - predict(curves, full0, None)[None]
+    n_units = len(fold_sets)
+    h = 0.01
+    dg = (curves.base(full0["g"] + h) - curves.base(full0["g"] - h)) / (2 * h)
+    out = []
+    for cause in PROFILE_CAUSES:
+        if cause not in curves.causes:
+            continue
+        e, fits = held_out(cause)
+        full = fit_profile(curves, x.mean(axis=0), w, cause)
+        penalty = 1.0 + 2.0 * 1 / n_obs
+        gain = 1.0 - e.sum() / e0.sum() if e0.sum() > 0 else 0.0
+        gain_pen = 1.0 - penalty * e.sum() / e0.sum() if e0.sum() > 0 else 0.0
+        # direction of the cause's change, orthogonal (in the weighted metric) to the bending length's
+        mags = curves.causes[cause][0]
+        u = curves.change(cause, full["m"] if full["m"] > 0 else float(mags[0]), full0["g"]) * w
+        v = dg * w
+        u = u - v * (u @ v) / (v @ v) if v @ v > 0 else u
+        norm = float(np.linalg.norm(u))
+        if norm == 0:
+            p_sig, z, proj_mean = 1.0, 0.0, 0.0
+        else:
+            u = u / norm
+            proj = (resid * w) @ u
+            proj_mean = float(proj.mean())
+            var_caps = float(proj.var(ddof=1)) / n_units
+            # the simulated curve's own noise: base drapes' seed scatter along u, for the isotropic profile
+            # and for the paired change (two means of n_seeds drapes)
+            var_sim = 2.0 * float(np.sum((u * np.sqrt(curves.seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
+            z = proj_mean / math.sqrt(var_caps + var_sim) if var_caps + var_sim > 0 else 0.0
+            p_sig = float(student_t.sf(z, n_units - 1))
+        params = magnitude_to_params(cause, full["m"])
+        name = next(iter(params))
+        se = jackknife([magnitude_to_params(cause, p["m"])[name] for p in fits])
+        out.append({"cause": cause, "method": "profile (joint fit with the bending length)", "params": params,
+                    "params_se": {name: se}, "bending_length_m": math.exp(full["g"]),
+                    "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits]),
+                    "held_out_error": float(e.mean()), "gain": gain, "gain_penalised": gain_pen,
+                    "signature_p": p_sig, "signature_z": z,
+                    "signature_test": "one-sided t test of the null's residuals along the cause's profile change "
+                                      "(orthogonal to the bending length's), capture + simulation seed variance",
+                    "extrapolated": bool(full["m"] > float(mags.max())),
+                    "significant": bool(gain_pen >= min_gain and p_sig < alpha and full["m"] > 0), "n_params": 1})
+    return null, out

@@ -1,0 +1,112 @@
+"""The profile causes (nonlinear bending, bias shear softness): joint fit with the bending length, held out,
+on capture dicts built from known profile curves (no simulation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.discovery.profile import ProfileCurves, fit_profile, profile_candidates, profile_features
+from sim.discovery.select import ALPHA, MIN_GAIN, folds
+
+Z = (-0.005, -0.015, -0.025, -0.035, -0.045, -0.055)
+L = len(Z)
+LN_C = np.log([0.016, 0.02, 0.025])
+# isotropic profile: the mean radius grows down the levels and with ln c; free rms barely moves with c
+RADIUS = np.array([92, 97, 101, 105, 109, 112]) * 1e-3
+D_RADIUS_DG = np.array([0.5, 4, 8, 12, 15, 17]) * 1e-3  # per unit ln c
+FREE = np.array([2, 5, 8, 10, 12, 12]) * 1e-3
+D_FREE_DG = np.array([0.1, 0.3, 0.5, 0.5, 0.3, 0.2]) * 1e-3
+# cause changes at the references (the shapes measured by simulation at c = 13 mm, docs/discovery.md)
+SOFT_CHANGE = np.concatenate([np.array([-0.1, -0.4, -0.9, -1.5, -2.0, -2.2]), np.array([-0.2, -0.6, -0.9, -1.1, -1.0, -0.5])]) * 1e-3
+SHEAR_CHANGE = np.concatenate([np.array([-1.0, -1.5, -2.6, -4.0, -5.5, -6.0]), np.array([-0.7, -0.6, -0.7, -0.9, -1.0, 0.6])]) * 1e-3
+
+
+def curves() -> ProfileCurves:
+    x_c = np.array([np.concatenate([RADIUS + D_RADIUS_DG * (g - LN_C[1]), FREE + D_FREE_DG * (g - LN_C[1])])
+                    for g in LN_C])
+    mags_soft, mags_shear = np.array([0.7, 2.0]), np.array([0.5, 0.85])
+    # the change saturates with magnitude, as the simulator's does
+    soft = np.array([SOFT_CHANGE * m / (1 + 0.3 * m) for m in mags_soft])
+    shear = np.array([SHEAR_CHANGE * (m / 0.85) ** 2 for m in mags_shear])
+    return ProfileCurves(LN_C, x_c, float(LN_C[1]), np.full(2 * L, (0.3e-3) ** 2), 3,
+                         {"nonlinear_bending": (mags_soft, LN_C[1:2], soft[None]),
+                          "bias_shear_softness": (mags_shear, LN_C[1:2], shear[None])})
+
+
+def captures_with(features: np.ndarray, rng) -> list[dict]:
+    """Capture dicts whose profile features are ``features`` (M, 2L): mean radius a0/2, and the free rms
+    carried by one node harmonic (k = 6) of random phase."""
+    caps = []
+    for m, x in enumerate(features):
+        levels = []
+        for li, z in enumerate(Z):
+            node = math.sqrt(2) * x[L + li] * np.exp(1j * rng.uniform(0, 2 * np.pi))
+            a = [2 * x[li], 0, 0, 0, 0, 0, node.real]
+            b = [0, 0, 0, 0, 0, 0, -node.imag]
+            levels.append({"z_m": z, "a": a, "b": b})
+        caps.append({"name": f"c{m}", "levels": levels})
+    return caps
+
+
+def sample(rng, cur, g, cause=None, m=0.0, n=6, sd=0.6e-3):
+    x = cur.base(g) + (cur.change(cause, m) if cause else 0.0)
+    return captures_with(x[None] + rng.normal(0, sd, (n, 2 * L)), rng)
+
+
+def verdict(caps):
+    fold_sets = folds(len(caps))
+    null, cands = profile_candidates(caps, curves(), fold_sets, MIN_GAIN, ALPHA / 2)
+    sig = [c for c in cands if c["significant"]]
+    best = max(sig, key=lambda c: c["gain_penalised"], default=None)
+    return null, cands, (best["cause"] if best else "none"), best
+
+
+def test_features_read_back_the_mean_radius_and_free_rms():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([RADIUS, FREE])[None].repeat(3, axis=0)
+    assert np.allclose(profile_features(captures_with(x, rng)), x, atol=1e-12)
+
+
+def test_the_bending_length_alone_is_fitted_where_no_cause_is_hidden():
+    cur = curves()
+    target = cur.base(LN_C[1] + 0.1)
+    p = fit_profile(cur, target, np.ones(2 * L), None)
+    assert p["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.01)
+    # a joint fit of a softening must find none, and keep the bending length
+    q = fit_profile(cur, target, np.ones(2 * L), "nonlinear_bending")
+    assert q["m"] < 0.1 and q["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.02)
+
+
+@pytest.mark.parametrize("cause,m", [("nonlinear_bending", 1.5), ("bias_shear_softness", 0.8)])
+def test_a_hidden_profile_cause_is_named_with_its_magnitude(cause, m):
+    rng = np.random.default_rng(7 + int(10 * m))
+    cur = curves()
+    g = LN_C[1] - 0.05
+    null, cands, named, best = verdict(sample(rng, cur, g, cause, m, sd=0.3e-3))
+    assert named == cause
+    value = best["params"]["softening"] if cause == "nonlinear_bending" else 1.0 - best["params"]["shear_ratio"]
+    assert value == pytest.approx(m, rel=0.3)
+    # jointly fitted, the bending length comes back too; the null's is pulled away to mimic the cause
+    assert math.log(best["bending_length_m"]) == pytest.approx(g, abs=0.05)
+    assert best["gain_penalised"] > MIN_GAIN and best["params_se"]
+
+
+def test_no_profile_cause_is_named_on_noise():
+    cur = curves()
+    named = 0
+    for trial in range(20):
+        rng = np.random.default_rng(200 + trial)
+        named += verdict(sample(rng, cur, LN_C[1] + rng.uniform(-0.2, 0.2)))[2] != "none"
+    assert named <= 1
+
+
+def test_a_profile_change_inside_the_simulation_noise_is_not_a_cause():
+    # the captures carry a softening-like change as large as the response drapes' own seed scatter: with
+    # that scatter in the test's variance it must not be named
+    cur = curves()
+    cur.seed_var = np.full(2 * L, (3e-3) ** 2)
+    rng = np.random.default_rng(31)
+    assert verdict(sample(rng, cur, LN_C[1], "nonlinear_bending", 0.4, sd=0.1e-3))[2] == "none"
