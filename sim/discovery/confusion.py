@@ -74,6 +74,9 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, caus
         row["ratio_error"] = v["params"]["ratio"] / truth.params["ratio"] - 1.0
         d = (v["params"]["axis_deg"] - truth.params["axis_deg"] + 90.0) % 180.0 - 90.0
         row["axis_error_deg"] = d
+    if truth.cause in ("nonlinear_bending", "bias_shear_softness") and v["cause"] == truth.cause:
+        name = "softening" if truth.cause == "nonlinear_bending" else "shear_ratio"
+        row["param_error"] = v["params"][name] - truth.params[name]
     if truth.cause == "off_centre" and v["cause"] == truth.cause:
         row["offset_error_mm"] = math.hypot(v["params"]["dx_mm"] - truth.params["dx_mm"],
                                             v["params"]["dy_mm"] - truth.params["dy_mm"])
@@ -95,7 +98,8 @@ def magnitude(truth: dict) -> float:
 
 def _fmt_row(r: dict) -> str:
     err = ("ratio %+.0f %%, axis %+.1f deg" % (100 * r["ratio_error"], r["axis_error_deg"]) if "ratio_error" in r
-           else "%.2f mm" % r["offset_error_mm"] if "offset_error_mm" in r else "")
+           else "%.2f mm" % r["offset_error_mm"] if "offset_error_mm" in r
+           else "%+.2f" % r["param_error"] if "param_error" in r else "")
     params = ", ".join(f"{k} {v:.2f}" for k, v in r["params"].items())
     also = ", ".join(r.get("also_significant", []))
     st = r.get("stratum", {})
@@ -118,10 +122,15 @@ def summary(rows: list) -> dict:
     out["ratio_within_20"] = [sum(abs(r["ratio_error"]) <= 0.2 for r in an), len(an)]
     out["axis_within_15"] = [sum(abs(r["axis_error_deg"]) <= 15 for r in an), len(an)]
     out["offset_within_2mm"] = [sum(r["offset_error_mm"] <= 2.0 for r in off), len(off)]
-    for cause in ("bending_anisotropy", "off_centre"):
+    prof = [r for r in ev if "param_error" in r]
+    out["profile_param_errors"] = {c: sorted(round(r["param_error"], 3) for r in prof if r["truth"]["cause"] == c)
+                                   for c in ("nonlinear_bending", "bias_shear_softness")}
+    for cause in ("bending_anisotropy", "off_centre", "bias_shear_softness", "nonlinear_bending"):
         hit = [magnitude(r["truth"]) for r in ev if r["truth"]["cause"] == cause and r["correct"]]
         miss = [magnitude(r["truth"]) for r in ev if r["truth"]["cause"] == cause and not r["correct"]]
-        out[f"{cause}_smallest_detected"] = min(hit) if hit else None
+        # the weakest effect detected (for shear softness the LARGEST shear_ratio, 1 being no effect)
+        weakest = max if cause == "bias_shear_softness" else min
+        out[f"{cause}_smallest_detected"] = weakest(hit) if hit else None
         out[f"{cause}_largest_missed"] = max(miss) if miss else None
         out[f"{cause}_missed"] = sorted(miss)
     secs = sorted(r["discover_seconds"] for r in ev)
@@ -182,6 +191,14 @@ def markdown(rows: list, meta: dict) -> str:
               f"| smallest detected | ratio {_num(s['bending_anisotropy_smallest_detected'])}, offset "
               f"{_num(s['off_centre_smallest_detected'])} mm (missed: ratios {', '.join('%.2f' % x for x in s['bending_anisotropy_missed']) or '-'}; "
               f"offsets {', '.join('%.2f' % x for x in s['off_centre_missed']) or '-'} mm) |",
+              f"| smallest detected (profile causes) | shear_ratio {_num(s['bias_shear_softness_smallest_detected'])} "
+              f"(weakest detected, 1 = none; missed: "
+              f"{', '.join('%.2f' % x for x in s['bias_shear_softness_missed']) or '-'}); softening "
+              f"{_num(s['nonlinear_bending_smallest_detected'])} (missed: "
+              f"{', '.join('%.2f' % x for x in s['nonlinear_bending_missed']) or '-'}) |",
+              f"| profile-cause parameter errors (fitted - true) | shear_ratio "
+              f"{', '.join('%+.2f' % x for x in s['profile_param_errors']['bias_shear_softness']) or '-'}; softening "
+              f"{', '.join('%+.2f' % x for x in s['profile_param_errors']['nonlinear_bending']) or '-'} |",
               f"| < 5 min per sample set | discover median {s['discover_seconds_median']:.0f} s, max "
               f"{s['discover_seconds_max']:.0f} s wall; CPU median {s['cpu_seconds_median']:.0f} s, max "
               f"{s['cpu_seconds_max']:.0f} s (generation included in CPU) |"]

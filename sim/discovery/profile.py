@@ -216,50 +216,51 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
     n_obs = m_caps * n_feat
 
     def held_out(cause):
+        """Held-out errors, the fold fits, and each held-out unit's null residual projected on the direction
+        (cause's prediction - null's prediction) fitted WITHOUT that unit: under the null its mean is 0, so
+        the test of a positive mean is not biased by the direction having been chosen to fit the data."""
         e = np.empty(m_caps)
-        fits = []
+        fits, proj, dirs = [], [], []
         for f in fold_sets:
-            p = fit_profile(curves, np.delete(x, f, axis=0).mean(axis=0), w, cause)
+            train = np.delete(x, f, axis=0).mean(axis=0)
+            p = fit_profile(curves, train, w, cause)
             e[f] = np.sum(((x[f] - predict(curves, p, cause)[None]) * w) ** 2, axis=1)
             fits.append(p)
-        return e, fits
+            if cause is not None:
+                p0 = fit_profile(curves, train, w, None)
+                pred0 = predict(curves, p0, None)
+                d = (predict(curves, p, cause) - pred0) * w
+                n = float(np.linalg.norm(d))
+                proj.append(float(((x[f].mean(axis=0) - pred0) * w) @ (d / n)) if n > 0 else 0.0)
+                if n > 0:
+                    dirs.append(d / n)
+        return e, fits, np.asarray(proj), dirs
 
-    e0, fits0 = held_out(None)
+    e0, fits0, _, _ = held_out(None)
     full0 = fit_profile(curves, x.mean(axis=0), w, None)
     null = {"bending_length_m": math.exp(full0["g"]), "held_out_error": float(e0.mean()),
             "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits0]),
             "what": "profile (mean radius and free-harmonic rms per level) fitted by the bending length alone"}
-    # residuals of the null, per held-out unit (specimen means where grouped)
-    resid = np.array([x[f].mean(axis=0) for f in fold_sets]) - predict(curves, full0, None)[None]
     n_units = len(fold_sets)
-    h = 0.01
-    dg = (curves.base(full0["g"] + h) - curves.base(full0["g"] - h)) / (2 * h)
     out = []
     for cause in PROFILE_CAUSES:
         if cause not in curves.causes:
             continue
-        e, fits = held_out(cause)
+        e, fits, proj, dirs = held_out(cause)
         full = fit_profile(curves, x.mean(axis=0), w, cause)
         penalty = 1.0 + 2.0 * 1 / n_obs
         gain = 1.0 - e.sum() / e0.sum() if e0.sum() > 0 else 0.0
         gain_pen = 1.0 - penalty * e.sum() / e0.sum() if e0.sum() > 0 else 0.0
-        # direction of the cause's change, orthogonal (in the weighted metric) to the bending length's
         mags = curves.causes[cause][0]
-        u = curves.change(cause, full["m"] if full["m"] > 0 else float(mags[0]), full0["g"]) * w
-        v = dg * w
-        u = u - v * (u @ v) / (v @ v) if v @ v > 0 else u
-        norm = float(np.linalg.norm(u))
-        if norm == 0:
-            p_sig, z, proj_mean = 1.0, 0.0, 0.0
+        if not dirs:
+            p_sig, z = 1.0, 0.0
         else:
-            u = u / norm
-            proj = (resid * w) @ u
-            proj_mean = float(proj.mean())
-            var_caps = float(proj.var(ddof=1)) / n_units
-            # the simulated curve's own noise: base drapes' seed scatter along u, for the isotropic profile
-            # and for the paired change (two means of n_seeds drapes)
+            u = np.mean(dirs, axis=0)
+            # the simulated curves' own noise along the test direction: the base drapes' seed scatter, for
+            # the isotropic profile and for the paired change (two means of n_seeds drapes)
             var_sim = 2.0 * float(np.sum((u * np.sqrt(curves.seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
-            z = proj_mean / math.sqrt(var_caps + var_sim) if var_caps + var_sim > 0 else 0.0
+            var = float(proj.var(ddof=1)) / n_units + var_sim
+            z = float(proj.mean()) / math.sqrt(var) if var > 0 else 0.0
             p_sig = float(student_t.sf(z, n_units - 1))
         params = magnitude_to_params(cause, full["m"])
         name = next(iter(params))
@@ -269,8 +270,8 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
                     "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits]),
                     "held_out_error": float(e.mean()), "gain": gain, "gain_penalised": gain_pen,
                     "signature_p": p_sig, "signature_z": z,
-                    "signature_test": "one-sided t test of the null's residuals along the cause's profile change "
-                                      "(orthogonal to the bending length's), capture + simulation seed variance",
+                    "signature_test": "one-sided t test of the held-out null residuals projected on the cause's "
+                                      "change fitted without them; capture + simulation seed variance",
                     "extrapolated": bool(full["m"] > float(mags.max())),
                     "significant": bool(gain_pen >= min_gain and p_sig < alpha and full["m"] > 0), "n_params": 1})
     return null, out

@@ -168,9 +168,12 @@ capture-to-capture noise floor {b['noise_rms_radial_mm']:.2f} mm.</p>
 <p><img src="locked_harmonics.png"></p>
 <h2>Candidates ({html.escape(b.get('compared', 'held out'))})</h2>
 <p>off_centre with method "placement" is judged on the placement offsets read off the meshes (its gain is on
-those); causes are ranked by the held-out locked-harmonic error they remove (held_out_reduction_mm2).</p>
-{_table(result['candidates'], ['cause', 'method', 'params', 'params_se', 'rms_radial_mm', 'gain', 'gain_penalised', 'held_out_reduction_mm2', 'signature_p', 'significant'])}
-<p>Not evaluated: {html.escape('; '.join(f"{x['cause']}: {x['reason']}" for x in result['not_evaluated']))}</p>
+those); causes are ranked by the held-out locked-harmonic error they remove (held_out_reduction_mm2).
+nonlinear_bending and bias_shear_softness (method "profile") move no locked harmonic: they are fitted jointly
+with the bending length on the mean radius and the node-harmonic rms per level, their gain and held-out
+error (in noise units) are against the bending length alone, and one is named only when no locked cause is.</p>
+{_table(result['candidates'], ['cause', 'method', 'params', 'params_se', 'rms_radial_mm', 'held_out_error', 'gain', 'gain_penalised', 'held_out_reduction_mm2', 'signature_p', 'significant'])}
+{"<p>Not evaluated: " + html.escape('; '.join(f"{x['cause']}: {x['reason']}" for x in result['not_evaluated'])) + "</p>" if result['not_evaluated'] else ""}
 <p><img src="candidates.png"></p>
 </body></html>
 """
