@@ -110,3 +110,34 @@ def test_a_profile_change_inside_the_simulation_noise_is_not_a_cause():
     cur.seed_var = np.full(2 * L, (3e-3) ** 2)
     rng = np.random.default_rng(31)
     assert verdict(sample(rng, cur, LN_C[1], "nonlinear_bending", 0.4, sd=0.1e-3))[2] == "none"
+
+
+@pytest.mark.slow
+def test_discovery_names_a_hidden_strong_softening_by_simulation():
+    """End to end through the simulator: a strongly softening fabric (the truth drawn here, never passed on)
+    must come out as nonlinear_bending, with its softening and the bending length it was made with."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.pipeline import discover_captures
+    from sim.discovery.placement import mesh_offset
+    from sim.discovery.response import SimSettings
+    from sim.discovery.synthetic import draw_truth, make_sample_set
+    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
+
+    rng = np.random.default_rng(77)
+    truth = draw_truth(rng, causes=("nonlinear_bending",), strength=0.9, bending_length_range_m=(0.022, 0.03))
+    meshes, meta = make_sample_set(truth, n_captures=6, seed=3)
+    captures = []
+    for k, mesh in enumerate(meshes):
+        cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
+        w = mesh_offset(mesh, meta)
+        cap["placement_offset_m"] = [w.real, w.imag]
+        captures.append(cap)
+    result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg), seeds=[5, 6, 7],
+                               settings=SimSettings())
+    v = result["verdict"]
+    assert v["cause"] == "nonlinear_bending", [(c["cause"], c["gain"], c["signature_p"]) for c in result["candidates"]]
+    assert v["params"]["softening"] == pytest.approx(truth.params["softening"], rel=0.5)
+    prof = next(c for c in result["candidates"] if c["cause"] == "nonlinear_bending")
+    # the joint fit recovers the bending length that the isotropic null had to shorten
+    assert abs(math.log(prof["bending_length_m"] / truth.bending_length_m)) < \
+        abs(math.log(result["baseline"]["profile"]["bending_length_m"] / truth.bending_length_m))

@@ -97,13 +97,13 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
 
     from sim.discovery.profile import PROFILE_G_STEPS
 
-    extra = []
-    for dg in PROFILE_G_STEPS:
-        c_ref = bending_length_m * math.exp(dg)
-        if dg != 0.0:
-            extra.append((f"c/{dg}", base_params(c_ref, meta)))
-        extra += [(f"{cause}/{dg}/{k}", dataclasses.replace(base_params(c_ref, meta), **ch).validate())
-                  for cause in PROFILE_CAUSES for k, ch in enumerate(reference_changes(cause))]
+    extra = [(f"c/{dg}", base_params(bending_length_m * math.exp(dg), meta))
+             for dg in sorted({d for c in PROFILE_CAUSES for d in PROFILE_G_STEPS[c]}) if dg != 0.0]
+    for cause in PROFILE_CAUSES:
+        for dg in PROFILE_G_STEPS[cause]:
+            c_ref = base_params(bending_length_m * math.exp(dg), meta)
+            extra += [(f"{cause}/{dg}/{k}", dataclasses.replace(c_ref, **ch).validate())
+                      for k, ch in enumerate(reference_changes(cause))]
     if not refinement.get("_groups"):
         extra += [(f"c/{math.log(f)}", base_params(bending_length_m * f, meta)) for f in (0.8,)]
     resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings, extra=extra)
@@ -112,7 +112,7 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
          if label.startswith("c/")]
     c_groups.append((bending_length_m, resp.base_all))
     curves = build_curves(c_groups, bending_length_m, resp.base_all,
-                          {cause: [(dg, float(m), resp.extra[f"{cause}/{dg}/{k}"]) for dg in PROFILE_G_STEPS
+                          {cause: [(dg, float(m), resp.extra[f"{cause}/{dg}/{k}"]) for dg in PROFILE_G_STEPS[cause]
                                    for k, m in enumerate(reference_magnitudes(cause))] for cause in PROFILE_CAUSES})
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),

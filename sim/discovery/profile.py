@@ -75,7 +75,11 @@ def _lerp(xs: np.ndarray, ys: np.ndarray, x: float) -> np.ndarray:
     return ys[j] + f * (ys[j + 1] - ys[j])
 
 
-PROFILE_G_STEPS = (0.0, 0.3)  # ln c offsets from the base at which each cause's references are simulated
+# ln c offsets from the base at which each cause's references are simulated. Softening's change grows with
+# the bending length (its curvature scale is s c) and a softened drape is fitted by a much shorter isotropic
+# one (dev case: c 19.8 mm, s 1.77 -> 14.3 mm), so it gets a second row at e^0.3 x base; shear softness
+# moves the fitted bending length less (17.8 -> 14.7 mm at shear_ratio 0.21) and keeps one row (CPU).
+PROFILE_G_STEPS = {"nonlinear_bending": (0.0, 0.3), "bias_shear_softness": (0.0,)}
 
 
 @dataclass
