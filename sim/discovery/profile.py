@@ -98,6 +98,16 @@ class ProfileCurves:
     def base(self, g: float) -> np.ndarray:
         return _lerp(self.ln_c, self.x_c, g)
 
+    def interpolation_error(self) -> np.ndarray:
+        """(F,) how far the isotropic profile is from linear in ln c between simulated bending lengths: half
+        the largest miss of an interior point by the line through its neighbours. Stiff drapes are nearly
+        deterministic, so this model error, not the capture noise, is what an extra parameter could fit."""
+        if len(self.ln_c) < 3:
+            return np.zeros(self.x_c.shape[1])
+        miss = [np.abs(self.x_c[k] - _lerp(self.ln_c[[k - 1, k + 1]], self.x_c[[k - 1, k + 1]], self.ln_c[k]))
+                for k in range(1, len(self.ln_c) - 1)]
+        return 0.5 * np.max(miss, axis=0)
+
     def change(self, cause: str, m: float, g: float | None = None) -> np.ndarray:
         """The cause's profile change at magnitude m and bending length ln c = g: linear in m from 0 at each
         simulated bending length, then linear in g between them (extrapolated past them)."""
@@ -200,11 +210,12 @@ def predict(curves: ProfileCurves, fit: dict, cause: str | None) -> np.ndarray:
     return curves.base(fit["g"]) + (curves.change(cause, fit["m"], fit["g"]) if cause is not None else 0.0)
 
 
-def feature_weights(x: np.ndarray, fold_sets: Sequence[np.ndarray]) -> np.ndarray:
-    """1 / per-feature noise: the scatter of the held-out units (specimen means where grouped), floored."""
+def feature_weights(x: np.ndarray, fold_sets: Sequence[np.ndarray], model_error: np.ndarray | float = 0.0) -> np.ndarray:
+    """1 / per-feature noise: the scatter of the held-out units (specimen means where grouped), the model's
+    own interpolation error and a floor, in quadrature."""
     units = np.array([x[f].mean(axis=0) for f in fold_sets])
     sd = units.std(axis=0, ddof=1) if len(units) > 1 else np.zeros(x.shape[1])
-    return 1.0 / np.sqrt(sd ** 2 + FEATURE_FLOOR_M ** 2)
+    return 1.0 / np.sqrt(sd ** 2 + np.asarray(model_error) ** 2 + FEATURE_FLOOR_M ** 2)
 
 
 def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_sets: Sequence[np.ndarray],
@@ -216,7 +227,8 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
 
     x = profile_features(captures)
     m_caps, n_feat = x.shape
-    w = feature_weights(x, fold_sets)
+    model_error = curves.interpolation_error()
+    w = feature_weights(x, fold_sets, model_error)
     n_obs = m_caps * n_feat
 
     def held_out(cause):
@@ -263,6 +275,8 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
             # the simulated curves' own noise along the test direction: the base drapes' seed scatter, for
             # the isotropic profile and for the paired change (two means of n_seeds drapes)
             var_sim = 2.0 * float(np.sum((u * np.sqrt(curves.seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
+            # and its interpolation error along u (a systematic miss, same sign for every unit)
+            var_sim += float(np.sum(u * model_error * w) ** 2)
             var = float(proj.var(ddof=1)) / n_units + var_sim
             z = float(proj.mean()) / math.sqrt(var) if var > 0 else 0.0
             p_sig = float(student_t.sf(z, n_units - 1))
