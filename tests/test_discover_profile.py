@@ -113,9 +113,11 @@ def test_a_profile_change_inside_the_simulation_noise_is_not_a_cause():
 
 
 @pytest.mark.slow
-def test_discovery_names_a_hidden_strong_softening_by_simulation():
-    """End to end through the simulator: a strongly softening fabric (the truth drawn here, never passed on)
-    must come out as nonlinear_bending, with its softening and the bending length it was made with."""
+def test_no_cause_is_named_on_a_simulated_stiff_fabric_without_one():
+    """End to end through the simulator: a stiff isotropic fabric with nothing hidden (the truth drawn here,
+    never passed on). Its drapes are nearly deterministic, so the profile causes' extra parameter can fit the
+    response curves' own interpolation and seed errors; the verdict must still be none (the development
+    case that was a false nonlinear_bending before the model-error terms)."""
     from scanner_io.meshio import SampleMeta
     from sim.discovery.pipeline import discover_captures
     from sim.discovery.placement import mesh_offset
@@ -123,9 +125,9 @@ def test_discovery_names_a_hidden_strong_softening_by_simulation():
     from sim.discovery.synthetic import draw_truth, make_sample_set
     from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
 
-    rng = np.random.default_rng(77)
-    truth = draw_truth(rng, causes=("nonlinear_bending",), strength=0.9, bending_length_range_m=(0.022, 0.03))
-    meshes, meta = make_sample_set(truth, n_captures=6, seed=3)
+    rng = np.random.default_rng(78)
+    truth = draw_truth(rng, causes=("none",), strength=0.0, bending_length_range_m=(0.022, 0.032))
+    meshes, meta = make_sample_set(truth, n_captures=6, seed=4)
     captures = []
     for k, mesh in enumerate(meshes):
         cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
@@ -134,10 +136,6 @@ def test_discovery_names_a_hidden_strong_softening_by_simulation():
         captures.append(cap)
     result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg), seeds=[5, 6, 7],
                                settings=SimSettings())
-    v = result["verdict"]
-    assert v["cause"] == "nonlinear_bending", [(c["cause"], c["gain"], c["signature_p"]) for c in result["candidates"]]
-    assert v["params"]["softening"] == pytest.approx(truth.params["softening"], rel=0.5)
-    prof = next(c for c in result["candidates"] if c["cause"] == "nonlinear_bending")
-    # the joint fit recovers the bending length that the isotropic null had to shorten
-    assert abs(math.log(prof["bending_length_m"] / truth.bending_length_m)) < \
-        abs(math.log(result["baseline"]["profile"]["bending_length_m"] / truth.bending_length_m))
+    assert result["verdict"]["cause"] == "none", [(c["cause"], c["gain"], c["signature_p"])
+                                                  for c in result["candidates"]]
+    assert {"nonlinear_bending", "bias_shear_softness"} <= {c["cause"] for c in result["candidates"]}

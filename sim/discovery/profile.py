@@ -274,7 +274,11 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
             u = np.mean(dirs, axis=0)
             # the simulated curves' own noise along the test direction: the base drapes' seed scatter, for
             # the isotropic profile and for the paired change (two means of n_seeds drapes)
-            var_sim = 2.0 * float(np.sum((u * np.sqrt(curves.seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
+            # the response drapes' seed scatter is estimated from only a few seeds (3 stiff drapes that fell
+            # into the same node count say ~0), while the captures are drapes of other seeds: take the larger
+            # of the two per feature (development none case 15, c 24.5 mm, was a false cause without this)
+            seed_var = np.maximum(curves.seed_var, x.var(axis=0, ddof=1))
+            var_sim = 2.0 * float(np.sum((u * np.sqrt(seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
             # and its interpolation error along u (a systematic miss, same sign for every unit)
             var_sim += float(np.sum(u * model_error * w) ** 2)
             var = float(proj.var(ddof=1)) / n_units + var_sim
