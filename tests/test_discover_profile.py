@@ -13,37 +13,34 @@ from sim.discovery.select import ALPHA, MIN_GAIN, folds
 
 Z = (-0.005, -0.015, -0.025, -0.035, -0.045, -0.055)
 L = len(Z)
-LN_C = np.log([0.016, 0.02, 0.025])
-# isotropic profile: the mean radius grows down the levels and with ln c; free rms barely moves with c
-RADIUS = np.array([92, 97, 101, 105, 109, 112]) * 1e-3
-D_RADIUS_DG = np.array([0.5, 4, 8, 12, 15, 17]) * 1e-3  # per unit ln c
-FREE = np.array([2, 5, 8, 10, 12, 12]) * 1e-3
-D_FREE_DG = np.array([0.1, 0.3, 0.5, 0.5, 0.3, 0.2]) * 1e-3
-# cause changes at the references (the shapes measured by simulation at c = 13 mm, docs/discovery.md)
-SOFT_CHANGE = np.concatenate([np.array([-0.1, -0.4, -0.9, -1.5, -2.0, -2.2]), np.array([-0.2, -0.6, -0.9, -1.1, -1.0, -0.5])]) * 1e-3
-SHEAR_CHANGE = np.concatenate([np.array([-1.0, -1.5, -2.6, -4.0, -5.5, -6.0]), np.array([-0.7, -0.6, -0.7, -0.9, -1.0, 0.6])]) * 1e-3
+LN_C = np.log([0.021, 0.026, 0.032])
+# isotropic profile (the simulator's at c = 26 mm): the mean radius per level and its change per unit ln c
+RADIUS = np.array([96.4, 109.3, 119.7, 127.2, 131.9, 133.4]) * 1e-3
+D_RADIUS_DG = np.array([16.8, 36.7, 42.9, 34.0, 21.5, 18.2]) * 1e-3
+# cause changes (the simulator's at c = 26 mm: softening 1.6, shear_ratio 0.1; docs/discovery.md)
+SOFT_CHANGE = np.array([-2.9, -7.6, -11.1, -11.3, -10.2, -8.8]) * 1e-3
+SHEAR_CHANGE = np.array([-1.6, -2.9, -4.2, -4.3, -4.9, -4.4]) * 1e-3
 
 
 def curves() -> ProfileCurves:
-    x_c = np.array([np.concatenate([RADIUS + D_RADIUS_DG * (g - LN_C[1]), FREE + D_FREE_DG * (g - LN_C[1])])
-                    for g in LN_C])
+    x_c = np.array([RADIUS + D_RADIUS_DG * (g - LN_C[1]) for g in LN_C])
     mags_soft, mags_shear = np.array([0.7, 2.0]), np.array([0.5, 0.85])
     # the change saturates with magnitude, as the simulator's does
-    soft = np.array([SOFT_CHANGE * m / (1 + 0.3 * m) for m in mags_soft])
-    shear = np.array([SHEAR_CHANGE * (m / 0.85) ** 2 for m in mags_shear])
-    return ProfileCurves(LN_C, x_c, float(LN_C[1]), np.full(2 * L, (0.3e-3) ** 2), 3,
+    soft = np.array([SOFT_CHANGE * (m / 1.6) / (1 + 0.3 * (m - 1.6)) for m in mags_soft])
+    shear = np.array([SHEAR_CHANGE * (m / 0.9) ** 2 for m in mags_shear])
+    return ProfileCurves(LN_C, x_c, float(LN_C[1]), np.full(L, (0.3e-3) ** 2), 3,
                          {"nonlinear_bending": (mags_soft, LN_C[1:2], soft[None]),
                           "bias_shear_softness": (mags_shear, LN_C[1:2], shear[None])})
 
 
 def captures_with(features: np.ndarray, rng) -> list[dict]:
-    """Capture dicts whose profile features are ``features`` (M, 2L): mean radius a0/2, and the free rms
-    carried by one node harmonic (k = 6) of random phase."""
+    """Capture dicts whose mean radius per level is ``features`` (M, L), with a node harmonic (k = 6) of
+    random phase that the profile must ignore."""
     caps = []
     for m, x in enumerate(features):
         levels = []
         for li, z in enumerate(Z):
-            node = math.sqrt(2) * x[L + li] * np.exp(1j * rng.uniform(0, 2 * np.pi))
+            node = 0.01 * np.exp(1j * rng.uniform(0, 2 * np.pi))
             a = [2 * x[li], 0, 0, 0, 0, 0, node.real]
             b = [0, 0, 0, 0, 0, 0, -node.imag]
             levels.append({"z_m": z, "a": a, "b": b})
@@ -53,7 +50,7 @@ def captures_with(features: np.ndarray, rng) -> list[dict]:
 
 def sample(rng, cur, g, cause=None, m=0.0, n=6, sd=0.6e-3):
     x = cur.base(g) + (cur.change(cause, m) if cause else 0.0)
-    return captures_with(x[None] + rng.normal(0, sd, (n, 2 * L)), rng)
+    return captures_with(x[None] + rng.normal(0, sd, (n, L)), rng)
 
 
 def verdict(caps):
@@ -64,23 +61,23 @@ def verdict(caps):
     return null, cands, (best["cause"] if best else "none"), best
 
 
-def test_features_read_back_the_mean_radius_and_free_rms():
+def test_features_read_back_the_mean_radius():
     rng = np.random.default_rng(0)
-    x = np.concatenate([RADIUS, FREE])[None].repeat(3, axis=0)
+    x = RADIUS[None].repeat(3, axis=0)
     assert np.allclose(profile_features(captures_with(x, rng)), x, atol=1e-12)
 
 
 def test_the_bending_length_alone_is_fitted_where_no_cause_is_hidden():
     cur = curves()
     target = cur.base(LN_C[1] + 0.1)
-    p = fit_profile(cur, target, np.ones(2 * L), None)
+    p = fit_profile(cur, target, np.ones(L), None)
     assert p["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.01)
     # a joint fit of a softening must find none, and keep the bending length
-    q = fit_profile(cur, target, np.ones(2 * L), "nonlinear_bending")
+    q = fit_profile(cur, target, np.ones(L), "nonlinear_bending")
     assert q["m"] < 0.1 and q["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.02)
 
 
-@pytest.mark.parametrize("cause,m", [("nonlinear_bending", 1.5), ("bias_shear_softness", 0.8)])
+@pytest.mark.parametrize("cause,m", [("nonlinear_bending", 1.5), ("bias_shear_softness", 0.85)])
 def test_a_hidden_profile_cause_is_named_with_its_magnitude(cause, m):
     rng = np.random.default_rng(7 + int(10 * m))
     cur = curves()
@@ -104,12 +101,15 @@ def test_no_profile_cause_is_named_on_noise():
 
 
 def test_a_profile_change_inside_the_simulation_noise_is_not_a_cause():
-    # the captures carry a softening-like change as large as the response drapes' own seed scatter: with
-    # that scatter in the test's variance it must not be named
+    # the captures (sd 0.1 mm) carry a softening change of norm ~2 mm over the levels, smaller than the
+    # response drapes' own seed scatter along it (3 mm per level and drape, ~2.4 mm for the curve of 3
+    # seeds): with that scatter in the test's variance it must not be named
     cur = curves()
-    cur.seed_var = np.full(2 * L, (3e-3) ** 2)
+    cur.seed_var = np.full(L, (3e-3) ** 2)
     rng = np.random.default_rng(31)
-    assert verdict(sample(rng, cur, LN_C[1], "nonlinear_bending", 0.4, sd=0.1e-3))[2] == "none"
+    change = cur.change("nonlinear_bending", 0.1)
+    assert 1e-3 < np.linalg.norm(change) < 3e-3 * math.sqrt(2 / 3)
+    assert verdict(sample(rng, cur, LN_C[1], "nonlinear_bending", 0.1, sd=0.1e-3))[2] == "none"
 
 
 @pytest.mark.slow

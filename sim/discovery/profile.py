@@ -9,7 +9,8 @@ soft bias shear pulls the top level (5 mm below the rim, which the bending lengt
 changes the mean-radius profile's slope down the levels. So the profile of one capture is the feature
 vector
 
-    x = [mean radius a0/2 per level (L), rms amplitude of the free harmonics k >= 3 per level (L)]   (m)
+    x = [mean radius a0/2 per level (L)]   (m)   (the free harmonics' rms is measured but left out: see
+                                                  :data:`USE_FREE_RMS`)
 
 and a profile model predicts it from the bending length (ln c: ``g``) and the cause's magnitude ``m``
 (softening s; 1 - shear_ratio), both through simulation with common random numbers:
@@ -61,9 +62,20 @@ def magnitude_to_params(cause: str, m: float) -> dict:
     return {"softening": float(m)} if cause == "nonlinear_bending" else {"shear_ratio": float(1.0 - m)}
 
 
+# The free harmonics' rms (k >= 3) would tell softening from a shorter bending length at soft c (measured:
+# 0.3-1.6 mm weaker node harmonics at equal mean radius), but it is not used: it also moves with where the
+# nodes lock onto each capture's placement error and with the node-count mix of the few response seeds, a
+# systematic mismatch that made development none case 15 (c 24.5 mm) a false cause with it (p 0.004) and
+# not without it (p 0.022). The mean radius is insensitive to a small offset (second order in d / R).
+USE_FREE_RMS = False
+
+
 def profile_features(captures: Sequence[dict]) -> np.ndarray:
-    """(M, 2L): mean radius per level, then the rms amplitude of harmonics k >= 3 per level (m)."""
+    """(M, L) mean radius a0/2 per level (m); with :data:`USE_FREE_RMS`, (M, 2L) with the rms amplitude of
+    harmonics k >= 3 per level appended."""
     h, c = harmonic_stack(list(captures), None)
+    if not USE_FREE_RMS:
+        return h
     free = np.sqrt(0.5 * np.sum(np.abs(c[:, :, 2:]) ** 2, axis=2))
     return np.concatenate([h, free], axis=1)
 
