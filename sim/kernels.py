@@ -10,7 +10,13 @@ and CUDA) and writes the next state into a second buffer.
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
+
+# Nothing differentiates through these kernels: without the adjoint code the module compiles in about a third
+# of the time (sm_90: the backward step kernels were 3.5x the forward ones' code).
+wp.set_module_options({"enable_backward": False})
 
 # Columns of the per-cloth parameter table (float32). Kept in sync with sim/model.py.
 P_H = 0  # grid spacing (m)
@@ -111,7 +117,7 @@ def pedestal_sdf(p: wp.vec3, rp: float, re: float):
 
 
 @wp.func
-def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), axis: int, fl: int, tid: int, stride: int,
+def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), axis: int, fl: int, tid: int, stride: int,
               fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
     """Force on a node from the three second-difference triplets along one grid direction (neighbour
     ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2, times the
@@ -137,21 +143,24 @@ def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), axis: int
 
 
 @wp.func
-def twist_cell(x: wp.array(dtype=wp.vec3), i00: int, nx: int, sign: float, k: float, soft: float):
+def twist_cell(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), i00: int, nx: int, sign: float, k: float,
+               soft: float):
     """Force on one corner of cell with lower-left node i00 from its mixed difference t = x00 - x10 - x01 + x11
-    (energy k/2 |t|^2); ``sign`` is +1 on the 00/11 diagonal, -1 on 10/01."""
+    (energy k/2 |t|^2 times the cell's clamp weight ``cw[i00][3]``, 1 except across the clamp circle,
+    builder.twist_weights); ``sign`` is +1 on the 00/11 diagonal, -1 on 10/01."""
     t = x[i00] - x[i00 + 1] - x[i00 + nx] + x[i00 + nx + 1]
-    return -sign * soft_weight(k, soft, t) * t
+    return -sign * cw[i00][3] * soft_weight(k, soft, t) * t
 
 
 @wp.kernel
 def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
-                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec3),
+                mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec4),
                 nx: int, ny: int, ncell: int, icx: float, icy: float, record: int,
                 stats: wp.array2d(dtype=wp.float32)):
     """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact).
-    ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped)."""
+    ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped, twist
+    weight of the cell whose lower-left corner is the node)."""
     tid = wp.tid()
     b = tid // ncell
     c = tid - b * ncell
@@ -200,13 +209,13 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
     kt = prm[b, P_BT]
     if (m & F_CMM) != 0:
-        f = f + twist_cell(x, tid - nx - 1, nx, 1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - nx - 1, nx, 1.0, kt, soft)
     if (m & F_CPM) != 0:
-        f = f + twist_cell(x, tid - nx, nx, -1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - nx, nx, -1.0, kt, soft)
     if (m & F_CMP) != 0:
-        f = f + twist_cell(x, tid - 1, nx, -1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid - 1, nx, -1.0, kt, soft)
     if (m & F_CPP) != 0:
-        f = f + twist_cell(x, tid, nx, 1.0, kt, soft)
+        f = f + twist_cell(x, cw, tid, nx, 1.0, kt, soft)
 
     dt = prm[b, P_DT]
     damp = prm[b, P_DAMP]
@@ -267,3 +276,198 @@ def window_kernel(x: wp.array(dtype=wp.vec3), x_snap: wp.array(dtype=wp.vec3), m
     xi = x[tid]
     wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - x_snap[tid]))
     x_snap[tid] = xi
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Fast step (the default, sim.solver.solve(kernel="fast")): the same physics as step_kernel, operation for
+# operation, with a memory layout and thread mapping chosen for the GPU:
+# * on CUDA a structure-of-arrays state, x[k, node] (k = 0, 1, 2): a warp reading one component of 32
+#   consecutive nodes touches one 128-byte line, where a vec3 array (Warp's vec3 has 4-byte alignment, so it
+#   loads as three scalars) spreads each of the ~75 scalar neighbour loads over three to four lines; on the
+#   CPU (one thread, where a node's three components in one line is what counts) the vec3 layout;
+# * one thread per *moving* node from an index list (``nodes``: global node numbers b*ncell + c): no threads
+#   for grid cells outside the circle or for nodes held by the clamp (the solver keeps both ping-pong buffers
+#   equal there, so skipping them changes nothing), and the solver drops converged cloths from the list;
+# * each per-cloth parameter is read once.
+# Neighbour addressing stays on the grid (tid -/+ 1, tid -/+ nx), exactly as in step_kernel.
+# If the physics of step_kernel changes, make the same change here (tests/test_sim_kernels_fast.py
+# compares the two).
+# ---------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def ld3(a: wp.array2d(dtype=wp.float32), i: int):
+    return wp.vec3(a[0, i], a[1, i], a[2, i])
+
+
+@wp.func
+def ld3(a: wp.array(dtype=wp.vec3), i: int):  # noqa: F811 (a Warp overload: the vec3 layout)
+    return a[i]
+
+
+@wp.func
+def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
+    a[0, i] = p[0]
+    a[1, i] = p[1]
+    a[2, i] = p[2]
+
+
+@wp.func
+def st3(a: wp.array(dtype=wp.vec3), i: int, p: wp.vec3):  # noqa: F811
+    a[i] = p
+
+
+@wp.func
+def clamp_at(cw: wp.array2d(dtype=wp.float32), k: int, i: int):
+    return cw[k, i]
+
+
+@wp.func
+def clamp_at(cw: wp.array(dtype=wp.vec4), k: int, i: int):  # noqa: F811
+    return cw[i][k]
+
+
+@wp.func
+def line_bend_fast(x: Any, cw: Any, axis: int, fl: int, tid: int, stride: int, fm: int, fp: int, f2m: int,
+                   f2p: int, xi: wp.vec3, k: float, soft: float):
+    """line_bend for either layout (x and cw both structure-of-arrays or both vec3)."""
+    f = wp.vec3(0.0)
+    xm = xi
+    xp = xi
+    if (fl & fm) != 0:
+        xm = ld3(x, tid - stride)
+    if (fl & fp) != 0:
+        xp = ld3(x, tid + stride)
+    if (fl & fm) != 0 and (fl & fp) != 0:
+        d = xm - 2.0 * xi + xp
+        f = f + 2.0 * soft_weight(k, soft, d) * d
+    if (fl & f2m) != 0:
+        d = ld3(x, tid - 2 * stride) - 2.0 * xm + xi
+        f = f - clamp_at(cw, axis, tid - stride) * soft_weight(k, soft, d) * d
+    if (fl & f2p) != 0:
+        d = xi - 2.0 * xp + ld3(x, tid + 2 * stride)
+        f = f - clamp_at(cw, axis, tid + stride) * soft_weight(k, soft, d) * d
+    return f
+
+
+@wp.func
+def twist_cell_fast(x: Any, cw: Any, i00: int, nx: int, sign: float, k: float, soft: float):
+    t = ld3(x, i00) - ld3(x, i00 + 1) - ld3(x, i00 + nx) + ld3(x, i00 + nx + 1)
+    return -sign * clamp_at(cw, 3, i00) * soft_weight(k, soft, t) * t
+
+
+@wp.kernel
+def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any, v_out: Any,
+                     mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int,
+                     ncell: int, record: int, stats: wp.array2d(dtype=wp.float32)):
+    """step_kernel for the nodes listed in ``nodes``; state and clamp data either (3, N) structure-of-arrays
+    float32 (the GPU layout) or (N,) vec3 (the CPU layout: one cache line per neighbour)."""
+    tid = nodes[wp.tid()]
+    b = tid // ncell
+    c = tid - b * ncell
+    m = mask[c]
+    if (m & 1) == 0:
+        return
+    xi = ld3(x, tid)
+    vi = ld3(v, tid)
+    if prm[b, P_FROZEN] > 0.5 or (m & F_FIXED) != 0 or clamp_at(cw, 2, tid) > 0.5:  # frozen, rig clamp, held
+        st3(x_out, tid, xi)
+        st3(v_out, tid, wp.vec3(0.0))
+        return
+    h = prm[b, P_H]
+    mass = prm[b, P_MASS]
+    ks = prm[b, P_KS]
+    kd = prm[b, P_KD]
+    g = prm[b, P_G]
+    diag = h * 1.41421356237
+    f = wp.vec3(0.0, 0.0, -mass * g)
+    if (m & F_XP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
+    if (m & F_XM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
+    if (m & F_YP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
+    if (m & F_YM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
+    if (m & F_PP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, diag)
+    if (m & F_MP) != 0:
+        f = f + spring_force(xi, ld3(x, tid + nx - 1), kd, diag)
+    if (m & F_PM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx + 1), kd, diag)
+    if (m & F_MM) != 0:
+        f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
+    soft = prm[b, P_SOFT]
+    f = f + line_bend_fast(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
+    f = f + line_bend_fast(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
+    kt = prm[b, P_BT]
+    if (m & F_CMM) != 0:
+        f = f + twist_cell_fast(x, cw, tid - nx - 1, nx, 1.0, kt, soft)
+    if (m & F_CPM) != 0:
+        f = f + twist_cell_fast(x, cw, tid - nx, nx, -1.0, kt, soft)
+    if (m & F_CMP) != 0:
+        f = f + twist_cell_fast(x, cw, tid - 1, nx, -1.0, kt, soft)
+    if (m & F_CPP) != 0:
+        f = f + twist_cell_fast(x, cw, tid, nx, 1.0, kt, soft)
+
+    dt = prm[b, P_DT]
+    damp = prm[b, P_DAMP]
+    vn = (vi + f * (dt / mass)) / (1.0 + damp * dt)
+    xn = xi + vn * dt
+
+    rp = prm[b, P_RP]
+    s = wp.vec4(0.0, 0.0, 1.0, 1.0)
+    if rp > 0.0:
+        s = pedestal_sdf(xn, rp, prm[b, P_RE])
+    if s[3] < 0.0:  # contact: rarely taken (the overhang's nodes are off the pedestal)
+        mu = prm[b, P_MU]
+        n = wp.vec3(s[0], s[1], s[2])
+        xn = xn - n * s[3]
+        vnn = wp.dot(vn, n)
+        vt = vn - n * vnn
+        removed = wp.max(-vnn, 0.0)
+        vt_len = wp.length(vt)
+        vt_new = wp.vec3(0.0)
+        if vt_len > mu * removed:
+            vt_new = vt * (1.0 - mu * removed / vt_len)
+        xn = xn + (vt_new - vt) * dt
+        vn = vt_new + n * wp.max(vnn, 0.0)
+
+    st3(x_out, tid, xn)
+    st3(v_out, tid, vn)
+    if record != 0:
+        strain = float(0.0)
+        if (m & F_XP) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid + 1) - xi) / h - 1.0))
+        if (m & F_XM) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid - 1) - xi) / h - 1.0))
+        if (m & F_YP) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid + nx) - xi) / h - 1.0))
+        if (m & F_YM) != 0:
+            strain = wp.max(strain, wp.abs(wp.length(ld3(x, tid - nx) - xi) / h - 1.0))
+        resid = wp.length((vn - vi) / dt + vn * damp) / g
+        speed = wp.length(vn)
+        ok = wp.isfinite(xn) and wp.isfinite(vn)
+        if not ok:
+            stats[b, S_BAD] = 1.0
+        else:
+            wp.atomic_max(stats, b, S_RESID, resid)
+            wp.atomic_max(stats, b, S_SPEED, speed)
+            wp.atomic_max(stats, b, S_STRAIN, strain)
+
+
+@wp.kernel
+def window_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, x_snap: Any, ncell: int,
+                       stats: wp.array2d(dtype=wp.float32)):
+    """window_kernel for the listed (moving) nodes, either layout."""
+    tid = nodes[wp.tid()]
+    xi = ld3(x, tid)
+    wp.atomic_max(stats, tid // ncell, S_DISP, wp.length(xi - ld3(x_snap, tid)))
+    st3(x_snap, tid, xi)
+
+
+# the two layouts of the fast kernels, compiled with the module
+for _t, _c in ((wp.array2d(dtype=wp.float32), wp.array2d(dtype=wp.float32)),
+               (wp.array(dtype=wp.vec3), wp.array(dtype=wp.vec4))):
+    wp.overload(step_kernel_fast, {"x": _t, "v": _t, "x_out": _t, "v_out": _t, "cw": _c})
+    wp.overload(window_kernel_fast, {"x": _t, "x_snap": _t})

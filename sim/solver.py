@@ -29,6 +29,9 @@ from sim.state import State
 
 BLOWUP_SPEED = 30.0  # m/s: a falling 30 cm drape never exceeds ~2 m/s
 BLOWUP_STRAIN = 0.5  # springs stretched by 50 % mean the explicit step has diverged
+# The step kernel solve uses unless told: "reference" (kernels.step_kernel) until the fast kernel's GPU speed-up
+# is measured (benchmarks/gpu/kernel_compare.py); both give the same result (tests/test_sim_kernels_fast.py).
+DEFAULT_KERNEL = "reference"
 
 
 class InstabilityError(RuntimeError):
@@ -65,8 +68,10 @@ class SolveProgress:
         """A copy of the current node positions, (B, ncell, 3) float64, or (ncell, 3) of one ``cloth``."""
         ncell = self.model.grid.ncell
         if cloth is None:
-            return self.state.x.numpy().astype(np.float64).reshape(self.model.n_cloths, ncell, 3)
+            return self.state.positions().reshape(self.model.n_cloths, ncell, 3)
         # a slice of the Warp array: on a GPU only that cloth crosses to the host
+        if self.state.soa:  # (3, N) rows, one per component
+            return np.ascontiguousarray(self.state.x[:, cloth * ncell:(cloth + 1) * ncell].numpy().T, dtype=np.float64)
         return self.state.x[cloth * ncell:(cloth + 1) * ncell].numpy().astype(np.float64)
 
 
@@ -132,7 +137,8 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
-          history: list | None = None, use_graph: bool | None = None, callback=None) -> SolveResult:
+          history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
+          block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
@@ -140,33 +146,69 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     check's convergence and instability tests); returning ``False`` stops the solve, which then raises
     :class:`SolveCancelled` (any other return value goes on; an exception the callback raises propagates
     unchanged). It runs on the solver's thread, so it should be quick (throttle anything heavy).
-    ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only)."""
+    ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only).
+    ``kernel``: "fast" (kernels.step_kernel_fast: threads only for moving nodes of unconverged cloths,
+    structure-of-arrays state on CUDA) or "reference" (kernels.step_kernel, one thread per grid cell); same
+    physics. None: DEFAULT_KERNEL.
+    ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
+    threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
+    on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up."""
     import warp as wp
+
+    kernel = DEFAULT_KERNEL if kernel is None else kernel
+    if kernel not in ("fast", "reference"):
+        raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")
+    fast = kernel == "fast"
 
     device = model.device
     compile_s = load_kernels(device)
+    if soa is None:
+        soa = wp.get_device(device).is_cuda
     if model.mask_wp is None:
         model.upload()
     B, g = model.n_cloths, model.grid
     check_every = max(2, int(check_every) // 2 * 2)  # even: the ping-pong buffers end where they started
-    a = State.from_numpy(init, device)
-    b_state = State.like(a)
+    a = State.from_numpy(init, device, soa=fast and soa)
+    # the fast kernel skips held nodes (and converged cloths): both buffers must agree there from the start
+    b_state = a.copy() if fast else State.like(a)
     stats = wp.zeros((B, K.NSTAT), dtype=wp.float32, device=device)
     snap = wp.clone(a.x)
     prm = model.prm.copy()
     prm[:, K.P_FROZEN] = 0.0
     model.prm_wp.assign(prm)
     dim = B * g.ncell
-
-    # Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
-    # small batches, so the argument packing is done once, for both buffer directions and record flags.
+    if fast:
+        listed = model.moving_nodes() if skip_held else np.broadcast_to(g.active, (B, g.ncell))
+    launch_opts = {} if block_dim is None else {"block_dim": int(block_dim)}
     launches = {}
-    for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
-        for record in (0, 1):
-            launches[direction, record] = wp.launch(
-                K.step_kernel, dim=dim, device=device, record_cmd=True,
-                inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny, g.ncell,
-                        float(g.icx), float(g.icy), record, stats])
+    window = None
+
+    def pack_launches():
+        """Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
+        small batches, so the argument packing is done once, for both buffer directions and record flags.
+        The fast kernel's node list holds the moving nodes of the cloths that still run."""
+        nonlocal window
+        if fast:
+            nodes = wp.array(np.flatnonzero(listed & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
+                             dtype=wp.int32, device=device)
+            window = (K.window_kernel_fast, len(nodes), [nodes, a.x, snap, g.ncell, stats])
+        else:
+            window = (K.window_kernel, dim, [a.x, snap, model.mask_wp, g.ncell, stats])
+        for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
+            for record in (0, 1):
+                if fast:
+                    launches[direction, record] = wp.launch(
+                        K.step_kernel_fast, dim=len(nodes), device=device, record_cmd=True, **launch_opts,
+                        inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp,
+                                model.clamp_soa_wp if a.soa else model.clamp_wp,
+                                g.nx, g.ncell, record, stats])
+                else:
+                    launches[direction, record] = wp.launch(
+                        K.step_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
+                        inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny,
+                                g.ncell, float(g.icx), float(g.icy), record, stats])
+
+    pack_launches()
 
     def chunk(n: int):
         for s in range(n):
@@ -195,7 +237,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             wp.capture_launch(graph)
         else:
             chunk(n)
-        wp.launch(K.window_kernel, dim=dim, device=device, inputs=[a.x, snap, model.mask_wp, g.ncell, stats])
+        wp.launch(window[0], dim=window[1], device=device, inputs=window[2])
         done += n
         st = stats.numpy()
         live = (prm[:, K.P_FROZEN] < 0.5)
@@ -226,6 +268,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                 changed = True
         if changed:
             model.prm_wp.assign(prm)
+            if fast and not np.all(prm[:, K.P_FROZEN] > 0.5):  # drop the frozen cloths' nodes: re-pack, re-capture
+                pack_launches()
+                graph = None
         if callback is not None:
             seen = SolveProgress(model=model, steps=done, speed=st[:, K.S_DISP] / (n * model.prm[:, K.P_DT]),
                                  residual=st[:, K.S_RESID].copy(), converged=converged.copy(),
