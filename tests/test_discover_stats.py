@@ -152,7 +152,10 @@ def test_residual_spectrum_refuses_mismatched_levels():
 def test_confusion_design_covers_every_stratum():
     from sim.discovery.confusion import EVALUATED_CAUSES, design
 
-    strata = {(d["cause"], d["magnitude_bin"], d["stiffness_bin"]) for d in map(design, range(12))}
-    assert len(strata) == 12 and {s[0] for s in strata} == set(EVALUATED_CAUSES)
-    soft, stiff = design(0)["bending_length_range_m"], design(6)["bending_length_range_m"]
+    n = len(EVALUATED_CAUSES)
+    assert set(EVALUATED_CAUSES) == {"none", "bending_anisotropy", "off_centre", "bias_shear_softness",
+                                     "nonlinear_bending"}
+    strata = {(d["cause"], d["magnitude_bin"], d["stiffness_bin"]) for d in map(design, range(4 * n))}
+    assert len(strata) == 4 * n and {s[0] for s in strata} == set(EVALUATED_CAUSES)
+    soft, stiff = design(0)["bending_length_range_m"], design(2 * n)["bending_length_range_m"]
     assert soft[1] <= stiff[0]
