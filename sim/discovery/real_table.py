@@ -19,6 +19,8 @@ def _params(p: dict) -> str:
 
 def _candidate(c: dict) -> str:
     extra = f", {c['held_out_reduction_mm2']:.2f}" if "held_out_reduction_mm2" in c else ""
+    if c.get("method", "").startswith("profile"):  # its magnitude and the jointly fitted bending length
+        extra = f", {_params(c['params'])}, c {1000 * c['bending_length_m']:.1f} mm"
     return f"{c['cause']} {c['gain']:.2f}, p {c['signature_p']:.1e}{extra}" + (" *" if c["significant"] else "")
 
 
