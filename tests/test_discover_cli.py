@@ -32,7 +32,8 @@ def test_generator_hides_the_truth_and_captures_differ(tmp_path):
 def test_draw_truth_spans_the_catalogue():
     rng = np.random.default_rng(0)
     truths = [draw_truth(rng) for _ in range(60)]
-    assert {t.cause for t in truths} == {"none", "bending_anisotropy", "off_centre"}
+    assert {t.cause for t in truths} == {"none", "bending_anisotropy", "off_centre", "bias_shear_softness",
+                                         "nonlinear_bending"}
     ratios = [t.params["ratio"] for t in truths if t.cause == "bending_anisotropy"]
     assert min(ratios) < 1.5 and max(ratios) > 2.2
     assert all(t.params == {} for t in truths if t.cause == "none")

@@ -248,11 +248,13 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
         (cause's prediction - null's prediction) fitted WITHOUT that unit: under the null its mean is 0, so
         the test of a positive mean is not biased by the direction having been chosen to fit the data."""
         e = np.empty(m_caps)
+        e_m2 = np.empty(m_caps)  # the same, unweighted: mean square over the features (m^2)
         fits, proj, dirs = [], [], []
         for f in fold_sets:
             train = np.delete(x, f, axis=0).mean(axis=0)
             p = fit_profile(curves, train, w, cause)
             e[f] = np.sum(((x[f] - predict(curves, p, cause)[None]) * w) ** 2, axis=1)
+            e_m2[f] = np.mean((x[f] - predict(curves, p, cause)[None]) ** 2, axis=1)
             fits.append(p)
             if cause is not None:
                 p0 = fit_profile(curves, train, w, None)
@@ -262,11 +264,12 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
                 proj.append(float(((x[f].mean(axis=0) - pred0) * w) @ (d / n)) if n > 0 else 0.0)
                 if n > 0:
                     dirs.append(d / n)
-        return e, fits, np.asarray(proj), dirs
+        return e, fits, np.asarray(proj), dirs, e_m2
 
-    e0, fits0, _, _ = held_out(None)
+    e0, fits0, _, _, e0_m2 = held_out(None)
     full0 = fit_profile(curves, x.mean(axis=0), w, None)
     null = {"bending_length_m": math.exp(full0["g"]), "held_out_error": float(e0.mean()),
+            "rms_radial_mm": 1000 * math.sqrt(float(e0_m2.mean())),
             "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits0]),
             "what": "profile (mean radius and free-harmonic rms per level) fitted by the bending length alone"}
     n_units = len(fold_sets)
@@ -274,7 +277,7 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
     for cause in PROFILE_CAUSES:
         if cause not in curves.causes:
             continue
-        e, fits, proj, dirs = held_out(cause)
+        e, fits, proj, dirs, e_m2 = held_out(cause)
         full = fit_profile(curves, x.mean(axis=0), w, cause)
         penalty = 1.0 + 2.0 * 1 / n_obs
         gain = 1.0 - e.sum() / e0.sum() if e0.sum() > 0 else 0.0
@@ -302,7 +305,10 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
         out.append({"cause": cause, "method": "profile (joint fit with the bending length)", "params": params,
                     "params_se": {name: se}, "bending_length_m": math.exp(full["g"]),
                     "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits]),
-                    "held_out_error": float(e.mean()), "gain": gain, "gain_penalised": gain_pen,
+                    "held_out_error": float(e.mean()),
+                    # held-out rms misfit of the mean radius per level (mm): the profile's, not harmonics 1-2
+                    "rms_radial_mm": 1000 * math.sqrt(float(e_m2.mean())),
+                    "gain": gain, "gain_penalised": gain_pen,
                     "signature_p": p_sig, "signature_z": z,
                     "signature_test": "one-sided t test of the held-out null residuals projected on the cause's "
                                       "change fitted without them; capture + simulation seed variance",
