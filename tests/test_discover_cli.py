@@ -32,7 +32,8 @@ def test_generator_hides_the_truth_and_captures_differ(tmp_path):
 def test_draw_truth_spans_the_catalogue():
     rng = np.random.default_rng(0)
     truths = [draw_truth(rng) for _ in range(60)]
-    assert {t.cause for t in truths} == {"none", "bending_anisotropy", "off_centre"}
+    assert {t.cause for t in truths} == {"none", "bending_anisotropy", "off_centre", "bias_shear_softness",
+                                         "nonlinear_bending"}
     ratios = [t.params["ratio"] for t in truths if t.cause == "bending_anisotropy"]
     assert min(ratios) < 1.5 and max(ratios) > 2.2
     assert all(t.params == {} for t in truths if t.cause == "none")
@@ -51,7 +52,8 @@ def test_discover_names_a_hidden_anisotropy(tmp_path, cli):
     assert {"rms_radial_mm"} <= set(result["baseline"])
     for c in result["candidates"]:
         assert {"cause", "params", "rms_radial_mm", "gain", "significant"} <= set(c)
-    assert {x["cause"] for x in result["not_evaluated"]} == {"bias_shear_softness", "nonlinear_bending"}
+    assert result["not_evaluated"] == []
+    assert {"bias_shear_softness", "nonlinear_bending"} <= {c["cause"] for c in result["candidates"]}
     # meshes in: the placement is read off them, and off_centre is judged on it
     assert any(c["cause"] == "off_centre" and c.get("method", "").startswith("placement") for c in result["candidates"])
     assert result["baseline"]["bending_length_refinement"]["refined"]

@@ -1,0 +1,141 @@
+"""The profile causes (nonlinear bending, bias shear softness): joint fit with the bending length, held out,
+on capture dicts built from known profile curves (no simulation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.discovery.profile import ProfileCurves, fit_profile, profile_candidates, profile_features
+from sim.discovery.select import ALPHA, MIN_GAIN, folds
+
+Z = (-0.005, -0.015, -0.025, -0.035, -0.045, -0.055)
+L = len(Z)
+LN_C = np.log([0.021, 0.026, 0.032])
+# isotropic profile (the simulator's at c = 26 mm): the mean radius per level and its change per unit ln c
+RADIUS = np.array([96.4, 109.3, 119.7, 127.2, 131.9, 133.4]) * 1e-3
+D_RADIUS_DG = np.array([16.8, 36.7, 42.9, 34.0, 21.5, 18.2]) * 1e-3
+# cause changes (the simulator's at c = 26 mm: softening 1.6, shear_ratio 0.1; docs/discovery.md)
+SOFT_CHANGE = np.array([-2.9, -7.6, -11.1, -11.3, -10.2, -8.8]) * 1e-3
+SHEAR_CHANGE = np.array([-1.6, -2.9, -4.2, -4.3, -4.9, -4.4]) * 1e-3
+
+
+def curves() -> ProfileCurves:
+    x_c = np.array([RADIUS + D_RADIUS_DG * (g - LN_C[1]) for g in LN_C])
+    mags_soft, mags_shear = np.array([0.7, 2.0]), np.array([0.5, 0.85])
+    # the change saturates with magnitude, as the simulator's does
+    soft = np.array([SOFT_CHANGE * (m / 1.6) / (1 + 0.3 * (m - 1.6)) for m in mags_soft])
+    shear = np.array([SHEAR_CHANGE * (m / 0.9) ** 2 for m in mags_shear])
+    return ProfileCurves(LN_C, x_c, float(LN_C[1]), np.full(L, (0.3e-3) ** 2), 3,
+                         {"nonlinear_bending": (mags_soft, LN_C[1:2], soft[None]),
+                          "bias_shear_softness": (mags_shear, LN_C[1:2], shear[None])})
+
+
+def captures_with(features: np.ndarray, rng) -> list[dict]:
+    """Capture dicts whose mean radius per level is ``features`` (M, L), with a node harmonic (k = 6) of
+    random phase that the profile must ignore."""
+    caps = []
+    for m, x in enumerate(features):
+        levels = []
+        for li, z in enumerate(Z):
+            node = 0.01 * np.exp(1j * rng.uniform(0, 2 * np.pi))
+            a = [2 * x[li], 0, 0, 0, 0, 0, node.real]
+            b = [0, 0, 0, 0, 0, 0, -node.imag]
+            levels.append({"z_m": z, "a": a, "b": b})
+        caps.append({"name": f"c{m}", "levels": levels})
+    return caps
+
+
+def sample(rng, cur, g, cause=None, m=0.0, n=6, sd=0.6e-3):
+    x = cur.base(g) + (cur.change(cause, m) if cause else 0.0)
+    return captures_with(x[None] + rng.normal(0, sd, (n, L)), rng)
+
+
+def verdict(caps):
+    fold_sets = folds(len(caps))
+    null, cands = profile_candidates(caps, curves(), fold_sets, MIN_GAIN, ALPHA / 2)
+    sig = [c for c in cands if c["significant"]]
+    best = max(sig, key=lambda c: c["gain_penalised"], default=None)
+    return null, cands, (best["cause"] if best else "none"), best
+
+
+def test_features_read_back_the_mean_radius():
+    rng = np.random.default_rng(0)
+    x = RADIUS[None].repeat(3, axis=0)
+    assert np.allclose(profile_features(captures_with(x, rng)), x, atol=1e-12)
+
+
+def test_the_bending_length_alone_is_fitted_where_no_cause_is_hidden():
+    cur = curves()
+    target = cur.base(LN_C[1] + 0.1)
+    p = fit_profile(cur, target, np.ones(L), None)
+    assert p["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.01)
+    # a joint fit of a softening must find none, and keep the bending length
+    q = fit_profile(cur, target, np.ones(L), "nonlinear_bending")
+    assert q["m"] < 0.1 and q["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.02)
+
+
+@pytest.mark.parametrize("cause,m", [("nonlinear_bending", 1.5), ("bias_shear_softness", 0.85)])
+def test_a_hidden_profile_cause_is_named_with_its_magnitude(cause, m):
+    rng = np.random.default_rng(7 + int(10 * m))
+    cur = curves()
+    g = LN_C[1] - 0.05
+    null, cands, named, best = verdict(sample(rng, cur, g, cause, m, sd=0.3e-3))
+    assert named == cause
+    value = best["params"]["softening"] if cause == "nonlinear_bending" else 1.0 - best["params"]["shear_ratio"]
+    assert value == pytest.approx(m, rel=0.3)
+    # jointly fitted, the bending length comes back too; the null's is pulled away to mimic the cause
+    assert math.log(best["bending_length_m"]) == pytest.approx(g, abs=0.05)
+    assert best["gain_penalised"] > MIN_GAIN and best["params_se"]
+
+
+def test_no_profile_cause_is_named_on_noise():
+    cur = curves()
+    named = 0
+    for trial in range(20):
+        rng = np.random.default_rng(200 + trial)
+        named += verdict(sample(rng, cur, LN_C[1] + rng.uniform(-0.2, 0.2)))[2] != "none"
+    assert named <= 1
+
+
+def test_a_profile_change_inside_the_simulation_noise_is_not_a_cause():
+    # the captures (sd 0.1 mm) carry a softening change of norm ~2 mm over the levels, smaller than the
+    # response drapes' own seed scatter along it (3 mm per level and drape, ~2.4 mm for the curve of 3
+    # seeds): with that scatter in the test's variance it must not be named
+    cur = curves()
+    cur.seed_var = np.full(L, (3e-3) ** 2)
+    rng = np.random.default_rng(31)
+    change = cur.change("nonlinear_bending", 0.1)
+    assert 1e-3 < np.linalg.norm(change) < 3e-3 * math.sqrt(2 / 3)
+    assert verdict(sample(rng, cur, LN_C[1], "nonlinear_bending", 0.1, sd=0.1e-3))[2] == "none"
+
+
+@pytest.mark.slow
+def test_no_cause_is_named_on_a_simulated_stiff_fabric_without_one():
+    """End to end through the simulator: a stiff isotropic fabric with nothing hidden (the truth drawn here,
+    never passed on). Its drapes are nearly deterministic, so the profile causes' extra parameter can fit the
+    response curves' own interpolation and seed errors; the verdict must still be none (the development
+    case that was a false nonlinear_bending before the model-error terms)."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.pipeline import discover_captures
+    from sim.discovery.placement import mesh_offset
+    from sim.discovery.response import SimSettings
+    from sim.discovery.synthetic import draw_truth, make_sample_set
+    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
+
+    rng = np.random.default_rng(78)
+    truth = draw_truth(rng, causes=("none",), strength=0.0, bending_length_range_m=(0.022, 0.032))
+    meshes, meta = make_sample_set(truth, n_captures=6, seed=4)
+    captures = []
+    for k, mesh in enumerate(meshes):
+        cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
+        w = mesh_offset(mesh, meta)
+        cap["placement_offset_m"] = [w.real, w.imag]
+        captures.append(cap)
+    result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg), seeds=[5, 6, 7],
+                               settings=SimSettings())
+    assert result["verdict"]["cause"] == "none", [(c["cause"], c["gain"], c["signature_p"])
+                                                  for c in result["candidates"]]
+    assert {"nonlinear_bending", "bias_shear_softness"} <= {c["cause"] for c in result["candidates"]}
