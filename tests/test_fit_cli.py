@@ -48,7 +48,11 @@ def test_fit_json_contract_and_export(small_case, cli, tmp_path):
     assert out["model"] == "isotropic"
     for key in ("rms_radial_mm", "dc_percent_measured", "dc_percent_sim", "nodes_measured", "nodes_sim"):
         assert key in out["quality"]
-    assert out["simulations"] == 3 + 2 and out["seconds"] > 0
+    # the budget accounting: every star point (3 per round; a round repeats unshrunk while the minimum is not
+    # bracketed) was simulated with one seed, then the verification point with the 2 final seeds
+    star_points = len(out["evaluations"])
+    assert star_points >= 3 and star_points % 3 == 0
+    assert out["simulations"] == star_points * 1 + 2 and out["seconds"] > 0
     c = out["params"]["bending_length_m"]
     assert 0.015 < c < 0.03  # one coarse round from a 3-set database: a sanity range, not the accuracy test
     assert out["quality"]["dc_percent_measured"] == pytest.approx(np.mean([k["dc_percent"] for k in caps]))
