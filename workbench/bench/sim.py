@@ -256,9 +256,8 @@ def main(argv=None) -> int:
     """Standalone entry for a machine with only numpy and warp (the CLI imports every command module):
     ``python -m workbench.bench.sim --device cuda --json OUT``."""
     import argparse
-    import json
 
-    from workbench.commands.bench import machine_info
+    from workbench.commands.bench import write_suite_json
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--device", default="cpu")
@@ -272,13 +271,7 @@ def main(argv=None) -> int:
         import sim.solver
 
         sim.solver.DEFAULT_KERNEL = args.kernel
-    result = {"machine": machine_info(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "suites": {"sim": run(args)}}
-    text = json.dumps(result, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
-    if args.json == "-":
-        print(text)
-    else:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    write_suite_json("sim", run(args), args.json)
     return 0
 
 

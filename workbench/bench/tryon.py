@@ -65,9 +65,8 @@ def main(argv=None) -> int:
     """Standalone entry for a machine with only numpy and warp: ``python -m workbench.bench.tryon --device cuda
     --json OUT``."""
     import argparse
-    import json
 
-    from workbench.commands.bench import machine_info
+    from workbench.commands.bench import write_suite_json
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--device", default="cpu")
@@ -75,14 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default="-")
     args = ap.parse_args(argv)
-    result = {"machine": machine_info(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-              "suites": {"tryon": run(args)}}
-    text = json.dumps(result, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
-    if args.json == "-":
-        print(text)
-    else:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    write_suite_json("tryon", run(args), args.json)
     return 0
 
 

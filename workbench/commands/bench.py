@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import os
 import platform
 import time
@@ -43,6 +44,19 @@ def machine_info() -> dict:
     except OSError:
         pass
     return info
+
+
+def write_suite_json(suite: str, result: dict, path: str) -> None:
+    """What a suite run on its own (``python -m workbench.bench.SUITE``, e.g. on a GPU box) writes: the same
+    envelope as ``workbench bench``, to ``path`` ('-' = stdout)."""
+    text = json.dumps({"machine": machine_info(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                       "suites": {suite: result}},
+                      indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+    if path == "-":
+        print(text)
+    else:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")
 
 
 def run(args):
