@@ -306,6 +306,12 @@ def ld3(a: wp.array(dtype=wp.vec3), i: int):  # noqa: F811 (a Warp overload: the
 
 
 @wp.func
+def ld3(a: wp.array(dtype=wp.vec4), i: int):  # noqa: F811 (the vec4 layout: one 16-byte load on CUDA)
+    q = a[i]
+    return wp.vec3(q[0], q[1], q[2])
+
+
+@wp.func
 def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
     a[0, i] = p[0]
     a[1, i] = p[1]
@@ -315,6 +321,11 @@ def st3(a: wp.array2d(dtype=wp.float32), i: int, p: wp.vec3):
 @wp.func
 def st3(a: wp.array(dtype=wp.vec3), i: int, p: wp.vec3):  # noqa: F811
     a[i] = p
+
+
+@wp.func
+def st3(a: wp.array(dtype=wp.vec4), i: int, p: wp.vec3):  # noqa: F811
+    a[i] = wp.vec4(p[0], p[1], p[2], 0.0)
 
 
 @wp.func
@@ -468,6 +479,7 @@ def window_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, x_snap: Any, nce
 
 # the two layouts of the fast kernels, compiled with the module
 for _t, _c in ((wp.array2d(dtype=wp.float32), wp.array2d(dtype=wp.float32)),
-               (wp.array(dtype=wp.vec3), wp.array(dtype=wp.vec4))):
+               (wp.array(dtype=wp.vec3), wp.array(dtype=wp.vec4)),
+               (wp.array(dtype=wp.vec4), wp.array(dtype=wp.vec4))):
     wp.overload(step_kernel_fast, {"x": _t, "v": _t, "x_out": _t, "v_out": _t, "cw": _c})
     wp.overload(window_kernel_fast, {"x": _t, "x_snap": _t})

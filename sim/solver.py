@@ -72,7 +72,8 @@ class SolveProgress:
         # a slice of the Warp array: on a GPU only that cloth crosses to the host
         if self.state.soa:  # (3, N) rows, one per component
             return np.ascontiguousarray(self.state.x[:, cloth * ncell:(cloth + 1) * ncell].numpy().T, dtype=np.float64)
-        return self.state.x[cloth * ncell:(cloth + 1) * ncell].numpy().astype(np.float64)
+        part = self.state.x[cloth * ncell:(cloth + 1) * ncell].numpy().astype(np.float64)
+        return np.ascontiguousarray(part[:, :3]) if self.state.wide else part
 
 
 @dataclasses.dataclass
@@ -138,7 +139,8 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
-          block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None) -> SolveResult:
+          block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None,
+          wide: bool = False) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
@@ -152,7 +154,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     physics. None: DEFAULT_KERNEL.
     ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
     threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
-    on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up."""
+    on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up. ``wide=True`` gives
+    the fast kernel vec4 state arrays instead (one 16-byte load per neighbour on CUDA; overrides ``soa``)."""
     import warp as wp
 
     kernel = DEFAULT_KERNEL if kernel is None else kernel
@@ -168,7 +171,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         model.upload()
     B, g = model.n_cloths, model.grid
     check_every = max(2, int(check_every) // 2 * 2)  # even: the ping-pong buffers end where they started
-    a = State.from_numpy(init, device, soa=fast and soa)
+    a = State.from_numpy(init, device, soa=fast and soa and not wide, wide=fast and wide)
     # the fast kernel skips held nodes (and converged cloths): both buffers must agree there from the start
     b_state = a.copy() if fast else State.like(a)
     stats = wp.zeros((B, K.NSTAT), dtype=wp.float32, device=device)

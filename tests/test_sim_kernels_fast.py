@@ -1,5 +1,5 @@
 """The fast step kernel (kernels.step_kernel_fast: threads for the moving nodes of unconverged cloths only,
-structure-of-arrays state on CUDA, vec3 on the CPU) against the reference kernel (kernels.step_kernel), on the CPU: same physics, so the
+structure-of-arrays state on CUDA, vec3 on the CPU, or vec4) against the reference kernel (kernels.step_kernel), on the CPU: same physics, so the
 same positions and statistics within float32 round-off (on the CPU they come out bit-identical)."""
 
 from __future__ import annotations
@@ -16,14 +16,15 @@ from sim.solver import solve
 ROUND_OFF = 1e-6  # m: float32 positions near 0.15 m have an ulp of ~1.5e-8 m
 
 
-def _both(model, init, soa=None, **kw):
+def _both(model, init, soa=None, wide=False, **kw):
     ref = solve(model, init, kernel="reference", **kw)
-    fast = solve(model, init, kernel="fast", soa=soa, **kw)
+    fast = solve(model, init, kernel="fast", soa=soa, wide=wide, **kw)
     return ref, fast
 
 
-@pytest.mark.parametrize("soa", [False, True], ids=["vec3", "structure-of-arrays"])
-def test_fast_kernel_matches_reference_over_fixed_steps(soa):
+@pytest.mark.parametrize("soa,wide", [(False, False), (True, False), (False, True)],
+                         ids=["vec3", "structure-of-arrays", "vec4"])
+def test_fast_kernel_matches_reference_over_fixed_steps(soa, wide):
     # every branch of the step: anisotropic and nonlinear bending, soft shear, off-centre placement, rotated
     # grid, no clamp (frictional contact only), the default clamp
     base = ClothParams.from_bending_length(0.02)
@@ -34,7 +35,7 @@ def test_fast_kernel_matches_reference_over_fixed_steps(soa):
                                   grid_angle_deg=20.0),
               dataclasses.replace(base, clamp=False)]
     model, init = build_drape_model(params, [0, 1, 2, 3], spacing=0.01)
-    ref, fast = _both(model, init, soa=soa, max_steps=300, speed_tol=0.0, check_every=100)
+    ref, fast = _both(model, init, soa=soa, wide=wide, max_steps=300, speed_tol=0.0, check_every=100)
     active = model.grid.active
     moved = np.abs(ref.positions - init.reshape(ref.positions.shape))[:, active].max()
     assert moved > 1e-3  # the cloths really moved: the comparison is not between two initial states

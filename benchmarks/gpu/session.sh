@@ -3,6 +3,7 @@
 #   bash benchmarks/gpu/session.sh db     # re-simulate the expert database and measure it in parallel
 #   bash benchmarks/gpu/session.sh fit    # fit the 10 real fabrics on CUDA (carry .gpudata), timed
 #   bash benchmarks/gpu/session.sh bench  # simulator benchmark (with Newton) and the try-on benchmark on CUDA
+#   bash benchmarks/gpu/session.sh kernels  # step-kernel layouts x Warp compile options, and drape statistics
 # Writes into $OUT. Expects the staged bundle installed in /tmp/site (benchmarks/gpu/README.md).
 set -euo pipefail
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/work
@@ -30,6 +31,9 @@ db)
   ;;
 fit)  # after `db` on the same machine (it fits with the rebuilt assets/expert_db.sqlite)
   python3 benchmarks/gpu/fit_timing.py --device cuda --data .gpudata/cusick_bdp --json "$OUT/fit_cuda.json" 2>>"$OUT/log.txt"
+  ;;
+kernels)
+  python3 benchmarks/gpu/kernel_options.py --device cuda --json "$OUT/kernel_options.json" 2>>"$OUT/log.txt"
   ;;
 bench)
   python3 -m workbench.bench.sim --device cuda --json "$OUT/sim_cuda.json" 2>>"$OUT/log.txt"
