@@ -82,6 +82,9 @@ _LEVELS = (
 )
 WAIST_FRACTION = 0.620
 HIP_FRACTION = 0.520
+ARMPIT_FRACTION = 0.760
+SHOULDER_FRACTION = 0.810  # the widest level of the shoulders (a dress's shoulder points lie inside it)
+SHOULDER_TOP_FRACTION = 0.830  # the top of the torso: a flat cap (no neck; a dress's neckline lies on it)
 
 
 def ellipse_semi_axes(circumference: float, aspect: float) -> tuple[float, float]:
@@ -132,6 +135,22 @@ class Body:
         target = np.mod(theta, 2 * np.pi) / (2 * np.pi) * s[-1]
         t = np.interp(target, s, fine)
         return np.stack([a * np.cos(t), b * np.sin(t), np.full_like(t, self.waist_z)], axis=1)
+
+    def top_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Height of the body's upper surface above each point (x, y): the highest level whose
+        cross-section contains it (the shoulder line a dress hangs from); NaN where none does."""
+        z = np.linspace(ARMPIT_FRACTION * self.measurements.height, _LEVELS[-1][0] * self.measurements.height,
+                        1201)
+        a, b = _section(self.measurements, z)
+        inside = (np.asarray(x)[..., None] / a) ** 2 + (np.asarray(y)[..., None] / b) ** 2 <= 1.0
+        top = np.where(inside, z, -np.inf).max(axis=-1)
+        return np.where(np.isfinite(top), top, np.nan)
+
+    def half_depth(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """|y| of the body's surface at (x, z) on its front (and back), 0 where x is outside the section."""
+        a, b = _section(self.measurements, np.atleast_1d(np.asarray(z, dtype=float)).ravel())
+        a, b = a.reshape(np.shape(z)), b.reshape(np.shape(z))
+        return b * np.sqrt(np.clip(1.0 - (np.asarray(x) / a) ** 2, 0.0, None))
 
     def trimesh(self):
         import trimesh

@@ -20,11 +20,16 @@ import math
 
 import numpy as np
 
-from sim.tryon.body import Body
-from sim.tryon.patterns import Pattern, a_line_skirt, circular_skirt
+from sim.tryon.body import ARMPIT_FRACTION, SHOULDER_FRACTION, SHOULDER_TOP_FRACTION, Body, ellipse_semi_axes
+from sim.tryon.patterns import Pattern, a_line_skirt, circular_skirt, shift_dress
 
 WAIST_BLEND = 0.05  # m over which the waistband's move onto the waist ellipse fades out
-GARMENTS = ("skirt", "a-line")
+GARMENTS = ("skirt", "a-line", "dress")
+DRESS_EASE = 0.10  # m: the dress's girth below the arms is the larger of bust and hip plus this
+DRESS_ASPECT = 0.72  # depth/width of the elliptical tube the dress is placed on (the hip's)
+NECK_WIDTH = 0.8  # the boat neckline's half-width, relative to the half-width of the body's flat top
+CLEARANCE = 2.0e-3  # m: the dress's shoulder line is placed this far above the body
+DRESS_RELAX_PASSES = 1000  # constraint passes that relax the dress's (non-isometric) placement
 DEFAULT_LENGTH = 0.50  # m, waist to hem (knee length on the default body)
 DEFAULT_SPACING = 0.02  # m, garment mesh spacing
 
@@ -35,13 +40,16 @@ class Garment:
     positions: np.ndarray  # (n, 3) initial positions, m
     faces: np.ndarray  # (f, 3) int
     corner_uv: np.ndarray  # (f, 3, 2) flat pattern coordinates of each face's corners (rest shape), m
-    pinned: np.ndarray  # (n,) bool: the waistband, held on the body's waist
+    pinned: np.ndarray  # (n,) bool: the waistband (skirts) or the shoulder seams (dress), held on the body
     anchor: np.ndarray  # (n, 3) the waist point nearest each vertex along the pattern (a pinned point)
     tether: np.ndarray  # (n,) distance to it in the flat pattern, m: no unstretched shape puts it farther
-    waist: np.ndarray  # ordered vertex indices around the waistband
+    waist: np.ndarray  # ordered vertex indices around the waistband (the dress: its pinned shoulder seams)
     hem: np.ndarray  # ordered vertex indices around the hem
     seams: int  # number of sewn vertex pairs
     pattern: Pattern
+    # the placement is not isometric (the dress): the solver first relaxes it this many constraint passes
+    # without gravity or velocity (sim.tryon.settle)
+    relax_passes: int = 0
 
     @property
     def n_vertices(self) -> int:
@@ -56,7 +64,104 @@ def make_pattern(garment: str, body: Body, length: float, spacing: float) -> Pat
     if garment == "a-line":
         hip_a, _ = body.section(body.hip_z)
         return a_line_skirt(m.waist, hip_a, body.waist_z - body.hip_z, length, spacing)
+    if garment == "dress":
+        return dress_pattern(body, length, spacing)
     raise ValueError(f"unknown garment '{garment}' (have: {', '.join(GARMENTS)})")
+
+
+def dress_pattern(body: Body, length: float, spacing: float) -> Pattern:
+    """A shift dress drafted to the body (``patterns.shift_dress``): shoulder points at 90 % of the
+    shoulders' half-width, a boat neckline across the body's flat top (the mannequin has no neck), panels half of
+    max(bust, hip) + ``DRESS_EASE`` wide; ``length`` is from the waist to the hem, as for the skirts. The
+    armhole depth is the length of the placed profile at the front centre (so the centre is not stretched
+    by the placement)."""
+    h = body.measurements.height
+    shoulder_half = 0.9 * body.section(SHOULDER_FRACTION * h)[0]
+    top_a, _ = body.section(SHOULDER_TOP_FRACTION * h)
+    girth = max(body.measurements.bust, body.measurements.hip) + DRESS_EASE
+    tube_a, tube_b = ellipse_semi_axes(girth, DRESS_ASPECT)
+    dims = {"shoulder_half": shoulder_half, "neck_half": NECK_WIDTH * top_a, "neck_front": 0.0,
+            "tube_a": tube_a, "tube_b": tube_b, "z_arm": ARMPIT_FRACTION * h, "armhole_depth": 1.0}
+    t = np.linspace(0.0, 1.0, 201)
+    centre = _dress_profile(body, dims, np.zeros_like(t), t, np.full_like(t, tube_b))
+    dims["armhole_depth"] = float(np.linalg.norm(np.diff(centre[:, 1:], axis=0), axis=1).sum())
+    total = dims["armhole_depth"] + dims["z_arm"] - (body.waist_z - length)
+    pattern = shift_dress(shoulder_half, dims["neck_half"], girth / 2, dims["armhole_depth"], total, spacing)
+    pattern.dims = dims
+    return pattern
+
+
+def _dress_profile(body: Body, dims: dict, x: np.ndarray, t: np.ndarray, y_tube: np.ndarray) -> np.ndarray:
+    """Front placement of dress points above the underarm: at fraction t ∈ [0, 1] of the armhole depth,
+    plan position x and tube depth ``y_tube`` (for t = 1), returns (x, y, z). The top row (t = 0) lies on
+    the shoulder line (y = 0; in front of the neck inside the neckline), then the fabric comes forward
+    (pinched tube, depth sin(πt/2)·y_tube) and down (z eases from the shoulder line to the underarm as
+    1 − cos(πt/2)), never closer to the body than 1 cm."""
+    neck = dims["neck_front"] * np.clip(1.0 - (x / dims["neck_half"]) ** 2, 0.0, None)
+    top_y = neck
+    z_top = body.top_height(x, top_y)
+    z_top = np.where(np.isfinite(z_top), z_top, SHOULDER_FRACTION * body.measurements.height) + CLEARANCE
+    z = z_top - (z_top - dims["z_arm"]) * (1.0 - np.cos(0.5 * math.pi * t))
+    y = np.maximum(np.sin(0.5 * math.pi * t) * y_tube, neck * (1.0 - t))
+    y = np.where(t > 0, np.maximum(y, body.half_depth(x, z) + 0.01), y)  # the top row lies on the line
+    return np.stack([x, y, z], axis=1)
+
+
+def _half_ellipse(a: float, b: float, s: np.ndarray) -> np.ndarray:
+    """Points at arc length s from (−a, 0) along the upper half of the ellipse (a, b) to (a, 0)."""
+    theta = np.linspace(math.pi, 0.0, 2001)
+    pts = np.stack([a * np.cos(theta), b * np.sin(theta)], axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    return np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], axis=1)
+
+
+def _half_width_a(w: float, b: float) -> float:
+    """Semi-axis a of the ellipse (a, b) whose upper half is 2w long (bisection; b < w)."""
+    theta = np.linspace(math.pi, 0.0, 801)
+    lo, hi = 0.0, w
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        arc = np.linalg.norm(np.diff(np.stack([mid * np.cos(theta), b * np.sin(theta)], 1), axis=0), axis=1).sum()
+        lo, hi = (mid, hi) if arc < 2 * w else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def place_dress_panel(piece, body: Body, dims: dict, back: bool) -> np.ndarray:
+    """3-D positions of a dress panel (front: +y; the back panel is the front mirrored in x and y, seen
+    from behind). Each row at depth d is laid along the upper half of an ellipse as long as the row (so
+    rows are not stretched): a pinched one (depth sin(πt/2)·tube depth) above the underarm, the dress's
+    elliptical tube below it (vertical generators: isometric). Not isometric above the underarm; the
+    solver relaxes it (``relax_passes``)."""
+    out = np.zeros((len(piece.uv), 3))
+    d_arm = dims["armhole_depth"]
+    for k in np.unique(piece.ring):
+        idx = np.flatnonzero(piece.ring == k)
+        u = piece.uv[idx, 0]
+        d = float(piece.depth[idx[0]])
+        w = float(u.max())
+        t = min(d / d_arm, 1.0)
+        b_row = math.sin(0.5 * math.pi * t) * dims["tube_b"]
+        a_row = _half_width_a(w, b_row) if b_row > 0 else w
+        xy = _half_ellipse(a_row, b_row, u + w)
+        if t == 0.0:  # the shoulder line: along the crest of the body at equal 3-D arc length
+            xs = np.linspace(-1.2 * w, 1.2 * w, 1201)
+            zs = _dress_profile(body, dims, xs, np.zeros_like(xs), np.zeros_like(xs))[:, 2]
+            arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(xs), np.diff(zs)))])
+            arc -= np.interp(0.0, xs, arc)
+            xy = np.column_stack([np.interp(u, arc, xs), np.zeros(len(u))])
+        if t == 0.0:
+            pts = _dress_profile(body, dims, xy[:, 0], np.zeros(len(u)), np.zeros(len(u)))
+        elif t < 1.0:
+            y_tube = xy[:, 1] / max(math.sin(0.5 * math.pi * t), 1e-12)
+            pts = _dress_profile(body, dims, xy[:, 0], np.full(len(u), t), y_tube)
+        else:
+            z = dims["z_arm"] - (d - d_arm)
+            pts = np.column_stack([xy, np.full(len(u), z)])
+            pts[:, 1] = np.maximum(pts[:, 1], body.half_depth(pts[:, 0], pts[:, 2]) + 0.01)
+        out[idx] = pts
+    if back:
+        out[:, :2] *= -1.0
+    return out
 
 
 def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spacing: float = 0.02,
@@ -76,7 +181,17 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
     for piece in pattern.pieces:
         offsets[piece.name] = n
         depth = piece.depth  # distance from the waist along the pattern
-        if piece.rho is None:  # a flat piece drafted around the waist: lay it out as cut
+        if pattern.garment == "dress":  # hung from the shoulder line: placed, then relaxed by the solver
+            x = place_dress_panel(piece, body, pattern.dims, back=piece.name == "back")
+            theta = np.arctan2(x[:, 1], x[:, 0])
+            # attachments to the nearest shoulder-seam point of the same panel (the panel is convex, so
+            # the straight pattern distance is a path in the cloth); the seam's own points have 0
+            seam = np.concatenate([piece.edges["shoulder_plus"], piece.edges["shoulder_minus"]])
+            dist = np.linalg.norm(piece.uv[:, None, :] - piece.uv[seam][None, :, :], axis=2)
+            nearest = seam[dist.argmin(axis=1)]
+            anchors.append(x[nearest])
+            depth = dist.min(axis=1)
+        elif piece.rho is None:  # a flat piece drafted around the waist: lay it out as cut
             x = np.column_stack([piece.uv, np.full(len(depth), body.waist_z)])
             theta = np.arctan2(x[:, 1], x[:, 0])
             anchors.append(np.column_stack([piece.foot_uv, np.full(len(depth), body.waist_z)]))
@@ -90,7 +205,8 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             anchors.append(body.waist_point(theta))
         tethers.append(depth)
         wave = sum(np.cos(k * theta + p) for k, p in zip(harmonics, phases)) / 4
-        # along the cone's normal (vertical for the flat skirt), so that to first order it stretches nothing
+        # along the cone's normal (vertical for the flat skirt; horizontal for the dress's tube), so that to
+        # first order it stretches nothing
         normal = np.stack([cos_a * np.cos(theta), cos_a * np.sin(theta), np.full_like(theta, sin_a)], axis=1)
         x += normal * (perturbation * wave * (depth / max(depth.max(), 1e-9)) ** 2)[:, None]
         pos.append(x)
@@ -129,8 +245,14 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             order.pop()
         return np.asarray(order)
 
-    waist, hem = loop("waist"), loop("hem")
+    hem = loop("hem")
+    if garment == "dress":  # held by its shoulder seams on the shoulder line (and by contact elsewhere)
+        held = [remap[pieces["front"].edges[e] + offsets["front"]] for e in ("shoulder_minus", "shoulder_plus")]
+        waist = np.concatenate(held)
+    else:
+        waist = loop("waist")
     pinned = np.zeros(len(positions), dtype=bool)
     pinned[waist] = True
     return Garment(name=garment, positions=positions, faces=faces, corner_uv=corner_uv, pinned=pinned,
-                   anchor=anchor, tether=tether, waist=waist, hem=hem, seams=seams, pattern=pattern)
+                   anchor=anchor, tether=tether, waist=waist, hem=hem, seams=seams, pattern=pattern,
+                   relax_passes=DRESS_RELAX_PASSES if garment == "dress" else 0)

@@ -179,3 +179,91 @@ def tether(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), anchor: 
     length = wp.length(d)
     if length > max_length[i]:
         x[i] = anchor[i] + d * (max_length[i] / length)
+
+
+@wp.kernel
+def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
+                    triangles: wp.array2d(dtype=wp.int32), rest: wp.array(dtype=wp.mat22),
+                    rest_inv: wp.array(dtype=wp.mat22), limit: float, compression_limit: float, offset: int):
+    """Continuum strain limiting (Thomaszewski, Pabst and Straßer 2009; Wang, O'Brien and Ramamoorthi 2010)
+    for one colour of triangles (no two share a vertex): the principal stretches σ₁ ≥ σ₂ of the triangle's
+    deformation gradient F = [x₁−x₀, x₂−x₀]·Dm⁻¹ are clamped to [1 − ``compression_limit``, 1 + ``limit``]
+    and the triangle is moved to the nearest placement of the clamped F* = F·V diag(σ*/σ) Vᵀ (its rotation
+    kept; translated so that the mass-weighted centre stays, or a pinned corner stays put). Bounding
+    compression, not only tension, is what makes an unresolved gather buckle out of the surface instead of
+    shrinking in it. Edge limits do not bound a triangle's shear, this does (every edge's strain lies in
+    [σ₂ − 1, σ₁ − 1])."""
+    t = wp.tid() + offset
+    i = triangles[t, 0]
+    j = triangles[t, 1]
+    k = triangles[t, 2]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    wk = inv_mass[k]
+    if wi + wj + wk == 0.0:
+        return
+    xi = x[i]
+    e1 = x[j] - xi
+    e2 = x[k] - xi
+    dm = rest_inv[t]
+    f0 = e1 * dm[0, 0] + e2 * dm[1, 0]
+    f1 = e1 * dm[0, 1] + e2 * dm[1, 1]
+    a = wp.dot(f0, f0)
+    b = wp.dot(f0, f1)
+    c = wp.dot(f1, f1)
+    half = 0.5 * (a + c)
+    disc = wp.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    l1 = half + disc
+    l2 = wp.max(half - disc, 0.0)
+    s1 = wp.sqrt(l1)
+    s2 = wp.sqrt(l2)
+    lo = 1.0 - compression_limit
+    hi = 1.0 + limit
+    if s1 <= hi and s2 >= lo:
+        return
+    if s2 < 1.0e-3:  # a collapsed triangle has no usable frame; its neighbours' limits will reopen it
+        return
+    # eigenvector of FᵀF for λ₁: (b, λ₁ − a) or (λ₁ − c, b), whichever is better conditioned
+    va = wp.vec2(b, l1 - a)
+    vb = wp.vec2(l1 - c, b)
+    v1 = va
+    if wp.dot(vb, vb) > wp.dot(va, va):
+        v1 = vb
+    n1 = wp.length(v1)
+    if n1 < 1.0e-12:
+        v1 = wp.vec2(1.0, 0.0)  # isotropic stretch: any frame
+    else:
+        v1 = v1 / n1
+    v2 = wp.vec2(-v1[1], v1[0])
+    r1 = wp.clamp(s1, lo, hi) / s1
+    r2 = wp.clamp(s2, lo, hi) / s2
+    s00 = r1 * v1[0] * v1[0] + r2 * v2[0] * v2[0]
+    s01 = r1 * v1[0] * v1[1] + r2 * v2[0] * v2[1]
+    s11 = r1 * v1[1] * v1[1] + r2 * v2[1] * v2[1]
+    g0 = f0 * s00 + f1 * s01
+    g1 = f0 * s01 + f1 * s11
+    d = rest[t]  # Dm: columns are the rest edges u₁ − u₀, u₂ − u₀
+    qj = g0 * d[0, 0] + g1 * d[1, 0]
+    qk = g0 * d[0, 1] + g1 * d[1, 1]
+    # weights: masses, or only the pinned corners if there are any (they must not move)
+    oi = float(0.0)
+    oj = float(0.0)
+    ok = float(0.0)
+    if wi == 0.0 or wj == 0.0 or wk == 0.0:
+        if wi == 0.0:
+            oi = 1.0
+        if wj == 0.0:
+            oj = 1.0
+        if wk == 0.0:
+            ok = 1.0
+    else:
+        oi = 1.0 / wi
+        oj = 1.0 / wj
+        ok = 1.0 / wk
+    shift = (oi * xi + oj * (x[j] - qj) + ok * (x[k] - qk)) / (oi + oj + ok)
+    if wi > 0.0:
+        x[i] = shift
+    if wj > 0.0:
+        x[j] = shift + qj
+    if wk > 0.0:
+        x[k] = shift + qk

@@ -3,7 +3,13 @@ hangs.
 
 * ``penetration``: signed distance of every garment vertex to the body (Warp's mesh query, the same BVH the
   solver uses; tests cross-check it with trimesh's independent signed distance).
-* ``edge_strain``: (l − l₀)/l₀ of every mesh edge against the flat pattern.
+* ``strain_principal_*`` (the garment-strain measure of issue #9): per triangle, the principal stretches
+  σ₁ ≥ σ₂ of the deformation gradient F = [x₁−x₀, x₂−x₀]·Dm⁻¹ against the flat pattern (singular values of
+  the 3 × 2 F); tension is σ₁ − 1, compression 1 − σ₂, the strain of a triangle max(σ₁ − 1, 1 − σ₂);
+  reported as max and 99th percentile over the triangles that have a free vertex, for all, tension and
+  compression. It bounds every direction in the triangle, shear included.
+* ``edge_strain``: (l − l₀)/l₀ of every mesh edge against the flat pattern (the second round's measure;
+  an edge's strain lies between σ₂ − 1 and σ₁ − 1 of its triangles, so it can miss shear).
 * ``hem``: the hem's plan-view envelope about the body axis, R(φ) (the largest radius of the hem polyline
   in each of ``HEM_BINS`` angle bins, the way a drape's shadow is its envelope); its tape-measure
   circumference (the perimeter of the convex hull of the hem in plan view: what a tape laid around the
@@ -21,7 +27,7 @@ import numpy as np
 
 from sim.tryon.body import Body
 from sim.tryon.garment import Garment
-from sim.tryon.model import TryonModel
+from sim.tryon.model import TryonModel, principal_stretches
 from sim.tryon.settle import edge_strain
 
 HEM_BINS = 360
@@ -87,6 +93,21 @@ def hem_profile(hem_points: np.ndarray, bins: int = HEM_BINS) -> np.ndarray:
     return envelope
 
 
+def triangle_strain_metrics(garment: Garment, positions: np.ndarray) -> dict:
+    """Max and 99th percentile (%) over triangles of the principal-stretch strains (module docstring)."""
+    free = ~garment.pinned[garment.faces].all(axis=1)  # a triangle of three pinned vertices is held
+    sigma = principal_stretches(positions, garment.faces[free], garment.corner_uv[free])
+    tension, compression = sigma[:, 0] - 1.0, 1.0 - sigma[:, 1]
+    strain = np.maximum(tension, compression)
+    out = {}
+    for name, values in (("", strain), ("_tension", tension), ("_compression", compression)):
+        out[f"strain_principal{name}_max_percent"] = float(values.max() * 100)
+        out[f"strain_principal{name}_p99_percent"] = float(np.percentile(values, 99) * 100)
+    out["triangles_over_2_percent"] = int((strain > 0.02).sum())
+    out["triangles"] = int(len(strain))
+    return out
+
+
 def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np.ndarray,
                   device: str = "cpu") -> dict:
     """The numbers issue #9 asks for (SI in the computation; mm and % at the edge, as named)."""
@@ -106,6 +127,7 @@ def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np
         nodes = None
     hem_loop = np.vstack([hem, hem[:1]])
     return {
+        **triangle_strain_metrics(garment, positions),
         "penetration_max_mm": float(max(0.0, -sd.min()) * 1e3),
         "vertices_inside_body": int((sd < 0).sum()),
         "min_clearance_mm": float(sd.min() * 1e3),

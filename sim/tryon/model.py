@@ -50,6 +50,15 @@ class TryonModel:
     inv_mass: np.ndarray  # (n,) 1/kg, 0 for pinned vertices
     dt: float
     dt_bending_limit: float
+    # triangles for continuum strain limiting (principal stretches), sorted by colour like the edges
+    triangles: np.ndarray | None = None  # (F, 3) int32
+    tri_colour_start: np.ndarray | None = None  # (C+1,) triangles [start[c], start[c+1]) share no vertex
+    tri_rest: np.ndarray | None = None  # (F, 2, 2) Dm: columns are the rest edges u1 − u0, u2 − u0 (m)
+    tri_rest_inv: np.ndarray | None = None  # (F, 2, 2) Dm⁻¹
+
+    @property
+    def n_triangle_colours(self) -> int:
+        return 0 if self.tri_colour_start is None else len(self.tri_colour_start) - 1
 
     @property
     def n_colours(self) -> int:
@@ -147,19 +156,36 @@ def bending_energy(positions: np.ndarray, row_start: np.ndarray, column: np.ndar
 
 
 def colour_edges(edges: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Greedy edge colouring: edges of one colour share no vertex, so a colour's constraints can be solved
-    in parallel without races (Gauss–Seidel across colours)."""
+    """Greedy colouring of edges (or triangles: any rows of vertex indices): elements of one colour share
+    no vertex, so a colour's constraints can be solved in parallel without races (Gauss–Seidel across
+    colours)."""
     colour = np.empty(len(edges), dtype=np.int64)
     used = [set() for _ in range(n_vertices)]
-    for k, (i, j) in enumerate(edges):
+    for k, element in enumerate(edges):
         c = 0
-        taken = used[i] | used[j]
+        taken = set().union(*(used[v] for v in element))
         while c in taken:
             c += 1
         colour[k] = c
-        used[i].add(c)
-        used[j].add(c)
+        for v in element:
+            used[v].add(c)
     return colour
+
+
+def rest_frames(corner_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dm (columns u₁ − u₀, u₂ − u₀ of each triangle's flat pattern corners) and Dm⁻¹, so that a
+    triangle's deformation gradient is F = [x₁ − x₀, x₂ − x₀]·Dm⁻¹ (3 × 2)."""
+    dm = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]], axis=2)
+    return dm, np.linalg.inv(dm)
+
+
+def principal_stretches(positions: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray) -> np.ndarray:
+    """(F, 2): the singular values σ₁ ≥ σ₂ of each triangle's deformation gradient against the flat pattern
+    (1 = unstrained; σ₁ − 1 is the largest tension, 1 − σ₂ the largest compression in that triangle)."""
+    _, dm_inv = rest_frames(corner_uv)
+    x = positions[faces]
+    ds = np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]], axis=2)
+    return np.linalg.svd(ds @ dm_inv, compute_uv=False)
 
 
 def build_model(garment: Garment, params: ClothParams, membrane_stiffness: float = DEFAULT_MEMBRANE,
@@ -188,7 +214,13 @@ def build_model(garment: Garment, params: ClothParams, membrane_stiffness: float
     dt_limit = 2.0 / math.sqrt(omega2) if omega2 > 0 else math.inf
     step = dt if dt is not None else min(DT_MAX, DT_SAFETY * dt_limit)
     inv_mass = np.where(garment.pinned, 0.0, 1.0 / mass)
-    return TryonModel(params=params, membrane_stiffness=float(membrane_stiffness),
+    tri_colour = colour_edges(faces, n)
+    tri_order = np.argsort(tri_colour, kind="stable")
+    tri_colour_start = np.searchsorted(tri_colour[tri_order], np.arange(tri_colour.max() + 2))
+    dm, dm_inv = rest_frames(corner_uv[tri_order])
+    return TryonModel(triangles=faces[tri_order].astype(np.int32), tri_colour_start=tri_colour_start,
+                      tri_rest=dm, tri_rest_inv=dm_inv,
+                      params=params, membrane_stiffness=float(membrane_stiffness),
                       edges=edges[order].astype(np.int32), rest_length=rest[order], edge_stiffness=stiffness[order],
                       colour_start=colour_start, bend_start=bend_start, bend_column=bend_column,
                       bend_weight=bend_weight, mass=mass,

@@ -166,6 +166,7 @@ class Pattern:
     theta0: dict
     waist_circumference: float
     length: float
+    dims: dict = dataclasses.field(default_factory=dict)  # placement data of a garment (the dress's)
 
 
 WAIST_RATIO = 1.0  # circular skirt: mesh spacing at the waist relative to the nominal one (1: uniform; see docs)
@@ -206,3 +207,61 @@ def a_line_skirt(waist: float, hip_half_width: float, hip_drop: float, length: f
     seams = [("front", "end", "back", "start"), ("back", "end", "front", "start")]
     return Pattern("a-line", [front, back], seams, cone_sin=sin_a, theta0={"front": 0.0, "back": math.pi},
                    waist_circumference=waist, length=length)
+
+
+def row_piece(name: str, half_width, length: float, spacing: float) -> Piece:
+    """A flat panel hanging from a straight top edge: rows at depths d = 0 … ``length`` below it (u across,
+    v = −d), row d spanning |u| ≤ ``half_width(d)`` at spacing ≈ h and the rows zipped into triangles (the
+    polar zipper, rotated by 180°: the next row is the "outer" one, u the angle, so triangles stay
+    counter-clockwise). ``half_width`` must be concave in d for the panel to be convex (its straight
+    pattern distances are then paths in the cloth, which the attachments rely on). Edges: "waist" (the top
+    row), "hem", "start" and "end" (the u < 0 and u > 0 end of every row, top to bottom)."""
+    if not (length > 0 and spacing > 0):
+        raise ValueError(f"pattern piece {name}: need a positive length and spacing")
+    depths = np.linspace(0.0, length, max(2, int(round(length / spacing)) + 1))
+    rows, uv = [], []
+    for d in depths:
+        w = float(half_width(d))
+        n = max(2, int(round(2 * w / spacing)) + 1)
+        u = np.linspace(-w, w, n)
+        rows.append(u)
+        uv.append(np.stack([u, np.full(n, -d)], axis=1))
+    depth = np.concatenate([np.full(len(u), d) for u, d in zip(rows, depths)])
+    return _ringed_piece(name, rows, np.vstack(uv), depth, periodic=False)
+
+
+def shift_dress(shoulder_half: float, neck_half: float, width: float, armhole_depth: float, length: float,
+                spacing: float) -> Pattern:
+    """A sleeveless shift dress with a boat neckline: two equal panels (front, back) from the shoulder line
+    to the hem. Each panel's top edge is the shoulder line, ``2·shoulder_half`` wide; its outer parts
+    (``neck_half`` ≤ |u| ≤ ``shoulder_half``) are the shoulder seams and its middle the neckline. Over
+    ``armhole_depth`` the panel widens to ``width`` (the armhole, left open; a sine, so the panel stays
+    convex), and below it hangs straight (a shift) to the hem, sewn to the other panel at both sides.
+    ``length``: pattern distance from the shoulder line to the hem."""
+    if not (0 < neck_half < shoulder_half < width / 2 and 0 < armhole_depth < length):
+        raise ValueError("dress pattern: need 0 < neck < shoulder half-widths < half the panel width and "
+                         "an armhole shorter than the dress")
+
+    def half_width(d):
+        t = min(d / armhole_depth, 1.0)
+        return shoulder_half + (width / 2 - shoulder_half) * math.sin(0.5 * math.pi * t)
+
+    pieces = [row_piece(side, half_width, length, spacing) for side in ("front", "back")]
+    for p in pieces:
+        top = p.edges["waist"]
+        u = p.uv[top, 0]
+        arm_row = int(np.searchsorted(np.unique(p.depth), armhole_depth - 1e-9))
+        # side seams: the row ends from the underarm down; shoulder seams ordered by increasing u
+        p.edges["side_start"] = p.edges["start"][arm_row:]
+        p.edges["side_end"] = p.edges["end"][arm_row:]
+        p.edges["shoulder_plus"] = top[u >= neck_half - 1e-9]
+        p.edges["shoulder_minus"] = top[u <= -neck_half + 1e-9]
+    # the back panel is seen from behind (its +u is the wearer's right, −x), so its u < 0 shoulder meets
+    # the front's u > 0 one, in reverse order, and its start side meets the front's end side
+    pieces[1].edges["shoulder_minus_reversed"] = pieces[1].edges["shoulder_minus"][::-1]
+    pieces[1].edges["shoulder_plus_reversed"] = pieces[1].edges["shoulder_plus"][::-1]
+    seams = [("front", "side_end", "back", "side_start"), ("back", "side_end", "front", "side_start"),
+             ("front", "shoulder_plus", "back", "shoulder_minus_reversed"),
+             ("front", "shoulder_minus", "back", "shoulder_plus_reversed")]
+    return Pattern("dress", pieces, seams, cone_sin=0.0, theta0={"front": 0.0, "back": math.pi},
+                   waist_circumference=float("nan"), length=length)

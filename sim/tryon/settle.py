@@ -37,12 +37,13 @@ from sim.solver import BLOWUP_SPEED, BLOWUP_STRAIN, InstabilityError, quiet_warp
 from sim.tryon import kernels as K
 from sim.tryon.body import Body
 from sim.tryon.garment import Garment
-from sim.tryon.model import TryonModel
+from sim.tryon.model import TryonModel, principal_stretches
 
 DEFAULT_MAX_STEPS = 12000
 CONTACT_OFFSET = 1.0e-3  # m: cloth vertices are kept this far outside the body (half a fabric thickness)
 STRAIN_LIMIT = 0.01  # edges are kept within ±1 % of their rest length (strain limiting)
 COMPRESSION_LIMIT = 0.019  # and never shorter than 1.9 % below it (within the 2 % goal)
+# (with triangle limiting, the default, both bound the principal stretches of every triangle)
 COMPRESSION_SOFTENING = 30.0  # an edge in compression is 30 × more compliant than in tension (see docs)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 
@@ -84,11 +85,22 @@ def edge_strain(positions: np.ndarray, edges: np.ndarray, rest: np.ndarray) -> n
     return np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1) / rest - 1.0
 
 
+def _corners(dm: np.ndarray) -> np.ndarray:
+    """Rest corners (0, u₁ − u₀, u₂ − u₀) of triangles from their Dm (for ``principal_stretches``)."""
+    return np.stack([np.zeros((len(dm), 2)), dm[:, :, 0], dm[:, :, 1]], axis=1)
+
+
 def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
            iterations: int = 4, check_every: int = 100, speed_tol: float = 1e-3, self_contact: bool = True,
            self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT,
            compression_limit: float = COMPRESSION_LIMIT, compression_softening: float = COMPRESSION_SOFTENING, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
-           progress: bool = False, use_graph: bool | None = None) -> SettleResult:
+           progress: bool = False, use_graph: bool | None = None,
+           strain_limiting: str = "triangles", limits_last: bool = True,
+           relax_passes: int | None = None, extra_limit_passes: int = 0) -> SettleResult:
+    """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
+    (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
+    round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
+    at 3 cm with every edge within 1.7 % / 3.2 %)."""
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -129,10 +141,24 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     sweeps = [rec(K.solve_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
                   [x, inv_mass, edges, rest, alpha, lam, float(compression_softening), int(model.colour_start[c])])
               for c in range(model.n_colours)]
-    limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
-                  [x, inv_mass, edges, rest, float(strain_limit), float(compression_limit),
-                   int(model.colour_start[c])])
-              for c in range(model.n_colours)] if strain_limit > 0 else []
+    if strain_limiting not in ("triangles", "edges"):
+        raise ValueError(f"strain_limiting must be 'triangles' or 'edges', got {strain_limiting!r}")
+    if strain_limit <= 0:
+        limits = []
+    elif strain_limiting == "edges":
+        limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
+                      [x, inv_mass, edges, rest, float(strain_limit), float(compression_limit),
+                       int(model.colour_start[c])])
+                  for c in range(model.n_colours)]
+    else:
+        tris = wp.array(model.triangles, dtype=wp.int32, device=device)
+        tri_rest = wp.array(model.tri_rest.astype(np.float32), dtype=wp.mat22, device=device)
+        tri_rest_inv = wp.array(model.tri_rest_inv.astype(np.float32), dtype=wp.mat22, device=device)
+        starts = model.tri_colour_start
+        limits = [rec(K.limit_triangles, int(starts[c + 1] - starts[c]),
+                      [x, inv_mass, tris, tri_rest, tri_rest_inv, float(strain_limit), float(compression_limit),
+                       int(starts[c])])
+                  for c in range(model.n_triangle_colours)]
     tethers = rec(K.tether, n, [x, inv_mass, vec(garment.anchor),
                                 flt(garment.tether * (1.0 + max(strain_limit, 0.0)))])
     contact = rec(K.self_contact, n, [grid.id if grid else 0, x, x_rest, inv_mass, float(thickness), dx]) if grid else None
@@ -146,7 +172,21 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     # the placement may overlap the body at the hips: project out before the first step (no velocity)
     wp.launch(K.collide_body, dim=n, inputs=[body_mesh.id, x, x_prev, inv_mass, float(contact_offset), 0.0, 0.5],
               device=device)
+    # a placement that is not isometric (the dress) is first relaxed: constraint passes only, no gravity,
+    # no bending, no velocity (the strain it starts with would otherwise become a velocity)
+    if relax_passes is None:
+        relax_passes = garment.relax_passes
+    for _ in range(relax_passes):
+        lam.zero_()
+        for sweep in sweeps:
+            sweep.launch()
+        tethers.launch()
+        push_out.launch()
+        for sweep in limits:
+            sweep.launch()
     x_prev.assign(x)
+    if relax_passes:
+        x_rest.assign(x)  # self-contact's rest neighbourhoods are those of the relaxed shape
 
     history = []
     snap = x.numpy().astype(np.float64)
@@ -176,10 +216,17 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             for _ in range(iterations):
                 for sweep in sweeps:
                     sweep.launch()
+                if limits_last:
+                    tethers.launch()
+                    push_out.launch()
                 for sweep in limits:
                     sweep.launch()
-                tethers.launch()
-                push_out.launch()
+                if not limits_last:
+                    tethers.launch()
+                    push_out.launch()
+            for _ in range(extra_limit_passes):
+                for sweep in limits:
+                    sweep.launch()
             velocity.launch()
 
     # CUDA graph: a block of ``check_every`` steps is ~40·check_every launches, which on a GPU would cost more
@@ -237,9 +284,14 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             converged = True
             break
     wp.synchronize_device(device)
-    free = (model.inv_mass[model.edges] > 0).any(axis=1)  # an edge of two pinned vertices is held, not solved
-    strain = edge_strain(snap, model.edges[free], model.rest_length[free])
-    residual = float(np.maximum(strain - strain_limit, -compression_limit - strain).clip(min=0.0).max()) \
+    if strain_limiting == "triangles":  # the bounds are on principal stretches
+        free = (model.inv_mass[model.triangles] > 0).any(axis=1)
+        sigma = principal_stretches(snap, model.triangles[free], _corners(model.tri_rest[free]))
+        over, under = sigma[:, 0] - 1.0, sigma[:, 1] - 1.0
+    else:
+        free = (model.inv_mass[model.edges] > 0).any(axis=1)  # an edge of two pinned vertices is held
+        over = under = edge_strain(snap, model.edges[free], model.rest_length[free])
+    residual = float(np.maximum(over - strain_limit, -compression_limit - under).clip(min=0.0).max()) \
         if strain_limit > 0 else float("nan")
     return SettleResult(bound_residual=residual, positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
