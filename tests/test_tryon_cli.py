@@ -14,6 +14,10 @@ from sim.fitting.export import cloth_params_json
 FAST = ("--spacing", "0.06", "--length", "0.3", "--max-steps", "400")
 
 
+def garment_top(mesh) -> float:
+    return float(mesh.vertices[:, 2].max())
+
+
 @pytest.fixture
 def fit_json(tmp_path):
     path = tmp_path / "fit.json"
@@ -21,21 +25,29 @@ def fit_json(tmp_path):
     return path
 
 
-def test_tryon_writes_glb_with_garment_and_body_and_metrics(cli, tmp_path, fit_json):
+@pytest.mark.parametrize("garment", ["skirt", "dress"])
+def test_tryon_writes_glb_with_garment_and_body_and_metrics(cli, tmp_path, fit_json, garment):
     out, js = tmp_path / "fitting.glb", tmp_path / "tryon.json"
-    r = cli("tryon", "--params", str(fit_json), "--garment", "skirt", "--out", str(out), "--json", str(js), *FAST)
+    r = cli("tryon", "--params", str(fit_json), "--garment", garment, "--out", str(out), "--json", str(js), *FAST)
     assert r.returncode == 0, r.stderr
     scene = trimesh.load(out)
     assert set(scene.geometry) == {"garment", "body"}
     data = json.loads(js.read_text())
-    garment = scene.geometry["garment"]
-    assert len(garment.vertices) == data["vertices"]
+    mesh = scene.geometry["garment"]
+    assert len(mesh.vertices) == data["vertices"]
     assert data["bending_length_mm"] == pytest.approx(20.0, rel=1e-6)
-    for key in ("penetration_max_mm", "strain_max_percent", "hem_circumference_mm", "hem_nodes"):
+    for key in ("penetration_max_mm", "strain_max_percent", "strain_principal_max_percent",
+                "strain_principal_compression_p99_percent", "hem_circumference_mm", "hem_nodes"):
         assert key in data["metrics"]
-    # the skirt started flat at the waist and has begun to fall (400 steps are 0.4 s)
-    assert data["metrics"]["hem_height_mm"][1] / 1000 < data["waist_height_m"] - 0.02
-    assert garment.vertices[:, 2].max() <= data["waist_height_m"] + 0.005
+    assert data["garment"] == garment
+    if garment == "skirt":
+        # the skirt started flat at the waist and has begun to fall (400 steps are 0.4 s)
+        assert data["metrics"]["hem_height_mm"][1] / 1000 < data["waist_height_m"] - 0.02
+        assert garment_top(mesh) <= data["waist_height_m"] + 0.005
+    else:  # the dress hangs from the shoulders (83 % of the height is the top of the torso) past the waist
+        assert garment_top(mesh) == pytest.approx(0.83 * data["body"]["height"], abs=0.01)
+        assert data["metrics"]["hem_height_mm"][0] / 1000 < data["waist_height_m"] - 0.25
+        assert data["seam_vertex_pairs"] > 0 and data["metrics"]["penetration_max_mm"] <= 2.0
 
 
 def test_tryon_writes_ply_of_both_meshes(cli, tmp_path, fit_json):

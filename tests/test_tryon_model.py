@@ -140,3 +140,80 @@ def test_circular_skirt_mesh_is_finer_at_the_waist():
     # the graded rings still tile the offset band: area = P·L + π L²
     assert triangle_areas(piece.uv[piece.faces]).sum() == pytest.approx(perimeter * length + math.pi * length**2,
                                                                         rel=3e-3)
+
+
+def test_principal_stretches_of_known_deformations():
+    """σ₁ ≥ σ₂ of F against the flat pattern: a rotated anisotropic stretch gives its two factors exactly,
+    and a pure shear, which leaves the axis-aligned edges of a grid unstretched, is caught by them."""
+    from sim.tryon.model import principal_stretches
+
+    piece = polar_piece("sector", 0.3, 0.6, 0.0, 1.0, 0.05)
+    flat = np.column_stack([piece.uv, np.zeros(len(piece.uv))])
+    q, _ = np.linalg.qr(np.random.default_rng(3).standard_normal((3, 3)))
+    stretched = (flat * [1.015, 0.99, 1.0]) @ q.T
+    sigma = principal_stretches(stretched, piece.faces, piece.uv[piece.faces])
+    np.testing.assert_allclose(sigma, np.tile([1.015, 0.99], (len(sigma), 1)), atol=1e-9)
+    gamma = 0.04
+    sheared = flat + np.column_stack([gamma * flat[:, 1], 0 * flat[:, 0], 0 * flat[:, 0]])
+    sigma = principal_stretches(sheared, piece.faces, piece.uv[piece.faces])
+    root = math.sqrt(4 + gamma**2)
+    expected = [math.sqrt((2 + gamma**2 + gamma * root) / 2), math.sqrt((2 + gamma**2 - gamma * root) / 2)]
+    np.testing.assert_allclose(sigma, np.tile(expected, (len(sigma), 1)), atol=1e-9)
+
+
+@pytest.mark.parametrize("scale", [1.06, 0.94])
+def test_triangle_strain_limit_brings_a_free_sheet_within_its_bounds(scale):
+    """The limiting kernel (Gauss–Seidel over triangle colours) takes a sheet stretched or compressed by 6 %
+    (and a little sheared) back within [1 − 1.9 %, 1 + 1 %] in every direction of every triangle. (Slowly:
+    ~200 passes for this 20 cm sector; a settle makes 4 per step.)"""
+    import warp as wp
+
+    from sim.tryon import kernels as K
+    from sim.tryon.model import colour_edges, principal_stretches, rest_frames
+    from sim.tryon.settle import load_kernels
+
+    load_kernels("cpu")
+    piece = polar_piece("sector", 0.3, 0.5, 0.0, 1.0, 0.03)
+    faces, corner_uv = piece.faces, piece.uv[piece.faces]
+    colour = colour_edges(faces, len(piece.uv))
+    order = np.argsort(colour, kind="stable")
+    start = np.searchsorted(colour[order], np.arange(colour.max() + 2))
+    dm, dm_inv = rest_frames(corner_uv[order])
+    u, v = piece.uv[:, 0], piece.uv[:, 1]
+    x0 = np.column_stack([scale * u + 0.02 * v, scale * v, 0.01 * np.sin(20 * u)])
+    assert (np.abs(principal_stretches(x0, faces, corner_uv) - 1) > 0.05).any()
+    x = wp.array(x0.astype(np.float32), dtype=wp.vec3)
+    args = [wp.ones(len(u), dtype=float), wp.array(faces[order].astype(np.int32), dtype=wp.int32),
+            wp.array(dm.astype(np.float32), dtype=wp.mat22), wp.array(dm_inv.astype(np.float32), dtype=wp.mat22),
+            0.01, 0.019]
+    for _ in range(300):
+        for c in range(len(start) - 1):
+            wp.launch(K.limit_triangles, dim=int(start[c + 1] - start[c]), inputs=[x, *args, int(start[c])])
+    sigma = principal_stretches(x.numpy().astype(np.float64), faces, corner_uv)
+    assert sigma[:, 0].max() < 1.0101 and sigma[:, 1].min() > 1 - 0.0191
+
+
+def test_dress_is_two_panels_sewn_at_sides_and_shoulders_hung_on_the_shoulder_line():
+    import trimesh
+
+    body = make_body(ring_spacing=0.02, n_around=48)
+    g = make_garment("dress", body, length=0.5, spacing=0.05)
+    mesh = trimesh.Trimesh(g.positions, g.faces, process=False)
+    assert len(mesh.split(only_watertight=False)) == 1 and mesh.is_winding_consistent
+    # a sphere with four holes: neckline, two armholes, hem
+    assert mesh.euler_number == -2
+    front = g.pattern.pieces[0]
+    sides = len(front.edges["side_start"])
+    shoulders = len(front.edges["shoulder_plus"]) + len(front.edges["shoulder_minus"])
+    assert g.seams == 2 * sides + shoulders
+    # held by the shoulder seams, which lie on the body's shoulder line (just above it)
+    held = g.positions[g.pinned]
+    assert len(held) == shoulders and np.all(np.abs(held[:, 1]) < 1e-9)
+    np.testing.assert_allclose(held[:, 2], body.top_height(held[:, 0], held[:, 1]) + 2e-3, atol=1e-3)
+    # the hem hangs the asked length below the waist, and is the dress's girth (max(bust, hip) + ease)
+    assert g.positions[g.hem, 2] == pytest.approx(body.waist_z - 0.5, abs=1e-6)
+    hem = g.positions[g.hem]
+    around = np.linalg.norm(np.diff(np.vstack([hem, hem[:1]]), axis=0), axis=1).sum()
+    assert around == pytest.approx(max(body.measurements.bust, body.measurements.hip) + 0.10, rel=0.02)
+    model = build_model(g, ClothParams.from_bending_length(0.02))
+    assert model.n_triangle_colours >= 6 and len(model.triangles) == len(g.faces)

@@ -1,4 +1,4 @@
-"""``workbench tryon --params FIT.json [--garment skirt] --out MESH``: virtual fitting (DESIGN §5, issue #9).
+"""``workbench tryon --params FIT.json [--garment skirt|a-line|dress] --out MESH``: virtual fitting (DESIGN §5, issue #9).
 
 Settles a garment cut from a flat pattern on a parametric mannequin with the fitted cloth parameters and
 writes the settled garment and the body (GLB: two meshes; PLY/OBJ/STL: one mesh, garment vertices first).
@@ -24,12 +24,13 @@ def add_parser(sub):
     p.add_argument("--params", required=True, metavar="FIT.json",
                    help="cloth parameters: the JSON of 'workbench fit' (or its export block)")
     p.add_argument("--garment", default="skirt", choices=GARMENTS,
-                   help="skirt = full-circle skirt; a-line = front and back panels sewn at the sides")
+                   help="skirt = full-circle skirt; a-line = front and back panels sewn at the sides; "
+                        "dress = sleeveless shift dress, front and back panels sewn at sides and shoulders")
     p.add_argument("--body", default="", metavar="height=M,bust=M,waist=M,hip=M",
                    help="body measurements in metres (girths are circumferences; default 1.68/0.90/0.70/0.96)")
     p.add_argument("--out", required=True, metavar="MESH", help="write the settled garment and body (.glb, .ply)")
     p.add_argument("--json", metavar="OUT", help="write metrics JSON here ('-' = stdout)")
-    p.add_argument("--length", type=float, default=DEFAULT_LENGTH, metavar="M", help="skirt length, waist to hem")
+    p.add_argument("--length", type=float, default=DEFAULT_LENGTH, metavar="M", help="length from the waist to the hem (for the dress too)")
     p.add_argument("--spacing", type=float, default=DEFAULT_SPACING, metavar="M", help="garment mesh spacing")
     p.add_argument("--membrane-stiffness", type=float, default=DEFAULT_MEMBRANE, metavar="N/M",
                    help="in-plane stiffness E·t (not measured by a drape test; default %(default)s N/m)")
