@@ -1,7 +1,7 @@
 """``workbench bench tryon [--device cuda] [--quick] --json OUT``: time to settle a skirt on the mannequin.
 
-For each case (the full-circle skirt with a soft and a stiff fabric, c = 8 mm and 35 mm, and the A-line
-skirt at c = 20 mm; default 2 cm mesh, knee length, default body) it reports the steps and the wall and
+For each case (the full-circle skirt with a soft and a stiff fabric, c = 8 mm and 35 mm, the A-line
+skirt and the shift dress at c = 20 mm; default 2 cm mesh, knee length, default body) it reports the steps and the wall and
 process-CPU seconds to equilibrium (compile excluded, reported apart) and the fit metrics: penetration,
 strain, hem circumference and nodes. The load average is recorded, since this CPU is shared.
 
@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-CASES = (("skirt", 0.008), ("skirt", 0.035), ("a-line", 0.020))
+CASES = (("skirt", 0.008), ("skirt", 0.035), ("a-line", 0.020), ("dress", 0.020))
 
 
 def _log(msg):
