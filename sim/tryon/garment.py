@@ -9,6 +9,11 @@ moved onto the body's elliptical waist at equal arc length, the move fading out 
 the initial state is smooth. The waistband vertices are pinned on the waist. Any remaining overlap with
 the body is removed by the solver's contact projection before the first step.
 
+The shift dress is hung from the body's shoulder line: its top row along the crest, the rows below on
+pinched half-ellipses above the underarm and on an elliptical tube below it (``place_dress_panel``); that
+is not isometric above the underarm, so the solver relaxes it first (``Garment.relax_passes``). Its
+shoulder seams are pinned on the shoulder line; its attachments go to the nearest shoulder-seam point.
+
 Sewing: seam vertex pairs are merged (the seam is a line of shared vertices, so bending and stretch act
 across it like across any other edge; a real seam is stiffer, which this ignores).
 """

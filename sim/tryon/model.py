@@ -17,6 +17,8 @@ Physics on a triangle mesh, with the fitted parameters meaning what they mean in
   depending on the bending direction, so it was dropped.) The energy is quadratic in the
   positions, so the forces are linear and are integrated explicitly, with the step bounded by their
   Gershgorin frequency bound.
+* **strain limiting data**: the triangles sorted by colour (no two of a colour share a vertex) and their
+  flat-pattern frames Dm, Dm⁻¹, for the per-triangle limit on the principal stretches (``sim.tryon.settle``).
 * **mass** w·A/3 per triangle corner; gravity; mass-proportional damping, implicit, as in ``sim.solver``.
 """
 

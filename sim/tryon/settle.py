@@ -10,11 +10,19 @@ One step (dt from the model):
    query, projection to ``contact_offset`` outside the body, Coulomb friction (before the constraints, so
    that friction cannot revert their corrections);
 4. ``iterations`` times: an XPBD sweep over the membrane's distance constraints, Gauss–Seidel across the
-   edge colours (parallel inside a colour), a strain-limiting sweep (edges beyond +``strain_limit`` or
-   −``compression_limit`` are projected back: the steep end of a woven fabric's tensile curve, which XPBD
-   alone reaches only with many more iterations), long-range attachments to the waistband
-   (``kernels.tether``) and a frictionless body-contact projection (last, so no vertex ends inside);
+   edge colours (parallel inside a colour), long-range attachments to the waistband or shoulder seams
+   (``kernels.tether``), a frictionless body-contact projection, then a strain-limiting sweep: every
+   triangle's principal stretches are clamped to [1 − ``compression_limit``, 1 + ``strain_limit``]
+   (``kernels.limit_triangles``, Gauss–Seidel over triangle colours; the steep end of a woven fabric's
+   tensile curve, which XPBD alone reaches only with many more iterations, and, in compression, what makes
+   an unresolved gather buckle). ``limits_last=False`` puts the limit before the attachments and the
+   contact (the second round's order); ``strain_limiting="edges"`` limits edge lengths instead (the second
+   round's limiter); ``extra_limit_passes`` adds limit-only sweeps at the end of the step. The contact
+   offset (1 mm) keeps the limit's last moves from taking vertices into the body (measured: none inside);
 5. velocities from the position change (position-based dynamics).
+
+Before the first step a placement that is not isometric (the dress) is relaxed by ``relax_passes``
+constraint passes without gravity, bending or velocity.
 
 ``bound_residual`` (the largest violation of the strain bounds at the end) measures how well the
 iterations satisfied the constraints.
