@@ -13,7 +13,7 @@ from sim.tryon.tryon import run_tryon
 # 3 cm and 0.3 m: the coarsest circular skirt whose two fabrics still differ (at 4 cm the soft one's folds
 # are not resolved and the two hems came out within 2 %); measured 4300 and 2300 steps to settle
 COARSE = dict(spacing=0.03, length=0.30, max_steps=8000)
-pytestmark = pytest.mark.slow  # two 3 cm skirts and a 5 cm dress to equilibrium: ~35 s of CPU
+pytestmark = pytest.mark.slow  # two 3 cm skirts and a 6 cm dress to equilibrium: ~33 s of CPU
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def two_fabrics():
 
 @pytest.fixture(scope="module")
 def dress():
-    return run_tryon(ClothParams.from_bending_length(0.02), garment="dress", spacing=0.05, length=0.40,
+    return run_tryon(ClothParams.from_bending_length(0.02), garment="dress", spacing=0.06, length=0.40,
                      max_steps=6000)
 
 
@@ -82,7 +82,8 @@ def test_the_stiffer_fabric_stands_out_wider(two_fabrics):
 def test_dress_hangs_from_the_shoulders(dress):
     """The shift dress, held by its shoulder seams (no pinned waist), settles around the body: the hem hangs
     at its length below the waist, level, the dress's girth stays what was cut (max(bust, hip) + 10 cm, it
-    hangs straight: no flare), and it is barely strained (measured at 5 cm: max 2.5 %, 99 % 1.95 %)."""
+    hangs straight: no flare), and it is barely strained (measured at 6 cm: max 1.92 %, 99 % 1.90 %; at 5 cm
+    max 2.49 %, 99 % 1.95 %)."""
     r, m = dress, dress.metrics
     assert r.result.converged, f"not settled after {r.result.steps} steps (speed {r.result.speed:.2g} m/s)"
     hem_z = r.positions[r.garment.hem, 2]
