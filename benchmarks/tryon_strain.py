@@ -26,6 +26,8 @@ CASES = {
     "triangles no self-contact": ({}, {"self_contact": False}),
     "triangles 0.3 m": ({"length": 0.3}, {}),
     "triangles 4 cm": ({"spacing": 0.04}, {}),
+    "triangles 2 cm": ({"spacing": 0.02}, {}),
+    "triangles 1.5 cm": ({"spacing": 0.015}, {}),
 }
 
 
