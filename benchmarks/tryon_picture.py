@@ -45,9 +45,11 @@ def main() -> None:
         ax.view_init(elev=12, azim=-70)
         ax.set_axis_off()
         ax.set_title(f"c = {c * 1e3:.0f} mm: hem {m['hem_circumference_mm']:.0f} mm around, {m['hem_nodes']} nodes\n"
-                     f"max strain {m['strain_max_percent']:.1f} %, max depth in body {m['penetration_max_mm']:.1f} mm",
+                     f"strain max {m['strain_principal_max_percent']:.1f} %, 99 % {m['strain_principal_p99_percent']:.1f} % "
+                     f"(triangles), max depth in body {m['penetration_max_mm']:.1f} mm",
                      fontsize=9)
-        print(c, r.result.converged, r.result.steps, {k2: v for k2, v in m.items() if "hem" in k2 or "strain_max" in k2})
+        print(c, r.result.converged, r.result.steps,
+              {k2: v for k2, v in m.items() if "hem" in k2 or "strain_max" in k2 or "principal" in k2})
     fig.tight_layout()
     fig.savefig(args.out, dpi=90)
 
