@@ -430,18 +430,29 @@ def test_residuals_align_the_rotation_of_the_folds(ctl, shared_data):
 
 
 def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
+    from scanner_io import levelplan
+    from scanner_io import scanfolder as sf
+
     rec = Recorder(ctl)
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
     ctl.scan()
     job = ctl.wait(600)
     assert job.status == "done", job.error
-    n_levels = len(ctl.rig_status.levels_z_m)
-    frames = rec.of("frames")
-    assert len(frames) == n_levels and all(len(f["images"]) == 4 for f in frames)
-    assert [f["z_m"] for f in frames] == pytest.approx(list(ctl.rig_status.levels_z_m), abs=1e-6)
     measured = rec.of("measured")[-1]
     assert measured["name"].startswith("scan-")
+    # the Scan button plans its levels as `workbench scan` does by default: the hem pre-pass, then
+    # HEM_PLAN_LEVELS levels from the rig's top level down to the lowest height that hit fabric
+    record = sf.read_scan_json(ctl.work_dir / "scans" / measured["name"])
+    assert record["level_plan"] == "hem" and record["prepass"] is not None
+    planned = [lv["z_m"] for lv in record["levels"]]
+    assert len(planned) == levelplan.HEM_PLAN_LEVELS
+    assert planned[0] == pytest.approx(max(ctl.rig_status.levels_z_m), abs=2e-6)
+    assert planned[-1] == pytest.approx(record["prepass"]["hem_low_z_m"], abs=2e-6)
+    assert planned[-1] < min(ctl.rig_status.levels_z_m)  # this drape hangs below the rig's fixed levels
+    frames = rec.of("frames")
+    assert len(frames) == len(planned) and all(len(f["images"]) == 4 for f in frames)
+    assert [f["z_m"] for f in frames] == pytest.approx(planned, abs=2e-6)
     cams = np.concatenate([lv["camera"] for lv in measured["levels"] if lv["camera"] is not None])
     assert set(np.unique(cams)) >= {0, 1, 2, 3}  # every camera contributed points
 

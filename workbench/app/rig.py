@@ -146,11 +146,20 @@ class RigAdapter:
         return {"cameras": out, "error_px": float(np.sqrt(np.mean([c["error_px"] ** 2 for c in out])))}
 
     def scan(self, out: Path, levels, ctx, seed: int = 0, on_frames=None, catalogue=None) -> Path:
-        """All levels through the scan runner (the same code as ``workbench scan``), honouring Stop."""
+        """All levels through the scan runner (the same code as ``workbench scan``), honouring Stop.
+
+        The level plan is ``workbench scan``'s default, ``hem``: a pre-pass finds the hem, then ``levels``
+        (default 20) levels from the top level down to it; ``levels=1`` is the top level alone (rig plan),
+        as ``workbench scan --levels 1`` does.
+        """
         runner = need("workbench.runner", "ScanRunner", "plan_levels", what="Scan (the scan runner)")
+        levelplan = need("scanner_io.levelplan", "HEM_PLAN_LEVELS", what="The hem level plan")
         from workbench.app.adapters import Cancelled  # noqa: PLC0415
 
-        levels_z = runner.plan_levels(self.description, n=levels) if levels else None
+        if levels == 1:
+            level_plan, hem_levels, levels_z = "rig", levelplan.HEM_PLAN_LEVELS, runner.plan_levels(self.description, n=1)
+        else:
+            level_plan, hem_levels, levels_z = "hem", int(levels or levelplan.HEM_PLAN_LEVELS), None
         cams = self.open_cameras()
         if on_frames is not None:
             cams = _tap_cameras(cams, self.frame, on_frames)
@@ -167,6 +176,7 @@ class RigAdapter:
         if catalogue is not None:
             cat = need("workbench.catalogue", "Catalogue", what="The scan catalogue").Catalogue(catalogue)
         scan = runner.ScanRunner(out, rig=self.description, frame=self.frame, cameras=cams, levels_z=levels_z,
+                                 level_plan=level_plan, hem_levels=hem_levels,
                                  seed=seed, progress=progress, drape_mesh=str(self.drape_path or ""),
                                  catalogue=cat, frame_kind="virtual" if self.cameras == "virtual" else "serial")
         try:

@@ -18,6 +18,17 @@ PEDESTAL_RADIUS = 0.09
 MESH_COLOUR = (150, 150, 160)
 SURFACE_COLOUR = (90, 170, 255)
 CLOTH_COLOUR = (255, 140, 0)  # the browser test looks for this colour in the screenshot
+SUN_POSITION = (0.4, -0.8, 1.2)  # the directional light shines from here towards the origin (three.js):
+# from above, in front (the camera's side) and a little to the right, so that folds are shaded
+
+
+def grid_segments(width: float, height: float, cell: float, z: float) -> np.ndarray:
+    """(N, 2, 3) line segments of a ``width`` x ``height`` grid of ``cell`` squares at height ``z``."""
+    xs = np.arange(-width / 2, width / 2 + 1e-9, cell)
+    ys = np.arange(-height / 2, height / 2 + 1e-9, cell)
+    seg = [[(x, -height / 2, z), (x, height / 2, z)] for x in xs] + \
+          [[(-width / 2, y, z), (width / 2, y, z)] for y in ys]
+    return np.asarray(seg, np.float32)
 
 
 def level_colour(k: int, n: int) -> tuple[int, int, int]:
@@ -43,20 +54,27 @@ class SceneView:
         self.nodes: dict[str, object] = {}
         self._cloth_faces_n = -1
         self.scene.set_up_direction("+z")
-        # No image-based lighting and no shadow maps: in a browser without a GPU (software WebGL) they
-        # cost ~3x per frame, which halves the live cloth updates (see docs/gui.md, benchmark).
+        # A browser without a GPU (Chromium's software WebGL, 4x multisampled) pays per pixel, per sample
+        # and per light for every frame, and it redraws the whole scene for each cloth update; so the
+        # scene is lit and drawn cheaply (measured per frame in docs/gui.md, benchmark): no image-based
+        # lighting and no shadow maps (~3x per frame), one directional light plus a hemisphere light
+        # instead of viser's two default directional lights, toon-shaded pedestals and a grid of thin
+        # screen-space lines instead of the shaded grid plane.
         self.scene.configure_environment_map(None)
-        self.scene.configure_default_lights(True, cast_shadow=False)
+        self.scene.configure_default_lights(False, cast_shadow=False)
         self.scene.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 90, 100),
                                         intensity=1.2)
+        self.scene.add_light_directional("/light/sun", intensity=2.2, position=SUN_POSITION)
         camera = server.initial_camera
         camera.position, camera.look_at = (0.0, -0.62, 0.32), (0.0, 0.0, -0.07)
         for name, x in (("measured", MEASURED_X), ("simulated", SIMULATED_X)):
             self.scene.add_frame(f"/{name}", position=(x, 0.0, 0.0), show_axes=False)
             self.scene.add_cylinder(f"/{name}/pedestal", radius=PEDESTAL_RADIUS, height=0.15,
-                                    color=(125, 125, 135), position=(0.0, 0.0, -0.0755))
+                                    color=(125, 125, 135), position=(0.0, 0.0, -0.0755), material="toon3",
+                                    cast_shadow=False, receive_shadow=False)
             self.scene.add_label(f"/{name}/label", name, position=(0.0, 0.0, 0.04), anchor="bottom-center")
-        self.scene.add_grid("/grid", width=0.9, height=0.5, cell_size=0.05, position=(0.0, 0.0, -0.151))
+        self.scene.add_line_segments("/grid", grid_segments(0.9, 0.5, 0.05, z=-0.151), colors=(190, 190, 195),
+                                     thickness=1.0, thickness_units="screen")
 
     def _put(self, key: str, handle) -> None:
         with self._lock:

@@ -4,8 +4,10 @@ A real workbench app (viser) runs in this process and a real headless Chromium (
 Playwright) connects to it. The server pushes updates as fast as it can for a fixed time through the
 app's own paths (camera mosaic with stripe overlay and JPEG encoding; cloth vertex updates on the scene
 node). Each update carries a sequence number in a text element of the page, sent in the same atomic
-batch; the page counts the distinct numbers it applies (a MutationObserver), so an update counts only if
-it reached and was applied by the browser. Updates the browser cannot keep up with are coalesced by
+batch (for the cloth the app's own "Simulated cloth: update N" line, for the frames a counter); the page
+counts the distinct numbers it applies (a MutationObserver), so an update counts only if it reached and
+was applied by the browser. The CPU seconds of the server and of Chromium's processes during each
+measurement say where an update's cost goes (software WebGL runs in Chromium's GPU process). Updates the browser cannot keep up with are coalesced by
 viser (latest wins) and do not count.
 
 Goals (issue 8): >= 5 frames/s and >= 10 mesh updates/s at 3k vertices.
@@ -28,16 +30,21 @@ MESH_HZ = 30.0
 WARMUP_S = 2.0
 GOALS = {"frames_per_s": 5.0, "mesh_updates_per_s": 10.0}
 
-_OBSERVER_JS = """(prefix) => {
+_OBSERVER_JS = """(pattern) => {
   window.__bench = {seen: new Set(), t: []};
+  const re = new RegExp(pattern);
   const scan = () => {
     for (const e of document.querySelectorAll('p')) {
-      const m = e.textContent.match(new RegExp('^' + prefix + ' (\\\\d+)$'));
+      const m = e.textContent.match(re);
       if (m && !window.__bench.seen.has(m[1])) { window.__bench.seen.add(m[1]); window.__bench.t.push(performance.now()); }
     }
   };
   new MutationObserver(scan).observe(document.body, {subtree: true, childList: true, characterData: true});
 }"""
+# The cloth updates are counted on the app's own "Simulated cloth: update N, ..." line, which WorkbenchApp
+# sends in the same atomic message batch as the cloth's vertices; the frames have no such line, so they
+# carry a counter of their own.
+CLOTH_LINE = r"^Simulated cloth: update (\d+), "
 
 
 def disc_mesh(n_vertices: int = 3000, radius: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
@@ -57,34 +64,61 @@ def _wave(xy: np.ndarray, t: float) -> np.ndarray:
     return -np.clip(r - 0.09, 0, None) * (0.8 + 0.2 * np.cos(7 * phi + t))
 
 
-def _push(duration: float, update, counter, prefix: str, server, rate_hz: float) -> int:
-    """Send updates at ``rate_hz`` (a producer such as a camera or the solver's callback) for ``duration``."""
+def _push(duration: float, update, server, rate_hz: float, counter=None, prefix: str = "") -> int:
+    """Send updates at ``rate_hz`` (a producer such as a camera or the solver's callback) for ``duration``;
+    ``counter`` (a markdown element), when given, shows ``"{prefix} {n}"`` in the same message batch."""
     n, t0 = 0, time.monotonic()
     while time.monotonic() < t0 + duration:
         with server.atomic():
             update(n)
-            counter.content = f"{prefix} {n}"
+            if counter is not None:
+                counter.content = f"{prefix} {n}"
         n += 1
         # pace the producer; a flood only fills viser's buffer (coalesced) and starves its sender thread
         time.sleep(max(0.0005, t0 + n / rate_hz - time.monotonic()))
     return n
 
 
-def _measure(page, server, gui, prefix: str, duration: float, update, rate_hz: float) -> dict:
-    counter = gui.add_markdown(f"{prefix} -1")
+def _browser_cpu_s() -> dict:
+    """CPU seconds so far of this process (the server) and of Chromium's GPU (software WebGL) and
+    renderer processes, to tell where an update's cost goes."""
+    import psutil
+
+    me = psutil.Process()
+    times = me.cpu_times()
+    out = {"server": times.user + times.system, "chromium_gpu": 0.0, "chromium_renderer": 0.0,
+           "chromium_other": 0.0}
+    for child in me.children(recursive=True):
+        try:
+            cmd, t = " ".join(child.cmdline()), child.cpu_times()
+        except psutil.Error:
+            continue
+        if "chrom" not in cmd:
+            continue
+        kind = ("chromium_gpu" if "--type=gpu-process" in cmd else
+                "chromium_renderer" if "--type=renderer" in cmd else "chromium_other")
+        out[kind] += t.user + t.system
+    return out
+
+
+def _measure(page, server, pattern: str, duration: float, update, rate_hz: float, counter=None,
+             prefix: str = "") -> dict:
     # Warm up first: the first updates after a page load or a new scene node compile shaders in the
     # browser's software WebGL, which stalls it for a second or two; that is start-up, not throughput.
-    _push(WARMUP_S, update, counter, f"{prefix}warm", server, rate_hz)
-    page.evaluate(_OBSERVER_JS, prefix)
+    _push(WARMUP_S, update, server, rate_hz, counter, f"{prefix}warm")
+    page.evaluate(_OBSERVER_JS, pattern)
     time.sleep(0.3)
-    sent = _push(duration, update, counter, prefix, server, rate_hz)
+    cpu0 = _browser_cpu_s()
+    sent = _push(duration, update, server, rate_hz, counter, prefix)
     time.sleep(0.5)  # let the last updates arrive
+    cpu = {k: v - cpu0[k] for k, v in _browser_cpu_s().items()}
     t = page.evaluate("() => window.__bench.t")
-    counter.remove()
     received = len(t)
     span = (t[-1] - t[0]) / 1000.0 if received > 1 else duration
     return {"producer_hz": rate_hz, "sent": sent, "received": received, "seconds": duration,
-            "per_s": (received - 1) / span if received > 1 else 0.0}
+            "per_s": (received - 1) / span if received > 1 else 0.0,
+            "cpu_s": {k: round(v, 3) for k, v in cpu.items()},
+            "cpu_ms_per_received": {k: round(1000 * v / max(received, 1), 1) for k, v in cpu.items()}}
 
 
 def run(args) -> dict:
@@ -127,8 +161,10 @@ def run(args) -> dict:
                 app._on_frames({"images": frames, "stripes": [stripe] * 4, "z_m": -0.01})
 
             sys.stderr.write("bench gui: camera frames...\n")
-            result["frames"] = _measure(page, app.server, app.server.gui, "benchframe", duration, frame_update,
-                                        getattr(args, "frame_hz", None) or FRAME_HZ)
+            counter = app.server.gui.add_markdown("benchframe -1")
+            result["frames"] = _measure(page, app.server, r"^benchframe (\d+)$", duration, frame_update,
+                                        getattr(args, "frame_hz", None) or FRAME_HZ, counter, "benchframe")
+            counter.remove()
             app.scene.show_cloth(vertices, faces)
 
             def mesh_update(n):  # what the solver's live callback delivers (the app's own handler)
@@ -137,7 +173,7 @@ def run(args) -> dict:
                 app._on_sim({"vertices": v, "faces": faces, "final": False, "label": f"bench, step {n}"})
 
             sys.stderr.write("bench gui: cloth mesh updates...\n")
-            result["mesh"] = _measure(page, app.server, app.server.gui, "benchmesh", duration, mesh_update,
+            result["mesh"] = _measure(page, app.server, CLOTH_LINE, duration, mesh_update,
                                       getattr(args, "mesh_hz", None) or MESH_HZ)
             browser.close()
     finally:
