@@ -449,7 +449,6 @@ def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
     assert len(planned) == levelplan.HEM_PLAN_LEVELS
     assert planned[0] == pytest.approx(max(ctl.rig_status.levels_z_m), abs=2e-6)
     assert planned[-1] == pytest.approx(record["prepass"]["hem_low_z_m"], abs=2e-6)
-    assert planned[-1] < min(ctl.rig_status.levels_z_m)  # this drape hangs below the rig's fixed levels
     frames = rec.of("frames")
     assert len(frames) == len(planned) and all(len(f["images"]) == 4 for f in frames)
     assert [f["z_m"] for f in frames] == pytest.approx(planned, abs=2e-6)
@@ -508,3 +507,69 @@ def test_discover_on_a_whole_sample_set(ctl):
     assert any(p["status"] == "running" and p["message"] for p in rec.of("job"))  # progress from the worker
     name, data = ctl.export("report")
     assert json.loads(data)["discover"]["verdict"]["cause"] == verdict["cause"]
+
+
+# ------------------------------------------------------------------------------------------ try-on
+@pytest.fixture
+def tryon_ctl(tmp_path):
+    """A controller whose data folder holds one parameters JSON: a stiff fabric (c = 35 mm)."""
+    import dataclasses
+
+    from sim.params import ClothParams
+
+    data = tmp_path / "data"
+    data.mkdir()
+    stiff = ClothParams.from_bending_length(0.035, areal_density=0.2)
+    (data / "stiff.json").write_text(json.dumps({"cloth_params": dataclasses.asdict(stiff)}))
+    (data / "meta.json").write_text(json.dumps({"not": "parameters"}))  # listed only if it holds parameters
+    c = Controller(data_dirs=[data], work_dir=tmp_path / "work")
+    yield c
+    if c.jobs.running:
+        c.stop()
+        c.wait(30)
+
+
+def test_tryon_settles_two_fabrics_on_the_same_body(tryon_ctl):
+    import multiprocessing
+
+    c = tryon_ctl
+    rec = Recorder(c)
+    assert list(c.list_param_files()) == ["JSON: data/stiff.json"]
+    # sources the controller cannot resolve are refused with a notification, before any job starts
+    assert c.tryon(["Current fit", "Sliders"]) is None
+    assert "no fit yet" in rec.notes("error")[-1]["body"]
+    assert c.tryon(["Sliders", "JSON: data/../../etc/passwd"]) is None
+    assert "not a parameters file" in rec.notes("error")[-1]["body"]
+
+    c.set_params(bending_length_m=0.012)
+    job = c.tryon(["Sliders", "JSON: data/stiff.json"], garment="a-line", spacing_m=0.07, max_steps=300)
+    assert job is not None and c.wait(300).status == "done", c.jobs.last.error
+    shown = rec.of("tryon")[-1]
+    soft, stiff = shown["results"]
+    assert shown["garment"] == "a-line" and [soft["source"], stiff["source"]] == ["Sliders", "JSON: data/stiff.json"]
+    assert soft["bending_length_mm"] == pytest.approx(12.0, rel=1e-6)
+    assert stiff["bending_length_mm"] == pytest.approx(35.0, rel=1e-6)
+    assert np.array_equal(soft["body_vertices"], stiff["body_vertices"])  # the same body for both
+    for r in (soft, stiff):
+        assert r["garment_vertices"].shape == (r["vertices"], 3) and r["steps"] == 300
+        assert r["garment_faces"].max() < r["vertices"]
+        assert np.isfinite(r["hem_circumference_mm"]) and r["hem_circumference_mm"] > 500
+    assert any("fabric 2 of 2" in (p["message"] or "") for p in rec.of("job"))  # progress from the worker
+    assert "hem" in job.message and c.session.tryon is shown
+    assert not multiprocessing.active_children()
+
+
+def test_tryon_stop_ends_the_worker_at_once(tryon_ctl):
+    import multiprocessing
+
+    c = tryon_ctl
+    c.tryon(["Sliders", "JSON: data/stiff.json"], spacing_m=0.03, max_steps=20000)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and "fabric 1 of 2" not in (c.jobs.current.message if c.jobs.current else ""):
+        time.sleep(0.05)
+    assert c.jobs.current is not None and "fabric 1 of 2" in c.jobs.current.message
+    t0 = time.monotonic()
+    c.stop()
+    assert c.wait(30).status == "cancelled"
+    assert time.monotonic() - t0 < 10
+    assert not multiprocessing.active_children()

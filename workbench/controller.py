@@ -21,6 +21,7 @@ Events (``listener(event, payload)``):
 ``sim``          ``{"vertices", "faces", "final", "step", "metrics", "params"}``
 ``fit``          ``{"iteration", "D", "params"}`` per fitting iteration
 ``residuals``    ``{"levels": [{"z_m", "rms_mm", "points", "residual_mm"}]}`` measured vs simulated
+``tryon``        ``{"garment", "results": [tryon_payload dict per fabric]}`` (:mod:`workbench.app.tryon_view`)
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ CLI_EQUIVALENT = {
     "Simulate": "workbench simulate --bending-length M [--anisotropy R --axis-deg A] --json OUT",
     "Fit": "workbench fit INPUT --json OUT [--seed S]",
     "Discover": "workbench discover INPUT --json OUT [--report DIR] [--seed S]",
+    "Try on": "workbench tryon --params FIT.json [--garment a-line] --spacing 0.05 --max-steps 1500 --out MESH "
+              "(once per fabric)",
 }
 
 
@@ -81,6 +84,7 @@ class Session:
     sim: dict | None = None
     fit: dict | None = None
     discover: dict | None = None
+    tryon: dict | None = None  # the last try-on: {"garment", "results": [...]} (kept across Open)
     fit_history: list = dataclasses.field(default_factory=list)
     dc_history: list = dataclasses.field(default_factory=list)  # (label, dc_percent)
 
@@ -312,7 +316,7 @@ class Controller:
         ctx.progress(0.05, f"loading {name}")
         loaded = adapters.load_measured(path, ctx.progress)
         self.session = Session(name=name, source=path, calibration=self.session.calibration,
-                               dc_history=self.session.dc_history, **loaded)
+                               dc_history=self.session.dc_history, tryon=self.session.tryon, **loaded)
         ctx.emit("measured", {"name": name, "mesh": loaded["mesh"], "levels": loaded["levels"],
                               "metrics": loaded["measurement"]})
         dc = _first_dc(loaded["measurement"])
@@ -400,6 +404,58 @@ class Controller:
             ctx.job.message = f"verdict: {verdict['cause']} (gain {verdict.get('gain', 0):.2f})"
             return result
         return self._start("Discover", job)
+
+    # ---------------------------------------------------------------- virtual fitting
+    def list_param_files(self) -> dict[str, Path]:
+        """Cloth-parameter JSON files in the data folders, keyed by the label the browser sends back."""
+        from workbench.app.tryon import list_param_files  # noqa: PLC0415
+
+        return list_param_files(self.data_dirs)
+
+    def tryon(self, sources=("Sliders", "Sliders"), garment: str | None = None, spacing_m: float | None = None,
+              max_steps: int | None = None) -> Job | None:
+        """The Try on button: settle one garment per fabric on the same body and show them side by side.
+
+        ``sources`` name where each fabric's parameters come from: ``"Current fit"``, ``"Sliders"``, or a
+        label of :meth:`list_param_files` (never a path from the browser). The defaults are the GUI's
+        small, fast setting (:mod:`workbench.app.tryon`)."""
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        garment = garment or tryon_mod.DEFAULT_GARMENT
+        spacing_m = tryon_mod.DEFAULT_SPACING_M if spacing_m is None else float(spacing_m)
+        max_steps = tryon_mod.DEFAULT_MAX_STEPS if max_steps is None else int(max_steps)
+        try:
+            cloths = [self._tryon_params(source) for source in sources]
+        except InputError as exc:
+            self.notify("error", "Try on", str(exc))
+            return None
+
+        def job(ctx):
+            results = tryon_mod.run_tryon_pair(cloths, ctx, garment=garment, spacing=spacing_m,
+                                               max_steps=max_steps, seed=self.seed)
+            for source, result in zip(sources, results):
+                result["source"] = source
+            self.session.tryon = {"garment": garment, "results": results}
+            ctx.emit("tryon", self.session.tryon)
+            ctx.job.message = "; ".join(f"{r['source']}: hem {r['hem_circumference_mm']:.0f} mm, "
+                                        f"{r['hem_nodes']} nodes" for r in results)
+            return self.session.tryon
+        return self._start("Try on", job)
+
+    def _tryon_params(self, source: str):
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        if source == tryon_mod.SOURCE_FIT:
+            return tryon_mod.params_from_fit(self.session.fit, self.work_dir)
+        if source == tryon_mod.SOURCE_SLIDERS:
+            return tryon_mod.params_from_sliders(self.params)
+        files = self.list_param_files()
+        if source not in files:
+            raise InputError(f"'{source}' is not a parameters file in the data folders")
+        path = files[source].resolve()
+        if not any(path.is_relative_to(d) for d in self.data_dirs):
+            raise InputError(f"'{source}' lies outside the data folders")
+        return tryon_mod.params_from_file(path)
 
     # ---------------------------------------------------------------- export
     def export(self, what: str) -> tuple[str, bytes]:

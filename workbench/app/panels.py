@@ -12,7 +12,7 @@ from workbench.controller import CLI_EQUIVALENT, Controller
 
 # Labels are part of the product (issue 8) and the browser tests find the buttons by them: keep them exact.
 RIG_BUTTONS = ("Home", "Jog +", "Jog −", "Go to level", "Laser on", "Laser off", "Capture", "Calibrate", "Scan")
-JOB_BUTTONS = RIG_BUTTONS + ("Fit", "Discover", "Open", "Open scan")
+JOB_BUTTONS = RIG_BUTTONS + ("Fit", "Discover", "Open", "Open scan", "Try on")
 NO_FILES = "(no inputs in the data folders)"
 NO_SCANS = "(catalogue empty or not available)"
 
@@ -33,6 +33,7 @@ class ControlPanel:
         self.server, self.ctl, self._notify_client = server, controller, notify_client
         gui = server.gui
         self.buttons: dict = {}
+        self.on_view = lambda client, what: None  # the app sets it: it owns the scene's layout
         self.status = gui.add_markdown("**Idle**", order=0)
         self.progress = gui.add_progress_bar(0.0, order=1, animated=False)
         self.buttons["Stop"] = gui.add_button("Stop", color="red", icon=None, disabled=True, order=2,
@@ -45,6 +46,8 @@ class ControlPanel:
             self._data_tab(gui)
         with tabs.add_tab("Simulate"):
             self._sim_tab(gui)
+        with tabs.add_tab("Try on"):
+            self._tryon_tab(gui)
         self.plots_tab = tabs.add_tab("Plots")
         self.cameras_tab = tabs.add_tab("Cameras")
         self.update_state(self.ctl.snapshot())
@@ -98,6 +101,27 @@ class ControlPanel:
         self._button(gui, "Discover", lambda e: self.ctl.discover())
         self.sim_status = gui.add_markdown("No simulation yet")
 
+    def _tryon_tab(self, gui) -> None:
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        gui.add_markdown("Two fabrics on the same body: a garment settled with each fabric's parameters "
+                         "(the current fit, the sliders, or a parameters JSON from the data folders).")
+        options = self._tryon_options()
+        self.tryon_sources = (gui.add_dropdown("Fabric A", options, initial_value=tryon_mod.SOURCE_FIT),
+                              gui.add_dropdown("Fabric B", options, initial_value=options[2] if len(options) > 2
+                                               else tryon_mod.SOURCE_SLIDERS))
+        self.tryon_garment = gui.add_dropdown("Garment", tryon_mod.GARMENTS, initial_value=tryon_mod.DEFAULT_GARMENT)
+        self.tryon_spacing = gui.add_slider("Mesh spacing (cm)", 3.0, 8.0, 0.5, tryon_mod.DEFAULT_SPACING_M * 100,
+                                            hint="coarser is faster; workbench tryon uses 2 cm")
+        self.tryon_steps = gui.add_number("Max steps", tryon_mod.DEFAULT_MAX_STEPS, min=100, max=20000, step=100,
+                                          hint="solver steps per garment (1 ms each)")
+        self._button(gui, "Try on", lambda e: self.ctl.tryon(
+            [d.value for d in self.tryon_sources], garment=self.tryon_garment.value,
+            spacing_m=self.tryon_spacing.value / 100.0, max_steps=int(self.tryon_steps.value)))
+        self._button(gui, "View try-on", lambda e: self._view(e, "tryon"), hint="turn the view to the mannequins")
+        self._button(gui, "View drape test", lambda e: self._view(e, "drape"), hint="turn the view back to the pedestals")
+        self.tryon_status = gui.add_markdown("No try-on yet")
+
     # ------------------------------------------------------------------ callbacks
     def _safe(self, title: str, fn, *args):
         """Run a GUI callback; anything it raises becomes a notification for the client that clicked."""
@@ -126,9 +150,27 @@ class ControlPanel:
         except Exception:  # noqa: BLE001 - the catalogue is optional; an empty list says so
             return (NO_SCANS,)
 
+    def _tryon_options(self) -> tuple[str, ...]:
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        return (tryon_mod.SOURCE_FIT, tryon_mod.SOURCE_SLIDERS, *self.ctl.list_param_files())
+
     def refresh_lists(self) -> None:
         self.files.options = self._file_options()
         self.scans.options = self._scan_options()
+        options = self._tryon_options()
+        for dropdown in self.tryon_sources:
+            value = dropdown.value
+            dropdown.options = options
+            if value in options:
+                dropdown.value = value
+
+    def _view(self, event, what: str) -> None:
+        """Turn the clicking browser's camera to the try-on mannequins or back to the drape test."""
+        if event is None or event.client is None:
+            return
+        self.on_view(event.client, what)
+
 
     def _open_file(self) -> None:
         if self.files.value == NO_FILES:
@@ -175,6 +217,12 @@ class ControlPanel:
             value = min(max(state["params"][param] * scale, slider.min), slider.max)
             if abs(slider.value - value) > 1e-9:
                 slider.value = value
+
+    def update_tryon(self, tryon: dict) -> None:
+        from workbench.app.tryon import describe  # noqa: PLC0415
+
+        self.tryon_status.content = (f"**{tryon['garment']}** on the default body:\n\n"
+                                     + "\n\n".join(describe(r) for r in tryon["results"]))
 
     def update_sim(self, metrics: dict) -> None:
         dc, nodes = metrics.get("dc_percent"), metrics.get("nodes")

@@ -20,10 +20,15 @@ from workbench.app.images import calibration_mosaic, frames_mosaic
 from workbench.app.panels import ControlPanel
 from workbench.app.plots import Plots
 from workbench.app.scene import SceneView
+from workbench.app.tryon_view import show_tryon_side_by_side
 from workbench.controller import Controller
 
 NOTIFY_COLOURS = {"info": "blue", "warning": "yellow", "error": "red"}
 SIM_MIN_INTERVAL_S = 0.02  # live cloth updates faster than this are dropped (the browser cannot show them)
+# The try-on mannequins stand to the right of the drape test, out of its view (a body is ~1.4 m tall, a
+# Cusick drape 0.3 m wide); "View try-on" turns a browser's camera to them, "View drape test" back.
+TRYON_ORIGIN = (2.0, 0.0, -0.15)
+VIEWS = {"tryon": ((2.0, -2.6, 1.05), (2.0, 0.0, 0.6)), "drape": ((0.0, -0.62, 0.32), (0.0, 0.0, -0.07))}
 
 
 class WorkbenchApp:
@@ -51,6 +56,8 @@ class WorkbenchApp:
             # what the simulated cloth shows now; updated in the same message batch as the cloth itself, so
             # the page (and the browser test) sees each cloth update the browser actually received
             self.cloth_text = gui.add_markdown("Simulated cloth: none yet")
+        self.panel.on_view = self.set_view
+        self._tryon_handles: dict = {}
         self._last_sim = 0.0
         self._sim_lock = threading.Lock()
         self.updates = {"frames": 0, "sim": 0}
@@ -146,6 +153,26 @@ class WorkbenchApp:
             self.plots.reset_fit()
         self.plots.add_fit_point(point["iteration"], point["D"])
 
+    def _on_tryon(self, tryon: dict) -> None:
+        for handle in self._tryon_handles.values():
+            try:
+                handle.remove()
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self._tryon_handles = show_tryon_side_by_side(self.server, tryon["results"], origin=TRYON_ORIGIN)
+        self.panel.update_tryon(tryon)
+        for client in list(self.server.get_clients().values()):
+            self.set_view(client, "tryon")
+        self._scene_changed()
+
+    def set_view(self, client, what: str) -> None:
+        """Point one browser's camera at the drape test or the try-on mannequins."""
+        position, look_at = VIEWS[what]
+        try:
+            client.camera.position, client.camera.look_at = position, look_at
+        except Exception:  # noqa: BLE001 - a client that just left
+            pass
+
     def _scene_changed(self) -> None:
         names = self.scene.contents()
         groups = {"measured/mesh": "measured mesh", "measured/surface": "measured surface",
@@ -154,6 +181,9 @@ class WorkbenchApp:
         sections = sum(1 for n in names if n.startswith("measured/section"))
         if sections:
             shown.append(f"{sections} section point clouds")
+        garments = sum(1 for name in self._tryon_handles if name.endswith("/garment"))
+        if garments:
+            shown.append(f"try-on: {garments} garments on the same body")
         self.scene_text.content = "Scene: " + (", ".join(shown) if shown else "pedestals only")
 
 
