@@ -379,6 +379,9 @@ def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
     residuals = rec.of("residuals")[-1]["levels"]
     rms = [lv["rms_mm"] for lv in residuals if np.isfinite(lv["rms_mm"])]
     assert rms and max(rms) < 60  # a fitted drape is within centimetres of the measured one, level by level
+    # the Try on tab's "Current fit" source reads this fit as `workbench tryon --params FIT.json` would
+    fitted = ctl._tryon_params("Current fit")
+    assert fitted.bending_length == pytest.approx(fit["params"]["bending_length_m"], rel=1e-6)
 
 
 def test_serve_listens_on_localhost_by_default():
@@ -429,15 +432,30 @@ def test_residuals_align_the_rotation_of_the_folds(ctl, shared_data):
     assert np.median([lv["rms_mm"] for lv in unaligned["levels"] if np.isfinite(lv["rms_mm"])]) > 3 * np.median(rms)
 
 
-def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
+@pytest.fixture(scope="module")
+def scanned(shared_data, tmp_path_factory):
+    """One Scan (the button's default: hem plan) of a real drape by a controller with a scan catalogue,
+    with every event it published; shared by the tests that check what a scan shows and records."""
+    tmp = tmp_path_factory.mktemp("scan")
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp, rig_options={"scale": 0.1},
+                   catalogue=tmp / "catalogue.sqlite")
+    assert c.list_scans() == {}
+    c.open_file(f"cusick_bdp/{OBJ}")
+    assert c.wait(120).status == "done"
+    rec = Recorder(c)
+    c.scan()
+    job = c.wait(600)
+    yield c, rec, job
+    if c.jobs.running:
+        c.stop()
+        c.wait(30)
+
+
+def test_scan_shows_frames_per_level_and_opens_the_result(scanned):
     from scanner_io import levelplan
     from scanner_io import scanfolder as sf
 
-    rec = Recorder(ctl)
-    ctl.open_file(f"cusick_bdp/{OBJ}")
-    assert ctl.wait(120).status == "done"
-    ctl.scan()
-    job = ctl.wait(600)
+    ctl, rec, job = scanned
     assert job.status == "done", job.error
     measured = rec.of("measured")[-1]
     assert measured["name"].startswith("scan-")
@@ -456,13 +474,26 @@ def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
     assert set(np.unique(cams)) >= {0, 1, 2, 3}  # every camera contributed points
 
 
+def test_scans_are_catalogued_and_open_from_the_catalogue(scanned):
+    c, rec, job = scanned
+    assert job.status == "done", job.error
+    scans = c.list_scans()
+    assert len(scans) == 1
+    key = next(iter(scans))
+    assert c.open_scan("not a scan") is None
+    c.open_scan(key)
+    job = c.wait(120)
+    assert job.status == "done", job.error
+    assert c.session.source == scans[key]
+
+
 def test_stop_interrupts_a_scan_resumably(ctl):
     from scanner_io import scanfolder as sf
 
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
-    ctl.scan()
-    deadline = time.monotonic() + 60
+    ctl.scan(levels=4)
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "level 1" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
         time.sleep(0.02)
     ctl.stop()
@@ -472,24 +503,6 @@ def test_stop_interrupts_a_scan_resumably(ctl):
     record = sf.read_scan_json(scans[-1])
     assert record["status"] == sf.SCAN_INTERRUPTED
     assert any(lv["status"] != sf.LEVEL_CAPTURED for lv in record["levels"])  # pending levels are left
-
-
-def test_scans_are_catalogued_and_open_from_the_catalogue(shared_data, tmp_path):
-    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1},
-                   catalogue=tmp_path / "catalogue.sqlite")
-    assert c.list_scans() == {}
-    c.open_file(f"cusick_bdp/{OBJ}")
-    assert c.wait(120).status == "done"
-    c.scan()
-    assert c.wait(600).status == "done", c.jobs.last.error
-    scans = c.list_scans()
-    assert len(scans) == 1
-    key = next(iter(scans))
-    assert c.open_scan("not a scan") is None
-    c.open_scan(key)
-    job = c.wait(120)
-    assert job.status == "done", job.error
-    assert c.session.source == scans[key]
 
 
 @pytest.mark.slow

@@ -30,8 +30,10 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 JOB_TIMEOUT_MS = 240_000
+FIT_TIMEOUT_MS = 600_000  # a whole `workbench fit` (~50 s of CPU) on a loaded 2-core box, Chromium beside it
 CLOTH_RGB = (255, 140, 0)  # workbench.app.scene.CLOTH_COLOUR
 SURFACE_RGB = (90, 170, 255)  # workbench.app.scene.SURFACE_COLOUR
+TRYON_RGB = ((235, 120, 40), (60, 120, 220))  # workbench.app.tryon_view.GARMENT_COLOURS
 
 
 def _built(module: str) -> bool:
@@ -64,12 +66,20 @@ def browser():
 @pytest.fixture(scope="module")
 def server(tmp_path_factory, shared_data):
     """``workbench serve`` in a subprocess, with one real Cusick drape in its data folder."""
+    import dataclasses
+    import json
+
+    from sim.params import ClothParams
+
     data = tmp_path_factory.mktemp("data")
     shutil.copy(shared_data / "cusick_bdp" / "obj" / "Fabric_1_Sample_1_Capture_1.obj", data / "fabric1.obj")
+    stiff = ClothParams.from_bending_length(0.035, areal_density=0.2)  # the Try on tab's second fabric
+    (data / "stiff.json").write_text(json.dumps({"cloth_params": dataclasses.asdict(stiff)}))
     port = _free_port()
     log = open(tmp_path_factory.mktemp("log") / "serve.log", "w+")
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "serve", "--port", str(port), "--data", str(data),
                              "--work-dir", str(tmp_path_factory.mktemp("work")),
+                             "--scale", "0.1",  # 600x400 px virtual cameras: the scan's pipeline, 6x cheaper
                              "--catalogue", str(tmp_path_factory.mktemp("cat") / "catalogue.sqlite")],
                             cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 60
@@ -156,7 +166,7 @@ def _close_notifications(page) -> None:
             pass
 
 
-def _hue_fraction(png: bytes, hue_deg: float, side: str, tol_deg: float = 12.0) -> float:
+def _hue_fraction(png: bytes, hue_deg: float, side: str, tol_deg: float = 12.0, right_limit: float = 1.0) -> float:
     """Fraction of saturated pixels of one hue in the left or right half of the page.
 
     The measured drape stands left of the page centre, the simulated one right of it (scene layout), so
@@ -166,7 +176,8 @@ def _hue_fraction(png: bytes, hue_deg: float, side: str, tol_deg: float = 12.0) 
     import cv2
 
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-    half = img[:, : img.shape[1] // 2] if side == "left" else img[:, img.shape[1] // 2:]
+    w = img.shape[1]
+    half = img[:, : w // 2] if side == "left" else img[:, w // 2: w // 2 + int(right_limit * (w - w // 2))]
     if side == "left":
         half = half[:, 320:]  # skip the notification column
     hsv = cv2.cvtColor(half, cv2.COLOR_BGR2HSV).astype(int)
@@ -217,7 +228,7 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     _check_job(page, _run_job(page, None, "Scan"), "Scan", "workbench.runner")
     page.screenshot(path=str(shots / "scan.png"))
     page.evaluate(_WATCH_CLOTH_JS)  # counts the fit's live cloth updates as the page applies them
-    _check_job(page, _run_job(page, "Simulate", "Fit"), "Fit", "workbench.commands.fit")
+    _check_job(page, _run_job(page, "Simulate", "Fit", timeout_ms=FIT_TIMEOUT_MS), "Fit", "workbench.commands.fit")
     live = page.evaluate("() => window.__cloth")
     # the cloth node changed (the label goes out in the same message batch as its vertices) at least twice
     # while the fit's own candidates settled, each time while the page showed the Fit running
@@ -243,8 +254,47 @@ def test_whole_measurement_in_the_browser(browser, server, tmp_path):
     assert _hue_fraction(png, _hue(SURFACE_RGB), "left") > 0.005, "the measured surface is not rendered"
     assert "simulated cloth" in scene, scene
     assert _hue_fraction(png, _hue(CLOTH_RGB), "right") > 0.002, "the simulated cloth is not rendered"
+    if _built("sim.tryon.tryon"):
+        _try_on(page, shots)  # last: it turns the camera to the mannequins
     assert server["proc"].poll() is None, "the server died"
     page.close()
+
+
+def _try_on(page, shots: Path) -> None:
+    """Try on tab after a Fit: the current fit against the stiff parameters JSON of the data folder, on a
+    coarse mesh with few steps; both garments on the same body, their hem and nodes in the panel."""
+    page.get_by_role("tab", name="Try on", exact=True).click()
+    steps = page.get_by_label("Max steps", exact=True)
+    steps.fill("300")
+    steps.press("Enter")
+    status = _run_job(page, None, "Try on")
+    assert status.startswith("Done: Try on"), status
+    assert "Current fit: hem" in status and "JSON: data" in status, status
+    lines = page.get_by_text(re.compile(r"c = \d+\.\d mm → hem \d+ mm, \d+ nodes")).all_inner_texts()
+    assert len(lines) == 2 and any(line.startswith("JSON: ") and "c = 35.0 mm" in line for line in lines), lines
+    assert all("300 steps" in line for line in lines), lines
+    scene = page.locator("text=/^Scene: /").first.inner_text()
+    assert "try-on: 2 garments on the same body" in scene, scene
+    _close_notifications(page)
+    # the first fabric's garment (orange) left of the page centre, the second's (blue) right of it; the
+    # blue check stops short of the panel, whose buttons are a similar blue. The camera turns to the
+    # mannequins when the job ends: wait for the pixels rather than a fixed time.
+    fractions = _wait_for_pixels(page, lambda png: (_hue_fraction(png, _hue(TRYON_RGB[0]), "left"),
+                                                    _hue_fraction(png, _hue(TRYON_RGB[1]), "right", right_limit=0.33)),
+                                 threshold=0.002)
+    page.screenshot(path=str(shots / "tryon.png"))
+    assert fractions[0] > 0.002, f"the first garment is not rendered: {fractions}"
+    assert fractions[1] > 0.002, f"the second garment is not rendered: {fractions}"
+
+
+def _wait_for_pixels(page, measure, threshold: float, timeout_s: float = 60.0):
+    """Screenshot until every value of ``measure(png)`` exceeds ``threshold`` (or the time is up); returns
+    the last values."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        values = measure(page.screenshot())
+        if min(values) > threshold or time.monotonic() > deadline:
+            return values
 
 
 def test_buttons_disable_while_running_and_stop_cancels(browser, server):

@@ -25,10 +25,11 @@ from workbench.controller import Controller
 
 NOTIFY_COLOURS = {"info": "blue", "warning": "yellow", "error": "red"}
 SIM_MIN_INTERVAL_S = 0.02  # live cloth updates faster than this are dropped (the browser cannot show them)
-# The try-on mannequins stand to the right of the drape test, out of its view (a body is ~1.4 m tall, a
-# Cusick drape 0.3 m wide); "View try-on" turns a browser's camera to them, "View drape test" back.
-TRYON_ORIGIN = (2.0, 0.0, -0.15)
-VIEWS = {"tryon": ((2.0, -2.6, 1.05), (2.0, 0.0, 0.6)), "drape": ((0.0, -0.62, 0.32), (0.0, 0.0, -0.07))}
+# The try-on mannequins stand far to the right of the drape test, so that neither view shows the other (a
+# body is ~1.4 m tall, a Cusick drape 0.3 m wide); "View try-on" turns a browser's camera to them, "View
+# drape test" back.
+TRYON_ORIGIN = (4.0, 0.0, -0.15)
+VIEWS = {"tryon": ((4.0, -2.6, 1.05), (4.0, 0.0, 0.6)), "drape": ((0.0, -0.62, 0.32), (0.0, 0.0, -0.07))}
 
 
 class WorkbenchApp:

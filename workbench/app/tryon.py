@@ -62,7 +62,7 @@ def params_from_fit(fit: dict | None, work_dir: Path) -> object:
     """ClothParams of the current fit, read the way ``workbench tryon --params FIT.json`` reads them: the
     fit's JSON is written to ``work_dir/tryon-fit.json`` and loaded by the same function."""
     if not fit:
-        raise InputError("Try on: no fit yet; press Fit first, or choose the sliders or a parameters JSON")
+        raise InputError("no fit yet; press Fit first, or choose the sliders or a parameters JSON")
     loader = need("sim.fitting.export", "load_cloth_params", what="Reading fitted parameters")
     from workbench.cli import write_json  # noqa: PLC0415 - the fit command's own JSON writer
 
