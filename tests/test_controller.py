@@ -33,9 +33,16 @@ class Recorder:
         return [n for n in self.of("notify") if level is None or n["level"] == level]
 
 
+# A smaller search for the Fit and Discover buttons (same code path, the commands' own options): one star
+# round with one seed per candidate and a one-seed verification; discovery on 8 captures, one seed each.
+FIT_ARGS = ("--rounds", "1", "--seeds-per-candidate", "1", "--final-seeds", "1")
+DISCOVER_ARGS = ("--max-captures", "8", "--seeds", "1")
+
+
 @pytest.fixture
 def ctl(shared_data, tmp_path):
-    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1})
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1},
+                   fit_args=FIT_ARGS, discover_args=DISCOVER_ARGS)
     yield c
     if c.jobs.running:
         c.stop()

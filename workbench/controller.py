@@ -98,16 +98,21 @@ class Controller:
         data_dirs: the only folders files may be opened from (resolved once, here).
         work_dir: where scans and exports are written.
         seed: random seed for the virtual rig and the fitting.
+        fit_args, discover_args: more options for the ``workbench fit`` / ``workbench discover`` the Fit
+            and Discover buttons run (none by default: the buttons run the commands' defaults; tests pass a
+            smaller search, e.g. ``("--rounds", "1")``, through the same code path).
     """
 
     def __init__(self, rig: str = "virtual", rig_options: dict | None = None, data_dirs=(),
-                 work_dir: str | Path | None = None, seed: int = 0, catalogue: str | Path | None = None):
+                 work_dir: str | Path | None = None, seed: int = 0, catalogue: str | Path | None = None,
+                 fit_args=(), discover_args=()):
         if rig not in ("virtual", "serial"):
             raise InputError(f"unknown rig '{rig}': use virtual or serial")
         self.rig_kind, self.rig_options, self.seed = rig, dict(rig_options or {}), seed
         self.data_dirs = [_existing_dir(d) for d in data_dirs]
         self.work_dir = Path(work_dir) if work_dir else Path.cwd() / "workbench-session"
         self.catalogue = catalogue
+        self.fit_args, self.discover_args = tuple(map(str, fit_args)), tuple(map(str, discover_args))
         self.params = adapters.default_params()
         self.rig_status = RigStatus(kind=rig)
         self.session = Session()
@@ -376,7 +381,7 @@ class Controller:
                 session.fit_history.append((i, d))
                 ctx.emit("fit", {"iteration": i, "D": d, "params": params})
             source = adapters.command_input(session.source, session.measurement, self.work_dir)
-            result = adapters.fit(source, dict(self.params), ctx, iteration, seed=self.seed)
+            result = adapters.fit(source, dict(self.params), ctx, iteration, seed=self.seed, extra_args=self.fit_args)
             session.fit = {k: v for k, v in result.items() if k != "sim"}
             self.params.update({k: float(v) for k, v in result["slider_params"].items() if k in self.params})
             if result.get("sim") is not None:
@@ -398,7 +403,7 @@ class Controller:
 
         def job(ctx):
             source = adapters.command_input(session.source, session.measurement, self.work_dir)
-            result = adapters.discover(source, ctx, seed=self.seed)
+            result = adapters.discover(source, ctx, seed=self.seed, extra_args=self.discover_args)
             session.discover = result
             verdict = result["verdict"]
             ctx.job.message = f"verdict: {verdict['cause']} (gain {verdict.get('gain', 0):.2f})"

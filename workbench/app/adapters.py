@@ -189,12 +189,12 @@ def residuals(levels: list[dict], sim: dict) -> dict:
     return level_residuals(levels, sim)
 
 
-def fit(source, params: dict, ctx, on_iteration, seed: int = 0) -> dict:
+def fit(source, params: dict, ctx, on_iteration, seed: int = 0, extra_args=()) -> dict:
     """Fit the simulation parameters to the measured drape at ``source`` (the fit dict, DESIGN §5), then
     simulate the fitted parameters (``result["sim"]``) for the side-by-side view."""
     from workbench.app.fitting import fitted_simulation, run_fit  # noqa: PLC0415
 
-    result = run_fit(source, ctx, on_iteration, seed=seed)
+    result = run_fit(source, ctx, on_iteration, seed=seed, extra_args=extra_args)
     result["sim"] = fitted_simulation(result, params, ctx, seed=seed)
     return result
 
@@ -206,11 +206,11 @@ def command_input(source, measurement, work_dir):
     return _command_input(source, measurement, work_dir)
 
 
-def discover(source, ctx, seed: int = 0) -> dict:
+def discover(source, ctx, seed: int = 0, extra_args=()) -> dict:
     """Model discovery: which named cause explains the residual (the discover CLI's result dict)."""
     from workbench.app.fitting import run_discover  # noqa: PLC0415
 
-    return run_discover(source, ctx, seed=seed)
+    return run_discover(source, ctx, seed=seed, extra_args=extra_args)
 
 
 # ------------------------------------------------------------------------------------------- export

@@ -69,11 +69,13 @@ def _fit_worker(q, argv: list[str], every_s: float) -> dict:
                            on_evaluation=on_evaluation)
 
 
-def run_fit(source: Path, ctx, on_iteration, seed: int = 0, every_s: float = FIT_LIVE_EVERY_S) -> dict:
+def run_fit(source: Path, ctx, on_iteration, seed: int = 0, every_s: float = FIT_LIVE_EVERY_S,
+            extra_args=()) -> dict:
     """Fit the drape at ``source`` (see :func:`command_input`): ``workbench fit SOURCE --seed S`` in a worker
     process. While it runs, the candidate being settled streams as ``sim`` events (``final`` False, at most
     every ``every_s``) and each scored candidate calls ``on_iteration(i, D, params)`` (D in mm², Eq. 9).
-    Stop terminates the worker at once. Returns the fit dict plus ``"slider_params"`` for the controller."""
+    Stop terminates the worker at once. ``extra_args``: more ``workbench fit`` options (the controller's
+    ``fit_args``). Returns the fit dict plus ``"slider_params"`` for the controller."""
     need("workbench.commands.fit", "run", what="Fit (the workbench fit command)")
     need("sim.fitting.fit", "fit_captures", "FitOptions", what="Fit (parameter estimation)")
     if source is None:
@@ -91,7 +93,7 @@ def run_fit(source: Path, ctx, on_iteration, seed: int = 0, every_s: float = FIT
             on_iteration(state["evaluations"], payload["D"], params)
             state["evaluations"] += 1
 
-    argv = ["fit", str(source), "--json", "-", "--seed", str(seed)]
+    argv = ["fit", str(source), "--json", "-", "--seed", str(seed), *extra_args]
     result = run_in_worker(_fit_worker, (argv, every_s), ctx, on_message, name="workbench-fit",
                            latest_only=("cloth",))
     p = result["params"]
@@ -102,8 +104,8 @@ def run_fit(source: Path, ctx, on_iteration, seed: int = 0, every_s: float = FIT
     return result
 
 
-def run_discover(source: Path, ctx, seed: int = 0) -> dict:
-    """``workbench discover SOURCE --seed S`` in a worker process (Stop terminates it)."""
+def run_discover(source: Path, ctx, seed: int = 0, extra_args=()) -> dict:
+    """``workbench discover SOURCE --seed S [extra_args]`` in a worker process (Stop terminates it)."""
     need("workbench.commands.discover", "run", what="Discover (model discovery)")
     if source is None:
         raise InputError("Discover needs a drape opened from a file or scan")
@@ -113,7 +115,7 @@ def run_discover(source: Path, ctx, seed: int = 0) -> dict:
         lines["n"] += 1
         ctx.progress(min(0.05 + 0.02 * lines["n"], 0.95), line.removeprefix("discover: "))
 
-    return run_command(["discover", str(source), "--json", "-", "--seed", str(seed)], ctx, on_line,
+    return run_command(["discover", str(source), "--json", "-", "--seed", str(seed), *extra_args], ctx, on_line,
                        name="workbench-discover")
 
 
