@@ -52,7 +52,7 @@ CLI_EQUIVALENT = {
     "Simulate": "workbench simulate --bending-length M [--anisotropy R --axis-deg A] --json OUT",
     "Fit": "workbench fit INPUT --json OUT [--seed S]",
     "Discover": "workbench discover INPUT --json OUT [--report DIR] [--seed S]",
-    "Try on": "workbench tryon --params FIT.json [--garment a-line] --spacing 0.05 --max-steps 1500 --out MESH "
+    "Try on": "workbench tryon --params FIT.json --garment a-line --length 0.4 --spacing 0.05 --max-steps 1500 --out MESH "
               "(once per fabric)",
 }
 
