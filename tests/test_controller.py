@@ -33,9 +33,16 @@ class Recorder:
         return [n for n in self.of("notify") if level is None or n["level"] == level]
 
 
+# A smaller search for the Fit and Discover buttons (same code path, the commands' own options): one star
+# round with one seed per candidate and a one-seed verification; discovery on 8 captures, one seed each.
+FIT_ARGS = ("--rounds", "1", "--seeds-per-candidate", "1", "--final-seeds", "1")
+DISCOVER_ARGS = ("--max-captures", "8", "--seeds", "1")
+
+
 @pytest.fixture
 def ctl(shared_data, tmp_path):
-    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1})
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1},
+                   fit_args=FIT_ARGS, discover_args=DISCOVER_ARGS)
     yield c
     if c.jobs.running:
         c.stop()
@@ -379,6 +386,9 @@ def test_fit_moves_the_sliders_and_shows_the_fitted_cloth(ctl):
     residuals = rec.of("residuals")[-1]["levels"]
     rms = [lv["rms_mm"] for lv in residuals if np.isfinite(lv["rms_mm"])]
     assert rms and max(rms) < 60  # a fitted drape is within centimetres of the measured one, level by level
+    # the Try on tab's "Current fit" source reads this fit as `workbench tryon --params FIT.json` would
+    fitted = ctl._tryon_params("Current fit")
+    assert fitted.bending_length == pytest.approx(fit["params"]["bending_length_m"], rel=1e-6)
 
 
 def test_serve_listens_on_localhost_by_default():
@@ -429,21 +439,59 @@ def test_residuals_align_the_rotation_of_the_folds(ctl, shared_data):
     assert np.median([lv["rms_mm"] for lv in unaligned["levels"] if np.isfinite(lv["rms_mm"])]) > 3 * np.median(rms)
 
 
-def test_scan_shows_frames_per_level_and_opens_the_result(ctl):
-    rec = Recorder(ctl)
-    ctl.open_file(f"cusick_bdp/{OBJ}")
-    assert ctl.wait(120).status == "done"
-    ctl.scan()
-    job = ctl.wait(600)
+@pytest.fixture(scope="module")
+def scanned(shared_data, tmp_path_factory):
+    """One Scan (the button's default: hem plan) of a real drape by a controller with a scan catalogue,
+    with every event it published; shared by the tests that check what a scan shows and records."""
+    tmp = tmp_path_factory.mktemp("scan")
+    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp, rig_options={"scale": 0.1},
+                   catalogue=tmp / "catalogue.sqlite")
+    assert c.list_scans() == {}
+    c.open_file(f"cusick_bdp/{OBJ}")
+    assert c.wait(120).status == "done"
+    rec = Recorder(c)
+    c.scan()
+    job = c.wait(600)
+    yield c, rec, job
+    if c.jobs.running:
+        c.stop()
+        c.wait(30)
+
+
+def test_scan_shows_frames_per_level_and_opens_the_result(scanned):
+    from scanner_io import levelplan
+    from scanner_io import scanfolder as sf
+
+    ctl, rec, job = scanned
     assert job.status == "done", job.error
-    n_levels = len(ctl.rig_status.levels_z_m)
-    frames = rec.of("frames")
-    assert len(frames) == n_levels and all(len(f["images"]) == 4 for f in frames)
-    assert [f["z_m"] for f in frames] == pytest.approx(list(ctl.rig_status.levels_z_m), abs=1e-6)
     measured = rec.of("measured")[-1]
     assert measured["name"].startswith("scan-")
+    # the Scan button plans its levels as `workbench scan` does by default: the hem pre-pass, then
+    # HEM_PLAN_LEVELS levels from the rig's top level down to the lowest height that hit fabric
+    record = sf.read_scan_json(ctl.work_dir / "scans" / measured["name"])
+    assert record["level_plan"] == "hem" and record["prepass"] is not None
+    planned = [lv["z_m"] for lv in record["levels"]]
+    assert len(planned) == levelplan.HEM_PLAN_LEVELS
+    assert planned[0] == pytest.approx(max(ctl.rig_status.levels_z_m), abs=2e-6)
+    assert planned[-1] == pytest.approx(record["prepass"]["hem_low_z_m"], abs=2e-6)
+    frames = rec.of("frames")
+    assert len(frames) == len(planned) and all(len(f["images"]) == 4 for f in frames)
+    assert [f["z_m"] for f in frames] == pytest.approx(planned, abs=2e-6)
     cams = np.concatenate([lv["camera"] for lv in measured["levels"] if lv["camera"] is not None])
     assert set(np.unique(cams)) >= {0, 1, 2, 3}  # every camera contributed points
+
+
+def test_scans_are_catalogued_and_open_from_the_catalogue(scanned):
+    c, rec, job = scanned
+    assert job.status == "done", job.error
+    scans = c.list_scans()
+    assert len(scans) == 1
+    key = next(iter(scans))
+    assert c.open_scan("not a scan") is None
+    c.open_scan(key)
+    job = c.wait(120)
+    assert job.status == "done", job.error
+    assert c.session.source == scans[key]
 
 
 def test_stop_interrupts_a_scan_resumably(ctl):
@@ -451,8 +499,8 @@ def test_stop_interrupts_a_scan_resumably(ctl):
 
     ctl.open_file(f"cusick_bdp/{OBJ}")
     assert ctl.wait(120).status == "done"
-    ctl.scan()
-    deadline = time.monotonic() + 60
+    ctl.scan(levels=4)
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "level 1" not in (ctl.jobs.current.message if ctl.jobs.current else ""):
         time.sleep(0.02)
     ctl.stop()
@@ -462,24 +510,6 @@ def test_stop_interrupts_a_scan_resumably(ctl):
     record = sf.read_scan_json(scans[-1])
     assert record["status"] == sf.SCAN_INTERRUPTED
     assert any(lv["status"] != sf.LEVEL_CAPTURED for lv in record["levels"])  # pending levels are left
-
-
-def test_scans_are_catalogued_and_open_from_the_catalogue(shared_data, tmp_path):
-    c = Controller(data_dirs=[shared_data / "cusick_bdp"], work_dir=tmp_path, rig_options={"scale": 0.1},
-                   catalogue=tmp_path / "catalogue.sqlite")
-    assert c.list_scans() == {}
-    c.open_file(f"cusick_bdp/{OBJ}")
-    assert c.wait(120).status == "done"
-    c.scan()
-    assert c.wait(600).status == "done", c.jobs.last.error
-    scans = c.list_scans()
-    assert len(scans) == 1
-    key = next(iter(scans))
-    assert c.open_scan("not a scan") is None
-    c.open_scan(key)
-    job = c.wait(120)
-    assert job.status == "done", job.error
-    assert c.session.source == scans[key]
 
 
 @pytest.mark.slow
@@ -497,3 +527,69 @@ def test_discover_on_a_whole_sample_set(ctl):
     assert any(p["status"] == "running" and p["message"] for p in rec.of("job"))  # progress from the worker
     name, data = ctl.export("report")
     assert json.loads(data)["discover"]["verdict"]["cause"] == verdict["cause"]
+
+
+# ------------------------------------------------------------------------------------------ try-on
+@pytest.fixture
+def tryon_ctl(tmp_path):
+    """A controller whose data folder holds one parameters JSON: a stiff fabric (c = 35 mm)."""
+    import dataclasses
+
+    from sim.params import ClothParams
+
+    data = tmp_path / "data"
+    data.mkdir()
+    stiff = ClothParams.from_bending_length(0.035, areal_density=0.2)
+    (data / "stiff.json").write_text(json.dumps({"cloth_params": dataclasses.asdict(stiff)}))
+    (data / "meta.json").write_text(json.dumps({"not": "parameters"}))  # listed only if it holds parameters
+    c = Controller(data_dirs=[data], work_dir=tmp_path / "work")
+    yield c
+    if c.jobs.running:
+        c.stop()
+        c.wait(30)
+
+
+def test_tryon_settles_two_fabrics_on_the_same_body(tryon_ctl):
+    import multiprocessing
+
+    c = tryon_ctl
+    rec = Recorder(c)
+    assert list(c.list_param_files()) == ["JSON: data/stiff.json"]
+    # sources the controller cannot resolve are refused with a notification, before any job starts
+    assert c.tryon(["Current fit", "Sliders"]) is None
+    assert "no fit yet" in rec.notes("error")[-1]["body"]
+    assert c.tryon(["Sliders", "JSON: data/../../etc/passwd"]) is None
+    assert "not a parameters file" in rec.notes("error")[-1]["body"]
+
+    c.set_params(bending_length_m=0.012)
+    job = c.tryon(["Sliders", "JSON: data/stiff.json"], garment="a-line", spacing_m=0.07, max_steps=300)
+    assert job is not None and c.wait(300).status == "done", c.jobs.last.error
+    shown = rec.of("tryon")[-1]
+    soft, stiff = shown["results"]
+    assert shown["garment"] == "a-line" and [soft["source"], stiff["source"]] == ["Sliders", "JSON: data/stiff.json"]
+    assert soft["bending_length_mm"] == pytest.approx(12.0, rel=1e-6)
+    assert stiff["bending_length_mm"] == pytest.approx(35.0, rel=1e-6)
+    assert np.array_equal(soft["body_vertices"], stiff["body_vertices"])  # the same body for both
+    for r in (soft, stiff):
+        assert r["garment_vertices"].shape == (r["vertices"], 3) and r["steps"] == 300
+        assert r["garment_faces"].max() < r["vertices"]
+        assert np.isfinite(r["hem_circumference_mm"]) and r["hem_circumference_mm"] > 500
+    assert any("fabric 2 of 2" in (p["message"] or "") for p in rec.of("job"))  # progress from the worker
+    assert "hem" in job.message and c.session.tryon is shown
+    assert not multiprocessing.active_children()
+
+
+def test_tryon_stop_ends_the_worker_at_once(tryon_ctl):
+    import multiprocessing
+
+    c = tryon_ctl
+    c.tryon(["Sliders", "JSON: data/stiff.json"], spacing_m=0.03, max_steps=20000)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and "fabric 1 of 2" not in (c.jobs.current.message if c.jobs.current else ""):
+        time.sleep(0.05)
+    assert c.jobs.current is not None and "fabric 1 of 2" in c.jobs.current.message
+    t0 = time.monotonic()
+    c.stop()
+    assert c.wait(30).status == "cancelled"
+    assert time.monotonic() - t0 < 10
+    assert not multiprocessing.active_children()

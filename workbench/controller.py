@@ -21,6 +21,7 @@ Events (``listener(event, payload)``):
 ``sim``          ``{"vertices", "faces", "final", "step", "metrics", "params"}``
 ``fit``          ``{"iteration", "D", "params"}`` per fitting iteration
 ``residuals``    ``{"levels": [{"z_m", "rms_mm", "points", "residual_mm"}]}`` measured vs simulated
+``tryon``        ``{"garment", "results": [tryon_payload dict per fabric]}`` (:mod:`workbench.app.tryon_view`)
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ CLI_EQUIVALENT = {
     "Simulate": "workbench simulate --bending-length M [--anisotropy R --axis-deg A] --json OUT",
     "Fit": "workbench fit INPUT --json OUT [--seed S]",
     "Discover": "workbench discover INPUT --json OUT [--report DIR] [--seed S]",
+    "Try on": "workbench tryon --params FIT.json --garment a-line --length 0.4 --spacing 0.05 --max-steps 1500 --out MESH "
+              "(once per fabric)",
 }
 
 
@@ -81,6 +84,7 @@ class Session:
     sim: dict | None = None
     fit: dict | None = None
     discover: dict | None = None
+    tryon: dict | None = None  # the last try-on: {"garment", "results": [...]} (kept across Open)
     fit_history: list = dataclasses.field(default_factory=list)
     dc_history: list = dataclasses.field(default_factory=list)  # (label, dc_percent)
 
@@ -94,16 +98,21 @@ class Controller:
         data_dirs: the only folders files may be opened from (resolved once, here).
         work_dir: where scans and exports are written.
         seed: random seed for the virtual rig and the fitting.
+        fit_args, discover_args: more options for the ``workbench fit`` / ``workbench discover`` the Fit
+            and Discover buttons run (none by default: the buttons run the commands' defaults; tests pass a
+            smaller search, e.g. ``("--rounds", "1")``, through the same code path).
     """
 
     def __init__(self, rig: str = "virtual", rig_options: dict | None = None, data_dirs=(),
-                 work_dir: str | Path | None = None, seed: int = 0, catalogue: str | Path | None = None):
+                 work_dir: str | Path | None = None, seed: int = 0, catalogue: str | Path | None = None,
+                 fit_args=(), discover_args=()):
         if rig not in ("virtual", "serial"):
             raise InputError(f"unknown rig '{rig}': use virtual or serial")
         self.rig_kind, self.rig_options, self.seed = rig, dict(rig_options or {}), seed
         self.data_dirs = [_existing_dir(d) for d in data_dirs]
         self.work_dir = Path(work_dir) if work_dir else Path.cwd() / "workbench-session"
         self.catalogue = catalogue
+        self.fit_args, self.discover_args = tuple(map(str, fit_args)), tuple(map(str, discover_args))
         self.params = adapters.default_params()
         self.rig_status = RigStatus(kind=rig)
         self.session = Session()
@@ -312,7 +321,7 @@ class Controller:
         ctx.progress(0.05, f"loading {name}")
         loaded = adapters.load_measured(path, ctx.progress)
         self.session = Session(name=name, source=path, calibration=self.session.calibration,
-                               dc_history=self.session.dc_history, **loaded)
+                               dc_history=self.session.dc_history, tryon=self.session.tryon, **loaded)
         ctx.emit("measured", {"name": name, "mesh": loaded["mesh"], "levels": loaded["levels"],
                               "metrics": loaded["measurement"]})
         dc = _first_dc(loaded["measurement"])
@@ -372,7 +381,7 @@ class Controller:
                 session.fit_history.append((i, d))
                 ctx.emit("fit", {"iteration": i, "D": d, "params": params})
             source = adapters.command_input(session.source, session.measurement, self.work_dir)
-            result = adapters.fit(source, dict(self.params), ctx, iteration, seed=self.seed)
+            result = adapters.fit(source, dict(self.params), ctx, iteration, seed=self.seed, extra_args=self.fit_args)
             session.fit = {k: v for k, v in result.items() if k != "sim"}
             self.params.update({k: float(v) for k, v in result["slider_params"].items() if k in self.params})
             if result.get("sim") is not None:
@@ -394,12 +403,64 @@ class Controller:
 
         def job(ctx):
             source = adapters.command_input(session.source, session.measurement, self.work_dir)
-            result = adapters.discover(source, ctx, seed=self.seed)
+            result = adapters.discover(source, ctx, seed=self.seed, extra_args=self.discover_args)
             session.discover = result
             verdict = result["verdict"]
             ctx.job.message = f"verdict: {verdict['cause']} (gain {verdict.get('gain', 0):.2f})"
             return result
         return self._start("Discover", job)
+
+    # ---------------------------------------------------------------- virtual fitting
+    def list_param_files(self) -> dict[str, Path]:
+        """Cloth-parameter JSON files in the data folders, keyed by the label the browser sends back."""
+        from workbench.app.tryon import list_param_files  # noqa: PLC0415
+
+        return list_param_files(self.data_dirs)
+
+    def tryon(self, sources=("Sliders", "Sliders"), garment: str | None = None, spacing_m: float | None = None,
+              max_steps: int | None = None) -> Job | None:
+        """The Try on button: settle one garment per fabric on the same body and show them side by side.
+
+        ``sources`` name where each fabric's parameters come from: ``"Current fit"``, ``"Sliders"``, or a
+        label of :meth:`list_param_files` (never a path from the browser). The defaults are the GUI's
+        small, fast setting (:mod:`workbench.app.tryon`)."""
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        garment = garment or tryon_mod.DEFAULT_GARMENT
+        spacing_m = tryon_mod.DEFAULT_SPACING_M if spacing_m is None else float(spacing_m)
+        max_steps = tryon_mod.DEFAULT_MAX_STEPS if max_steps is None else int(max_steps)
+        try:
+            cloths = [self._tryon_params(source) for source in sources]
+        except InputError as exc:
+            self.notify("error", "Try on", str(exc))
+            return None
+
+        def job(ctx):
+            results = tryon_mod.run_tryon_pair(cloths, ctx, garment=garment, spacing=spacing_m,
+                                               max_steps=max_steps, seed=self.seed)
+            for source, result in zip(sources, results):
+                result["source"] = source
+            self.session.tryon = {"garment": garment, "results": results}
+            ctx.emit("tryon", self.session.tryon)
+            ctx.job.message = "; ".join(f"{r['source']}: hem {r['hem_circumference_mm']:.0f} mm, "
+                                        f"{r['hem_nodes']} nodes" for r in results)
+            return self.session.tryon
+        return self._start("Try on", job)
+
+    def _tryon_params(self, source: str):
+        from workbench.app import tryon as tryon_mod  # noqa: PLC0415
+
+        if source == tryon_mod.SOURCE_FIT:
+            return tryon_mod.params_from_fit(self.session.fit, self.work_dir)
+        if source == tryon_mod.SOURCE_SLIDERS:
+            return tryon_mod.params_from_sliders(self.params)
+        files = self.list_param_files()
+        if source not in files:
+            raise InputError(f"'{source}' is not a parameters file in the data folders")
+        path = files[source].resolve()
+        if not any(path.is_relative_to(d) for d in self.data_dirs):
+            raise InputError(f"'{source}' lies outside the data folders")
+        return tryon_mod.params_from_file(path)
 
     # ---------------------------------------------------------------- export
     def export(self, what: str) -> tuple[str, bytes]:
