@@ -138,6 +138,48 @@ def table(fits: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def rms_against_floor(fits: dict) -> str:
+    """Per fabric the rms of the best simulation next to the same figure between REAL captures of the fabric
+    (on the fit's own captures, ``quality.rms_floor``), the ratio of the two, and whether the rms goal lies
+    below that real floor. The goal's metric is unchanged; this says what it can be held to."""
+    lines = ["| fabric | sim: best of k seeds (mm) | real: best of k other captures (mm) | ratio sim/real | "
+             "sim: seed average (mm) | real: capture vs capture (mm) | ratio sim/real | "
+             f"goal {GOALS['rms_mm']:g} mm below the real capture-vs-capture rms? |",
+             "|---|---|---|---|---|---|---|---|"]
+    below, below_best, rows = 0, 0, 0
+    lowest = None
+    for name, f in fits.items():
+        q = f["quality"]
+        fl = q.get("rms_floor")
+        if not fl:
+            lines.append(f"| {name} | {q['rms_radial_mm']:.1f} | n/a | n/a | "
+                         f"{q.get('rms_radial_mm_seed_mean', float('nan')):.1f} | n/a | n/a | n/a |")
+            continue
+        rows += 1
+        is_below = GOALS["rms_mm"] < fl["pair_mm"]
+        below += is_below
+        below_best += GOALS["rms_mm"] < fl["best_of_k_mm"]
+        if lowest is None or fl["pair_mm"] < lowest[1]:
+            lowest = (name, fl["pair_mm"], fl["best_of_k_mm"])
+        lines.append(f"| {name} | {q['rms_radial_mm']:.1f} | {fl['best_of_k_mm']:.1f} (k = {fl['k_best']}) | "
+                     f"{q['rms_radial_mm'] / fl['best_of_k_mm']:.2f} | {q['rms_radial_mm_seed_mean']:.1f} | "
+                     f"{fl['pair_mm']:.1f} | {q['rms_radial_mm_seed_mean'] / fl['pair_mm']:.2f} | "
+                     f"{'yes' if is_below else 'NO'} ({fl['pair_mm'] / GOALS['rms_mm']:.1f} x the goal) |")
+    lines.append("")
+    if rows:
+        def share(n):
+            return "every fabric" if n == rows else f"{n} of {rows} fabrics"
+
+        lines.append(f"The {GOALS['rms_mm']:g} mm goal lies below the measured real capture-to-capture rms for "
+                     f"{share(below)}, and below the real best of k other captures for {share(below_best)}: "
+                     f"the lowest capture-to-capture rms is {lowest[0]}'s, {lowest[1]:.1f} mm (best of k other "
+                     f"captures {lowest[2]:.1f} mm). "
+                     "Where that is so, a second real re-drape of the same fabric misses the goal too, so no "
+                     "simulation can meet it on average unless it matches a capture better than the fabric's own "
+                     "re-drapes do; a ratio sim/real near 1 is the most the metric can show.")
+    return "\n".join(lines) + "\n"
+
+
 def floor_table(floors: dict) -> str:
     lines = ["| fabric | captures | capture vs capture | same specimen | other specimens | best of 4 others | "
              "vs mean of the others | rigid (all harmonics rotated) | capture vs capture per level, z = -5 ... -55 mm |",
@@ -165,6 +207,10 @@ def markdown(fits: dict, floors: dict) -> str:
             "**mean-shape rms**: the re-drape means of the mean radius and harmonics 1-2, measured against "
             "simulated (the node pattern averages away). docs/fitting.md has the details.\n\n"
             + table(fits)
+            + "\n## rms of the best simulation against the real repeatability floor (same captures as the fit)\n\n"
+              "Both columns of a pair use the same definition and the fit's captures; *real* replaces the k "
+              "simulated seeds by k other real captures of the fabric (`quality.rms_floor`).\n\n"
+            + rms_against_floor(fits)
             + "\n## Repeatability floor: real captures against each other (rms radial error, mm)\n\n"
               "Same alignment as above; 12 specimens x 4 captures per fabric. `sim.fitting.floor`.\n\n"
             + floor_table(floors))
