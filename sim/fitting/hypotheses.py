@@ -1,6 +1,7 @@
 """Test a model-gap hypothesis by simulation: DC and node count of one fabric as one ClothParams hook varies.
 
     python -m sim.fitting.hypotheses --c 0.0059 --spacing 0.006 --param shear_ratio --values 1,0.3,0.1,0.03
+    python -m sim.fitting.hypotheses --c 0 --param bending_length --values 0.005,0.006   # a scan over c itself
 
 Every value is draped with the same seeds (one Warp launch) and measured at the fit levels, as the fit
 measures its candidates. Prints one JSON line per drape and the CPU and wall time. With ``--fabric
@@ -24,15 +25,21 @@ def run(bending_length: float, spacing: float, param: str, values: list[float], 
     from sim.fitting.capture import measure_at_levels
     from sim.params import ClothParams
 
-    if param not in {f.name for f in dataclasses.fields(ClothParams)}:
-        raise SystemExit(f"error: {param!r} is not a ClothParams field")
-    params = [ClothParams.from_bending_length(bending_length, 0.2, **{param: v}).validate() for v in values
-              for _ in seeds]
+    if param == "bending_length":  # the fitted parameter itself (m): a scan of the drape against c
+        def make(v):
+            return ClothParams.from_bending_length(v, 0.2).validate()
+    elif param in {f.name for f in dataclasses.fields(ClothParams)} - {"bending_rigidity", "areal_density"}:
+        def make(v):
+            return ClothParams.from_bending_length(bending_length, 0.2, **{param: v}).validate()
+    else:
+        raise SystemExit(f"error: {param!r} is not bending_length or a ClothParams hook")
+    params = [make(v) for v in values for _ in seeds]
     batch = simulate_drapes(params, [s for _ in values for s in seeds], spacing=spacing, measure_meshes=False,
                             raise_on_failure=False)
     out, measured = [], {}
     for d in batch.drapes:
-        row = {param: getattr(d.params, param), "seed": d.seed, "converged": d.converged, "steps": d.steps}
+        value = d.params.bending_length if param == "bending_length" else getattr(d.params, param)
+        row = {param: value, "seed": d.seed, "converged": d.converged, "steps": d.steps}
         if d.failure is None:
             m = measure_at_levels(mesh_from_arrays(d.vertices, d.faces), SampleMeta(), check=False)
             row.update(dc_percent=m["dc_percent"], nodes=m["nodes"])
