@@ -42,8 +42,13 @@ def brute_force_rms(measured, simulated, locked=(1, 2)):
     best = np.inf
     for reflect in (False, True):
         pattern = np.stack([evaluate_level(f, -phi if reflect else phi) for f in free])
-        for shift in range(N_BRUTE):
-            best = min(best, float(np.mean((target - np.roll(pattern, shift, axis=1)) ** 2)))
+        # mean((target - roll(pattern, s))^2) for every shift s at once: the shifted cross term is the circular
+        # cross-correlation sum_n target[n] pattern[n - s] (by FFT, exact to round-off; a loop over the 3600
+        # rolls gives the same minimum but took most of this file's runtime)
+        cross = np.fft.irfft(np.fft.rfft(target, axis=1) * np.conj(np.fft.rfft(pattern, axis=1)), n=N_BRUTE,
+                             axis=1).sum(axis=0)
+        mse = (np.sum(target ** 2) + np.sum(pattern ** 2) - 2 * cross) / target.size
+        best = min(best, float(mse.min()))
     return float(np.sqrt(best))
 
 

@@ -23,6 +23,7 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[3] / "shared" / "data" / "cusick_bdp"))
     ap.add_argument("--fabrics", type=int, nargs="*", default=list(range(1, 11)))
     ap.add_argument("--json", required=True)
+    ap.add_argument("--fit-args", default="", help="extra 'workbench fit' options, one string (e.g. --no-warm-start)")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -30,13 +31,15 @@ def main(argv=None) -> int:
               "card": wp.get_device(args.device).name if args.device != "cpu" else platform.processor(),
               "fits": {}}
     t0 = time.perf_counter()
-    fit_fabric(Path(args.data) / f"fabric_{args.fabrics[0]:02d}.npz", 0, ["--device", args.device])
+    extra = ["--device", args.device, *args.fit_args.split()]
+    result["fit_args"] = extra
+    fit_fabric(Path(args.data) / f"fabric_{args.fabrics[0]:02d}.npz", 0, extra)
     result["warm_up_first_fit_s"] = time.perf_counter() - t0
     for n in args.fabrics:
         name = f"fabric_{n:02d}"
         t0 = time.perf_counter()
         t_cpu = time.process_time()
-        fit = fit_fabric(Path(args.data) / f"{name}.npz", 0, ["--device", args.device])
+        fit = fit_fabric(Path(args.data) / f"{name}.npz", 0, extra)
         fit = json.loads(json.dumps(fit, default=float))
         result["fits"][name] = {"wall_s": time.perf_counter() - t0, "process_cpu_s": time.process_time() - t_cpu,
                                 "simulations": fit.get("simulations"), "fit": fit}

@@ -53,7 +53,9 @@ class FitOptions:
     seeds_per_candidate: int = 2
     final_seeds: int = 4
     rounds: int = 2
-    max_extra_rounds: int = 1  # rounds at unchanged width while the minimum lies outside the star
+    # rounds at unchanged width while the minimum lies outside the star (within the budget: 2 fit an isotropic
+    # fit, an orthotropic one gets 1); a limp fabric below the database's range needs them (fabric 3)
+    max_extra_rounds: int = 2
     max_simulations: int = 30  # budget: no round starts that would leave too few for the verification
     step: tuple = (0.08, 0.25)  # initial half-widths of the star in log c and log r
     shrink: float = 0.4
@@ -64,6 +66,11 @@ class FitOptions:
     # much as one seed changing its node count costs the node-pattern term (~4e-4 m², measured on fabric 9;
     # docs/fitting.md); 0 leaves it out
     shadow_weight: float = 400.0
+    # search rounds after the first start each cloth from the nearest earlier drape of the same seed instead of
+    # the flat sample (sim.fitting.simulate): ~15 % fewer solver steps, round-trip accuracy unchanged, while
+    # warm-starting the first star's arms from its centre biased c by -3 to -5 % (docs/fitting.md, "Fit
+    # time"); the first star and the verification batch always drop from flat
+    warm_start: bool = True
     optimiser: str = "star"  # or "brent" (sequential, isotropic only)
     spacing: float | None = None
     max_steps: int | None = None
@@ -108,6 +115,8 @@ class Evaluator:
     history: list = field(default_factory=list)
     simulations: int = 0
     sim_seconds: float = 0.0
+    steps: int = 0  # solver steps summed over the simulated cloths (the CPU cost: sim.fitting.simulate)
+    states: list = field(default_factory=list)  # (x, seed, grid positions) of every converged drape so far
 
     def params(self, x: np.ndarray):
         from sim.params import ClothParams
@@ -117,27 +126,46 @@ class Evaluator:
                                                sample_diameter=self.meta.sample_diameter_m,
                                                pedestal_diameter=self.meta.pedestal_diameter_m).validate()
 
-    def evaluate(self, xs: Sequence[np.ndarray], seeds: Sequence[int]) -> list[Evaluation]:
+    def warm_start_for(self, x: np.ndarray, seed: int) -> np.ndarray | None:
+        """Grid positions of the converged earlier drape of ``seed`` nearest to ``x`` (distance in units of the
+        star's initial half-widths), or None where there is none."""
+        best, best_d = None, np.inf
+        scale = np.asarray(self.options.step, dtype=float)
+        for x_old, s_old, positions in self.states:
+            d = float(np.linalg.norm((x - x_old) / scale))
+            if s_old == seed and d < best_d:
+                best, best_d = positions, d
+        return best
+
+    def evaluate(self, xs: Sequence[np.ndarray], seeds: Sequence[int], warm: bool = False) -> list[Evaluation]:
+        """Score the candidates ``xs``, each draped with every seed, all in one launch. ``warm``: start each
+        cloth from the nearest earlier drape of its seed (:meth:`warm_start_for`) instead of the flat sample."""
         from scanner_io.meshio import mesh_from_arrays
         from sim.builder import DEFAULT_SPACING
-        from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
         from sim.fitting.capture import measure_at_levels
+        from sim.fitting.simulate import drape_candidates
 
         xs = [np.clip(np.asarray(x, dtype=float), [LOG_C_BOUNDS[0], LOG_R_BOUNDS[0]],
                       [LOG_C_BOUNDS[1], LOG_R_BOUNDS[1]]) for x in xs]
         params = [self.params(x) for x in xs for _ in seeds]
         all_seeds = [s for _ in xs for s in seeds]
+        starts = [self.warm_start_for(x, s) if warm else None for x in xs for s in seeds]
         t0 = time.perf_counter()
         if self.options.progress:
-            sys.stderr.write(f"fit: simulating {len(xs)} candidates x {len(seeds)} seeds in one batch\n")
-        batch = simulate_drapes(params, all_seeds, spacing=self.options.spacing or DEFAULT_SPACING,
-                                device=self.options.device, max_steps=self.options.max_steps or DEFAULT_MAX_STEPS,
-                                measure_meshes=False, raise_on_failure=False, callback=self.options.solve_callback)
+            n_warm = sum(w is not None for w in starts)
+            sys.stderr.write(f"fit: simulating {len(xs)} candidates x {len(seeds)} seeds in one batch"
+                             f"{f' ({n_warm} warm-started)' if n_warm else ''}\n")
+        drapes, _ = drape_candidates(params, all_seeds, spacing=self.options.spacing or DEFAULT_SPACING,
+                                     device=self.options.device, max_steps=self.options.max_steps,
+                                     warm_from=starts, callback=self.options.solve_callback)
         sims = []
-        for d in batch.drapes:
+        for x, d in zip([x for x in xs for _ in seeds], drapes):
+            self.steps += d.steps
             if d.failure is not None:
                 sims.append(None)
                 continue
+            if d.converged:
+                self.states.append((x, d.seed, d.positions))
             sims.append(measure_at_levels(mesh_from_arrays(d.vertices, d.faces), self.meta, self.levels_z_m,
                                           name=f"sim_seed{d.seed}", check=False))
         self.simulations += len(params)
@@ -160,8 +188,8 @@ class Evaluator:
                 shadow = self.options.shadow_weight * shadow_difference(
                     [c["dc_percent"] for c in self.captures], [s["dc_percent"] for s in ok],
                     self.meta.sample_diameter_m, self.meta.pedestal_diameter_m)
-            drapes = batch.drapes[k * len(seeds):(k + 1) * len(seeds)]
-            e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in drapes],
+            group_drapes = drapes[k * len(seeds):(k + 1) * len(seeds)]
+            e = Evaluation(x=x, seeds=list(seeds), sims=group, d=d, converged=[dr.converged for dr in group_drapes],
                            locked=locked, shadow=shadow)
             self.history.append(e)
             out.append(e)
@@ -219,9 +247,11 @@ def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool]) -> np.n
     axes = [i for i, a in enumerate(active) if a]
     while round_ < opts.rounds:
         star = _star(x, h, active)
-        if ev.simulations + len(star) * len(seeds) + opts.final_seeds > opts.max_simulations and round_ > 0:
+        # every launch after the first must leave room for the verification batch
+        if ev.history and ev.simulations + len(star) * len(seeds) + opts.final_seeds > opts.max_simulations:
             break
-        ev.evaluate(star, seeds)
+        # the first star drops from flat; later rounds start from its drapes (FitOptions.warm_start)
+        ev.evaluate(star, seeds, warm=opts.warm_start and bool(ev.history))
         values = [e.j for e in ev.history[-len(star):]]
         new, bracketed = x.copy(), True
         for n, i in enumerate(axes):
@@ -278,15 +308,26 @@ def parameter_uncertainty(history: Sequence[Evaluation], active, n_boot: int = 2
         if not active[i]:
             continue
         v_cap, v_boot = np.exp(per_capture[:, i]), np.exp(boot[:, i])
-        out[name] = {"capture_spread_sd": float(np.std(v_cap, ddof=1)) if m > 1 else None,
+        # where most optima share one value they were clipped at the edge of the evaluated points (the
+        # objective still falls there: fabric 3, below the database's range): a spread of them is no spread
+        edge = _largest_tie(per_capture[:, i]) if m >= 3 else 0.0
+        determined = m > 1 and edge <= 0.5
+        out[name] = {"capture_spread_sd": float(np.std(v_cap, ddof=1)) if determined else None,
+                     "edge_fraction": float(edge),
                      "capture_p16": float(np.percentile(v_cap, 16)), "capture_p84": float(np.percentile(v_cap, 84)),
                      # where most resamples fall back to an evaluated point the objective has no local
                      # bowl there and a bootstrap SD would be a false zero
-                     "standard_error": float(np.std(v_boot, ddof=1)) if m > 1 and at_grid < 0.5 else None,
+                     "standard_error": float(np.std(v_boot, ddof=1)) if determined and at_grid < 0.5 else None,
                      "bootstrap_fallback_fraction": float(at_grid),
                      "boot_p16": float(np.percentile(v_boot, 16)), "boot_p84": float(np.percentile(v_boot, 84)),
                      "per_capture": v_cap.tolist()}
     return out
+
+
+def _largest_tie(values: np.ndarray) -> float:
+    """Fraction of ``values`` equal (to 1e-9) to the most common one."""
+    _, counts = np.unique(np.round(np.asarray(values, dtype=float), 9), return_counts=True)
+    return float(counts.max() / len(values))
 
 
 ANISOTROPY_FLOOR_M = 1.5e-3  # isotropic simulations show up to ~0.9 mm of mean second harmonic (grid, seeds)
@@ -459,7 +500,10 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
             "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance,
                           "significance_threshold": _significance_threshold(len(captures)),
                           "second_harmonic_mm": 1000 * amplitude, "floor_mm": 1000 * ANISOTROPY_FLOOR_M},
-            "simulations": ev.simulations, "simulation_seconds": ev.sim_seconds,
+            "simulations": ev.simulations, "simulation_seconds": ev.sim_seconds, "solver_steps": ev.steps,
             "seconds": time.perf_counter() - t0, "density_used_kg_m2": density,
             "evaluations": [{"bending_length_m": math.exp(e.x[0]), "bending_ratio": math.exp(e.x[1]),
-                             "objective_m2": e.j} for e in ev.history]}
+                             "objective_m2": e.j,
+                             # what each candidate's seeds draped: the diagnosis of a DC or node-count miss
+                             "dc_percent_sim": [s["dc_percent"] if s else None for s in e.sims],
+                             "nodes_sim": [int(s["nodes"]) if s else None for s in e.sims]} for e in ev.history]}

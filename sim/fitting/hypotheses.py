@@ -32,7 +32,7 @@ def run(bending_length: float, spacing: float, param: str, values: list[float], 
         def make(v):
             return ClothParams.from_bending_length(bending_length, 0.2, **{param: v}).validate()
     else:
-        raise SystemExit(f"error: {param!r} is not bending_length or a ClothParams hook")
+        raise SystemExit(f"error: {param!r} is not a ClothParams field (nor bending_length)")
     params = [make(v) for v in values for _ in seeds]
     batch = simulate_drapes(params, [s for _ in values for s in seeds], spacing=spacing, measure_meshes=False,
                             raise_on_failure=False)

@@ -116,13 +116,14 @@ def table(fits: dict) -> str:
     for name, f in fits.items():
         p, q = f["params"], f["quality"]
         ok = goals_met(f)
-        ratio = (f"{p['bending_ratio']:.2f} ± {p.get('bending_ratio_sd') or 0:.2f}" if f["model"] == "orthotropic"
+        sd = p.get("bending_ratio_sd")
+        ratio = (f"{p['bending_ratio']:.2f} ± {'n/d' if sd is None else f'{sd:.2f}'}" if f["model"] == "orthotropic"
                  else "1 (isotropic)")
         fl = q.get("rms_floor")
         floor = f"{fl['best_of_k_mm']:.1f} (k = {fl['k_best']})" if fl else "n/a"
         cpu = f" ({f['cpu_seconds']:.0f})" if "cpu_seconds" in f else ""
         lines.append(
-            f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {1000 * (p['bending_length_sd_m'] or 0):.2f} "
+            f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {_mm(p['bending_length_sd_m'])} "
             f"(± {_mm(p['bending_length_se_m'])}) | {ratio} | {p['bending_axis_deg']:.0f} | "
             f"{q['dc_percent_measured']:.1f} ± {q['dc_percent_measured_sd']:.1f} | "
             f"{q['dc_percent_sim']:.1f} | {_fmt_counts(q['nodes_counts_measured'])} ({q['nodes_measured']}) | "
@@ -217,7 +218,7 @@ def markdown(fits: dict, floors: dict) -> str:
 
 
 def _mm(value) -> str:
-    return "n/a" if value is None else f"{1000 * value:.2f}"
+    return "n/d" if value is None else f"{1000 * value:.2f}"
 
 
 def _fmt_counts(counts: dict) -> str:

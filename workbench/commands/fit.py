@@ -38,6 +38,9 @@ def add_parser(sub):
     p.add_argument("--seeds-per-candidate", type=int, default=2)
     p.add_argument("--final-seeds", type=int, default=4, help="seeds of the verification batch at the optimum")
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--no-warm-start", dest="warm_start", action="store_false",
+                   help="drop every search candidate from the flat sample (default: rounds after the first start "
+                        "from the nearest earlier drape of the same seed; the verification always drops from flat)")
     p.add_argument("--max-simulations", type=int, default=30, help="simulation budget of the search (default 30)")
     p.add_argument("--max-captures", type=int, default=24,
                    help="use at most this many captures, evenly spread (default 24; 0 = all)")
@@ -137,9 +140,10 @@ def _run(args, solve_callback=None, on_evaluation=None):
     db_path = Path(args.db) if args.db else DEFAULT_DATABASE
     with ExpertDatabase(db_path) as db:
         db_meta = db.meta()
+        levels = db_meta.get("levels_z_m", list(FIT_LEVELS_Z_M))
+        # the input first: a bad one is refused before the ~1100 stored drapes are unpacked (seconds)
+        captures, meta = load_captures(path, levels, args.max_captures)
         rows = db.drapes()
-    levels = db_meta.get("levels_z_m", list(FIT_LEVELS_Z_M))
-    captures, meta = load_captures(path, levels, args.max_captures)
     cap_levels = [float(l["z_m"]) for l in captures[0]["levels"]]
     same = len(cap_levels) == len(levels) and max(abs(a - b) for a, b in zip(cap_levels, levels)) < 1e-6
     sets = group_sets(rows) if same else None
@@ -147,7 +151,7 @@ def _run(args, solve_callback=None, on_evaluation=None):
         sys.stderr.write("fit: the input's levels differ from the database's; starting from a default guess\n")
     options = FitOptions(seeds_per_candidate=args.seeds_per_candidate, final_seeds=args.final_seeds,
                          rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight,
-                         shadow_weight=args.shadow_weight, spacing=db_meta.get("spacing_m"),
+                         shadow_weight=args.shadow_weight, warm_start=args.warm_start, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed)
     options.solve_callback, options.on_evaluation = solve_callback, on_evaluation
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
