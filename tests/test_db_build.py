@@ -96,3 +96,17 @@ def test_shipped_database_is_usable(cli):
     assert info["converged"] >= 150
     assert info["bending_length_m"]["min"] < 0.009 and info["bending_length_m"]["max"] > 0.035
     assert info["bending_ratio"]["max"] > 3.0
+
+
+def test_two_readers_can_open_the_database_at_once(tmp_path):
+    """A fit keeps the database open while it measures its captures; a second fit meanwhile must not find
+    it locked (an uncommitted schema INSERT used to hold a write lock for the connection's lifetime)."""
+    from sim.fitting.expert_db import ExpertDatabase
+
+    path = tmp_path / "db.sqlite"
+    ExpertDatabase(path, create=True).close()
+    with ExpertDatabase(path) as first:
+        first.meta()
+        with ExpertDatabase(path) as second:  # raised "database is locked" after sqlite's 5 s timeout
+            assert second.meta()["schema_version"] == first.meta()["schema_version"]
+            assert len(second) == 0

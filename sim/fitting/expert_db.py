@@ -90,9 +90,13 @@ class ExpertDatabase:
         if not create and not self.path.is_file():
             raise InputError(f"expert database {self.path} does not exist; build it with 'workbench db build'")
         try:
-            self._db = sqlite3.connect(self.path)
+            # a generous lock timeout, and the schema statements committed at once: an uncommitted INSERT kept
+            # a write lock on the file for as long as the connection lived, so a second `workbench fit`
+            # opening the shipped database meanwhile failed with "database is locked"
+            self._db = sqlite3.connect(self.path, timeout=60.0)
             self._db.executescript(_SCHEMA)
-            self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+            with self._db:
+                self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
         except sqlite3.DatabaseError as exc:
             raise InputError(f"{self.path} is not a readable expert database ({exc})") from None
 
