@@ -116,13 +116,14 @@ def table(fits: dict) -> str:
     for name, f in fits.items():
         p, q = f["params"], f["quality"]
         ok = goals_met(f)
-        ratio = (f"{p['bending_ratio']:.2f} ± {p.get('bending_ratio_sd') or 0:.2f}" if f["model"] == "orthotropic"
+        sd = p.get("bending_ratio_sd")
+        ratio = (f"{p['bending_ratio']:.2f} ± {'n/d' if sd is None else f'{sd:.2f}'}" if f["model"] == "orthotropic"
                  else "1 (isotropic)")
         fl = q.get("rms_floor")
         floor = f"{fl['best_of_k_mm']:.1f} (k = {fl['k_best']})" if fl else "n/a"
         cpu = f" ({f['cpu_seconds']:.0f})" if "cpu_seconds" in f else ""
         lines.append(
-            f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {1000 * (p['bending_length_sd_m'] or 0):.2f} "
+            f"| {name} | {f['model']} | {1000 * p['bending_length_m']:.2f} ± {_mm(p['bending_length_sd_m'])} "
             f"(± {_mm(p['bending_length_se_m'])}) | {ratio} | {p['bending_axis_deg']:.0f} | "
             f"{q['dc_percent_measured']:.1f} ± {q['dc_percent_measured_sd']:.1f} | "
             f"{q['dc_percent_sim']:.1f} | {_fmt_counts(q['nodes_counts_measured'])} ({q['nodes_measured']}) | "
@@ -135,6 +136,48 @@ def table(fits: dict) -> str:
     met = {k: sum(goals_met(f)[k] for f in fits.values()) for k in ("dc", "nodes", "rms")}
     lines.append("")
     lines.append(f"Goals met: DC {met['dc']}/{n}, nodes {met['nodes']}/{n}, rms <= {GOALS['rms_mm']} mm {met['rms']}/{n}.")
+    return "\n".join(lines) + "\n"
+
+
+def rms_against_floor(fits: dict) -> str:
+    """Per fabric the rms of the best simulation next to the same figure between REAL captures of the fabric
+    (on the fit's own captures, ``quality.rms_floor``), the ratio of the two, and whether the rms goal lies
+    below that real floor. The goal's metric is unchanged; this says what it can be held to."""
+    lines = ["| fabric | sim: best of k seeds (mm) | real: best of k other captures (mm) | ratio sim/real | "
+             "sim: seed average (mm) | real: capture vs capture (mm) | ratio sim/real | "
+             f"goal {GOALS['rms_mm']:g} mm below the real capture-vs-capture rms? |",
+             "|---|---|---|---|---|---|---|---|"]
+    below, below_best, rows = 0, 0, 0
+    lowest = None
+    for name, f in fits.items():
+        q = f["quality"]
+        fl = q.get("rms_floor")
+        if not fl:
+            lines.append(f"| {name} | {q['rms_radial_mm']:.1f} | n/a | n/a | "
+                         f"{q.get('rms_radial_mm_seed_mean', float('nan')):.1f} | n/a | n/a | n/a |")
+            continue
+        rows += 1
+        is_below = GOALS["rms_mm"] < fl["pair_mm"]
+        below += is_below
+        below_best += GOALS["rms_mm"] < fl["best_of_k_mm"]
+        if lowest is None or fl["pair_mm"] < lowest[1]:
+            lowest = (name, fl["pair_mm"], fl["best_of_k_mm"])
+        lines.append(f"| {name} | {q['rms_radial_mm']:.1f} | {fl['best_of_k_mm']:.1f} (k = {fl['k_best']}) | "
+                     f"{q['rms_radial_mm'] / fl['best_of_k_mm']:.2f} | {q['rms_radial_mm_seed_mean']:.1f} | "
+                     f"{fl['pair_mm']:.1f} | {q['rms_radial_mm_seed_mean'] / fl['pair_mm']:.2f} | "
+                     f"{'yes' if is_below else 'NO'} ({fl['pair_mm'] / GOALS['rms_mm']:.1f} x the goal) |")
+    lines.append("")
+    if rows:
+        def share(n):
+            return "every fabric" if n == rows else f"{n} of {rows} fabrics"
+
+        lines.append(f"The {GOALS['rms_mm']:g} mm goal lies below the measured real capture-to-capture rms for "
+                     f"{share(below)}, and below the real best of k other captures for {share(below_best)}: "
+                     f"the lowest capture-to-capture rms is {lowest[0]}'s, {lowest[1]:.1f} mm (best of k other "
+                     f"captures {lowest[2]:.1f} mm). "
+                     "Where that is so, a second real re-drape of the same fabric misses the goal too, so no "
+                     "simulation can meet it on average unless it matches a capture better than the fabric's own "
+                     "re-drapes do; a ratio sim/real near 1 is the most the metric can show.")
     return "\n".join(lines) + "\n"
 
 
@@ -165,13 +208,17 @@ def markdown(fits: dict, floors: dict) -> str:
             "**mean-shape rms**: the re-drape means of the mean radius and harmonics 1-2, measured against "
             "simulated (the node pattern averages away). docs/fitting.md has the details.\n\n"
             + table(fits)
+            + "\n## rms of the best simulation against the real repeatability floor (same captures as the fit)\n\n"
+              "Both columns of a pair use the same definition and the fit's captures; *real* replaces the k "
+              "simulated seeds by k other real captures of the fabric (`quality.rms_floor`).\n\n"
+            + rms_against_floor(fits)
             + "\n## Repeatability floor: real captures against each other (rms radial error, mm)\n\n"
               "Same alignment as above; 12 specimens x 4 captures per fabric. `sim.fitting.floor`.\n\n"
             + floor_table(floors))
 
 
 def _mm(value) -> str:
-    return "n/a" if value is None else f"{1000 * value:.2f}"
+    return "n/d" if value is None else f"{1000 * value:.2f}"
 
 
 def _fmt_counts(counts: dict) -> str:
