@@ -1,4 +1,5 @@
-"""Shared test fixtures: where the real measured data lives, and a CLI runner."""
+"""Shared test fixtures (where the real measured data lives, a CLI runner) and how the suite is spread over
+pytest-xdist workers (see docs/testing.md)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,52 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("DRAPE_SHARED_DATA", REPO.parent / "shared" / "data"))
 
+# ------------------------------------------------------------------------------ spreading over workers
+# pyproject's addopts run the suite on up to two xdist workers (``--dist loadscope``, scheduled by the class
+# below). Each test file is one work unit by default: its module-scoped fixtures (a rendered scan, a built
+# database, a fitted drape) are then made once, not once per worker, and its tests run in file order.
+# (xdist's own ``--dist loadgroup`` with ``xdist_group`` marks would say the same, but it silently stops
+# grouping under pytest 9.2: pytest-xdist issue #1386.)
+#
+# The files below are long lists of independent tests whose module fixtures are cheap next to the tests
+# themselves: their tests are handed out one by one, so that the two workers finish together.
+SPREAD_TEST_BY_TEST = {
+    "test_scan_cli.py",
+    "test_controller.py",
+}
+# Work units are handed out in collection order, so the longest go first (longest-processing-time-first
+# keeps one worker from starting a long file as the other runs out of work). Seconds of one serial run on
+# the 2-core machine (the table in docs/testing.md); a file not listed counts as short. A stale figure
+# costs only time, never a result.
+FILE_SECONDS = {
+}
 
+
+def _file_of(nodeid: str) -> str:
+    return nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # a stable sort: a file's tests keep their order
+    items.sort(key=lambda item: -FILE_SECONDS.get(_file_of(item.nodeid), 0.0))
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown (and unused) when xdist is not installed
+def pytest_xdist_make_scheduler(config: pytest.Config, log):
+    if config.getoption("dist") != "loadscope":
+        return None  # a --dist given on the command line wins
+    from xdist.scheduler import LoadScopeScheduling
+
+    class FileUnits(LoadScopeScheduling):
+        """A test file is one work unit, or each of its tests is one when the file is spread."""
+
+        def _split_scope(self, nodeid: str) -> str:
+            return nodeid if _file_of(nodeid) in SPREAD_TEST_BY_TEST else nodeid.split("::", 1)[0]
+
+    return FileUnits(config, log)
+
+
+# ------------------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """The real Cusick data (../shared/data). Missing data fails in CI and skips elsewhere."""
