@@ -3,6 +3,7 @@ pytest-xdist workers (see docs/testing.md)."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -20,27 +21,76 @@ SHARED_DATA = Path(os.environ.get("DRAPE_SHARED_DATA", REPO.parent / "shared" / 
 # (xdist's own ``--dist loadgroup`` with ``xdist_group`` marks would say the same, but it silently stops
 # grouping under pytest 9.2: pytest-xdist issue #1386.)
 #
-# The files below are long lists of independent tests whose module fixtures are cheap next to the tests
-# themselves: their tests are handed out one by one, so that the two workers finish together.
+# The files below are lists of independent tests with no module-scoped fixture (or a cheap one): their
+# tests are handed out one by one, so that a long file does not hold one worker while the other idles.
 SPREAD_TEST_BY_TEST = {
-    "test_scan_cli.py",
     "test_controller.py",
+    "test_discover_cli.py",
+    "test_discover_placement.py",
+    "test_discover_profile.py",
+    "test_discover_select.py",
+    "test_fit_floor.py",
+    "test_scan_cli.py",          # its module fixture is one small scan (~5 s of CPU)
+    "test_sim_physics.py",
+    "test_sim_solver.py",
+    "test_tryon_cli.py",
+    "test_tryon_model.py",
 }
-# Work units are handed out in collection order, so the longest go first (longest-processing-time-first
-# keeps one worker from starting a long file as the other runs out of work). Seconds of one serial run on
-# the 2-core machine (the table in docs/testing.md); a file not listed counts as short. A stale figure
-# costs only time, never a result.
-FILE_SECONDS = {
-}
+# Work units are handed out in collection order, so the longest files go first (longest-processing-time
+# first: no worker starts a long file while the other runs out of work). tests/file_seconds.json holds each
+# file's seconds from a whole run (rewrite it with ``--record-file-seconds tests/file_seconds.json``); a
+# file it does not list counts as short. A stale figure costs time, never a result.
+FILE_SECONDS_JSON = Path(__file__).with_name("file_seconds.json")
 
 
 def _file_of(nodeid: str) -> str:
     return nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
 
 
+def _file_seconds() -> dict[str, float]:
+    try:
+        return {name: float(sec) for name, sec in json.loads(FILE_SECONDS_JSON.read_text())["seconds"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}  # no table (or a broken one): collection order
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--record-file-seconds", metavar="PATH", default=None,
+                     help="write each test file's seconds (setup + call + teardown of its tests) as JSON, "
+                          "the table tests/conftest.py orders the work by")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # One core per xdist worker: numpy's OpenBLAS (and anything on OpenMP) would start a thread per core in
+    # each worker, and two workers' threads would then fight over two cores (OpenBLAS threads spin while
+    # they wait). Set on the controller, before the workers start, so that they and every subprocess they
+    # start inherit it; a value already in the environment wins.
+    if config.getoption("tx", None) and "PYTEST_XDIST_WORKER" not in os.environ:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # a stable sort: a file's tests keep their order
-    items.sort(key=lambda item: -FILE_SECONDS.get(_file_of(item.nodeid), 0.0))
+    seconds = _file_seconds()
+    items.sort(key=lambda item: -seconds.get(_file_of(item.nodeid), 0.0))  # stable: a file keeps its order
+
+
+_recorded: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    # on the xdist controller this sees every worker's reports
+    _recorded[_file_of(report.nodeid)] = _recorded.get(_file_of(report.nodeid), 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    path = session.config.getoption("record_file_seconds")
+    if path and not hasattr(session.config, "workerinput"):  # the controller (or a run without xdist)
+        table = {"note": "seconds per test file of one whole run, written by pytest --record-file-seconds; "
+                         "tests/conftest.py hands out the longest files first",
+                 "load_average": [round(x, 2) for x in os.getloadavg()],
+                 "seconds": {k: round(v, 1) for k, v in sorted(_recorded.items(), key=lambda kv: -kv[1])}}
+        Path(path).write_text(json.dumps(table, indent=1) + "\n")
 
 
 @pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown (and unused) when xdist is not installed

@@ -94,6 +94,7 @@ def one_error_line(proc) -> str:
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory):
+    """A small virtual scan, captured but not processed; tests that change it work on a copy."""
     out = tmp_path_factory.mktemp("cli") / "virtual"
     proc = scan(out, *SMALL, "--no-process", "--json", "-")
     assert proc.returncode == 0, proc.stderr
@@ -251,28 +252,19 @@ def test_existing_scan_needs_resume(baseline, tmp_path):
     assert proc.returncode == 2 and "nothing to resume" in one_error_line(proc)
 
 
-@pytest.fixture(scope="module")
-def captured(tmp_path_factory):
-    """A small virtual scan, captured but not processed."""
-    out = tmp_path_factory.mktemp("captured") / "s"
-    proc = scan(out, *SMALL, "--no-process")
-    assert proc.returncode == 0, proc.stderr
-    return out
-
-
 @pytest.mark.parametrize("damage, message", [
     ("corrupt", "is corrupt or not an image file"),
     ("wrong_size", "but the rig's camera takes 600x400"),
     ("no_element", "no calibration element found"),
 ])
-def test_bad_frames_in_a_captured_folder_exit_2(captured, tmp_path, damage, message):
+def test_bad_frames_in_a_captured_folder_exit_2(baseline, tmp_path, damage, message):
     """Processing a captured folder whose frames are damaged: one clear error line, exit 2."""
     import shutil
 
     import cv2
 
     out = tmp_path / "s"
-    shutil.copytree(captured, out)
+    shutil.copytree(baseline, out)
     if damage == "no_element":
         target = sf.find_frame(sf.calibration_image(out, 1))
         cv2.imwrite(str(target), np.full((400, 600), 12, np.uint8))
