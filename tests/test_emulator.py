@@ -182,6 +182,17 @@ def test_faults_drop_error_alarm_disconnect(emu):
             time.sleep(0.02)
 
 
+def test_alarm_mid_move_fires_when_one_tick_covers_the_move(emu):
+    """On a loaded machine one motion tick can span a whole (time-scaled) move: the alarm armed for it must
+    trip all the same, halfway, not be skipped because the move ended within the tick."""
+    e, c = emu(faults=Faults(alarm_at_line=3, alarm_code=1), time_scale=1e5)   # a 59 mm move in < 1 tick
+    assert c.ask("$X")[-1] == "ok"                                    # line 1
+    assert c.ask("G0 Z-1") == ["ok"]                                  # line 2
+    c.send(b"G0 Z-60\n")                                              # line 3: alarm mid-move
+    assert c.until(lambda s: s.startswith("ALARM:"))[-1] == "ALARM:1"
+    assert c.status().mpos_mm[2] == pytest.approx(-30.5, abs=0.5)     # stopped where the alarm tripped
+
+
 def test_alarm_at_time_and_latency(emu):
     e, c = emu(settings={22: 0}, faults=Faults(alarm_at_time_s=0.3, alarm_code=9, latency_s=0.2))
     t0 = time.monotonic()

@@ -360,16 +360,14 @@ def test_hem_plan_fault_then_resume_uses_the_stored_plan(hem_baseline, hem_setup
 
     def capture(level):
         if level["index"] == 1:
-            # a real-time clock for this move: at 50x a 7 mm move can end within one emulator tick on a
-            # loaded machine, before the alarm halfway through it is checked
-            emu.time_scale = 1.0
+            # the alarm trips halfway through the move even when one emulator tick spans the whole move
+            # (a loaded machine at 50x): test_emulator's test_alarm_mid_move_fires_when_one_tick_covers_the_move
             emu.faults.alarm_at_line = len(emu.received) + 1
         original(level)
 
     runner._capture_level = capture
     with pytest.raises(FrameAlarm):
         runner.run()
-    emu.time_scale = 50.0
     record = sf.read_scan_json(out)
     assert record["status"] == sf.SCAN_INTERRUPTED and record["prepass"] is not None
     assert [lv["status"] for lv in record["levels"]] == ["captured", "pending", "pending", "pending"]
@@ -396,14 +394,12 @@ def test_hem_plan_fault_during_prepass_resumes_with_a_new_prepass(hem_baseline, 
 
     def progress(event):
         if event["stage"] == "prepass" and "-40.0 mm" in event["message"]:
-            emu.time_scale = 1.0            # a 2 mm move in real time: the alarm lands halfway through it
-            emu.faults.alarm_at_line = len(emu.received) + 1      # this height's move
+            emu.faults.alarm_at_line = len(emu.received) + 1      # this height's move, halfway
 
     runner = make_runner(out, hem_setup, frame=frame, frame_kind="serial", level_plan="hem", hem_levels=4,
                          progress=progress)
     with pytest.raises(FrameAlarm):
         runner.run()
-    emu.time_scale = 50.0
     record = sf.read_scan_json(out)
     assert record["status"] == sf.SCAN_INTERRUPTED and record["levels"] == [] and record["prepass"] is None
     frame2 = GrblFrame(emu.port, FrameGeometry.from_rig(rig), timeout_s=1.0)

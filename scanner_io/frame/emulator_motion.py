@@ -133,6 +133,13 @@ class MotionMixin:
             self._state = "Run"
         step = 0.5 * (self._v + v_new) * dt
         self._v = v_new
+        if block.alarm_fraction is not None:
+            # An armed alarm trips where the move passes its fraction, within this tick if the tick reaches
+            # it: on a loaded machine one (time-scaled) tick can span the whole move, which must not skip it.
+            to_alarm = remaining - (1.0 - block.alarm_fraction) * total
+            if step >= to_alarm:
+                self._phys = [p + u * max(to_alarm, 0.0) for p, u in zip(self._phys, unit)]
+                return self.faults.alarm_code
         if step >= remaining:
             self._phys = list(block.target)
             self._finish_block()
@@ -142,9 +149,6 @@ class MotionMixin:
         for i in range(3):
             if self._phys[i] > 0.5 or self._phys[i] < -float(self.settings[130 + i]) - 0.5:
                 return 1
-        done = 1.0 - remaining / total
-        if block.alarm_fraction is not None and done >= block.alarm_fraction:
-            return self.faults.alarm_code
         return None
 
     def _finish_block(self) -> None:
