@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import signal
@@ -84,11 +86,12 @@ def images_of(folder: Path) -> dict[str, bytes]:
             for p in sorted((Path(folder) / sf.IMAGES).glob(f"*.{fmt}"))}
 
 
-def one_error_line(proc) -> str:
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert "Traceback" not in proc.stderr
+def one_error_line(proc_or_stderr) -> str:
+    stderr = proc_or_stderr if isinstance(proc_or_stderr, str) else proc_or_stderr.stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in stderr
     errors = [ln for ln in lines if ln.startswith("error: ")]
-    assert len(errors) == 1, proc.stderr
+    assert len(errors) == 1, stderr
     return errors[0]
 
 
@@ -131,8 +134,25 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
         assert len(cat.scans()) == 2
 
 
+def scan_in_process(out, *args) -> tuple[int, str]:
+    """``workbench scan`` through the CLI's own ``main()`` in this process: the same checks and the same error
+    line as a subprocess, without a new interpreter's imports (the subprocess path is every other test's)."""
+    from workbench.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            code = main(["scan", "--out", str(out), "--catalogue", str(Path(out).parent / "catalogue.sqlite"),
+                         "--rig-file", str(RIG_COPY[0]), *args])
+        except SystemExit as exc:  # argparse's own usage errors
+            code = exc.code
+    return code, err.getvalue()
+
+
+# The first two cases run in a real subprocess (the contract as other tools see it), the rest through main().
 @pytest.mark.parametrize("args, message", [
     (["--rig", "serial", "--port", "/dev/no-such-tty", "--camera", "virtual"], "cannot open frame port"),
+    (["--level-plan", "densest"], "invalid choice"),
     (["--rig", "serial", "--port", "loop://", "--camera", "virtual"], "not a GRBL frame"),
     (["--levels-z=-0.01,-0.5"], "outside the frame's travel"),
     (["--levels", "3", "--levels-z=-0.01"], "not both"),
@@ -141,13 +161,17 @@ def test_serial_scan_sections_equal_virtual_scan(tmp_path, emulator):
     (["--levels", "0", "--level-plan", "rig"], "at least 1"),
     (["--level-plan", "hem", "--levels", "1"], "the hem plan needs at least 2 levels"),
     (["--level-plan", "hem", "--levels-z=-0.01,-0.02"], "not both"),
-    (["--level-plan", "densest"], "invalid choice"),
     (["--scale", "2"], "--scale must be in (0, 1]"),
 ])
-def test_bad_input_exit_2(tmp_path, args, message):
-    proc = scan(tmp_path / "bad", "--scale", "0.1", "--quiet", "--no-process", *args)
-    assert proc.returncode == 2, proc.stderr
-    assert message in one_error_line(proc)
+def test_bad_input_exit_2(tmp_path, args, message, request):
+    args = ["--scale", "0.1", "--quiet", "--no-process", *args]
+    if request.node.callspec.indices["args"] < 2:
+        proc = scan(tmp_path / "bad", *args)
+        code, stderr = proc.returncode, proc.stderr
+    else:
+        code, stderr = scan_in_process(tmp_path / "bad", *args)
+    assert code == 2, stderr
+    assert message in one_error_line(stderr)
     assert not (tmp_path / "bad" / sf.SCAN_JSON).exists()
 
 
