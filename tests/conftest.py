@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -76,6 +77,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 _recorded: dict[str, float] = {}
+_started = time.monotonic()
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
@@ -88,7 +90,8 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if path and not hasattr(session.config, "workerinput"):  # the controller (or a run without xdist)
         table = {"note": "seconds per test file of one whole run, written by pytest --record-file-seconds; "
                          "tests/conftest.py hands out the longest files first",
-                 "load_average": [round(x, 2) for x in os.getloadavg()],
+                 "wall_seconds": round(time.monotonic() - _started, 1),
+                 "load_average_at_the_end": [round(x, 2) for x in os.getloadavg()],
                  "seconds": {k: round(v, 1) for k, v in sorted(_recorded.items(), key=lambda kv: -kv[1])}}
         Path(path).write_text(json.dumps(table, indent=1) + "\n")
 
