@@ -66,7 +66,9 @@ def pytest_configure(config: pytest.Config) -> None:
     # each worker, and two workers' threads would then fight over two cores (OpenBLAS threads spin while
     # they wait). Set on the controller, before the workers start, so that they and every subprocess they
     # start inherit it; a value already in the environment wins.
-    if config.getoption("tx", None) and "PYTEST_XDIST_WORKER" not in os.environ:
+    # (a worker is told by its workerinput, not by PYTEST_XDIST_WORKER: a pytest started inside a worker,
+    # as tests/test_scheduling.py does, inherits that variable but is a controller of its own)
+    if config.getoption("tx", None) and not hasattr(config, "workerinput"):
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
             os.environ.setdefault(var, "1")
 
