@@ -19,6 +19,14 @@ from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
 from sim.params import ClothParams
 
 
+# Seeds of the refinement study, decided from the measured mode spread before the study was run (docs/simulator.md,
+# "How many seeds"): at c = 3 cm, 6 mm, seeds 0-5 fall into 6-8 nodes with a DC sd of 0.84 points, so the
+# standard error of a 3-seed mean is 0.49 points and that of a difference of two 3-seed means 0.69: a "< 1 point"
+# criterion cannot be decided with 3 seeds. 12 seeds bring the difference's standard error to 0.34 points
+# (sqrt(2) * 0.84 / sqrt(12)), i.e. a true change of 0 reads above 1 point with < 1 % chance (3 sigma).
+REFINEMENT_SEEDS = 12
+
+
 def _log(msg: str) -> None:
     sys.stderr.write(f"validate: {msg}\n")
     sys.stderr.flush()
@@ -63,24 +71,27 @@ def mean_dc_pair(c, seeds, a: dict, b: dict) -> dict:
 
 
 def refinement(lengths, seeds, spacings) -> dict:
-    """Mean DC over seeds at each spacing, and its change from the first (coarsest) spacing."""
-    out = {}
-    for c in lengths:
-        rows = {}
-        for h in spacings:
+    """Mean DC over seeds at each spacing, and its change from the first (coarsest) spacing. The coarse
+    spacings run first for every bending length (the finest is the expensive part)."""
+    out = {str(c): {} for c in lengths}
+    for h in spacings:
+        for c in lengths:
             params = [ClothParams.from_bending_length(c) for _ in seeds]
             # the time step shrinks with h: give every spacing the same simulated-time budget
             batch, r = _run(params, list(seeds), h, max_steps=int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h)))
-            rows[str(h)] = {"dc": [x["dc_percent"] for x in r], "nodes": [x["nodes"] for x in r],
-                            "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
-                            "dc_mean": float(np.mean([x["dc_percent"] for x in r])),
-                            "particles": batch.particles_per_drape, "cpu_seconds": batch.cpu_seconds}
-            _log(f"refinement c = {c * 100:g} cm, h = {h * 1e3:g} mm: DC {rows[str(h)]['dc_mean']:.2f} "
-                 f"nodes {rows[str(h)]['nodes']}")
-        base = rows[str(spacings[0])]["dc_mean"]
+            dcs = [x["dc_percent"] for x in r]
+            out[str(c)][str(h)] = {
+                "dc": dcs, "nodes": [x["nodes"] for x in r], "steps": [x["steps"] for x in r],
+                "converged": [x["converged"] for x in r], "dc_mean": float(np.mean(dcs)),
+                "dc_standard_error": float(np.std(dcs, ddof=1) / np.sqrt(len(dcs))) if len(dcs) > 1 else 0.0,
+                "particles": batch.particles_per_drape, "cpu_seconds": batch.cpu_seconds}
+            _log(f"refinement c = {c * 100:g} cm, h = {h * 1e3:g} mm: DC {np.mean(dcs):.2f} "
+                 f"[{', '.join(f'{d:.2f}' for d in dcs)}] nodes {[x['nodes'] for x in r]} "
+                 f"steps {[x['steps'] for x in r]} cpu {batch.cpu_seconds:.0f} s")
+    for c in lengths:
+        base = out[str(c)][str(spacings[0])]["dc_mean"]
         for h in spacings:
-            rows[str(h)]["difference_points"] = rows[str(h)]["dc_mean"] - base
-        out[str(c)] = rows
+            out[str(c)][str(h)]["difference_points"] = out[str(c)][str(h)]["dc_mean"] - base
     return {"seeds": list(seeds), "spacings_m": list(spacings), "by_bending_length": out}
 
 
@@ -194,6 +205,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", required=True)
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--refinement-seeds", type=int, default=REFINEMENT_SEEDS,
+                    help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS)")
     ap.add_argument("--only", nargs="*", default=None,
                     help="subset of: curve refinement rotation density stiffness cantilever diagonal")
     args = ap.parse_args(argv)
@@ -214,7 +227,7 @@ def main(argv=None) -> int:
             plot_curve(out["dc_curve"], args.plot)
     few = seeds[:4]
     if "refinement" in parts:
-        out["refinement"] = refinement((0.012, 0.02, 0.03), seeds[:3], (0.006, 0.004, 0.003))
+        out["refinement"] = refinement((0.012, 0.02, 0.03), list(range(args.refinement_seeds)), (0.006, 0.004, 0.003))
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
