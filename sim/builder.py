@@ -121,11 +121,12 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     return row
 
 
+HEM_WEIGHTS = True  # weight the free edge's bending stencils (hem_weights); False gives the previous model
 CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stable_dt bound (see clamp_arrays)
 
 
 def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0),
-                 weight_twist: bool = True) -> np.ndarray:
+                 weight_twist: bool = True, weight_hem: bool | None = None) -> np.ndarray:
     """(ncell, 4) per-node clamp data of one cloth for the step kernel: (weight of the x-line bending
     triplet centred on the node, the same for the y-line, 1.0 if the node is held by the clamp, weight of
     the twist stencil of the cell whose lower-left corner is the node: :func:`twist_weights`).
@@ -143,10 +144,16 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
     spring) is capped at 6, which keeps every node's Gershgorin row within the bound that
     :func:`stable_dt` uses (a first free node's line row is then 6 + 10 <= 16 of the interior's 16); a
     line that meets the circle at a grazing angle gets at least 0.5.
+
+    The free edge's stencils are weighted by :func:`hem_weights` (``weight_hem``), multiplied into
+    columns 0, 1 and 3 (None: the module's HEM_WEIGHTS).
     """
+    weight_hem = HEM_WEIGHTS if weight_hem is None else weight_hem
     cw = np.ones((grid.ncell, 4))
     cw[:, 2] = 0.0
     if clamp_r <= 0:
+        if weight_hem:
+            cw[:, [0, 1, 3]] *= hem_weights(grid, (grid.mask & MASK_FIXED) != 0)
         return cw
     h, nx, ny = grid.h, grid.nx, grid.ny
     active = grid.active
@@ -174,7 +181,60 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
         cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
     if weight_twist:
         cw[:, 3] = twist_weights(grid, xy, held, clamp_r)
+    if weight_hem:
+        cw[:, [0, 1, 3]] *= hem_weights(grid, held | ((grid.mask & MASK_FIXED) != 0))
     return cw
+
+
+
+def hem_weights(grid: Grid, pinned: np.ndarray) -> np.ndarray:
+    """(ncell, 3) weights of the bending stencils at the sample's free edge: x-line and y-line triplet
+    centred on each node, twist cell whose lower-left corner is the node (1 in the interior).
+
+    Each line triplet (b-1, b, b+1) stands for the bending energy of b's cell, each twist cell for a
+    quarter of each of its four corners' cells. At the free edge a node whose own triplet is missing (its
+    outer neighbour is outside the sample) or whose cells are incomplete has part of its cell counted by no
+    stencil, so a band about h wide along the edge is too soft in bending. Where the edge runs along the
+    line's normal that is harmless (the moment about the edge vanishes there, and so does the missing
+    energy to O(h^3)), but where the edge is oblique to the grid (the staircase of the circular hem; a
+    strip at 45°) the line curvature does not vanish at the edge and the missing band makes the edge
+    O(h) soft (the diagonal cantilever: -8 % in c at 32 mm width, h = 4 mm). Giving the missing cell's
+    energy to the nearest stencil (curvature extrapolated as constant over that cell) restores an O(h^2)
+    quadrature of the bending energy: a line triplet gets 1 + one for each end neighbour that ends its
+    chain, and a twist cell the sum over its corners of 1/(number of complete cells at that corner).
+    ``pinned`` nodes (held by the clamp, rig-fixed) are not free edges, and the stencils that touch them
+    (the clamp's hinges, weighted by :func:`clamp_arrays` and :func:`twist_weights`) keep weight 1 here:
+    multiplying a clamp weight up to 6 by 2 where the clamp line meets the free edge made the strip's
+    corners stiffer than the time step allows."""
+    nx, ny = grid.nx, grid.ny
+    a = np.zeros((ny + 4, nx + 4), dtype=bool)
+    a[2:-2, 2:-2] = grid.active.reshape(ny, nx)
+    free = np.zeros_like(a)
+    free[2:-2, 2:-2] = (grid.active & ~pinned).reshape(ny, nx)
+
+    def at(arr, di, dj):  # arr[j + dj, i + di] for every node (i, j)
+        return arr[2 + dj:2 + dj + ny, 2 + di:2 + di + nx]
+
+    out = np.ones((ny, nx, 3))
+    for axis, (di, dj) in enumerate(((1, 0), (0, 1))):
+        centre = at(a, -di, -dj) & at(a, 0, 0) & at(a, di, dj)
+        end_minus = at(free, -di, -dj) & ~at(a, -2 * di, -2 * dj)  # b-1 ends the chain
+        end_plus = at(free, di, dj) & ~at(a, 2 * di, 2 * dj)
+        # a triplet centred on a pinned node is the clamp's hinge (clamp_arrays weights it): left alone
+        out[..., axis] = np.where(centre & at(free, 0, 0), 1.0 + end_minus + end_plus, 1.0)
+    # complete twist cells: cell (i, j) has corners (i, j), (i+1, j), (i, j+1), (i+1, j+1)
+    cell = at(a, 0, 0) & at(a, 1, 0) & at(a, 0, 1) & at(a, 1, 1)
+    c = np.zeros((ny + 2, nx + 2), dtype=bool)
+    c[1:-1, 1:-1] = cell
+    ncells = c[1:-1, 1:-1].astype(int) + c[1:-1, :-2] + c[:-2, 1:-1] + c[:-2, :-2]  # cells at each node
+    share = np.where(at(free, 0, 0) & (ncells > 0), 1.0 / np.maximum(ncells, 1), 0.25)  # pinned: as interior
+    sp = np.full((ny + 2, nx + 2), 0.25)
+    sp[1:-1, 1:-1] = share
+    tw = sp[1:-1, 1:-1] + sp[1:-1, 2:] + sp[2:, 1:-1] + sp[2:, 2:]
+    # cells with a pinned corner straddle the clamp (twist_weights weights them): left alone
+    all_free = at(free, 0, 0) & at(free, 1, 0) & at(free, 0, 1) & at(free, 1, 1)
+    out[..., 2] = np.where(cell & all_free, tw, 1.0)
+    return out.reshape(-1, 3)
 
 
 TWIST_WEIGHT_RANGE = (0.5, 4.0)  # twist weights of the cells across the clamp (see twist_weights)
@@ -283,7 +343,7 @@ def build_strip_model(params: list[ClothParams], length: float, width: float, sp
     rows = np.stack([param_row(p, spacing, dt, pedestal=False) for p in params])
     rows[:, K.P_COS], rows[:, K.P_SIN], rows[:, K.P_OX], rows[:, K.P_OY] = 1.0, 0.0, 0.0, 0.0
     rest = np.stack([rest_positions(grid, r) for r in rows])
-    clamp = None
+    clamp = np.concatenate([clamp_arrays(grid, rest[0], 0.0)] * len(params)).astype(np.float32)
     if clamp_line is not None:
         big = 1000.0  # m: the clamp circle's centre lies far on -x, so x < clamp_line is inside it
         shifted = rest[0] + np.array([big - clamp_line, 0.0, 0.0])

@@ -121,8 +121,8 @@ def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), axis: int
               fm: int, fp: int, f2m: int, f2p: int, xi: wp.vec3, k: float, soft: float):
     """Force on a node from the three second-difference triplets along one grid direction (neighbour
     ``tid -/+ stride``) that contain it. Energy per triplet k/2 |x_a - 2 x_b + x_c|^2 with k = c/h^2, times the
-    clamp weight ``cw[centre][axis]`` of the triplet's centre (1 except at clamped nodes on the clamp line,
-    builder.clamp_arrays; only the end triplets can be centred on a clamped node, a clamped node has no force)."""
+    weight ``cw[centre][axis]`` of the triplet's centre (1 except at clamped nodes on the clamp line,
+    builder.clamp_arrays, and next to the free edge, builder.hem_weights; a clamped node has no force)."""
     f = wp.vec3(0.0)
     xm = xi
     xp = xi
@@ -130,9 +130,9 @@ def line_bend(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), axis: int
         xm = x[tid - stride]
     if (fl & fp) != 0:
         xp = x[tid + stride]
-    if (fl & fm) != 0 and (fl & fp) != 0:  # centre of a triplet: coefficient -2
+    if (fl & fm) != 0 and (fl & fp) != 0:  # centre of a triplet: coefficient -2 (weight: the hem's, builder.hem_weights)
         d = xm - 2.0 * xi + xp
-        f = f + 2.0 * soft_weight(k, soft, d) * d
+        f = f + 2.0 * cw[tid][axis] * soft_weight(k, soft, d) * d
     if (fl & f2m) != 0:  # end of the triplet (i-2, i-1, i): coefficient 1 (f2m implies fm)
         d = x[tid - 2 * stride] - 2.0 * xm + xi
         f = f - cw[tid - stride][axis] * soft_weight(k, soft, d) * d
@@ -340,7 +340,7 @@ def line_bend_fast(x: Any, cw: Any, axis: int, fl: int, tid: int, stride: int, f
         xp = ld3(x, tid + stride)
     if (fl & fm) != 0 and (fl & fp) != 0:
         d = xm - 2.0 * xi + xp
-        f = f + 2.0 * soft_weight(k, soft, d) * d
+        f = f + 2.0 * clamp_at(cw, axis, tid) * soft_weight(k, soft, d) * d
     if (fl & f2m) != 0:
         d = ld3(x, tid - 2 * stride) - 2.0 * xm + xi
         f = f - clamp_at(cw, axis, tid - stride) * soft_weight(k, soft, d) * d

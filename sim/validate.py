@@ -125,7 +125,8 @@ def cantilever_table(cases) -> list[dict]:
     return rows
 
 
-def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True) -> dict:
+def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True,
+                        weight_hem: bool = True) -> dict:
     """A cantilever strip along the grid's diagonal, clamped by the drape's clamp discretisation
     (builder.clamp_arrays on a 1 km circle, i.e. a straight clamp line across the strip at 45° to the grid).
     Where the clamp runs diagonally the twist stencils carry half of the rigidity, so this checks the twist
@@ -154,7 +155,7 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     rest = SB.rest_positions(grid, row)
     big = 1000.0  # m: a clamp circle centred far behind the clamp line along -diagonal
     shifted = rest + (big - clamp_xi) * np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
-    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist).astype(np.float32)
+    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist, weight_hem=weight_hem).astype(np.float32)
     model = Model(grid=grid, params=[p], prm=row[None].astype(np.float32), rest=rest[None], device="cpu", clamp=clamp)
     res = solve(model, rest.copy(), max_steps=200000, speed_tol=2e-5)
     z = res.positions[0][:, 2]
@@ -165,9 +166,9 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     free = last * h / math.sqrt(2) + 0.5 * h / math.sqrt(2) - clamp_xi
     c_el = elastica.bending_length_from_tip(free, -tip)
     _log(f"diagonal cantilever c={c * 1e3:.0f} mm width={width * 1e3:.0f} mm h={h * 1e3:.0f} mm twist weights "
-         f"{weight_twist}: c_sim={c_el * 1e3:.2f} mm ({100 * (c_el / c - 1):+.2f} %)")
+         f"{weight_twist}, hem weights {weight_hem}: c_sim={c_el * 1e3:.2f} mm ({100 * (c_el / c - 1):+.2f} %)")
     return {"bending_length_m": c, "free_length_m": free, "width_m": width, "spacing_m": h,
-            "weight_twist": weight_twist, "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
+            "weight_twist": weight_twist, "weight_hem": weight_hem, "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
             "converged": bool(res.converged[0])}
 
 

@@ -90,3 +90,35 @@ def test_twist_weights_across_a_straight_clamp(frac):
     assert cw[:-1, k, 3] == pytest.approx(np.full(g.ny - 1, expected), rel=1e-4)
     others = np.delete(cw[:-1, :-1, 3], k, axis=1)
     assert np.all(others == 1.0)
+
+
+def test_hem_weights_count_every_free_node_cell_once():
+    # sim.builder.hem_weights gives the bending energy of the cells that no stencil is centred on (at the
+    # circular hem's staircase) to the nearest stencil: then, per grid line, the triplet weights add up to the
+    # number of nodes of each chain (run of sample nodes) of >= 3 nodes, and the twist-cell weights to the
+    # number of nodes that have a complete cell: each node's cell is counted exactly once (an O(h^2)
+    # quadrature of the bending energy up to the edge). Counted here independently, row by row.
+    from sim.builder import disc_grid, hem_weights
+
+    g = disc_grid(0.3, 0.01)
+    act = g.active.reshape(g.ny, g.nx)
+    w = hem_weights(g, np.zeros(g.ncell, dtype=bool)).reshape(g.ny, g.nx, 3)
+    for axis, lines in ((0, act), (1, act.T)):
+        wl = w[..., axis] if axis == 0 else w[..., axis].T
+        for row, wrow in zip(lines, wl):
+            padded = np.concatenate([[False], row, [False]])
+            starts = np.flatnonzero(~padded[:-1] & padded[1:])
+            ends = np.flatnonzero(padded[:-1] & ~padded[1:])
+            for s, e in zip(starts, ends):  # chain = nodes s .. e-1
+                if e - s >= 3:
+                    assert wrow[s + 1:e - 1].sum() == pytest.approx(e - s)
+    cell = act[:-1, :-1] & act[1:, :-1] & act[:-1, 1:] & act[1:, 1:]
+    has_cell = np.zeros_like(act)
+    for dj in (0, 1):
+        for di in (0, 1):
+            has_cell[dj:dj + g.ny - 1, di:di + g.nx - 1] |= cell
+    assert w[:-1, :-1, 2][cell].sum() == pytest.approx(has_cell.sum())
+    interior = cell.copy()
+    interior[1:-1, 1:-1] &= cell[:-2, 1:-1] & cell[2:, 1:-1] & cell[1:-1, :-2] & cell[1:-1, 2:] & cell[:-2, :-2] & cell[2:, 2:] & cell[:-2, 2:] & cell[2:, :-2]
+    assert np.all(w[:-1, :-1, 2][interior] == 1.0)
+    assert w[:-1, :-1, 2][cell].max() > 1.0  # the staircase cells do get weight
