@@ -121,7 +121,7 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     return row
 
 
-HEM_WEIGHTS = True  # weight the free edge's bending stencils (hem_weights); False gives the previous model
+HEM_WEIGHTS = False  # weight the free edge's bending stencils (hem_weights): measured, not adopted (docs/simulator.md)
 CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stable_dt bound (see clamp_arrays)
 
 

@@ -126,13 +126,14 @@ def cantilever_table(cases) -> list[dict]:
 
 
 def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True,
-                        weight_hem: bool = True) -> dict:
+                        weight_hem: bool | None = None) -> dict:
     """A cantilever strip along the grid's diagonal, clamped by the drape's clamp discretisation
     (builder.clamp_arrays on a 1 km circle, i.e. a straight clamp line across the strip at 45° to the grid).
     Where the clamp runs diagonally the twist stencils carry half of the rigidity, so this checks the twist
     weights of the cells across the clamp (``weight_twist=False``: unit twist weights). The strip's free
     edges are staircases at 45°, whose truncated stencils soften a band of width ~h: the error has a 1/width
-    part, so compare widths (docs/simulator.md)."""
+    part, so compare widths (docs/simulator.md). ``weight_hem``: weight the free edge's stencils
+    (builder.hem_weights; None: builder.HEM_WEIGHTS)."""
     import math
 
     from sim import builder as SB
@@ -155,6 +156,7 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     rest = SB.rest_positions(grid, row)
     big = 1000.0  # m: a clamp circle centred far behind the clamp line along -diagonal
     shifted = rest + (big - clamp_xi) * np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
+    weight_hem = SB.HEM_WEIGHTS if weight_hem is None else weight_hem
     clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist, weight_hem=weight_hem).astype(np.float32)
     model = Model(grid=grid, params=[p], prm=row[None].astype(np.float32), rest=rest[None], device="cpu", clamp=clamp)
     res = solve(model, rest.copy(), max_steps=200000, speed_tol=2e-5)
@@ -255,8 +257,8 @@ def main(argv=None) -> int:
                                               (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
                                               (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
     if "diagonal" in parts:  # not in the default set: run with --only diagonal
-        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=t)
-                                      for w in (0.032, 0.064) for t in (False, True)]
+        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e)
+                                      for w in (0.016, 0.032, 0.064) for e in (False, True)]
     out["seconds"] = time.perf_counter() - t0
     _save(out, args.json)
     return 0

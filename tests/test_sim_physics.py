@@ -77,7 +77,10 @@ def test_cantilever_clamped_between_grid_nodes(frac):
 def test_twist_weights_across_a_straight_clamp(frac):
     # a clamp along a grid line at x = X_c between nodes: the twist cells between the last held column K and
     # the first free one change their slope over x_{K+1} - X_c instead of h, so they get h / (x_{K+1} - X_c);
-    # every other cell keeps weight 1 (sim.builder.twist_weights)
+    # every other cell keeps weight 1 (sim.builder.twist_weights) apart from the free edge's hem weights
+    # (sim.builder.hem_weights; cells at the strip's long edges), which are divided out here
+    from sim.builder import hem_weights
+
     h = 0.004
     model, _ = build_strip_model([ClothParams.from_bending_length(0.02)], 0.04, 0.012, h, clamp_line=frac * h)
     g = model.grid
@@ -88,8 +91,14 @@ def test_twist_weights_across_a_straight_clamp(frac):
     assert held[:k + 1].all() and not held[k + 1:].any()
     expected = h / (x[k + 1] - frac * h)
     assert cw[:-1, k, 3] == pytest.approx(np.full(g.ny - 1, expected), rel=1e-4)
-    others = np.delete(cw[:-1, :-1, 3], k, axis=1)
-    assert np.all(others == 1.0)
+    from sim import builder
+
+    hem = hem_weights(g, (cw[..., 2] > 0.5).reshape(-1)).reshape(g.ny, g.nx, 3)[..., 2]
+    assert np.all(hem[:-1, k] == 1.0)  # the cells across the clamp get no hem weight
+    if not builder.HEM_WEIGHTS:  # hem weights off (the shipped default): the model carries none
+        hem = np.ones_like(hem)
+    others = np.delete(cw[:-1, :-1, 3] / hem[:-1, :-1], k, axis=1)
+    assert others == pytest.approx(np.ones_like(others), rel=1e-6)
 
 
 def test_hem_weights_count_every_free_node_cell_once():
@@ -122,3 +131,14 @@ def test_hem_weights_count_every_free_node_cell_once():
     interior[1:-1, 1:-1] &= cell[:-2, 1:-1] & cell[2:, 1:-1] & cell[1:-1, :-2] & cell[1:-1, 2:] & cell[:-2, :-2] & cell[2:, 2:] & cell[:-2, 2:] & cell[2:, :-2]
     assert np.all(w[:-1, :-1, 2][interior] == 1.0)
     assert w[:-1, :-1, 2][cell].max() > 1.0  # the staircase cells do get weight
+
+
+def test_hem_weights_stiffen_the_oblique_free_edge():
+    # a 16 mm wide strip along the grid's diagonal (h = 4 mm) is 16 % soft in the bending length with
+    # truncated edge stencils; the hem weights (sim.builder.hem_weights, opt-in) halve that, and the
+    # weighted triplets' centre term (kernels.line_bend) keeps the forces conservative: the strip converges
+    from sim.validate import diagonal_cantilever
+
+    r = diagonal_cantilever(0.02, 0.04, 0.016, 0.004, weight_hem=True)
+    assert r["converged"]
+    assert -8.0 < r["error_percent"] < 0.0, r["error_percent"]
