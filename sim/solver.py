@@ -29,19 +29,9 @@ from sim.state import State
 
 BLOWUP_SPEED = 30.0  # m/s: a falling 30 cm drape never exceeds ~2 m/s
 BLOWUP_STRAIN = 0.5  # springs stretched by 50 % mean the explicit step has diverged
-# The step kernel solve uses unless told; None: per device (default_kernel). On CUDA "reference"
-# (kernels.step_kernel): there the two kernels agree only to float32 round-off, and a drape at a bifurcation
-# can pick a neighbouring fold (benchmarks/gpu/kernel_compare.py), so the shipped database keeps the
-# reference. On the CPU "fast": bit-identical to the reference there (tests/test_sim_kernels_fast.py) and
-# 5-10 % less CPU per step at the default grid (docs/simulator.md, Speed).
-DEFAULT_KERNEL: str | None = None
-
-
-def default_kernel(device: str) -> str:
-    """The step kernel ``solve`` uses on ``device`` when none is named (DEFAULT_KERNEL overrides)."""
-    if DEFAULT_KERNEL is not None:
-        return DEFAULT_KERNEL
-    return "reference" if str(device).startswith("cuda") else "fast"
+# The step kernel solve uses unless told: "reference" (kernels.step_kernel) until the fast kernel's GPU speed-up
+# is measured (benchmarks/gpu/kernel_compare.py); both give the same result (tests/test_sim_kernels_fast.py).
+DEFAULT_KERNEL = "reference"
 
 
 class InstabilityError(RuntimeError):
@@ -159,18 +149,18 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     ``use_graph``: replay each block of steps as a captured Warp graph (default: on CUDA only).
     ``kernel``: "fast" (kernels.step_kernel_fast: threads only for moving nodes of unconverged cloths,
     structure-of-arrays state on CUDA) or "reference" (kernels.step_kernel, one thread per grid cell); same
-    physics. None: :func:`default_kernel` ("fast" on the CPU, "reference" on CUDA).
+    physics. None: DEFAULT_KERNEL.
     ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
     threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
     on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up."""
     import warp as wp
 
-    device = model.device
-    kernel = default_kernel(device) if kernel is None else kernel
+    kernel = DEFAULT_KERNEL if kernel is None else kernel
     if kernel not in ("fast", "reference"):
         raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")
     fast = kernel == "fast"
 
+    device = model.device
     compile_s = load_kernels(device)
     if soa is None:
         soa = wp.get_device(device).is_cuda

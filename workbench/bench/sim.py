@@ -205,10 +205,10 @@ def run(args) -> dict:
         raise InputError("bench sim --device cuda: no CUDA device is available here")
     dev = wp.get_device(device)
     spacing = DEFAULT_SPACING
-    from sim.solver import default_kernel
+    from sim.solver import DEFAULT_KERNEL
 
     result = {"device": device, "device_name": dev.name, "warp": wp.__version__, "spacing_m": spacing,
-              "kernel": default_kernel(device),
+              "kernel": DEFAULT_KERNEL,
               "load_average_at_start": os.getloadavg()}
     if dev.is_cuda:
         result["gpu"] = {"name": dev.name, "arch": getattr(dev, "arch", None),
@@ -264,7 +264,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kernel", choices=["reference", "fast"], default=None,
-                    help="step kernel for every solve (default: sim.solver.default_kernel, fast on the CPU, reference on CUDA)")
+                    help="step kernel for every solve (default: sim.solver.DEFAULT_KERNEL)")
     ap.add_argument("--json", default="-")
     args = ap.parse_args(argv)
     if args.kernel:
