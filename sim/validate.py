@@ -208,8 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", required=True)
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--refinement-seeds", type=int, default=REFINEMENT_SEEDS,
-                    help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS)")
+    ap.add_argument("--refinement-seeds", type=int, default=None,
+                    help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
                     help="subset of: curve refinement rotation density stiffness cantilever diagonal")
     args = ap.parse_args(argv)
@@ -230,7 +230,8 @@ def main(argv=None) -> int:
             plot_curve(out["dc_curve"], args.plot)
     few = seeds[:4]
     if "refinement" in parts:
-        out["refinement"] = refinement((0.012, 0.02, 0.03), list(range(args.refinement_seeds)), (0.006, 0.004, 0.003))
+        n_ref = args.refinement_seeds or (3 if args.quick else REFINEMENT_SEEDS)
+        out["refinement"] = refinement((0.012, 0.02, 0.03), list(range(n_ref)), (0.006, 0.004, 0.003))
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
