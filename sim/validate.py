@@ -19,6 +19,14 @@ from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
 from sim.params import ClothParams
 
 
+# Seeds of the refinement study, decided from the measured mode spread before the study was run (docs/simulator.md,
+# "How many seeds"): at c = 3 cm, 6 mm, seeds 0-5 fall into 6-8 nodes with a DC sd of 0.84 points, so the
+# standard error of a 3-seed mean is 0.49 points and that of a difference of two 3-seed means 0.69: a "< 1 point"
+# criterion cannot be decided with 3 seeds. 12 seeds bring the difference's standard error to 0.34 points
+# (sqrt(2) * 0.84 / sqrt(12)), i.e. a true change of 0 reads above 1 point with < 1 % chance (3 sigma).
+REFINEMENT_SEEDS = 12
+
+
 def _log(msg: str) -> None:
     sys.stderr.write(f"validate: {msg}\n")
     sys.stderr.flush()
@@ -63,24 +71,27 @@ def mean_dc_pair(c, seeds, a: dict, b: dict) -> dict:
 
 
 def refinement(lengths, seeds, spacings) -> dict:
-    """Mean DC over seeds at each spacing, and its change from the first (coarsest) spacing."""
-    out = {}
-    for c in lengths:
-        rows = {}
-        for h in spacings:
+    """Mean DC over seeds at each spacing, and its change from the first (coarsest) spacing. The coarse
+    spacings run first for every bending length (the finest is the expensive part)."""
+    out = {str(c): {} for c in lengths}
+    for h in spacings:
+        for c in lengths:
             params = [ClothParams.from_bending_length(c) for _ in seeds]
             # the time step shrinks with h: give every spacing the same simulated-time budget
             batch, r = _run(params, list(seeds), h, max_steps=int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h)))
-            rows[str(h)] = {"dc": [x["dc_percent"] for x in r], "nodes": [x["nodes"] for x in r],
-                            "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
-                            "dc_mean": float(np.mean([x["dc_percent"] for x in r])),
-                            "particles": batch.particles_per_drape, "cpu_seconds": batch.cpu_seconds}
-            _log(f"refinement c = {c * 100:g} cm, h = {h * 1e3:g} mm: DC {rows[str(h)]['dc_mean']:.2f} "
-                 f"nodes {rows[str(h)]['nodes']}")
-        base = rows[str(spacings[0])]["dc_mean"]
+            dcs = [x["dc_percent"] for x in r]
+            out[str(c)][str(h)] = {
+                "dc": dcs, "nodes": [x["nodes"] for x in r], "steps": [x["steps"] for x in r],
+                "converged": [x["converged"] for x in r], "dc_mean": float(np.mean(dcs)),
+                "dc_standard_error": float(np.std(dcs, ddof=1) / np.sqrt(len(dcs))) if len(dcs) > 1 else 0.0,
+                "particles": batch.particles_per_drape, "cpu_seconds": batch.cpu_seconds}
+            _log(f"refinement c = {c * 100:g} cm, h = {h * 1e3:g} mm: DC {np.mean(dcs):.2f} "
+                 f"[{', '.join(f'{d:.2f}' for d in dcs)}] nodes {[x['nodes'] for x in r]} "
+                 f"steps {[x['steps'] for x in r]} cpu {batch.cpu_seconds:.0f} s")
+    for c in lengths:
+        base = out[str(c)][str(spacings[0])]["dc_mean"]
         for h in spacings:
-            rows[str(h)]["difference_points"] = rows[str(h)]["dc_mean"] - base
-        out[str(c)] = rows
+            out[str(c)][str(h)]["difference_points"] = out[str(c)][str(h)]["dc_mean"] - base
     return {"seeds": list(seeds), "spacings_m": list(spacings), "by_bending_length": out}
 
 
@@ -114,13 +125,15 @@ def cantilever_table(cases) -> list[dict]:
     return rows
 
 
-def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True) -> dict:
+def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True,
+                        weight_hem: bool | None = None) -> dict:
     """A cantilever strip along the grid's diagonal, clamped by the drape's clamp discretisation
     (builder.clamp_arrays on a 1 km circle, i.e. a straight clamp line across the strip at 45° to the grid).
     Where the clamp runs diagonally the twist stencils carry half of the rigidity, so this checks the twist
     weights of the cells across the clamp (``weight_twist=False``: unit twist weights). The strip's free
     edges are staircases at 45°, whose truncated stencils soften a band of width ~h: the error has a 1/width
-    part, so compare widths (docs/simulator.md)."""
+    part, so compare widths (docs/simulator.md). ``weight_hem``: weight the free edge's stencils
+    (builder.hem_weights; None: builder.HEM_WEIGHTS)."""
     import math
 
     from sim import builder as SB
@@ -143,7 +156,8 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     rest = SB.rest_positions(grid, row)
     big = 1000.0  # m: a clamp circle centred far behind the clamp line along -diagonal
     shifted = rest + (big - clamp_xi) * np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
-    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist).astype(np.float32)
+    weight_hem = SB.HEM_WEIGHTS if weight_hem is None else weight_hem
+    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist, weight_hem=weight_hem).astype(np.float32)
     model = Model(grid=grid, params=[p], prm=row[None].astype(np.float32), rest=rest[None], device="cpu", clamp=clamp)
     res = solve(model, rest.copy(), max_steps=200000, speed_tol=2e-5)
     z = res.positions[0][:, 2]
@@ -154,9 +168,9 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     free = last * h / math.sqrt(2) + 0.5 * h / math.sqrt(2) - clamp_xi
     c_el = elastica.bending_length_from_tip(free, -tip)
     _log(f"diagonal cantilever c={c * 1e3:.0f} mm width={width * 1e3:.0f} mm h={h * 1e3:.0f} mm twist weights "
-         f"{weight_twist}: c_sim={c_el * 1e3:.2f} mm ({100 * (c_el / c - 1):+.2f} %)")
+         f"{weight_twist}, hem weights {weight_hem}: c_sim={c_el * 1e3:.2f} mm ({100 * (c_el / c - 1):+.2f} %)")
     return {"bending_length_m": c, "free_length_m": free, "width_m": width, "spacing_m": h,
-            "weight_twist": weight_twist, "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
+            "weight_twist": weight_twist, "weight_hem": weight_hem, "c_elastica_m": c_el, "error_percent": 100 * (c_el / c - 1),
             "converged": bool(res.converged[0])}
 
 
@@ -194,6 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", required=True)
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--refinement-seeds", type=int, default=None,
+                    help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
                     help="subset of: curve refinement rotation density stiffness cantilever diagonal")
     args = ap.parse_args(argv)
@@ -214,7 +230,8 @@ def main(argv=None) -> int:
             plot_curve(out["dc_curve"], args.plot)
     few = seeds[:4]
     if "refinement" in parts:
-        out["refinement"] = refinement((0.012, 0.02, 0.03), seeds[:3], (0.006, 0.004, 0.003))
+        n_ref = args.refinement_seeds or (3 if args.quick else REFINEMENT_SEEDS)
+        out["refinement"] = refinement((0.012, 0.02, 0.03), list(range(n_ref)), (0.006, 0.004, 0.003))
     if "rotation" in parts:
         out["grid_rotation_45"] = {}
         for c in (0.012, 0.02, 0.03):
@@ -241,8 +258,8 @@ def main(argv=None) -> int:
                                               (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
                                               (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
     if "diagonal" in parts:  # not in the default set: run with --only diagonal
-        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=t)
-                                      for w in (0.032, 0.064) for t in (False, True)]
+        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e)
+                                      for w in (0.016, 0.032, 0.064) for e in (False, True)]
     out["seconds"] = time.perf_counter() - t0
     _save(out, args.json)
     return 0
