@@ -49,7 +49,7 @@ def captures_with(features: np.ndarray, rng) -> list[dict]:
 
 
 def sample(rng, cur, g, cause=None, m=0.0, n=6, sd=0.6e-3):
-    x = cur.base(g) + (cur.change(cause, m) if cause else 0.0)
+    x = cur.base(g)[0] + (cur.change(cause, m)[0] if cause else 0.0)  # K = 1: one shared profile
     return captures_with(x[None] + rng.normal(0, sd, (n, L)), rng)
 
 
@@ -69,7 +69,7 @@ def test_features_read_back_the_mean_radius():
 
 def test_the_bending_length_alone_is_fitted_where_no_cause_is_hidden():
     cur = curves()
-    target = cur.base(LN_C[1] + 0.1)
+    target = cur.base(LN_C[1] + 0.1)[0]
     p = fit_profile(cur, target, np.ones(L), None)
     assert p["g"] == pytest.approx(LN_C[1] + 0.1, abs=0.01)
     # a joint fit of a softening must find none, and keep the bending length
@@ -139,3 +139,39 @@ def test_no_cause_is_named_on_a_simulated_stiff_fabric_without_one():
     assert result["verdict"]["cause"] == "none", [(c["cause"], c["gain"], c["signature_p"])
                                                   for c in result["candidates"]]
     assert {"nonlinear_bending", "bias_shear_softness"} <= {c["cause"] for c in result["candidates"]}
+
+
+def twin_curves(rng, n_units, sd_place=0.6e-3) -> tuple[ProfileCurves, np.ndarray]:
+    """Curves with one twin per unit: each twin's profile is the shared one plus its own placement effect (a
+    random shape, the same at every bending length and for the cause's variant, as a re-laid drape's is)."""
+    base = curves()
+    place = rng.normal(0, sd_place, (n_units, L)) * np.linspace(0.3, 1.0, L)
+    x_c = base.x_c + place[None]  # (C, K, F)
+    causes = {k: (m, g, np.repeat(d, n_units, axis=2)) for k, (m, g, d) in base.causes.items()}
+    return ProfileCurves(base.ln_c, x_c, base.base_ln_c, base.seed_var, 3, causes), place
+
+
+def twin_sample(rng, cur, place, g, cause=None, m=0.0, sd=0.1e-3):
+    x = cur.base(g) + (cur.change(cause, m) if cause else 0.0)  # (K, F): each capture is its twin's placement
+    return captures_with(x + rng.normal(0, sd, x.shape), rng)
+
+
+def test_twins_at_the_captures_placements_take_the_placement_scatter_out():
+    """Each capture's profile carries its own placement effect (0.6 mm sd, 6x the residual noise); with twins
+    laid at the same placements it cancels: at most one cause on 10 null sets, and a softening of 0.5 is
+    named with its magnitude."""
+    named = 0
+    for trial in range(10):
+        rng = np.random.default_rng(400 + trial)
+        cur, place = twin_curves(rng, 6)
+        assert cur.paired
+        caps = twin_sample(rng, cur, place, LN_C[1] + rng.uniform(-0.2, 0.2))
+        null, cands = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
+        named += any(c["significant"] for c in cands)
+    assert named <= 1
+    rng = np.random.default_rng(450)
+    cur, place = twin_curves(rng, 6)
+    caps = twin_sample(rng, cur, place, LN_C[1], "nonlinear_bending", 0.5)
+    null, cands = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
+    soft = next(c for c in cands if c["cause"] == "nonlinear_bending")
+    assert soft["significant"] and soft["params"]["softening"] == pytest.approx(0.5, rel=0.3)

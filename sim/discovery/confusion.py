@@ -215,8 +215,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--extra-cases", type=int, default=0,
                     help="cases that hide a cause discovery does not evaluate yet (reported apart)")
-    ap.add_argument("--jobs", metavar="START:STOP", default=None,
-                    help="run only these cases (Python slice of the case list): shards of one table in parallel")
+    ap.add_argument("--jobs", metavar="START:STOP[:STEP]", default=None,
+                    help="run only these cases (Python slice of the case list): shards of one table in parallel "
+                         "(0:40:2 and 1:40:2 interleave the strata, so that a cut-off run still spans them)")
     ap.add_argument("--merge", nargs="+", metavar="SHARD_JSON",
                     help="write OUT from shard JSONs of the same table (rows by case, first shard wins) and stop")
     args = ap.parse_args(argv)
@@ -243,8 +244,9 @@ def main(argv=None) -> int:
     jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
            [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
     if args.jobs:
-        a, _, b = args.jobs.partition(":")
-        jobs = jobs[int(a) if a else None:int(b) if b else None]
+        parts = (args.jobs.split(":") + ["", ""])[:3]
+        a, b, step = (int(x) if x else None for x in parts)
+        jobs = jobs[a:b:step]
     for i, causes, evaluated in jobs:
         t_cpu = time.process_time()
         rows.append(run_case(i, args.seed, args.captures, args.spacing, causes=causes))

@@ -68,6 +68,17 @@ def capture_groups(captures: Sequence[dict]) -> list | None:
     return labels if 3 <= len(distinct) < len(labels) else None
 
 
+def twin_placements(captures: Sequence[dict], groups: list | None) -> np.ndarray | None:
+    """(units,) complex: the mean measured placement offset of each held-out unit (capture, or specimen),
+    where its profile-family twin is laid; None when the captures carry no placements (sections only)."""
+    from sim.discovery.select import folds
+
+    w = capture_offsets(captures)
+    if w is None:
+        return None
+    return np.array([w[f].mean() for f in folds(len(captures), groups)])
+
+
 def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | None = None,
                       base_source: str | None = None, seeds: Sequence[int] = (0, 1, 2),
                       settings: SimSettings | None = None) -> dict:
@@ -83,9 +94,12 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     warp = float(getattr(meta, "warp_angle_deg", 0.0) or 0.0)
     locking = locking_table(captures, warp, harmonics=(1, 2, 3, 4))
     refinement = {"refined": False, "reason": "bending length given"}
+    groups = capture_groups(captures)
+    twins = twin_placements(captures, groups)
     if bending_length_m is None:
         start, base_source = base_bending_length(captures, levels)
-        bending_length_m, refinement = refine_bending_length(captures, start, meta, levels, list(seeds), settings)
+        bending_length_m, refinement = refine_bending_length(captures, start, meta, levels, list(seeds), settings,
+                                                             placements=twins)
         if refinement["refined"]:
             base_source += f", refined by simulation to the mean radius per level (x {refinement['factor']:.2f})"
     # the profile causes' references (and, where no refinement drapes exist, bending lengths around the base)
@@ -93,31 +107,40 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
 
     from sim.discovery.profile import PROFILE_CAUSES, build_curves, profile_candidates, reference_changes, \
         reference_magnitudes
-    from sim.discovery.response import base_params
+    from sim.discovery.response import at_placements, base_params
 
     from sim.discovery.profile import PROFILE_G_STEPS
 
-    extra = [(f"c/{dg}", base_params(bending_length_m * math.exp(dg), meta))
-             for dg in sorted({d for c in PROFILE_CAUSES for d in PROFILE_G_STEPS[c]}) if dg != 0.0]
+    # the profile family's drapes: with placements, one twin per held-out unit at its measured placement
+    # (the base bending length too: the locked family's base drapes stay centred, as its responses are paired
+    # with them), else centred with every seed
+    g_steps = sorted({d for c in PROFILE_CAUSES for d in PROFILE_G_STEPS[c]} | ({0.0} if twins is not None else set()))
+    profile_params = [(f"c/{dg}", base_params(bending_length_m * math.exp(dg), meta))
+                      for dg in g_steps if dg != 0.0 or twins is not None]
     for cause in PROFILE_CAUSES:
         for dg in PROFILE_G_STEPS[cause]:
             c_ref = base_params(bending_length_m * math.exp(dg), meta)
-            extra += [(f"{cause}/{dg}/{k}", dataclasses.replace(c_ref, **ch).validate())
-                      for k, ch in enumerate(reference_changes(cause))]
+            profile_params += [(f"{cause}/{dg}/{k}", dataclasses.replace(c_ref, **ch).validate())
+                               for k, ch in enumerate(reference_changes(cause))]
     if not refinement.get("_groups"):
-        extra += [(f"c/{math.log(f)}", base_params(bending_length_m * f, meta)) for f in (0.8,)]
-    resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings, extra=extra)
+        profile_params += [(f"c/{math.log(f)}", base_params(bending_length_m * f, meta)) for f in (0.8,)]
+    if twins is not None:
+        resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings,
+                                 extra_sets=[(label, at_placements(p, twins)) for label, p in profile_params])
+    else:
+        resp = measure_responses(bending_length_m, meta, levels, list(seeds), settings, extra=profile_params)
     c_groups = list(refinement.pop("_groups", None) or []) + \
         [(bending_length_m * math.exp(float(label[2:])), caps) for label, caps in resp.extra.items()
          if label.startswith("c/")]
-    c_groups.append((bending_length_m, resp.base_all))
+    if twins is None:
+        c_groups.append((bending_length_m, resp.base_all))
     curves = build_curves(c_groups, bending_length_m, resp.base_all,
                           {cause: [(dg, float(m), resp.extra[f"{cause}/{dg}/{k}"]) for dg in PROFILE_G_STEPS[cause]
-                                   for k, m in enumerate(reference_magnitudes(cause))] for cause in PROFILE_CAUSES})
+                                   for k, m in enumerate(reference_magnitudes(cause))] for cause in PROFILE_CAUSES},
+                          paired=twins is not None)
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
-    groups = capture_groups(captures)
     sel = select(captures, models, capture_offsets(captures), groups,
                  profile=lambda fold_sets, alpha: profile_candidates(captures, curves, fold_sets, MIN_GAIN, alpha))
     simulations = resp.simulations + int(refinement.get("simulations", 0))

@@ -98,71 +98,116 @@ PROFILE_G_STEPS = {"nonlinear_bending": (0.0, 0.3), "bias_shear_softness": (0.0,
 class ProfileCurves:
     """The simulated profiles: the isotropic drape over ln c, and each cause's change over its magnitude at
     two bending lengths (the base and e^0.3 x base: a softened or shear-soft drape is fitted by a SHORTER
-    isotropic bending length, so the truth lies above the base)."""
+    isotropic bending length, so the truth lies above the base).
+
+    Each simulated point is a set of K TWINS, one per held-out unit (capture, or specimen), each laid at its
+    unit's measured placement offset (:mod:`sim.discovery.placement`): a centred drape is symmetric, so its
+    nodes and its mean radius do not move with the seed, while a re-laid capture's do move with its placement
+    (measured, development none case seed 3/0, c 13.5 mm: 6 captures' mean radius 0.4-1.7 mm below centred
+    drapes at the true bending length, their twins' within 0.07 mm, capture minus twin scatter 0.1-0.4 mm
+    against 0.2-0.65 mm without twins). Without placements (sections-only input) K = 1: the mean of centred
+    drapes of several seeds, shared by every unit."""
 
     ln_c: np.ndarray  # (C,) increasing
-    x_c: np.ndarray  # (C, F) mean profile of the isotropic drapes
+    x_c: np.ndarray  # (C, K, F) profile of the isotropic twins ((C, F) is taken as K = 1)
     base_ln_c: float  # the bending length the cause changes were simulated at
-    seed_var: np.ndarray  # (F,) variance over seeds of one simulated drape's features (at the base)
+    seed_var: np.ndarray  # (F,) variance over seeds of one centred drape's features (used only when K = 1)
     n_seeds: int
-    causes: dict  # cause -> (magnitudes (R,), ln c of the reference rows (G,), changes (G, R, F))
+    causes: dict  # cause -> (magnitudes (R,), ln c of the reference rows (G,), changes (G, R, K, F))
+    # (n_seeds, F) the centred base drapes' features seed by seed (K = 1 only): their scatter along a test
+    # direction (a node-count change moves every level together)
+    seed_features: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.x_c = np.asarray(self.x_c, dtype=float)
+        if self.x_c.ndim == 2:
+            self.x_c = self.x_c[:, None, :]
+        for cause, (mags, gs, d) in list(self.causes.items()):
+            d = np.asarray(d, dtype=float)
+            self.causes[cause] = (np.asarray(mags, dtype=float), np.asarray(gs, dtype=float),
+                                  d[:, :, None, :] if d.ndim == 3 else d)
+
+    @property
+    def paired(self) -> bool:
+        """Twins per unit (True) or one shared centred profile (False)."""
+        return self.x_c.shape[1] > 1
+
+    def twins(self, n_units: int) -> np.ndarray:
+        """Twin index of each held-out unit."""
+        k = self.x_c.shape[1]
+        if k not in (1, n_units):
+            raise ValueError(f"{k} simulated twins for {n_units} held-out units")
+        return np.arange(n_units) if k > 1 else np.zeros(n_units, dtype=int)
 
     def base(self, g: float) -> np.ndarray:
+        """(K, F) the isotropic twins' profiles at ln c = g."""
         return _lerp(self.ln_c, self.x_c, g)
 
     def interpolation_error(self) -> np.ndarray:
         """(F,) how far the isotropic profile is from linear in ln c between simulated bending lengths: half
-        the largest miss of an interior point by the line through its neighbours. Stiff drapes are nearly
-        deterministic, so this model error, not the capture noise, is what an extra parameter could fit."""
+        the largest miss of an interior point by the line through its neighbours (twins averaged). Stiff
+        drapes are nearly deterministic, so this model error is what an extra parameter could fit."""
+        x = self.x_c.mean(axis=1)
         if len(self.ln_c) < 3:
-            return np.zeros(self.x_c.shape[1])
-        miss = [np.abs(self.x_c[k] - _lerp(self.ln_c[[k - 1, k + 1]], self.x_c[[k - 1, k + 1]], self.ln_c[k]))
+            return np.zeros(x.shape[1])
+        miss = [np.abs(x[k] - _lerp(self.ln_c[[k - 1, k + 1]], x[[k - 1, k + 1]], self.ln_c[k]))
                 for k in range(1, len(self.ln_c) - 1)]
         return 0.5 * np.max(miss, axis=0)
 
     def change(self, cause: str, m: float, g: float | None = None) -> np.ndarray:
-        """The cause's profile change at magnitude m and bending length ln c = g: linear in m from 0 at each
-        simulated bending length, then linear in g between them (extrapolated past them)."""
+        """(K, F) the cause's profile change at magnitude m and bending length ln c = g: linear in m from 0
+        at each simulated bending length, then linear in g between them (extrapolated past them)."""
         mags, gs, d = self.causes[cause]
         xs = np.concatenate([[0.0], mags])
-        rows = [_lerp(xs, np.concatenate([np.zeros((1, d.shape[2])), d[k]]), m) for k in range(len(gs))]
+        rows = [_lerp(xs, np.concatenate([np.zeros((1,) + d.shape[2:]), d[k]]), m) for k in range(len(gs))]
         if len(gs) == 1 or g is None:
             return rows[0]
         return _lerp(np.asarray(gs), np.array(rows), g)
 
     def to_dict(self) -> dict:
         return {"bending_lengths_m": np.exp(self.ln_c).tolist(), "base_bending_length_m": math.exp(self.base_ln_c),
-                "features": "mean radius per level, then rms of harmonics >= 3 per level",
-                "profile_mm": (1000 * self.x_c).round(3).tolist(),
+                "features": "mean radius per level" + (", then rms of harmonics >= 3 per level" if USE_FREE_RMS else ""),
+                "twins": int(self.x_c.shape[1]),
+                "twins_what": ("one drape per held-out unit at its measured placement offset" if self.paired
+                               else "mean of centred drapes (no placements measured)"),
+                "profile_mm": (1000 * self.x_c.mean(axis=1)).round(3).tolist(),
                 "changes_mm": {k: {"magnitudes": v[0].tolist(), "bending_lengths_m": np.exp(v[1]).tolist(),
-                                   "change": (1000 * v[2]).round(3).tolist()} for k, v in self.causes.items()}}
+                                   "change": (1000 * v[2].mean(axis=2)).round(3).tolist()}
+                               for k, v in self.causes.items()}}
 
 
-def _paired_change(variant: list, base: list) -> np.ndarray | None:
-    pairs = [(v, b) for v, b in zip(variant, base) if v is not None and b is not None]
-    if not pairs:
+def _twin_features(caps: list, paired: bool) -> np.ndarray | None:
+    """(K, F) features of one simulated point: the twins in order (a failed twin takes the mean of the
+    others), or, unpaired, the mean over the seeds as K = 1. None when every drape failed."""
+    ok = [x for x in caps if x is not None]
+    if not ok:
         return None
-    return (profile_features([p[0] for p in pairs]) - profile_features([p[1] for p in pairs])).mean(axis=0)
+    f_ok = profile_features(ok)
+    if not paired:
+        return f_ok.mean(axis=0)[None]
+    mean = f_ok.mean(axis=0)
+    it = iter(f_ok)
+    return np.array([next(it) if x is not None else mean for x in caps])
 
 
 def build_curves(c_groups: Sequence[tuple[float, list]], base_c: float, base_caps: list,
-                 cause_groups: dict) -> ProfileCurves:
-    """Curves from simulated capture dicts: ``c_groups`` [(bending length, captures)] of isotropic drapes
-    (the base drapes included), ``cause_groups`` {cause: [(ln c offset, magnitude, captures)]}, every list
-    the same seeds in the same order (None where a drape failed); each cause change is paired with the
-    isotropic drapes at its own bending length (which must be in ``c_groups``)."""
-    by_c, caps_by_c = {}, {}
+                 cause_groups: dict, paired: bool = False) -> ProfileCurves:
+    """Curves from simulated capture dicts: ``c_groups`` [(bending length, captures)] of isotropic drapes,
+    ``cause_groups`` {cause: [(ln c offset, magnitude, captures)]}. ``paired``: every list holds the twins of
+    the held-out units in order (same placements); else every list is the same seeds (None where a drape
+    failed), averaged. ``base_caps``: the centred base drapes by seed (their seed scatter, unpaired only).
+    Each cause change is taken twin by twin against the isotropic twins at its own bending length (which
+    must be in ``c_groups``)."""
+    by_c = {}
     for c, caps in c_groups:
-        ok = [x for x in caps if x is not None]
-        if ok:
-            key = round(math.log(c), 6)
-            by_c[key] = profile_features(ok).mean(axis=0)
-            caps_by_c[key] = caps
+        f = _twin_features(caps, paired)
+        if f is not None:
+            by_c[round(math.log(c), 6)] = f
     ln_c = np.array(sorted(by_c))
     x_c = np.array([by_c[k] for k in ln_c])
     base_ok = [x for x in base_caps if x is not None]
-    fb = profile_features(base_ok)
-    seed_var = fb.var(axis=0, ddof=1) if len(base_ok) > 1 else np.zeros(fb.shape[1])
+    fb = profile_features(base_ok) if base_ok else np.zeros((0, x_c.shape[2]))
+    seed_var = fb.var(axis=0, ddof=1) if len(base_ok) > 1 else np.zeros(x_c.shape[2])
     g0 = math.log(base_c)
     causes = {}
     for cause, refs in cause_groups.items():
@@ -170,15 +215,17 @@ def build_curves(c_groups: Sequence[tuple[float, list]], base_c: float, base_cap
         mags = sorted({m for _, m, _ in refs})
         table, ok_offsets = [], []
         for dg in offsets:
-            iso = caps_by_c.get(round(g0 + dg, 6))
-            row = [_paired_change(caps, iso) if iso is not None else None
-                   for m in mags for d, mm, caps in refs if d == dg and mm == m]
-            if len(row) == len(mags) and all(r is not None for r in row):
+            iso = by_c.get(round(g0 + dg, 6))
+            row = []
+            for m in mags:
+                f = next((_twin_features(caps, paired) for d, mm, caps in refs if d == dg and mm == m), None)
+                row.append(f - iso if f is not None and iso is not None else None)
+            if all(r is not None for r in row):
                 table.append(row)
                 ok_offsets.append(g0 + dg)
         if table:
             causes[cause] = (np.asarray(mags), np.asarray(ok_offsets), np.asarray(table))
-    return ProfileCurves(ln_c, x_c, g0, seed_var, len(base_ok), causes)
+    return ProfileCurves(ln_c, x_c, g0, seed_var, len(base_ok), causes, seed_features=None if paired else fb)
 
 
 G_SPAN = 0.6  # how far (in ln c) from the base the joint fit may move the bending length
@@ -186,61 +233,100 @@ G_SPAN = 0.6  # how far (in ln c) from the base the joint fit may move the bendi
 
 def _grids(curves: ProfileCurves, cause: str | None):
     """The fit's grid: g (ln c) around the base, m from 0 to 1.5 x the largest reference (shear softness at
-    most 0.98), and the model's profiles on it, (G, M, F); cached on the curves."""
+    most 0.98), and the model's twin profiles on it, (G, M, K, F); cached on the curves."""
     cache = curves.__dict__.setdefault("_grid_cache", {})
     if cause not in cache:
         gs = curves.base_ln_c + np.linspace(-G_SPAN, G_SPAN, 241)
-        base = np.array([curves.base(g) for g in gs])  # (G, F)
+        base = np.array([curves.base(g) for g in gs])  # (G, K, F)
         if cause is None:
             ms = np.array([0.0])
-            model = base[:, None, :]
+            model = base[:, None]
         else:
             top = 1.5 * float(curves.causes[cause][0].max())
             ms = np.linspace(0.0, min(top, 0.98) if cause == "bias_shear_softness" else top, 61)
             mags, g_ref, d = curves.causes[cause]
             xs = np.concatenate([[0.0], mags])
-            rows = np.array([[_lerp(xs, np.concatenate([np.zeros((1, d.shape[2])), d[k]]), m) for m in ms]
-                             for k in range(len(g_ref))])  # (Gref, M, F)
+            rows = np.array([[_lerp(xs, np.concatenate([np.zeros((1,) + d.shape[2:]), d[k]]), m) for m in ms]
+                             for k in range(len(g_ref))])  # (Gref, M, K, F)
             if len(g_ref) == 1:
-                change = np.broadcast_to(rows[0][None], (len(gs), len(ms), rows.shape[2]))
+                change = np.broadcast_to(rows[0][None], (len(gs),) + rows.shape[1:])
             else:
                 change = np.array([_lerp(np.asarray(g_ref), rows, g) for g in gs])
-            model = base[:, None, :] + change
+            model = base[:, None] + change
         cache[cause] = (gs, ms, model)
     return cache[cause]
 
 
-def fit_profile(curves: ProfileCurves, target: np.ndarray, weights: np.ndarray, cause: str | None) -> dict:
-    """Weighted least squares of ``target`` (F,) over g (and the cause's magnitude m >= 0), on a grid."""
+def fit_profile(curves: ProfileCurves, target: np.ndarray, weights: np.ndarray, cause: str | None,
+                twins: np.ndarray | None = None) -> dict:
+    """Weighted least squares of ``target`` (F,), the mean of some units' features, over g (and the cause's
+    magnitude m >= 0), on a grid; the model is the mean of those units' ``twins`` (all twins when None)."""
     gs, ms, model = _grids(curves, cause)
-    cost = np.sum(((model - target) * weights) ** 2, axis=2)  # (G, M)
+    pred = model.mean(axis=2) if twins is None else model[:, :, np.asarray(twins)].mean(axis=2)  # (G, M, F)
+    cost = np.sum(((pred - target) * weights) ** 2, axis=2)  # (G, M)
     k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    return {"g": float(gs[k]), "m": float(ms[j]), "cost": float(cost[k, j])}
+    best = {"g": float(gs[k]), "m": float(ms[j]), "cost": float(cost[k, j])}
+    # polish off the grid (the parabola through the neighbouring grid costs, each direction): a grid step in
+    # ln c (0.005) moves the profile by ~0.2 mm, as much as the residual noise once twins take the placement
+    # scatter out, and one grid point chosen for every held-out fold is a shared error that the projection
+    # test would take for a cause (a null test set named causes on 2 of 10 before)
+    g = best["g"] + _vertex(cost[:, j], k) * (gs[1] - gs[0])
+    m = best["m"] + (_vertex(cost[k, :], j) * (ms[1] - ms[0]) if len(ms) > 1 else 0.0)
+    fit = {"g": float(g), "m": float(min(max(m, 0.0), ms[-1]))}
+    c = float(np.sum(((predict(curves, fit, cause, twins).mean(axis=0) - target) * weights) ** 2))
+    return {**fit, "cost": c} if c < best["cost"] else best
 
 
-def predict(curves: ProfileCurves, fit: dict, cause: str | None) -> np.ndarray:
-    return curves.base(fit["g"]) + (curves.change(cause, fit["m"], fit["g"]) if cause is not None else 0.0)
+def _vertex(cost: np.ndarray, k: int) -> float:
+    """Offset (in grid steps, within +-1) of the vertex of the parabola through cost[k-1], cost[k], cost[k+1]."""
+    if k == 0 or k == len(cost) - 1:
+        return 0.0
+    cm, c0, cp = cost[k - 1], cost[k], cost[k + 1]
+    den = cm - 2.0 * c0 + cp
+    return float(np.clip(0.5 * (cm - cp) / den, -1.0, 1.0)) if den > 0 else 0.0
 
 
-def feature_weights(x: np.ndarray, fold_sets: Sequence[np.ndarray], model_error: np.ndarray | float = 0.0) -> np.ndarray:
-    """1 / per-feature noise: the scatter of the held-out units (specimen means where grouped), the model's
-    own interpolation error and a floor, in quadrature."""
+def predict(curves: ProfileCurves, fit: dict, cause: str | None, twins: np.ndarray | None = None) -> np.ndarray:
+    """(len(twins), F) the twins' predicted profiles (all twins when None)."""
+    x = curves.base(fit["g"]) + (curves.change(cause, fit["m"], fit["g"]) if cause is not None else 0.0)
+    return x if twins is None else x[np.asarray(twins)]
+
+
+def feature_weights(x: np.ndarray, fold_sets: Sequence[np.ndarray], model_error: np.ndarray | float = 0.0,
+                    reference: np.ndarray | None = None) -> np.ndarray:
+    """1 / per-feature noise: the scatter of the held-out units (specimen means where grouped) about their
+    ``reference`` (their twins, (units, F); none: about their mean), the model's own interpolation error
+    and a floor, in quadrature."""
     units = np.array([x[f].mean(axis=0) for f in fold_sets])
+    if reference is not None:
+        units = units - reference
     sd = units.std(axis=0, ddof=1) if len(units) > 1 else np.zeros(x.shape[1])
     return 1.0 / np.sqrt(sd ** 2 + np.asarray(model_error) ** 2 + FEATURE_FLOOR_M ** 2)
 
 
+def _var_along(features: np.ndarray | None, direction: np.ndarray) -> float:
+    """Variance (ddof 1) of the rows of ``features`` (N, F) projected on ``direction`` (F,)."""
+    if features is None or len(features) < 2:
+        return 0.0
+    return float(np.var(features @ direction, ddof=1))
+
+
 def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_sets: Sequence[np.ndarray],
                        min_gain: float, alpha: float) -> tuple[dict, list[dict]]:
-    """The null (bending length alone) and one candidate per profile cause, held out fold by fold."""
+    """The null (bending length alone) and one candidate per profile cause, held out fold by fold; unit u
+    of ``fold_sets`` is compared with twin u of the curves (or with the shared profile when unpaired)."""
     from scipy.stats import t as student_t
 
     from sim.discovery.select import jackknife
 
     x = profile_features(captures)
     m_caps, n_feat = x.shape
+    n_units = len(fold_sets)
+    twin_of_unit = curves.twins(n_units)
     model_error = curves.interpolation_error()
-    w = feature_weights(x, fold_sets, model_error)
+    units = np.array([x[f].mean(axis=0) for f in fold_sets])
+    ref = predict(curves, {"g": curves.base_ln_c, "m": 0.0}, None, twin_of_unit) if curves.paired else None
+    w = feature_weights(x, fold_sets, model_error, ref)
     n_obs = m_caps * n_feat
 
     def held_out(cause):
@@ -250,35 +336,39 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
         e = np.empty(m_caps)
         e_m2 = np.empty(m_caps)  # the same, unweighted: mean square over the features (m^2)
         fits, proj, dirs = [], [], []
-        for f in fold_sets:
+        for u, f in enumerate(fold_sets):
+            train_units = np.delete(np.arange(n_units), u)
             train = np.delete(x, f, axis=0).mean(axis=0)
-            p = fit_profile(curves, train, w, cause)
-            e[f] = np.sum(((x[f] - predict(curves, p, cause)[None]) * w) ** 2, axis=1)
-            e_m2[f] = np.mean((x[f] - predict(curves, p, cause)[None]) ** 2, axis=1)
+            tw = twin_of_unit[train_units]
+            p = fit_profile(curves, train, w, cause, tw)
+            here = twin_of_unit[[u]]
+            pred = predict(curves, p, cause, here)[0]
+            e[f] = np.sum(((x[f] - pred[None]) * w) ** 2, axis=1)
+            e_m2[f] = np.mean((x[f] - pred[None]) ** 2, axis=1)
             fits.append(p)
             if cause is not None:
-                p0 = fit_profile(curves, train, w, None)
-                pred0 = predict(curves, p0, None)
-                d = (predict(curves, p, cause) - pred0) * w
+                p0 = fit_profile(curves, train, w, None, tw)
+                pred0 = predict(curves, p0, None, here)[0]
+                d = (pred - pred0) * w
                 n = float(np.linalg.norm(d))
-                proj.append(float(((x[f].mean(axis=0) - pred0) * w) @ (d / n)) if n > 0 else 0.0)
+                proj.append(float(((units[u] - pred0) * w) @ (d / n)) if n > 0 else 0.0)
                 if n > 0:
                     dirs.append(d / n)
         return e, fits, np.asarray(proj), dirs, e_m2
 
     e0, fits0, _, _, e0_m2 = held_out(None)
-    full0 = fit_profile(curves, x.mean(axis=0), w, None)
+    full0 = fit_profile(curves, x.mean(axis=0), w, None, twin_of_unit)
     null = {"bending_length_m": math.exp(full0["g"]), "held_out_error": float(e0.mean()),
             "rms_radial_mm": 1000 * math.sqrt(float(e0_m2.mean())),
             "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits0]),
-            "what": "profile (mean radius and free-harmonic rms per level) fitted by the bending length alone"}
-    n_units = len(fold_sets)
+            "twins": bool(curves.paired),
+            "what": "profile (mean radius per level) fitted by the bending length alone"}
     out = []
     for cause in PROFILE_CAUSES:
         if cause not in curves.causes:
             continue
         e, fits, proj, dirs, e_m2 = held_out(cause)
-        full = fit_profile(curves, x.mean(axis=0), w, cause)
+        full = fit_profile(curves, x.mean(axis=0), w, cause, twin_of_unit)
         penalty = 1.0 + 2.0 * 1 / n_obs
         gain = 1.0 - e.sum() / e0.sum() if e0.sum() > 0 else 0.0
         gain_pen = 1.0 - penalty * e.sum() / e0.sum() if e0.sum() > 0 else 0.0
@@ -287,14 +377,20 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
             p_sig, z = 1.0, 0.0
         else:
             u = np.mean(dirs, axis=0)
-            # the simulated curves' own noise along the test direction: the base drapes' seed scatter, for
-            # the isotropic profile and for the paired change (two means of n_seeds drapes)
-            # the response drapes' seed scatter is estimated from only a few seeds (3 stiff drapes that fell
-            # into the same node count say ~0), while the captures are drapes of other seeds: take the larger
-            # of the two per feature (development none case 15, c 24.5 mm, was a false cause without this)
-            seed_var = np.maximum(curves.seed_var, x.var(axis=0, ddof=1))
-            var_sim = 2.0 * float(np.sum((u * np.sqrt(seed_var) * w) ** 2)) / max(curves.n_seeds, 1)
-            # and its interpolation error along u (a systematic miss, same sign for every unit)
+            along = u * w
+            if curves.paired:
+                # each unit is compared with its own twin: the twins' simulation noise is in the units'
+                # scatter already (proj), nothing shared is left but the interpolation error
+                var_sim = 0.0
+            else:
+                # one shared curve, the mean of n_seeds centred drapes (and the paired change: two such
+                # means): its seed noise along u, the larger of the response drapes' and the captures' own
+                # (3 stiff drapes that fell into the same node count say ~0)
+                var_seed = _var_along(curves.seed_features, along) if curves.seed_features is not None \
+                    and len(curves.seed_features) > 1 else float(np.sum((along * np.sqrt(curves.seed_var)) ** 2))
+                var_seed = max(var_seed, _var_along(x, along))
+                var_sim = 2.0 * var_seed / max(curves.n_seeds, 1)
+            # the interpolation error along u (a systematic miss, same sign for every unit)
             var_sim += float(np.sum(u * model_error * w) ** 2)
             var = float(proj.var(ddof=1)) / n_units + var_sim
             z = float(proj.mean()) / math.sqrt(var) if var > 0 else 0.0
@@ -311,7 +407,9 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
                     "gain": gain, "gain_penalised": gain_pen,
                     "signature_p": p_sig, "signature_z": z,
                     "signature_test": "one-sided t test of the held-out null residuals projected on the cause's "
-                                      "change fitted without them; capture + simulation seed variance",
+                                      "change fitted without them" +
+                                      ("; units against their placement twins" if curves.paired else
+                                       "; capture + simulation seed variance"),
                     "extrapolated": bool(full["m"] > float(mags.max())),
                     "significant": bool(gain_pen >= min_gain and p_sig < alpha and full["m"] > 0), "n_params": 1})
     return null, out

@@ -124,8 +124,15 @@ REFINE_FACTORS = (0.8, 1.0, 1.25)  # bending lengths simulated around the start 
 REFINE_LIMITS = (0.65, 1.55)  # how far (x start) the refined bending length may move
 
 
+def at_placements(params: ClothParams, placements: Sequence[complex]) -> list[ClothParams]:
+    """``params`` laid at each placement offset (complex dx + i dy, m): the twins of the held-out units."""
+    return [dataclasses.replace(params, offset_x=params.offset_x + float(w.real),
+                                offset_y=params.offset_y + float(w.imag)).validate() for w in placements]
+
+
 def refine_bending_length(captures: Sequence[dict], start_m: float, meta, levels_z_m, seeds: Sequence[int],
-                          settings: SimSettings | None = None) -> tuple[float, dict]:
+                          settings: SimSettings | None = None,
+                          placements: Sequence[complex] | None = None) -> tuple[float, dict]:
     """The base model's bending length fitted to the captures' mean radius per level, by simulation with the
     SAME simulator settings (mesh spacing, steps) as the responses.
 
@@ -135,18 +142,29 @@ def refine_bending_length(captures: Sequence[dict], start_m: float, meta, levels
     hardly moves with anisotropy (the geometric-mean rigidity is kept) or a small offset, so it fixes the
     bending length alone. Drapes at :data:`REFINE_FACTORS` x start, the mean radius interpolated linearly in
     ln c (extrapolated up to :data:`REFINE_LIMITS`), least squares over the levels on a fine grid.
+
+    With ``placements`` (one per held-out unit, measured on the meshes), every bending length is draped once
+    at each placement (the units' twins, :class:`sim.discovery.profile.ProfileCurves`) instead of centred
+    with every seed: a centred drape's mean radius does not vary with the seed, a re-laid one's does.
     """
     settings = settings or SimSettings()
     meta_levels = list(levels_z_m)
     factors = np.asarray(REFINE_FACTORS)
     cs = start_m * factors
-    params = [base_params(float(c), meta) for c in cs for _ in seeds]
-    caps = simulate_captures(params, [s for _ in cs for s in seeds], meta_levels, meta, settings)
+    if placements is not None:
+        per_c = len(placements)
+        params = [p for c in cs for p in at_placements(base_params(float(c), meta), placements)]
+        drape_seeds = [seeds[k % len(seeds)] for _ in cs for k in range(per_c)]
+    else:
+        per_c = len(seeds)
+        params = [base_params(float(c), meta) for c in cs for _ in seeds]
+        drape_seeds = [s for _ in cs for s in seeds]
+    caps = simulate_captures(params, drape_seeds, meta_levels, meta, settings)
     h_meas, _ = harmonic_stack(list(captures), 2)
     target = h_meas.mean(axis=0)
     profiles = []
     for k in range(len(cs)):
-        ok = [x for x in caps[k * len(seeds):(k + 1) * len(seeds)] if x is not None]
+        ok = [x for x in caps[k * per_c:(k + 1) * per_c] if x is not None]
         if not ok:
             return start_m, {"refined": False, "reason": f"every drape at {1000 * cs[k]:.1f} mm failed"}
         profiles.append(harmonic_stack(ok, 2)[0].mean(axis=0))
@@ -160,27 +178,31 @@ def refine_bending_length(captures: Sequence[dict], start_m: float, meta, levels
         cost.append(float(np.sum((profiles[j] + f * (profiles[j + 1] - profiles[j]) - target) ** 2)))
     best = float(np.exp(grid[int(np.argmin(cost))]))
     c = start_m * best
-    groups = [(float(cs[k]), caps[k * len(seeds):(k + 1) * len(seeds)]) for k in range(len(cs))]
+    groups = [(float(cs[k]), caps[k * per_c:(k + 1) * per_c]) for k in range(len(cs))]
     return c, {"refined": True, "start_m": start_m, "factor": best, "simulations": len(params),
-               "_groups": groups,
+               "_groups": groups, "twins": placements is not None,
                "at_limit": bool(best <= REFINE_LIMITS[0] * 1.001 or best >= REFINE_LIMITS[1] * 0.999),
                "mean_radius_rms_mm": 1000 * math.sqrt(min(cost) / profiles.shape[1]),
                "what": "mean radius a0/2 per level, simulated at the discovery's mesh spacing"}
 
 
 def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence[int],
-                      settings: SimSettings | None = None, extra: Sequence[tuple[str, ClothParams]] = ()) -> Responses:
+                      settings: SimSettings | None = None, extra: Sequence[tuple[str, ClothParams]] = (),
+                      extra_sets: Sequence[tuple[str, Sequence[ClothParams]]] = ()) -> Responses:
     """One Warp batch: the base, the anisotropy references (stiffer along x) and the offset references
-    (moved along +x), every one with ``seeds``; plus ``extra`` variants (label, ClothParams), whose
-    capture lists come back in ``Responses.extra`` by label (the profile causes' references)."""
+    (moved along +x), every one with ``seeds``; plus ``extra`` variants (label, ClothParams), each with
+    every seed, and ``extra_sets`` (label, [ClothParams]), each parameter set draped once (seed k of the
+    set: ``seeds[k % len(seeds)]``: the placement twins); both come back in ``Responses.extra`` by label
+    (the profile causes' references)."""
     settings = settings or SimSettings()
     t0 = time.perf_counter()
     base = base_params(bending_length_m, meta)
     variants = [base] + [dataclasses.replace(base, bending_ratio=r) for r in RATIOS] + \
                [dataclasses.replace(base, offset_x=d) for d in OFFSETS_M] + \
                [p for _, p in extra]
-    params = [p for p in variants for _ in seeds]
-    all_seeds = [s for _ in variants for s in seeds]
+    params = [p for p in variants for _ in seeds] + [p for _, ps in extra_sets for p in ps]
+    all_seeds = [s for _ in variants for s in seeds] + \
+        [seeds[k % len(seeds)] for _, ps in extra_sets for k in range(len(ps))]
     if settings.progress:
         sys.stderr.write(f"discover: simulating {len(params)} response drapes (c = {1000 * bending_length_m:.1f} mm, "
                          f"spacing {1000 * settings.spacing:.0f} mm)\n")
@@ -193,6 +215,10 @@ def measure_responses(bending_length_m: float, meta, levels_z_m, seeds: Sequence
     aniso = groups[1:1 + len(RATIOS)]
     offs = groups[1 + len(RATIOS):1 + len(RATIOS) + len(OFFSETS_M)]
     extra_caps = {label: g for (label, _), g in zip(extra, groups[1 + len(RATIOS) + len(OFFSETS_M):])}
+    at = len(variants) * s
+    for label, ps in extra_sets:
+        extra_caps[label] = caps[at:at + len(ps)]
+        at += len(ps)
     return Responses(levels_z_m=list(levels_z_m), bending_length_m=bending_length_m, seeds=list(seeds),
                      aniso_t=np.log(RATIOS), aniso_p2=np.array([_paired_mean(g, b, 2) for g in aniso]),
                      offset_d=np.asarray(OFFSETS_M), offset_p1=np.array([_paired_mean(g, b, 1) for g in offs]),

@@ -83,6 +83,17 @@ def _fit_polar(residual, v0: complex, scale: float) -> complex:
     return complex(sol.x[0], sol.x[1])
 
 
+N_POLISHED_STARTS = 3  # grid starts refined by least squares (the projection start always is)
+
+
+def _best_starts(starts: list, cost: Callable[[complex], float]) -> list:
+    """The first start (the projection) and the :data:`N_POLISHED_STARTS` - 1 grid starts of lowest cost: a
+    least-squares run from every grid point costs ~6x the time for the same optimum (the grid is there to
+    find the right basin, which its cheapest points do)."""
+    rest = sorted((x for x in starts[1:] if abs(x) > 0), key=cost)
+    return [starts[0]] + rest[:N_POLISHED_STARTS - 1]
+
+
 def anisotropy_model(t_ref: np.ndarray, p2: np.ndarray) -> Model:
     """c_2 = P_2(t) e^{-2iA} with v = t e^{-2iA}, t = ln r (response curve of :mod:`sim.discovery.response`)."""
     from sim.discovery.response import interpolate_curve
@@ -101,7 +112,8 @@ def anisotropy_model(t_ref: np.ndarray, p2: np.ndarray) -> Model:
         v0 = complex(np.vdot(mid, mean[:, 1]) / norm) * t_ref[len(p2) // 2]
         # the profile changes shape with magnitude: start from the projection and from a grid of magnitudes
         # and axes, keep the best
-        starts = [v0] + [t * np.exp(-2j * math.radians(a)) for t in t_ref for a in range(0, 180, 30)]
+        starts = _best_starts([v0] + [t * np.exp(-2j * math.radians(a)) for t in t_ref for a in range(0, 180, 30)],
+                              lambda v: float(np.sum(np.abs(c2(v) - mean[:, 1]) ** 2)))
         best = None
         for s0 in starts:
             if abs(s0) == 0:
@@ -149,7 +161,8 @@ def offset_model(d_ref: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> Model:
         best = None
         # the c_1 profile changes shape (even sign, down the levels) with the magnitude: start from the
         # projection and from a grid of magnitudes and directions, keep the best
-        starts = [w0] + [d * np.exp(1j * math.radians(a)) for d in d_ref for a in range(0, 360, 45)]
+        starts = _best_starts([w0] + [d * np.exp(1j * math.radians(a)) for d in d_ref for a in range(0, 360, 45)],
+                              lambda w: float(np.sum(np.abs(predict_w(w) - mean) ** 2)))
         for s0 in starts:
             if abs(s0) == 0:
                 continue
