@@ -117,3 +117,25 @@ def test_selection_needs_three_captures():
     rng = np.random.default_rng(13)
     with pytest.raises(InputError):
         select(captures_from(noisy(rng, 2, np.zeros((len(Z), 2), dtype=complex))), models())
+
+
+def test_an_offsets_own_second_harmonic_read_off_twins_is_not_taken_for_anisotropy():
+    """A 5 mm offset whose drapes carry 5x the 2nd harmonic that the offset response predicts (the response's
+    nodes lock differently from the captures' at a large offset): removing the response's c_2 leaves an
+    anisotropy-like residual; removing what each capture's placement twin shows leaves none."""
+    rng = np.random.default_rng(21)
+    model = offset_model(D_REF, P1, Q2)
+    m = 6
+    w_true = 0.005 * np.exp(1j * math.radians(30))
+    placements = w_true + (rng.normal(size=m) + 1j * rng.normal(size=m)) * 0.3e-3
+    own = np.array([model.predict({"w": complex(p).conjugate()}) for p in placements])  # (M, L, 2)
+    own[:, :, 1] *= 5.0
+    c12 = noisy(rng, m, np.zeros((len(Z), 2), dtype=complex), sd=0.2e-3) + own
+    twins_c2 = own[:, :, 1] + (rng.normal(size=own[:, :, 1].shape) + 1j * rng.normal(size=own[:, :, 1].shape)) * 0.1e-3
+    caps = captures_from(c12)
+    without = select(caps, models(), placements)
+    aniso = next(c for c in without.candidates if c["cause"] == "bending_anisotropy")
+    assert aniso["significant"]  # the failure this guards against
+    with_twins = select(caps, models(), placements, placement_c2=twins_c2)
+    assert with_twins.verdict["cause"] == "off_centre"
+    assert not next(c for c in with_twins.candidates if c["cause"] == "bending_anisotropy")["significant"]

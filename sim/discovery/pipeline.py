@@ -79,6 +79,26 @@ def twin_placements(captures: Sequence[dict], groups: list | None) -> np.ndarray
     return np.array([w[f].mean() for f in folds(len(captures), groups)])
 
 
+def twin_c2(captures: Sequence[dict], groups: list | None, twin_caps: list | None, placements: np.ndarray,
+            offset_model) -> np.ndarray | None:
+    """(M, L) complex: the 2nd harmonic each capture's placement alone makes, from the isotropic twin of
+    its held-out unit (draped at the unit's measured offset, base bending length); where a twin failed, the
+    offset response at the capture's offset."""
+    from sim.discovery.select import folds, locked_coefficients
+
+    if twin_caps is None:
+        return None
+    m = len(captures)
+    out = np.empty((m, len(captures[0]["levels"])), dtype=complex)
+    for u, f in enumerate(folds(m, groups)):
+        if twin_caps[u] is not None:
+            out[f] = locked_coefficients([twin_caps[u]])[0, :, 1]
+        else:
+            for j in f:
+                out[j] = offset_model.predict({"w": complex(placements[j]).conjugate()})[:, 1]
+    return out
+
+
 def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | None = None,
                       base_source: str | None = None, seeds: Sequence[int] = (0, 1, 2),
                       settings: SimSettings | None = None) -> dict:
@@ -141,8 +161,13 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     spectrum = residual_spectrum(captures, resp.base_captures, warp, order=min(settings.order, 20))
     models = [anisotropy_model(resp.aniso_t, resp.aniso_p2),
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
-    sel = select(captures, models, capture_offsets(captures), groups,
-                 profile=lambda fold_sets, alpha: profile_candidates(captures, curves, fold_sets, MIN_GAIN, alpha))
+    placements = capture_offsets(captures)
+    placement_c2 = None
+    if twins is not None:
+        placement_c2 = twin_c2(captures, groups, resp.extra.get("c/0.0"), placements, models[1])
+    sel = select(captures, models, placements, groups,
+                 profile=lambda fold_sets, alpha: profile_candidates(captures, curves, fold_sets, MIN_GAIN, alpha),
+                 placement_c2=placement_c2)
     simulations = resp.simulations + int(refinement.get("simulations", 0))
     verdict = sel.verdict
     if verdict["cause"] == "bending_anisotropy":

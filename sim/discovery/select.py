@@ -320,7 +320,8 @@ def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.nda
 
 
 def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None,
-           groups: Sequence | None = None, profile: Callable | None = None) -> Selection:
+           groups: Sequence | None = None, profile: Callable | None = None,
+           placement_c2: np.ndarray | None = None) -> Selection:
     """Compare ``models`` against the base on held-out captures; returns the DESIGN §5 pieces.
 
     With ``placements`` (per-capture offsets measured on the meshes), ``off_centre`` is judged on them
@@ -332,6 +333,12 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     family is tested at ``ALPHA`` (Bonferroni inside it), and a profile cause is named only when no locked
     cause is significant (a locked harmonic is the more specific evidence; an anisotropic or off-centre
     drape's profile is only roughly the isotropic one's).
+    With ``placement_c2`` ((M, L) complex: the 2nd harmonic that each capture's placement alone makes, read
+    off an isotropic twin draped at its measured offset) and the placement test significant, that is what is removed before the material's
+    anisotropy is fitted, instead of the offset response interpolated at the offset: the response is the
+    mean of 3 centred-seed drapes moved along x, whose nodes lock differently from a capture's at a large
+    offset, and its c_2 misses the capture's by more than an anisotropy's (seed-2027 cases 7 and 22, offsets
+    7.6 and 4.5 mm, were named anisotropy with the off_centre placement test significant).
     """
     c = locked_coefficients(captures)
     m, n_levels = c.shape[0], c.shape[1]
@@ -356,7 +363,14 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         if len(placements) != m:
             raise InputError(f"{len(placements)} placement offsets for {m} captures")
         candidates.append(placement_candidate(placements, c, offset, e_base, bonferroni, groups))
-        if offset is not None:
+        # the twins' c_2 is one drape's, with its node noise: subtracted where the placement is not significantly
+        # off it only adds noise (development anisotropy 1.30, c 14.8 mm: p 0.0004 -> 0.15), so it is used
+        # only where the placement test says the sample lies off centre
+        if placement_c2 is not None and candidates[-1]["significant"]:
+            c_material = c.copy()
+            c_material[:, :, 1] -= np.asarray(placement_c2, dtype=complex)
+            e_base_material, _ = held_out_errors(c_material, base_model(n_levels), groups)
+        elif offset is not None:
             c_material = correct_for_placement(c, placements, offset)
             e_base_material, _ = held_out_errors(c_material, base_model(n_levels), groups)
     for model in models:
