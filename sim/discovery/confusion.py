@@ -215,9 +215,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--extra-cases", type=int, default=0,
                     help="cases that hide a cause discovery does not evaluate yet (reported apart)")
-    ap.add_argument("--jobs", metavar="START:STOP[:STEP]", default=None,
-                    help="run only these cases (Python slice of the case list): shards of one table in parallel "
-                         "(0:40:2 and 1:40:2 interleave the strata, so that a cut-off run still spans them)")
+    ap.add_argument("--jobs", metavar="START:STOP[:STEP] | I,J,...", default=None,
+                    help="run only these cases (a Python slice of the case list, or case indices in the order to run "
+                         "them): shards of one table in parallel; an order that alternates the strata leaves a "
+                         "cut-off run spanning them")
     ap.add_argument("--merge", nargs="+", metavar="SHARD_JSON",
                     help="write OUT from shard JSONs of the same table (rows by case, first shard wins) and stop")
     args = ap.parse_args(argv)
@@ -244,9 +245,13 @@ def main(argv=None) -> int:
     jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
            [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
     if args.jobs:
-        parts = (args.jobs.split(":") + ["", ""])[:3]
-        a, b, step = (int(x) if x else None for x in parts)
-        jobs = jobs[a:b:step]
+        if "," in args.jobs:  # an explicit list of case indices, run in that order
+            by_index = {j[0]: j for j in jobs}
+            jobs = [by_index[int(x)] for x in args.jobs.split(",") if x.strip()]
+        else:
+            parts = (args.jobs.split(":") + ["", ""])[:3]
+            a, b, step = (int(x) if x else None for x in parts)
+            jobs = jobs[a:b:step]
     for i, causes, evaluated in jobs:
         t_cpu = time.process_time()
         rows.append(run_case(i, args.seed, args.captures, args.spacing, causes=causes))
