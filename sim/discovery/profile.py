@@ -219,7 +219,14 @@ def build_curves(c_groups: Sequence[tuple[float, list]], base_c: float, base_cap
             row = []
             for m in mags:
                 f = next((_twin_features(caps, paired) for d, mm, caps in refs if d == dg and mm == m), None)
-                row.append(f - iso if f is not None and iso is not None else None)
+                ch = f - iso if f is not None and iso is not None else None
+                if ch is not None and paired:
+                    # the cause's change, twin minus twin, is averaged over the twins: the placement is taken
+                    # out by the isotropic twin, and one twin's change is one drape's difference, whose node
+                    # noise made the held-out unit's prediction worse than the null's (development softening
+                    # 1.70 at c 14.4 mm: held-out gain -0.62 with each twin's own change, +0.29 with the mean)
+                    ch = np.broadcast_to(ch.mean(axis=0, keepdims=True), ch.shape).copy()
+                row.append(ch)
             if all(r is not None for r in row):
                 table.append(row)
                 ok_offsets.append(g0 + dg)
