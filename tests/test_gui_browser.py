@@ -121,7 +121,7 @@ _WATCH_CLOTH_JS = """() => {
 def _open_page(browser, server):
     page = browser.new_page(viewport={"width": 1500, "height": 950})
     page.goto(server["url"])
-    page.get_by_role("button", name="Home", exact=True).wait_for(timeout=60_000)
+    page.get_by_role("button", name="Home", exact=True).wait_for(timeout=120_000)  # a loaded CI box: slow first load
     return page
 
 
@@ -152,6 +152,16 @@ def _notified(page, text: str, timeout_ms: int = 10_000) -> bool:
         return True
     except Exception:  # noqa: BLE001 - playwright TimeoutError
         return False
+
+
+def _click_stop(page) -> None:
+    """Press Stop as a user would: move the pointer off the button just pressed (its hover state and any
+    re-layout of the panel settle), bring Stop into view, click. On a loaded 2-core box (two test workers,
+    Chromium's software renderer) the panel can take seconds to settle after a job starts."""
+    page.mouse.move(5, 5)
+    stop = page.get_by_role("button", name="Stop", exact=True)
+    stop.scroll_into_view_if_needed(timeout=30_000)
+    stop.click(timeout=30_000)
 
 
 def _close_notifications(page) -> None:
@@ -305,7 +315,7 @@ def test_buttons_disable_while_running_and_stop_cancels(browser, server):
     page.get_by_role("button", name="Fit", exact=True).click()  # a fit runs for a minute or more
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
         e => e.textContent.startsWith('Running: Fit'))""", timeout=30_000)
-    page.get_by_role("button", name="Stop", exact=True).click(timeout=10_000)
+    _click_stop(page)
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
         e => /^(Stopped|Done|Failed): Fit/.test(e.textContent))""", timeout=60_000)
     assert _status(page).startswith("Stopped: Fit"), _status(page)
@@ -318,7 +328,7 @@ def test_buttons_disable_while_running_and_stop_cancels(browser, server):
         e => e.textContent.startsWith('Running: Fit'))""", timeout=30_000)
     for label in ("Simulate", "Fit", "Discover"):
         assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
-    page.get_by_role("button", name="Stop", exact=True).click(timeout=10_000)
+    _click_stop(page)
     page.wait_for_function("""() => [...document.querySelectorAll('strong')].some(
         e => /^(Stopped|Done|Failed): Fit/.test(e.textContent))""", timeout=60_000)
     assert server["proc"].poll() is None
