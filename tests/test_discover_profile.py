@@ -120,20 +120,14 @@ def test_no_cause_is_named_on_a_simulated_stiff_fabric_without_one():
     case that was a false nonlinear_bending before the model-error terms)."""
     from scanner_io.meshio import SampleMeta
     from sim.discovery.pipeline import discover_captures
-    from sim.discovery.placement import mesh_offset
+    from sim.discovery.placement import measure_placed_capture
     from sim.discovery.response import SimSettings
     from sim.discovery.synthetic import draw_truth, make_sample_set
-    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
 
     rng = np.random.default_rng(78)
     truth = draw_truth(rng, causes=("none",), strength=0.0, bending_length_range_m=(0.022, 0.032))
     meshes, meta = make_sample_set(truth, n_captures=6, seed=4)
-    captures = []
-    for k, mesh in enumerate(meshes):
-        cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
-        w = mesh_offset(mesh, meta)
-        cap["placement_offset_m"] = [w.real, w.imag]
-        captures.append(cap)
+    captures = [measure_placed_capture(mesh, meta, f"capture_{k}") for k, mesh in enumerate(meshes)]
     result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg), seeds=[5, 6, 7],
                                settings=SimSettings())
     assert result["verdict"]["cause"] == "none", [(c["cause"], c["gain"], c["signature_p"])

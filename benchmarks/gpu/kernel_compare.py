@@ -31,6 +31,16 @@ VARIANTS = [("reference", {"kernel": "reference"}),
             ("fast_bd512", {"kernel": "fast", "block_dim": 512})]
 
 
+def write_json(out: dict, path: str) -> None:
+    """The result as indented JSON to ``path`` (``-``: stdout)."""
+    text = json.dumps(out, indent=2)
+    if path == "-":
+        print(text)
+    else:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")
+
+
 def log(msg):
     sys.stderr.write(f"kernel_compare: {msg}\n")
     sys.stderr.flush()
@@ -131,12 +141,7 @@ def main(argv=None):
                                           else v * old_bytes for k, v in best.items()}
     out["bandwidth"] = bw
     out["load_average_at_end"] = os.getloadavg()
-    text = json.dumps(out, indent=2)
-    if args.json == "-":
-        print(text)
-    else:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    write_json(out, args.json)
     return 0
 
 

@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+from kernel_compare import write_json  # noqa: E402 (the script's own folder is on sys.path)
 
 OPTION_SETS = [("default", {}), ("no_fma", {"fuse_fp": False}), ("fast_math", {"fast_math": True}),
                ("lean_launch", {"default_grid_stride": False})]
@@ -159,12 +160,7 @@ def main(argv=None):
         out["option_sets"][label] = json.loads(proc.stdout.strip().splitlines()[-1])
     out["drape_statistics"] = drape_statistics(args.device, seeds)
     out["load_average_at_end"] = os.getloadavg()
-    text = json.dumps(out, indent=2)
-    if args.json == "-":
-        print(text)
-    else:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    write_json(out, args.json)
     return 0
 
 

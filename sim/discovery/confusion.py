@@ -40,10 +40,9 @@ def design(index: int, causes=EVALUATED_CAUSES) -> dict:
 def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, causes=EVALUATED_CAUSES) -> dict:
     from scanner_io.meshio import SampleMeta
     from sim.discovery.pipeline import discover_captures
-    from sim.discovery.placement import mesh_offset
+    from sim.discovery.placement import measure_placed_capture
     from sim.discovery.response import SimSettings
     from sim.discovery.synthetic import draw_truth, make_sample_set
-    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
 
     rng = np.random.default_rng([seed, index])
     stratum = design(index, causes)
@@ -51,12 +50,7 @@ def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, caus
                        bending_length_range_m=stratum["bending_length_range_m"])
     t0 = time.perf_counter()
     meshes, meta = make_sample_set(truth, n_captures=n_captures, seed=int(rng.integers(2**31)), spacing=spacing)
-    captures = []
-    for k, mesh in enumerate(meshes):
-        cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=f"capture_{k}", check=False)
-        w = mesh_offset(mesh, meta)
-        cap["placement_offset_m"] = [w.real, w.imag]
-        captures.append(cap)
+    captures = [measure_placed_capture(mesh, meta, f"capture_{k}") for k, mesh in enumerate(meshes)]
     t1 = time.perf_counter()
     result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg),
                                seeds=[seed * 1000 + k for k in range(3)], settings=SimSettings(spacing=spacing))

@@ -54,6 +54,18 @@ def mesh_offset(mesh, meta) -> complex:
     return hanging_area_offset(mesh.vertices, mesh.faces, 0.5 * meta.pedestal_diameter_m)
 
 
+def measure_placed_capture(mesh, meta, name: str) -> dict:
+    """A capture dict of one draped mesh as discovery reads it: its sections at the fit's levels
+    (:func:`sim.fitting.capture.measure_at_levels`) and where it was laid, ``placement_offset_m`` = [dx, dy]
+    read off the mesh, model-free (:func:`mesh_offset`)."""
+    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
+
+    cap = measure_at_levels(mesh, meta, FIT_LEVELS_Z_M, name=name, check=False)
+    w = mesh_offset(mesh, meta)
+    cap["placement_offset_m"] = [w.real, w.imag]
+    return cap
+
+
 def capture_offsets(captures: Sequence[dict]) -> np.ndarray | None:
     """(M,) complex offsets stored in the capture dicts (``placement_offset_m`` = [dx, dy]); None when any
     capture lacks one (a measure JSON carries sections only)."""

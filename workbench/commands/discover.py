@@ -46,8 +46,8 @@ def _spread(items, n: int):
 def load_captures(path: Path, max_captures: int):
     """(captures at the fit levels, meta): a measure JSON as given, anything else measured here."""
     from scanner_io.meshio import SampleMeta, load_sample_set
-    from sim.discovery.placement import mesh_offset
-    from sim.fitting.capture import FIT_LEVELS_Z_M, check_capture, measure_at_levels
+    from sim.discovery.placement import measure_placed_capture
+    from sim.fitting.capture import check_capture
 
     if path.suffix.lower() == ".json" and path.is_file():
         try:
@@ -66,9 +66,7 @@ def load_captures(path: Path, max_captures: int):
         if cap.mesh is None:
             raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and "
                              "discover on its JSON instead")
-        measured = measure_at_levels(cap.mesh, sample.meta, FIT_LEVELS_Z_M, name=cap.name, check=False)
-        w = mesh_offset(cap.mesh, sample.meta)  # where it was laid: read off the mesh, model-free
-        measured["placement_offset_m"] = [w.real, w.imag]
+        measured = measure_placed_capture(cap.mesh, sample.meta, cap.name)
         specimen = SPECIMEN_IN_NAME.search(cap.name)  # e.g. the shared npz: Fabric_1_Sample_3_Capture_2.obj
         if specimen:
             measured["specimen"] = int(specimen.group(1))
