@@ -81,6 +81,61 @@ def spring_force(xi: wp.vec3, xj: wp.vec3, k: float, rest: float):
     return d * (k * (length - rest) / length)
 
 
+# Arc-length springs (prototype, off unless SIM_ARC_SPRINGS=1): a spring's rest *chord* is the chord of the
+# curved surface's arc of rest length L0, L0 (1 - kappa_n^2 L0^2 / 24), with kappa_n the normal curvature
+# along the spring from the bending stencils, so that an isometric (folded) state is free of spurious
+# membrane strain at any fold direction (membrane locking of the square lattice, docs/simulator.md).
+import os as _os
+
+ARC_SPRINGS = wp.constant(int(_os.environ.get("SIM_ARC_SPRINGS", "0")))
+
+
+@wp.func
+def delta_at(x: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.int32), tid: int, c: int, stride: int,
+             fm: int, fp: int):
+    """Second difference of the line triplet centred on node tid (grid cell c) along ``stride``, and 1 if it
+    exists (both neighbours in the sample), as vec4."""
+    m = mask[c]
+    if (m & fm) != 0 and (m & fp) != 0:
+        d = x[tid - stride] - 2.0 * x[tid] + x[tid + stride]
+        return wp.vec4(d[0], d[1], d[2], 1.0)
+    return wp.vec4(0.0)
+
+
+@wp.func
+def mean3(a: wp.vec4, b: wp.vec4):
+    n = a[3] + b[3]
+    if n == 0.0:
+        return wp.vec3(0.0)
+    return wp.vec3(a[0] + b[0], a[1] + b[1], a[2] + b[2]) / n
+
+
+@wp.func
+def arc_rest_axial(x: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.int32), tid: int, c: int, s: int,
+                   stride: int, fm: int, fp: int, h: float):
+    """Rest chord of the axial spring tid -> tid + s (s = +-stride): h (1 - kappa^2 h^2 / 24), kappa from the
+    triplets centred on its two ends."""
+    d = mean3(delta_at(x, mask, tid, c, stride, fm, fp), delta_at(x, mask, tid + s, c + s, stride, fm, fp))
+    return h * wp.max(1.0 - wp.dot(d, d) / (24.0 * h * h), 0.5)
+
+
+@wp.func
+def arc_rest_diag(x: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.int32), tid: int, c: int, sx: int,
+                  sy: int, nx: int, cellbit: int, h: float):
+    """Rest chord of the diagonal spring to node (i + sx, j + sy): sqrt(2) h (1 - kappa_d^2 2 h^2 / 24) with
+    kappa_d h^2 = (D_xx + D_yy) / 2 + sx sy t (normal curvature along the diagonal from the x- and y-line
+    triplets at its ends and the twist t of the cell it crosses)."""
+    q = sx + sy * nx
+    dxx = mean3(delta_at(x, mask, tid, c, 1, F_XM, F_XP), delta_at(x, mask, tid + q, c + q, 1, F_XM, F_XP))
+    dyy = mean3(delta_at(x, mask, tid, c, nx, F_YM, F_YP), delta_at(x, mask, tid + q, c + q, nx, F_YM, F_YP))
+    k = 0.5 * (dxx + dyy)
+    if (mask[c] & cellbit) != 0:
+        i00 = tid + wp.min(sx, 0) + wp.min(sy, 0) * nx
+        t = x[i00] - x[i00 + 1] - x[i00 + nx] + x[i00 + nx + 1]
+        k = k + float(sx * sy) * t
+    return h * 1.41421356237 * wp.max(1.0 - wp.dot(k, k) / (12.0 * h * h), 0.5)
+
+
 @wp.func
 def soft_weight(k: float, soft: float, d: wp.vec3):
     # secant stiffness of the nonlinear moment M = B*kappa/(1 + s*c*kappa); soft = 0 is the linear base model
@@ -188,22 +243,40 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     kd = prm[b, P_KD]
     diag = h * 1.41421356237
     f = wp.vec3(0.0, 0.0, -mass * prm[b, P_G])
-    if (m & F_XP) != 0:
-        f = f + spring_force(xi, x[tid + 1], ks, h)
-    if (m & F_XM) != 0:
-        f = f + spring_force(xi, x[tid - 1], ks, h)
-    if (m & F_YP) != 0:
-        f = f + spring_force(xi, x[tid + nx], ks, h)
-    if (m & F_YM) != 0:
-        f = f + spring_force(xi, x[tid - nx], ks, h)
-    if (m & F_PP) != 0:
-        f = f + spring_force(xi, x[tid + nx + 1], kd, diag)
-    if (m & F_MP) != 0:
-        f = f + spring_force(xi, x[tid + nx - 1], kd, diag)
-    if (m & F_PM) != 0:
-        f = f + spring_force(xi, x[tid - nx + 1], kd, diag)
-    if (m & F_MM) != 0:
-        f = f + spring_force(xi, x[tid - nx - 1], kd, diag)
+    if ARC_SPRINGS != 0:
+        if (m & F_XP) != 0:
+            f = f + spring_force(xi, x[tid + 1], ks, arc_rest_axial(x, mask, tid, c, 1, 1, F_XM, F_XP, h))
+        if (m & F_XM) != 0:
+            f = f + spring_force(xi, x[tid - 1], ks, arc_rest_axial(x, mask, tid, c, -1, 1, F_XM, F_XP, h))
+        if (m & F_YP) != 0:
+            f = f + spring_force(xi, x[tid + nx], ks, arc_rest_axial(x, mask, tid, c, nx, nx, F_YM, F_YP, h))
+        if (m & F_YM) != 0:
+            f = f + spring_force(xi, x[tid - nx], ks, arc_rest_axial(x, mask, tid, c, -nx, nx, F_YM, F_YP, h))
+        if (m & F_PP) != 0:
+            f = f + spring_force(xi, x[tid + nx + 1], kd, arc_rest_diag(x, mask, tid, c, 1, 1, nx, F_CPP, h))
+        if (m & F_MP) != 0:
+            f = f + spring_force(xi, x[tid + nx - 1], kd, arc_rest_diag(x, mask, tid, c, -1, 1, nx, F_CMP, h))
+        if (m & F_PM) != 0:
+            f = f + spring_force(xi, x[tid - nx + 1], kd, arc_rest_diag(x, mask, tid, c, 1, -1, nx, F_CPM, h))
+        if (m & F_MM) != 0:
+            f = f + spring_force(xi, x[tid - nx - 1], kd, arc_rest_diag(x, mask, tid, c, -1, -1, nx, F_CMM, h))
+    else:
+        if (m & F_XP) != 0:
+            f = f + spring_force(xi, x[tid + 1], ks, h)
+        if (m & F_XM) != 0:
+            f = f + spring_force(xi, x[tid - 1], ks, h)
+        if (m & F_YP) != 0:
+            f = f + spring_force(xi, x[tid + nx], ks, h)
+        if (m & F_YM) != 0:
+            f = f + spring_force(xi, x[tid - nx], ks, h)
+        if (m & F_PP) != 0:
+            f = f + spring_force(xi, x[tid + nx + 1], kd, diag)
+        if (m & F_MP) != 0:
+            f = f + spring_force(xi, x[tid + nx - 1], kd, diag)
+        if (m & F_PM) != 0:
+            f = f + spring_force(xi, x[tid - nx + 1], kd, diag)
+        if (m & F_MM) != 0:
+            f = f + spring_force(xi, x[tid - nx - 1], kd, diag)
     soft = prm[b, P_SOFT]
     f = f + line_bend(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
     f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
@@ -339,6 +412,40 @@ def clamp_at(cw: wp.array(dtype=wp.vec4), k: int, i: int):  # noqa: F811
 
 
 @wp.func
+def delta_at_fast(x: Any, mask: wp.array(dtype=wp.int32), tid: int, c: int, stride: int, fm: int, fp: int):
+    """delta_at for either layout."""
+    m = mask[c]
+    if (m & fm) != 0 and (m & fp) != 0:
+        d = ld3(x, tid - stride) - 2.0 * ld3(x, tid) + ld3(x, tid + stride)
+        return wp.vec4(d[0], d[1], d[2], 1.0)
+    return wp.vec4(0.0)
+
+
+@wp.func
+def arc_rest_axial_fast(x: Any, mask: wp.array(dtype=wp.int32), tid: int, c: int, s: int, stride: int, fm: int,
+                        fp: int, h: float):
+    """arc_rest_axial for either layout."""
+    d = mean3(delta_at_fast(x, mask, tid, c, stride, fm, fp), delta_at_fast(x, mask, tid + s, c + s, stride, fm, fp))
+    return h * wp.max(1.0 - wp.dot(d, d) / (24.0 * h * h), 0.5)
+
+
+@wp.func
+def arc_rest_diag_fast(x: Any, mask: wp.array(dtype=wp.int32), tid: int, c: int, sx: int, sy: int, nx: int,
+                       cellbit: int, h: float):
+    """arc_rest_diag for either layout."""
+    q = sx + sy * nx
+    dxx = mean3(delta_at_fast(x, mask, tid, c, 1, F_XM, F_XP), delta_at_fast(x, mask, tid + q, c + q, 1, F_XM, F_XP))
+    dyy = mean3(delta_at_fast(x, mask, tid, c, nx, F_YM, F_YP),
+                delta_at_fast(x, mask, tid + q, c + q, nx, F_YM, F_YP))
+    k = 0.5 * (dxx + dyy)
+    if (mask[c] & cellbit) != 0:
+        i00 = tid + wp.min(sx, 0) + wp.min(sy, 0) * nx
+        t = ld3(x, i00) - ld3(x, i00 + 1) - ld3(x, i00 + nx) + ld3(x, i00 + nx + 1)
+        k = k + float(sx * sy) * t
+    return h * 1.41421356237 * wp.max(1.0 - wp.dot(k, k) / (12.0 * h * h), 0.5)
+
+
+@wp.func
 def line_bend_fast(x: Any, cw: Any, axis: int, fl: int, tid: int, stride: int, fm: int, fp: int, f2m: int,
                    f2p: int, xi: wp.vec3, k: float, soft: float):
     """line_bend for either layout (x and cw both structure-of-arrays or both vec3)."""
@@ -392,22 +499,45 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
     g = prm[b, P_G]
     diag = h * 1.41421356237
     f = wp.vec3(0.0, 0.0, -mass * g)
-    if (m & F_XP) != 0:
-        f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
-    if (m & F_XM) != 0:
-        f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
-    if (m & F_YP) != 0:
-        f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
-    if (m & F_YM) != 0:
-        f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
-    if (m & F_PP) != 0:
-        f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, diag)
-    if (m & F_MP) != 0:
-        f = f + spring_force(xi, ld3(x, tid + nx - 1), kd, diag)
-    if (m & F_PM) != 0:
-        f = f + spring_force(xi, ld3(x, tid - nx + 1), kd, diag)
-    if (m & F_MM) != 0:
-        f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
+    if ARC_SPRINGS != 0:
+        if (m & F_XP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + 1), ks, arc_rest_axial_fast(x, mask, tid, c, 1, 1, F_XM, F_XP, h))
+        if (m & F_XM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - 1), ks, arc_rest_axial_fast(x, mask, tid, c, -1, 1, F_XM, F_XP, h))
+        if (m & F_YP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx), ks,
+                                 arc_rest_axial_fast(x, mask, tid, c, nx, nx, F_YM, F_YP, h))
+        if (m & F_YM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx), ks,
+                                 arc_rest_axial_fast(x, mask, tid, c, -nx, nx, F_YM, F_YP, h))
+        if (m & F_PP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, arc_rest_diag_fast(x, mask, tid, c, 1, 1, nx, F_CPP, h))
+        if (m & F_MP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx - 1), kd,
+                                 arc_rest_diag_fast(x, mask, tid, c, -1, 1, nx, F_CMP, h))
+        if (m & F_PM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx + 1), kd,
+                                 arc_rest_diag_fast(x, mask, tid, c, 1, -1, nx, F_CPM, h))
+        if (m & F_MM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx - 1), kd,
+                                 arc_rest_diag_fast(x, mask, tid, c, -1, -1, nx, F_CMM, h))
+    else:
+        if (m & F_XP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
+        if (m & F_XM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
+        if (m & F_YP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
+        if (m & F_YM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
+        if (m & F_PP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, diag)
+        if (m & F_MP) != 0:
+            f = f + spring_force(xi, ld3(x, tid + nx - 1), kd, diag)
+        if (m & F_PM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx + 1), kd, diag)
+        if (m & F_MM) != 0:
+            f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
     soft = prm[b, P_SOFT]
     f = f + line_bend_fast(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
     f = f + line_bend_fast(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)

@@ -126,14 +126,15 @@ def cantilever_table(cases) -> list[dict]:
 
 
 def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_twist: bool = True,
-                        weight_hem: bool | None = None) -> dict:
+                        weight_hem: bool | None = None, **params_kw) -> dict:
     """A cantilever strip along the grid's diagonal, clamped by the drape's clamp discretisation
     (builder.clamp_arrays on a 1 km circle, i.e. a straight clamp line across the strip at 45° to the grid).
     Where the clamp runs diagonally the twist stencils carry half of the rigidity, so this checks the twist
     weights of the cells across the clamp (``weight_twist=False``: unit twist weights). The strip's free
     edges are staircases at 45°, whose truncated stencils soften a band of width ~h: the error has a 1/width
     part, so compare widths (docs/simulator.md). ``weight_hem``: weight the free edge's stencils
-    (builder.hem_weights; None: builder.HEM_WEIGHTS)."""
+    (builder.hem_weights; None: builder.HEM_WEIGHTS). ``params_kw``: further ClothParams settings (e.g. the
+    in-plane stiffnesses, for the membrane-locking study)."""
     import math
 
     from sim import builder as SB
@@ -150,7 +151,7 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     clamp_xi = -0.5 * length  # the clamp line; the strip runs from 3 h before it to xi = length/2
     active = (xi > clamp_xi - 3 * h) & (xi < 0.5 * length) & (np.abs(eta) < 0.5 * width)
     grid = Grid(nx=n, ny=n, h=h, icx=ic, icy=ic, mask=SB.neighbour_flags(active, np.zeros_like(active), n, n))
-    p = ClothParams.from_bending_length(c)
+    p = ClothParams.from_bending_length(c, **params_kw)
     row = SB.param_row(p, h, pedestal=False)
     row[K.P_COS], row[K.P_SIN], row[K.P_OX], row[K.P_OY] = 1.0, 0.0, 0.0, 0.0
     rest = SB.rest_positions(grid, row)
