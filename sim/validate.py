@@ -175,6 +175,23 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
             "converged": bool(res.converged[0])}
 
 
+def membrane_locking(c: float = 0.012, spacings=(0.006, 0.004, 0.003), stiffnesses=(15.0, 60.0, 240.0),
+                     width: float = 0.048) -> list[dict]:
+    """Membrane locking of the square lattice, measured on the diagonal cantilever (a strip at 45° to the grid,
+    c = 1.2 cm, free length 2c, so that c/h = 2-4 and the hinge angle per cell reaches 0.3-0.6 rad): in the
+    continuum a strip bent into a cylinder has no membrane strain, so the recovered bending length must not
+    depend on the stretch stiffness (shear = stretch/2). On the lattice the spring chords across an oblique
+    fold shorten by ~(kappa h)^2/24 and cannot all be relieved (axial + diagonal springs are four constraints
+    per node for three degrees of freedom), so the strip comes out stiffer the stiffer the membrane."""
+    rows = []
+    for h in spacings:
+        for ks in stiffnesses:
+            r = diagonal_cantilever(c, 2 * c, width, h, stretch_stiffness=ks, shear_stiffness=ks / 2)
+            r["stretch_stiffness"] = ks
+            rows.append(r)
+    return rows
+
+
 def plot_curve(curve: dict, path: str, real_range=(15.0, 77.0)) -> None:
     import matplotlib
 
@@ -212,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--refinement-seeds", type=int, default=None,
                     help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
-                    help="subset of: curve refinement rotation density stiffness cantilever diagonal")
+                    help="subset of: curve refinement rotation density stiffness cantilever diagonal locking")
     args = ap.parse_args(argv)
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
@@ -258,6 +275,8 @@ def main(argv=None) -> int:
                                               (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004),
                                               (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
                                               (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
+    if "locking" in parts:  # not in the default set: run with --only locking
+        out["membrane_locking"] = membrane_locking()
     if "diagonal" in parts:  # not in the default set: run with --only diagonal
         out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e)
                                       for w in (0.016, 0.032, 0.064) for e in (False, True)]
