@@ -192,6 +192,53 @@ def membrane_locking(c: float = 0.012, spacings=(0.006, 0.004, 0.003), stiffness
     return rows
 
 
+def membrane_refinement(c: float = 0.012, seeds=range(6), spacings=(0.006, 0.004),
+                        stiffnesses=(30.0, 60.0, 120.0, 240.0)) -> dict:
+    """Mean drape DC over seeds at each spacing and in-plane stiffness (stretch k, shear k/2), with the same
+    step budget per spacing as :func:`refinement`. A resolution error of the membrane grows with k; one of the
+    bending discretisation does not."""
+    out = {}
+    for k in stiffnesses:
+        row = {}
+        for h in spacings:
+            params = [ClothParams.from_bending_length(c, stretch_stiffness=k, shear_stiffness=k / 2) for _ in seeds]
+            _, r = _run(params, list(seeds), h, max_steps=int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h)))
+            row[str(h)] = {"dc": [x["dc_percent"] for x in r], "nodes": [x["nodes"] for x in r],
+                           "converged": [x["converged"] for x in r],
+                           "dc_mean": float(np.mean([x["dc_percent"] for x in r]))}
+            _log(f"membrane refinement c = {c * 100:g} cm, k = {k:g} N/m, h = {h * 1e3:g} mm: DC {row[str(h)]['dc_mean']:.2f}")
+        row["difference_points"] = row[str(spacings[-1])]["dc_mean"] - row[str(spacings[0])]["dc_mean"]
+        out[str(k)] = row
+    return {"bending_length_m": c, "seeds": list(seeds), "spacings_m": list(spacings), "by_stretch_stiffness": out}
+
+
+def hinged_chain_cantilever(c: float, length: float, h: float, curvature: str = "chord") -> float:
+    """Bending length recovered from an inextensible hinged chain with the strip's discretisation (nodes at
+    material (k - 1/2) h, the first one held flat, a hinge at every node but the tip, weight w h g at the free
+    nodes), solved by energy minimisation (scipy). The hinge energy per unit width is B f(theta)^2 / (2 h) with
+    f = 2 sin(theta/2) ("chord": |x_a - 2 x_b + x_c| / h, the model's stencil), theta ("angle") or 2 tan(theta/2)
+    ("tangent", discrete elastic rods). Separates the bending stencil's large-angle form from the membrane: the
+    Warp strip (stretchable, with springs) and this chain agree when the membrane plays no part."""
+    from scipy.optimize import minimize
+
+    from sim import elastica
+
+    n = int(round(length / h))
+    stiff = c ** 3  # w g = 1
+
+    def drop(phi):  # node heights from the segment angles below the horizontal
+        return np.concatenate([[0.0, 0.0], -h * np.cumsum(np.sin(phi))])
+
+    def energy(phi):
+        theta = np.diff(np.concatenate([[0.0], phi]))
+        f = {"chord": 2 * np.sin(theta / 2), "angle": theta, "tangent": 2 * np.tan(theta / 2)}[curvature]
+        return stiff / (2 * h) * np.sum(f ** 2) + h * np.sum(drop(phi)[2:])
+
+    res = minimize(energy, np.linspace(0.0, 0.5, n - 1), method="BFGS", options={"gtol": 1e-12, "maxiter": 20000})
+    z = drop(res.x)
+    return elastica.bending_length_from_tip(length, -(z[-1] + 0.5 * (z[-1] - z[-2])))
+
+
 def plot_curve(curve: dict, path: str, real_range=(15.0, 77.0)) -> None:
     import matplotlib
 
@@ -229,7 +276,7 @@ def main(argv=None) -> int:
     ap.add_argument("--refinement-seeds", type=int, default=None,
                     help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
-                    help="subset of: curve refinement rotation density stiffness cantilever diagonal locking")
+                    help="subset of: curve refinement rotation density stiffness cantilever diagonal locking locking-drape")
     args = ap.parse_args(argv)
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
@@ -277,6 +324,12 @@ def main(argv=None) -> int:
                                               (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
     if "locking" in parts:  # not in the default set: run with --only locking
         out["membrane_locking"] = membrane_locking()
+        out["hinged_chain"] = [{"bending_length_m": 0.012, "free_length_m": L, "spacing_m": h, "curvature": f,
+                                "error_percent": 100 * (hinged_chain_cantilever(0.012, L, h, f) / 0.012 - 1)}
+                               for L in (0.024, 0.036) for h in (0.006, 0.004, 0.003)
+                               for f in ("chord", "angle", "tangent")]
+    if "locking-drape" in parts:  # not in the default set (about 10 CPU-minutes): --only locking-drape
+        out["membrane_refinement"] = membrane_refinement()
     if "diagonal" in parts:  # not in the default set: run with --only diagonal
         out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e)
                                       for w in (0.016, 0.032, 0.064) for e in (False, True)]
