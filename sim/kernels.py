@@ -81,10 +81,13 @@ def spring_force(xi: wp.vec3, xj: wp.vec3, k: float, rest: float):
     return d * (k * (length - rest) / length)
 
 
-# Arc-length springs (prototype, off unless SIM_ARC_SPRINGS=1): a spring's rest *chord* is the chord of the
-# curved surface's arc of rest length L0, L0 (1 - kappa_n^2 L0^2 / 24), with kappa_n the normal curvature
-# along the spring from the bending stencils, so that an isometric (folded) state is free of spurious
-# membrane strain at any fold direction (membrane locking of the square lattice, docs/simulator.md).
+# Arc-length springs: measured, NOT adopted (docs/simulator.md, "Membrane locking"); compiled in only with
+# SIM_ARC_SPRINGS=1 in the environment before import (a Warp constant: 0 compiles the shipped springs).
+# A spring's rest *chord* becomes the chord of the curved surface's arc of rest length L0,
+# L0 (1 - kappa_n^2 L0^2 / 24), kappa_n the normal curvature along the spring from the bending stencils, so
+# that a smoothly folded isometric state has no spurious membrane strain at any fold direction. The force
+# takes it as a fixed rest length (not the exact gradient). It halves the lattice's locking, costs 2.2x CPU
+# per step, and moved the refinement error from c = 1.2 cm to c = 2 cm.
 import os as _os
 
 ARC_SPRINGS = wp.constant(int(_os.environ.get("SIM_ARC_SPRINGS", "0")))
