@@ -10,6 +10,7 @@ and CUDA) and writes the next state into a second buffer.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import warp as wp
@@ -88,9 +89,7 @@ def spring_force(xi: wp.vec3, xj: wp.vec3, k: float, rest: float):
 # that a smoothly folded isometric state has no spurious membrane strain at any fold direction. The force
 # takes it as a fixed rest length (not the exact gradient). It halves the lattice's locking, costs 2.2x CPU
 # per step, and moved the refinement error from c = 1.2 cm to c = 2 cm.
-import os as _os
-
-ARC_SPRINGS = wp.constant(int(_os.environ.get("SIM_ARC_SPRINGS", "0")))
+ARC_SPRINGS = wp.constant(int(os.environ.get("SIM_ARC_SPRINGS", "0")))
 
 
 @wp.func
