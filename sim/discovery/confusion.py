@@ -37,33 +37,52 @@ def design(index: int, causes=EVALUATED_CAUSES) -> dict:
             "stiffness_bin": "stiff" if stiff else "soft"}
 
 
-def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, causes=EVALUATED_CAUSES) -> dict:
-    from scanner_io.meshio import SampleMeta
-    from sim.discovery.pipeline import discover_captures
-    from sim.discovery.placement import measure_placed_capture
-    from sim.discovery.response import SimSettings
-    from sim.discovery.synthetic import draw_truth, make_sample_set
+def case_truth(index: int, seed: int, causes=EVALUATED_CAUSES):
+    """``(stratum, truth, sample_seed)`` of case ``index`` of the table of generator ``seed``: no simulation,
+    so the truth (and, through the sample seed, every capture's placement jitter) of a committed row can be
+    reproduced exactly (:mod:`sim.discovery.detectability` uses it)."""
+    from sim.discovery.synthetic import draw_truth
 
     rng = np.random.default_rng([seed, index])
     stratum = design(index, causes)
     truth = draw_truth(rng, causes=(stratum["cause"],), strength=float(rng.uniform(*stratum["strength_range"])),
                        bending_length_range_m=stratum["bending_length_range_m"])
+    return stratum, truth, int(rng.integers(2**31))
+
+
+def run_case(index: int, seed: int, n_captures: int, spacing: float = 0.01, causes=EVALUATED_CAUSES) -> dict:
+    stratum, truth, sample_seed = case_truth(index, seed, causes)
+    row = run_truth(truth, sample_seed, seed, n_captures, spacing)
+    row["case"] = index
+    row["stratum"] = {k: stratum[k] for k in ("magnitude_bin", "stiffness_bin")}
+    return row
+
+
+def run_truth(truth, sample_seed: int, seed: int, n_captures: int, spacing: float = 0.01) -> dict:
+    """Simulate the captures of ``truth``, hand ONLY the captures and their meta to discovery, and compare its
+    verdict with the truth afterwards: one row of a confusion table (without case index and stratum)."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.pipeline import discover_captures
+    from sim.discovery.placement import measure_placed_capture
+    from sim.discovery.response import SimSettings
+    from sim.discovery.synthetic import make_sample_set
+
     t0 = time.perf_counter()
-    meshes, meta = make_sample_set(truth, n_captures=n_captures, seed=int(rng.integers(2**31)), spacing=spacing)
+    meshes, meta = make_sample_set(truth, n_captures=n_captures, seed=sample_seed, spacing=spacing)
     captures = [measure_placed_capture(mesh, meta, f"capture_{k}") for k, mesh in enumerate(meshes)]
     t1 = time.perf_counter()
     result = discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg),
                                seeds=[seed * 1000 + k for k in range(3)], settings=SimSettings(spacing=spacing))
     v = result["verdict"]
-    row = {"case": index, "truth": truth.to_dict(), "verdict": v["cause"], "params": v.get("params", {}),
-           "also_significant": v.get("also_significant", []), "stratum": {k: stratum[k] for k in
-                                                                        ("magnitude_bin", "stiffness_bin")},
-           "gain": v.get("gain"), "correct": v["cause"] == truth.cause, "generate_seconds": t1 - t0,
+    row = {"truth": truth.to_dict(), "verdict": v["cause"], "params": v.get("params", {}),
+           "also_significant": v.get("also_significant", []), "gain": v.get("gain"),
+           "correct": v["cause"] == truth.cause, "generate_seconds": t1 - t0,
            "discover_seconds": result["seconds"], "base_bending_length_m": result["baseline"]["bending_length_m"],
            "base_refinement": result["baseline"].get("bending_length_refinement"),
            "repeatable_significant": result["repeatable_residual"]["significant"],
            "candidates": [{k: c[k] for k in ("cause", "params", "gain", "signature_p", "significant")}
-                          for c in result["candidates"]]}
+                          for c in result["candidates"]],
+           "placements_mm": [[1000 * x for x in c["placement_offset_m"]] for c in captures]}
     if truth.cause == "bending_anisotropy" and v["cause"] == truth.cause:
         row["ratio_error"] = v["params"]["ratio"] / truth.params["ratio"] - 1.0
         d = (v["params"]["axis_deg"] - truth.params["axis_deg"] + 90.0) % 180.0 - 90.0

@@ -1,0 +1,297 @@
+"""The smallest magnitude of each cause that discovery detects (issue 5: "state the smallest magnitude of each
+effect that the method still detects").
+
+Three sources, kept apart in the output:
+
+* confusion-table rows and development cases (:func:`detection_limits`): per cause and stiffness bin (soft
+  below :data:`sim.discovery.synthetic.SOFT_STIFF_SPLIT_M`), the magnitudes that were named, those whose own
+  candidate was significant but another cause was named, and those missed; the weakest named and the
+  strongest missed;
+* development cases at chosen magnitudes (:func:`dev_truth`, run through
+  :func:`sim.discovery.confusion.run_truth`, generator seeds other than the committed tables');
+* for ``off_centre``, whose decision is model-free (the placement read off each mesh, an F test and a
+  held-out gain, :func:`sim.discovery.select.placement_candidate`): the detection probability as a function
+  of the offset (:func:`offset_detection_probability`), by Monte Carlo of that same decision on placements
+  drawn as the generator lays them, with the read-off's gain and noise calibrated on the committed tables
+  (:func:`calibrate_placement_readoff`: every table case's true per-capture placements are reproduced from
+  its seeds, no simulation, and compared with the mean the method read off the meshes).
+
+Run: ``python -m sim.discovery.detectability OUT.json OUT.md --tables T.json ... [--dev DEV.json ...]`` and
+``python -m sim.discovery.detectability --run CAUSE:MAGNITUDE:C_MM:SEED ... --dev-out DEV.json`` (one heavy
+job: 6 captures + discovery, ~70 s CPU per case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+# how strong a magnitude is, larger = stronger (shear_ratio 1 and softening 0 are no effect)
+STRENGTH = {"bending_anisotropy": lambda m: math.log(m), "off_centre": lambda m: m,
+            "bias_shear_softness": lambda m: 1.0 - m, "nonlinear_bending": lambda m: m}
+UNITS = {"bending_anisotropy": "ratio", "off_centre": "mm", "bias_shear_softness": "shear_ratio",
+         "nonlinear_bending": "softening"}
+
+
+def stiffness_bin(bending_length_m: float) -> str:
+    from sim.discovery.synthetic import SOFT_STIFF_SPLIT_M
+
+    return "stiff" if bending_length_m >= SOFT_STIFF_SPLIT_M else "soft"
+
+
+def _outcome(row: dict) -> str:
+    """'named' (verdict = truth), 'significant' (the truth's own candidate significant, another cause named)
+    or 'missed'."""
+    cause = row["truth"]["cause"]
+    if row["verdict"] == cause:
+        return "named"
+    own = [c for c in row.get("candidates", []) if c["cause"] == cause]
+    return "significant" if own and own[0]["significant"] else "missed"
+
+
+def detection_limits(rows: Sequence[dict]) -> dict:
+    """Per cause and stiffness bin: every case as (magnitude, c mm, outcome, source), the weakest named, the
+    weakest with its own candidate significant, and the strongest missed (``None`` where there is none)."""
+    from sim.discovery.confusion import magnitude
+
+    out: dict = {}
+    for r in rows:
+        cause = r["truth"]["cause"]
+        if cause not in STRENGTH:
+            continue
+        cell = out.setdefault(cause, {}).setdefault(stiffness_bin(r["truth"]["bending_length_m"]), {"cases": []})
+        cell["cases"].append({"magnitude": magnitude(r["truth"]), "c_mm": 1000 * r["truth"]["bending_length_m"],
+                              "outcome": _outcome(r), "source": r.get("source", "?"),
+                              "signature_p": next((c["signature_p"] for c in r.get("candidates", [])
+                                                   if c["cause"] == cause), None)})
+    for cause, bins in out.items():
+        key = STRENGTH[cause]
+        for cell in bins.values():
+            cases = sorted(cell["cases"], key=lambda x: key(x["magnitude"]))
+            cell["cases"] = cases
+            named = [x["magnitude"] for x in cases if x["outcome"] == "named"]
+            sig = [x["magnitude"] for x in cases if x["outcome"] != "missed"]
+            missed = [x["magnitude"] for x in cases if x["outcome"] == "missed"]
+            cell["weakest_named"] = min(named, key=key) if named else None
+            cell["weakest_significant"] = min(sig, key=key) if sig else None
+            cell["strongest_missed"] = max(missed, key=key) if missed else None
+            # missed cases stronger than the weakest detection: the limit is a band, not a line
+            cell["overlap"] = bool(named and missed and key(max(missed, key=key)) > key(min(named, key=key)))
+    return out
+
+
+def true_placements(seed: int, index: int, n_captures: int) -> np.ndarray:
+    """(M,) complex, m: every capture's true placement (systematic offset + re-laying jitter) of case ``index``
+    of the confusion table of generator ``seed``, reproduced from its seeds without simulating."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.confusion import case_truth
+    from sim.discovery.synthetic import capture_params
+
+    _, truth, sample_seed = case_truth(index, seed)
+    params = capture_params(truth, n_captures, np.random.default_rng(sample_seed),
+                            SampleMeta(warp_angle_deg=truth.warp_angle_deg))
+    return np.array([complex(p.offset_x, p.offset_y) for p in params])
+
+
+def calibrate_placement_readoff(tables: Sequence[dict]) -> dict:
+    """How well the mean placement read off the meshes follows the true mean placement, per stiffness bin:
+    ``gain`` b (least squares, read-off mean ~ b x true mean), ``residual_sd_mm`` per axis of the mean, and
+    ``per_capture_sd_mm`` = residual sd x sqrt(M) (the per-capture read-off noise if independent). Every row
+    of every table (all causes: each case has the re-laying jitter) is used."""
+    pairs: dict = {}
+    for table in tables:
+        seed, m = int(table["meta"]["seed"]), int(table["meta"]["captures"])
+        for r in table["rows"]:
+            cand = [c for c in r.get("candidates", []) if c["cause"] == "off_centre"]
+            if not cand or not r.get("evaluated", True):
+                continue
+            truth_w = true_placements(seed, r["case"], m).mean()
+            read = complex(cand[0]["params"]["dx_mm"], cand[0]["params"]["dy_mm"]) / 1000
+            pairs.setdefault(stiffness_bin(r["truth"]["bending_length_m"]), []).append((truth_w, read, m))
+    out = {}
+    for b, p in sorted(pairs.items()):
+        t = np.array([x[0] for x in p])
+        y = np.array([x[1] for x in p])
+        gain = float(np.real(np.vdot(t, y)) / np.real(np.vdot(t, t)))
+        res = y - gain * t
+        sd = math.sqrt(float(np.sum(np.abs(res) ** 2)) / (2 * len(res) - 1))
+        out[b] = {"cases": len(p), "gain": gain, "residual_sd_mm": 1000 * sd,
+                  "per_capture_sd_mm": 1000 * sd * math.sqrt(p[0][2]),
+                  "largest_error_mm": 1000 * float(np.max(np.abs(res)))}
+    return out
+
+
+def offset_detection_probability(offsets_m: Sequence[float], n_captures: int = 6, jitter_sd_m: float | None = None,
+                                 readoff_gain: float = 1.0, readoff_sd_m: float = 0.0, n_draws: int = 2000,
+                                 seed: int = 0, alpha: float | None = None) -> list[float]:
+    """P(``off_centre`` significant) at each offset, by Monte Carlo of the method's own decision
+    (:func:`sim.discovery.select.placement_candidate`: F test at ``alpha``, default the locked family's
+    Bonferroni level, and penalised held-out gain >= MIN_GAIN) on per-capture placements
+    ``gain x (d + jitter) + read-off noise``, jitter and noise isotropic normal per axis."""
+    from sim.discovery.select import ALPHA, placement_candidate
+    from sim.discovery.synthetic import PLACEMENT_JITTER_M
+
+    jitter_sd_m = PLACEMENT_JITTER_M if jitter_sd_m is None else jitter_sd_m
+    alpha = ALPHA / 2 if alpha is None else alpha  # the two locked candidates, as select() tests them
+    rng = np.random.default_rng(seed)
+    c = np.zeros((n_captures, 1, 2), dtype=complex)  # the harmonics do not enter the decision
+    e_base = np.zeros(n_captures)
+    out = []
+    for d in offsets_m:
+        hits = 0
+        for _ in range(n_draws):
+            jit = rng.normal(0, jitter_sd_m, (n_captures, 2)) @ np.array([1, 1j])
+            noise = rng.normal(0, readoff_sd_m, (n_captures, 2)) @ np.array([1, 1j]) if readoff_sd_m > 0 else 0
+            w = readoff_gain * (d + jit) + noise
+            hits += placement_candidate(w, c, None, e_base, alpha)["significant"]
+        out.append(hits / n_draws)
+    return out
+
+
+def crossing(xs: Sequence[float], ps: Sequence[float], level: float) -> float | None:
+    """The x where the increasing curve ``ps`` first reaches ``level`` (linear interpolation), None if never."""
+    for k in range(len(xs)):
+        if ps[k] >= level:
+            if k == 0:
+                return float(xs[0])
+            x0, x1, p0, p1 = xs[k - 1], xs[k], ps[k - 1], ps[k]
+            return float(x0 + (level - p0) * (x1 - x0) / (p1 - p0))
+    return None
+
+
+def dev_truth(cause: str, magnitude: float, bending_length_m: float, seed: int, warp_angle_deg: float = 0.0):
+    """A development case's truth at a chosen magnitude (the axis or direction drawn from ``seed``, as the
+    generator draws them): ratio for anisotropy, offset mm, shear_ratio, softening."""
+    from sim.discovery.catalogue import CAUSES
+    from sim.discovery.synthetic import Truth
+
+    rng = np.random.default_rng([seed, 7])
+    if cause == "bending_anisotropy":
+        params = {"ratio": float(magnitude), "axis_deg": float((warp_angle_deg + rng.normal(0, 10.0)) % 180.0)}
+    elif cause == "off_centre":
+        a = rng.uniform(0, 2 * math.pi)
+        params = {"dx_mm": magnitude * math.cos(a), "dy_mm": magnitude * math.sin(a)}
+    elif cause == "bias_shear_softness":
+        params = {"shear_ratio": float(magnitude)}
+    elif cause == "nonlinear_bending":
+        params = {"softening": float(magnitude)}
+    elif cause == "none":
+        params = {}
+    else:
+        raise ValueError(f"unknown cause {cause!r}")
+    if cause in CAUSES:
+        CAUSES[cause].check(params)
+    seeds = [int(x) for x in rng.integers(0, 2**31 - 1, size=8)]
+    return Truth(cause, params, float(bending_length_m), float(warp_angle_deg), seeds)
+
+
+def markdown(result: dict) -> str:
+    lines = ["# Smallest detectable magnitude per cause", "",
+             "Generated by `python -m sim.discovery.detectability` from " + ", ".join(result["sources"]) + ".",
+             "Outcome per case: **named** (the verdict), *sig* (its own candidate significant, another cause named), "
+             "missed. Soft: c < 20 mm.", "",
+             "| cause | fabric | weakest named | weakest significant | strongest missed | cases (magnitude @ c mm: outcome, "
+             "signature p, source) |", "|---|---|---|---|---|---|"]
+    fmt = {"named": "**named**", "significant": "*sig*", "missed": "missed"}
+    for cause in ("bending_anisotropy", "off_centre", "bias_shear_softness", "nonlinear_bending"):
+        for b in ("soft", "stiff"):
+            cell = result["limits"].get(cause, {}).get(b)
+            if not cell:
+                continue
+            cases = "; ".join(f"{x['magnitude']:.2f} @ {x['c_mm']:.0f}: {fmt[x['outcome']]}"
+                              + (f", p {x['signature_p']:.0e}" if x["signature_p"] is not None else "")
+                              + f", {x['source']}" for x in cell["cases"])
+            num = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+            lines.append(f"| {cause} ({UNITS[cause]}) | {b} | {num(cell['weakest_named'])} | "
+                         f"{num(cell['weakest_significant'])} | {num(cell['strongest_missed'])} | {cases} |")
+    pr = result.get("offset_power")
+    if pr:
+        lines += ["", "## off_centre: detection probability of the model-free placement test", "",
+                  f"Monte Carlo ({pr['n_draws']} draws per point) of `select.placement_candidate` on {pr['captures']} "
+                  f"captures laid at offset d with {1000 * pr['jitter_sd_m']:.1f} mm re-laying jitter per axis, read "
+                  "off with the gain and noise calibrated on the tables' rows (true placements reproduced from the seeds):",
+                  "", "| fabric | read-off gain | read-off sd per capture mm (cases) | d at P = 0.5 mm | d at P = 0.9 mm | "
+                  "P at d mm |", "|---|---|---|---|---|---|"]
+        for b, v in pr["bins"].items():
+            pts = ", ".join(f"{1000 * d:.1f}: {p:.2f}" for d, p in zip(pr["offsets_m"], v["probability"]))
+            lines.append(f"| {b} | {v['calibration']['gain']:.3f} | {v['calibration']['per_capture_sd_mm']:.2f} "
+                         f"({v['calibration']['cases']}) | {_mm(v['d50_m'])} | {_mm(v['d90_m'])} | {pts} |")
+    return "\n".join(lines) + "\n"
+
+
+def _mm(x):
+    return "-" if x is None else f"{1000 * x:.2f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("json_out", nargs="?")
+    ap.add_argument("md_out", nargs="?")
+    ap.add_argument("--tables", nargs="*", default=[], metavar="CONFUSION_JSON",
+                    help="confusion tables whose rows count (and calibrate the placement read-off)")
+    ap.add_argument("--dev", nargs="*", default=[], metavar="DEV_JSON", help="development-case rows (--dev-out files)")
+    ap.add_argument("--run", nargs="*", metavar="CAUSE:MAGNITUDE:C_MM:SEED",
+                    help="simulate and discover these development cases (one at a time) and append them to --dev-out")
+    ap.add_argument("--dev-out", metavar="DEV_JSON")
+    ap.add_argument("--captures", type=int, default=6)
+    ap.add_argument("--draws", type=int, default=2000, help="Monte Carlo draws per offset")
+    args = ap.parse_args(argv)
+    from scanner_io.atomic import atomic_write_text
+
+    if args.run:
+        if not args.dev_out:
+            ap.error("--run needs --dev-out")
+        from sim.discovery.confusion import run_truth
+
+        path = Path(args.dev_out)
+        rows = json.loads(path.read_text())["rows"] if path.exists() else []
+        for spec in args.run:
+            try:
+                cause, mag, c_mm, seed = spec.split(":")
+                truth = dev_truth(cause, float(mag), float(c_mm) / 1000, int(seed))
+            except ValueError as exc:
+                ap.error(f"--run {spec}: {exc}")
+            t_cpu = time.process_time()
+            row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
+            row.update({"case": f"dev {spec}", "source": f"dev seed {seed}", "cpu_seconds": time.process_time() - t_cpu})
+            rows.append(row)
+            sys.stderr.write(f"detectability: {spec} -> {row['verdict']} {row['params']}\n")
+            atomic_write_text(path, json.dumps({"rows": rows}, indent=1, default=str))
+        return 0
+    if not (args.json_out and args.md_out):
+        ap.error("give OUT.json OUT.md (or --run ... --dev-out)")
+    tables = [json.loads(Path(f).read_text()) for f in args.tables]
+    rows = []
+    for f, t in zip(args.tables, tables):
+        rows += [{**r, "source": f"seed {t['meta']['seed']}"} for r in t["rows"] if r.get("evaluated", True)]
+    for f in args.dev:
+        rows += json.loads(Path(f).read_text())["rows"]
+    result = {"sources": [f"table seed {t['meta']['seed']}" for t in tables] + [Path(f).name for f in args.dev],
+              "limits": detection_limits(rows)}
+    if tables:
+        from sim.discovery.synthetic import PLACEMENT_JITTER_M
+
+        cal = calibrate_placement_readoff(tables)
+        offsets = [x / 1000 for x in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)]
+        bins = {}
+        for b, cb in cal.items():
+            p = offset_detection_probability(offsets, args.captures, PLACEMENT_JITTER_M, cb["gain"], cb["per_capture_sd_mm"] / 1000,
+                                             n_draws=args.draws)
+            bins[b] = {"calibration": cb, "probability": p, "d50_m": crossing(offsets, p, 0.5),
+                       "d90_m": crossing(offsets, p, 0.9)}
+        result["offset_power"] = {"captures": args.captures, "jitter_sd_m": PLACEMENT_JITTER_M, "n_draws": args.draws,
+                                  "offsets_m": offsets, "bins": bins}
+    atomic_write_text(Path(args.json_out), json.dumps(result, indent=1, default=str))
+    atomic_write_text(Path(args.md_out), markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
