@@ -105,6 +105,8 @@ def calibrate_placement_readoff(tables: Sequence[dict]) -> dict:
     ``gain`` b (least squares, read-off mean ~ b x true mean), ``residual_sd_mm`` per axis of the mean, and
     ``per_capture_sd_mm`` = residual sd x sqrt(M) (the per-capture read-off noise if independent). Every row
     of every table (all causes: each case has the re-laying jitter) is used."""
+    from sim.discovery.confusion import case_truth
+
     pairs: dict = {}
     for table in tables:
         seed, m = int(table["meta"]["seed"]), int(table["meta"]["captures"])
@@ -112,6 +114,10 @@ def calibrate_placement_readoff(tables: Sequence[dict]) -> dict:
             cand = [c for c in r.get("candidates", []) if c["cause"] == "off_centre"]
             if not cand or not r.get("evaluated", True):
                 continue
+            _, truth, _ = case_truth(r["case"], seed)
+            if abs(truth.bending_length_m - r["truth"]["bending_length_m"]) > 1e-12 or truth.cause != r["truth"]["cause"]:
+                raise ValueError(f"table of seed {seed}, case {r['case']}: the generator does not reproduce its truth "
+                                 "(another generator version or seed); its placements cannot be reproduced")
             truth_w = true_placements(seed, r["case"], m).mean()
             read = complex(cand[0]["params"]["dx_mm"], cand[0]["params"]["dy_mm"]) / 1000
             pairs.setdefault(stiffness_bin(r["truth"]["bending_length_m"]), []).append((truth_w, read, m))

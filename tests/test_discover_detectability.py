@@ -1,0 +1,108 @@
+"""Detectability of the causes (sim.discovery.detectability): limits from case rows, the model-free off-centre
+detection probability, and the reproduction of a committed table's placements from its seeds."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.discovery import detectability as det
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE = ROOT / "benchmarks" / "results" / "discover_confusion.json"
+
+
+def _row(cause, magnitude, c_m, verdict, own_significant=False):
+    params = {"bending_anisotropy": {"ratio": magnitude, "axis_deg": 0.0},
+              "off_centre": {"dx_mm": magnitude, "dy_mm": 0.0},
+              "bias_shear_softness": {"shear_ratio": magnitude},
+              "nonlinear_bending": {"softening": magnitude}}[cause]
+    return {"truth": {"cause": cause, "params": params, "bending_length_m": c_m}, "verdict": verdict,
+            "candidates": [{"cause": cause, "params": params, "gain": 0.3, "signature_p": 0.001,
+                            "significant": own_significant}]}
+
+
+def test_limits_order_by_strength_and_separate_named_from_significant():
+    rows = [_row("bias_shear_softness", 0.3, 0.025, "bias_shear_softness", True),   # strong, named
+            _row("bias_shear_softness", 0.6, 0.025, "off_centre", True),           # significant, not named
+            _row("bias_shear_softness", 0.8, 0.025, "none"),                       # weak, missed
+            _row("bias_shear_softness", 0.2, 0.015, "none"),                       # soft bin: missed
+            _row("bending_anisotropy", 1.3, 0.015, "none"),
+            _row("bending_anisotropy", 1.6, 0.015, "bending_anisotropy", True),
+            _row("bending_anisotropy", 2.0, 0.015, "none")]                        # a miss above a detection
+    lim = det.detection_limits(rows)
+    stiff = lim["bias_shear_softness"]["stiff"]
+    # shear_ratio: smaller is stronger, so the weakest named is the LARGEST ratio named
+    assert stiff["weakest_named"] == 0.3
+    assert stiff["weakest_significant"] == 0.6
+    assert stiff["strongest_missed"] == 0.8 and not stiff["overlap"]
+    assert [x["magnitude"] for x in stiff["cases"]] == [0.8, 0.6, 0.3]  # weakest first
+    soft = lim["bias_shear_softness"]["soft"]
+    assert soft["weakest_named"] is None and soft["strongest_missed"] == 0.2
+    an = lim["bending_anisotropy"]["soft"]
+    assert an["weakest_named"] == 1.6 and an["strongest_missed"] == 2.0 and an["overlap"]
+
+
+def test_offset_detection_probability_is_the_noncentral_f_power_of_the_placement_test():
+    """With exact read-off the method's own decision (F test + penalised gain) on M = 6 re-laid captures must
+    have the analytic power of the F test, noncentral F(2, 10, M d^2 / sd^2), and its size at d = 0."""
+    from scipy.stats import f, ncf
+
+    m, sd, alpha = 6, 0.001, 0.005
+    crit = f.isf(alpha, 2, 2 * (m - 1))
+    ds = [0.0, 0.0015, 0.0025]
+    n = 600
+    p = det.offset_detection_probability(ds, m, sd, 1.0, 0.0, n_draws=n, seed=3, alpha=alpha)
+    for d, pp in zip(ds, p):
+        expect = ncf.sf(crit, 2, 2 * (m - 1), m * d * d / sd ** 2) if d else alpha
+        se = math.sqrt(max(expect * (1 - expect), 0.01) / n)
+        assert abs(pp - expect) < 4 * se, (d, pp, expect)
+    assert p[0] < p[1] < p[2]
+
+
+def test_read_off_noise_lowers_the_detection_probability():
+    clean, noisy = (det.offset_detection_probability([0.002], 6, 0.001, 1.0, s, n_draws=400, seed=5)[0]
+                    for s in (0.0, 0.001))
+    assert noisy < clean - 0.1
+
+
+def test_crossing_interpolates_and_says_never():
+    assert det.crossing([1, 2, 3], [0.1, 0.3, 0.7], 0.5) == pytest.approx(2.5)
+    assert det.crossing([1, 2], [0.1, 0.2], 0.5) is None
+
+
+def test_seeds_reproduce_the_committed_tables_placements():
+    """Every row's true mean placement, reproduced from the generator's seeds alone, is what discovery read
+    off the simulated meshes within the read-off's accuracy (0.2-0.3 mm measured in docs/discovery.md)."""
+    table = json.loads(TABLE.read_text())
+    seed, m = table["meta"]["seed"], table["meta"]["captures"]
+    errors = []
+    for r in table["rows"]:
+        w = det.true_placements(seed, r["case"], m)
+        assert len(w) == m
+        oc = next(c for c in r["candidates"] if c["cause"] == "off_centre")["params"]
+        read = complex(oc["dx_mm"], oc["dy_mm"]) / 1000
+        errors.append(abs(read - w.mean()))
+    assert max(errors) < 0.0005 and np.median(errors) < 0.00015, (max(errors), np.median(errors))
+    cal = det.calibrate_placement_readoff([table])
+    assert set(cal) == {"soft", "stiff"}
+    for v in cal.values():
+        assert 0.9 < v["gain"] < 1.05 and v["per_capture_sd_mm"] < 0.5
+
+
+def test_calibration_refuses_a_table_whose_truths_its_seeds_do_not_give():
+    table = json.loads(TABLE.read_text())
+    table["meta"]["seed"] += 1
+    with pytest.raises(ValueError, match="does not reproduce"):
+        det.calibrate_placement_readoff([table])
+
+
+def test_dev_truth_puts_the_chosen_magnitude_in_the_truth():
+    t = det.dev_truth("off_centre", 2.5, 0.03, seed=4)
+    assert math.hypot(t.params["dx_mm"], t.params["dy_mm"]) == pytest.approx(2.5)
+    assert t.bending_length_m == 0.03 and len(t.seeds) == 8
+    assert det.dev_truth("bias_shear_softness", 0.5, 0.02, seed=4).params == {"shear_ratio": 0.5}
+    with pytest.raises(ValueError):
+        det.dev_truth("gravity", 1.0, 0.02, seed=4)
