@@ -82,7 +82,13 @@ def run_truth(truth, sample_seed: int, seed: int, n_captures: int, spacing: floa
            "repeatable_significant": result["repeatable_residual"]["significant"],
            "candidates": [{k: c[k] for k in ("cause", "params", "gain", "signature_p", "significant")}
                           for c in result["candidates"]],
-           "placements_mm": [[1000 * x for x in c["placement_offset_m"]] for c in captures]}
+           "placements_mm": [[1000 * x for x in c["placement_offset_m"]] for c in captures],
+           # the scalars behind each candidate's decision (held-out errors, penalised gains, test statistics) and
+           # the profile null's fit: what a diagnosis of a miss needs (sim.discovery.detectability)
+           "candidates_detail": [{k: x for k, x in c.items() if k != "_full" and not isinstance(x, (list, dict))}
+                                 for c in result["candidates"]],
+           "profile_null": {k: x for k, x in result["baseline"].get("profile", {}).items()
+                            if not isinstance(x, (list, dict))}}
     if truth.cause == "bending_anisotropy" and v["cause"] == truth.cause:
         row["ratio_error"] = v["params"]["ratio"] / truth.params["ratio"] - 1.0
         d = (v["params"]["axis_deg"] - truth.params["axis_deg"] + 90.0) % 180.0 - 90.0

@@ -1,7 +1,10 @@
 """Collect `workbench discover` results of the real fabrics into one JSON and a markdown table.
 
-Run: ``python -m sim.discovery.real_table OUT.json OUT.md RESULT.json ...`` (one result per fabric, named
-``fabric_NN.json``). Residual spectra and responses are dropped from the collected JSON to keep it small.
+Run: ``python -m sim.discovery.real_table OUT.json OUT.md RESULT.json ... [--times DIR]`` (one result per
+fabric, named ``fabric_NN.json``; ``--times``: a folder of ``fabric_NN.time`` files written by ``/usr/bin/time -v``,
+whose CPU and wall times join the table). Residual spectra and responses are dropped from the collected JSON to
+keep it small. A second table holds the evidence behind each verdict: the phase locking of the 1st and 2nd
+harmonics across all captures (measurement only) and the model-free placement test.
 """
 
 from __future__ import annotations
@@ -44,11 +47,79 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_time(path: Path) -> dict:
+    """CPU (user + system) and wall seconds from a ``/usr/bin/time -v`` report; {} if missing or unreadable."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return {}
+    out = {}
+    for line in text.splitlines():
+        key, _, value = line.strip().rpartition(": ")
+        if key in ("User time (seconds)", "System time (seconds)"):
+            out["cpu_s"] = out.get("cpu_s", 0.0) + float(value)
+        elif key.startswith("Elapsed (wall clock) time"):
+            parts = [float(x) for x in value.split(":")]
+            out["wall_s"] = sum(x * 60 ** k for k, x in enumerate(reversed(parts)))
+    return out
+
+
+def _num(x) -> str:
+    return "-" if x is None else f"{x:.0f}"
+
+
+def _lock(entry: dict) -> str:
+    return (f"{entry['rayleigh_rbar']:.2f} / {entry['rayleigh_p']:.0e} / {1000 * entry['mean_amplitude_m'] / entry['levels']:.2f} mm "
+            f"({entry['mean_direction_deg']:.0f} deg, {entry['levels_locked']}/{entry['levels']} levels)"
+            + (" **locked**" if entry["locked"] else ""))
+
+
+def comparison_markdown(results: dict, previous: dict) -> str:
+    """Verdict and parameters now against a previous collected run (``real_table`` JSON) of the same fabrics."""
+    lines = ["| fabric | previous verdict (params) | also significant before | now | also significant now | base c mm "
+             "before -> now |", "|---|---|---|---|---|---|"]
+    for name, r in sorted(results.items()):
+        old = previous.get(name)
+        if old is None:
+            continue
+        ov, nv = old["verdict"], r["verdict"]
+        lines.append(f"| {name} | {ov['cause']} ({_params(ov.get('params', {}))}) | "
+                     f"{', '.join(ov.get('also_significant', [])) or '-'} | {nv['cause']} ({_params(nv.get('params', {}))}) | "
+                     f"{', '.join(nv.get('also_significant', [])) or '-'} | "
+                     f"{1000 * old['baseline']['bending_length_m']:.1f} -> {1000 * r['baseline']['bending_length_m']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def evidence_markdown(results: dict) -> str:
+    """Per fabric: the 2nd and 1st harmonics' phase locking across all captures (Rbar / Rayleigh p / re-drape
+    mean amplitude per level and direction), the placement test and the anisotropy signature test."""
+    lines = ["| fabric | k=2 locking, warp frame: Rbar / p / mean (dir) | k=1 locking, pedestal frame | placement "
+             "offset mm (se), F-test p, scatter sd mm | anisotropy signature p (specimen means) | CPU s | wall s |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in sorted(results.items()):
+        lk = r.get("locking", {})
+        cand = {c["cause"]: c for c in r["candidates"]}
+        oc, an = cand.get("off_centre"), cand.get("bending_anisotropy")
+        place = "-"
+        if oc and "placement_scatter_sd_mm" in oc:
+            p, se = oc["params"], oc["params_se"]
+            place = (f"({p['dx_mm']:+.2f} ± {se['dx_mm']:.2f}, {p['dy_mm']:+.2f} ± {se['dy_mm']:.2f}), "
+                     f"p {oc['signature_p']:.0e}, {oc['placement_scatter_sd_mm']:.2f}")
+        t = r.get("timing", {})
+        an_p = f"{an['signature_p']:.0e}" if an else "-"
+        lines.append(f"| {name} | {_lock(lk['2']) if '2' in lk else '-'} | {_lock(lk['1']) if '1' in lk else '-'} | "
+                     f"{place} | {an_p} | {_num(t.get('cpu_s'))} | {_num(t.get('wall_s'))} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("json_out")
     ap.add_argument("md_out")
     ap.add_argument("results", nargs="+")
+    ap.add_argument("--times", metavar="DIR", help="folder of fabric_NN.time files (/usr/bin/time -v)")
+    ap.add_argument("--previous", metavar="OLD_JSON", help="a previous collected JSON to compare the verdicts with")
+    ap.add_argument("--previous-label", metavar="TEXT", help="how the table names the previous run (default: its path)")
     args = ap.parse_args(argv)
     from scanner_io.atomic import atomic_write_text
 
@@ -56,8 +127,14 @@ def main(argv=None) -> int:
     for f in args.results:
         r = json.loads(Path(f).read_text())
         results[Path(f).stem] = {k: v for k, v in r.items() if k not in DROPPED}
+        if args.times:
+            results[Path(f).stem]["timing"] = read_time(Path(args.times) / (Path(f).stem + ".time"))
     atomic_write_text(Path(args.json_out), json.dumps(results, indent=1, default=str))
-    atomic_write_text(Path(args.md_out), "# `workbench discover` on the 10 real fabrics\n\n" + markdown(results))
+    atomic_write_text(Path(args.md_out), "# `workbench discover` on the 10 real fabrics\n\n" + markdown(results)
+                      + "\n## Evidence per fabric\n\n" + evidence_markdown(results)
+                      + (f"\n## Against the previous run ({args.previous_label or args.previous})\n\n"
+                         + comparison_markdown(results, json.loads(Path(args.previous).read_text()))
+                         if args.previous else ""))
     return 0
 
 
