@@ -106,3 +106,35 @@ def test_dev_truth_puts_the_chosen_magnitude_in_the_truth():
     assert det.dev_truth("bias_shear_softness", 0.5, 0.02, seed=4).params == {"shear_ratio": 0.5}
     with pytest.raises(ValueError):
         det.dev_truth("gravity", 1.0, 0.02, seed=4)
+
+
+def _curves(change_shape):
+    """Profile curves whose isotropic profile is linear in ln c along a fixed shape, with 6 twins, and one
+    cause whose change at magnitude 1 is ``change_shape`` (m)."""
+    from sim.discovery.profile import ProfileCurves
+
+    slope = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) * 1e-3  # m per unit ln c
+    ln_c = np.log([0.016, 0.02, 0.025])
+    g0 = math.log(0.02)
+    x_c = np.array([[0.1 + slope * (g - g0)] * 6 for g in ln_c])  # (C, K, F)
+    change = np.array([[[change_shape] * 6]])  # (G=1, R=1, K, F)
+    return ProfileCurves(ln_c, x_c, g0, np.zeros(6), 3, {"bias_shear_softness": (np.array([1.0]), np.array([g0]), change)})
+
+
+def test_profile_signal_is_what_no_bending_length_can_mimic():
+    from sim.discovery.select import folds
+
+    # captures scattered about their twins (0.1 m) by the same sd at every level: equal noise weights, so
+    # orthogonal in metres is orthogonal in noise units
+    feats = 0.1 + np.outer([1, -1, 1, -1, 2, -2], np.ones(6)) * 5e-4
+    fs = folds(6, None)
+    mimic = det.profile_signal(_curves(0.5 * np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) * 1e-3), feats, fs,
+                               "bias_shear_softness", 1.0)
+    assert mimic["change_noise_units"] > 1 and mimic["change_beyond_bending_length"] < 1e-9
+    own = np.array([2.0, -1.0, 5.0, 0.0, -3.0, 0.0]) * 1e-3  # orthogonal to the bending length's shape
+    sig = det.profile_signal(_curves(own), feats, fs, "bias_shear_softness", 1.0)
+    assert sig["change_beyond_bending_length"] == pytest.approx(sig["change_noise_units"], rel=1e-9)
+    # half the magnitude, half the signal (the change is linear in m from 0)
+    half = det.profile_signal(_curves(own), feats, fs, "bias_shear_softness", 0.5)
+    assert half["change_beyond_bending_length"] == pytest.approx(0.5 * sig["change_beyond_bending_length"])
+    assert sig["expected_z"] > half["expected_z"] > 0
