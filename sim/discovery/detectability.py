@@ -333,7 +333,8 @@ def markdown(result: dict) -> str:
         lines += ["", "## off_centre: detection probability of the model-free placement test", "",
                   f"Monte Carlo ({pr['n_draws']} draws per point) of `select.placement_candidate` on {pr['captures']} "
                   f"captures laid at offset d with {1000 * pr['jitter_sd_m']:.1f} mm re-laying jitter per axis, read "
-                  "off with the gain and noise calibrated on the tables' rows (true placements reproduced from the seeds):",
+                  "off with the gain and noise calibrated on the rows of " + ", ".join(result["calibration_sources"])
+                  + " (true placements reproduced from the seeds, compared with the mean read off the meshes):",
                   "", "| fabric | read-off gain | read-off sd per capture mm (cases) | d at P = 0.5 mm | d at P = 0.9 mm | "
                   "P at d mm |", "|---|---|---|---|---|---|"]
         for b, v in pr["bins"].items():
@@ -354,6 +355,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tables", nargs="*", default=[], metavar="CONFUSION_JSON",
                     help="confusion tables whose rows count (and calibrate the placement read-off)")
     ap.add_argument("--dev", nargs="*", default=[], metavar="DEV_JSON", help="development-case rows (--dev-out files)")
+    ap.add_argument("--calibrate", nargs="*", metavar="CONFUSION_JSON",
+                    help="tables that calibrate the placement read-off (default: --tables); the read-off is model-free, "
+                         "so tables of an older selection code with the same generator and simulator count here")
     ap.add_argument("--run", nargs="*", metavar="CAUSE:MAGNITUDE:C_MM:SEED",
                     help="simulate and discover these development cases (one at a time) and append them to --dev-out")
     ap.add_argument("--dev-out", metavar="DEV_JSON")
@@ -410,10 +414,12 @@ def main(argv=None) -> int:
         rows += json.loads(Path(f).read_text())["rows"]
     result = {"sources": [f"table seed {t['meta']['seed']}" for t in tables] + [Path(f).name for f in args.dev],
               "limits": detection_limits(rows)}
-    if tables:
+    cal_tables = [json.loads(Path(f).read_text()) for f in args.calibrate] if args.calibrate else tables
+    if cal_tables:
         from sim.discovery.synthetic import PLACEMENT_JITTER_M
 
-        cal = calibrate_placement_readoff(tables)
+        cal = calibrate_placement_readoff(cal_tables)
+        result["calibration_sources"] = [f"table seed {t['meta']['seed']}" for t in cal_tables]
         offsets = [x / 1000 for x in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)]
         bins = {}
         for b, cb in cal.items():
