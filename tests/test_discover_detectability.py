@@ -137,4 +137,4 @@ def test_profile_signal_is_what_no_bending_length_can_mimic():
     # half the magnitude, half the signal (the change is linear in m from 0)
     half = det.profile_signal(_curves(own), feats, fs, "bias_shear_softness", 0.5)
     assert half["change_beyond_bending_length"] == pytest.approx(0.5 * sig["change_beyond_bending_length"])
-    assert sig["expected_z"] > half["expected_z"] > 0
+    assert sig["ideal_z"] > half["ideal_z"] > 0

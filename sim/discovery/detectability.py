@@ -252,8 +252,10 @@ class _CaptureRecorder:
 def profile_signal(curves, features: np.ndarray, fold_sets: Sequence[np.ndarray], cause: str, magnitude: float) -> dict:
     """Is a profile cause's signal there at all, before any rule? The simulated change of ``cause`` at
     ``magnitude`` (m: softening, or 1 - shear_ratio), minus its best fit by a bending-length shift (which the
-    null absorbs), in the units' noise (the per-feature weights the profile test uses), and the z that a
-    6-unit projection test would then expect: |residual change| / sd of one unit's projection x sqrt(units)."""
+    null absorbs), in the units' noise (the per-feature weights the profile test uses), and the ``ideal_z``
+    of a projection test that knew the direction and had no model error: |residual change| / sd of one
+    unit's projection x sqrt(units). An upper bound on the held-out test's z, which fits the direction
+    without the held-out unit and adds the curves' interpolation error to its variance."""
     from sim.discovery.profile import feature_weights, predict
 
     n_units = len(fold_sets)
@@ -271,7 +273,7 @@ def profile_signal(curves, features: np.ndarray, fold_sets: Sequence[np.ndarray]
     sd_proj = float(np.std(r_units @ u, ddof=1)) if np.linalg.norm(u) > 0 else float("nan")
     return {"change_noise_units": float(np.linalg.norm(d)), "change_beyond_bending_length": float(np.linalg.norm(resid)),
             "unit_projection_sd": sd_proj,
-            "expected_z": float(np.linalg.norm(resid) / sd_proj * math.sqrt(n_units)) if sd_proj > 0 else float("nan"),
+            "ideal_z": float(np.linalg.norm(resid) / sd_proj * math.sqrt(n_units)) if sd_proj > 0 else float("nan"),
             "change_mm": (1000 * curves.change(cause, magnitude, g0).mean(axis=0)).round(3).tolist(),
             "noise_mm": (1000 / w).round(3).tolist()}
 
@@ -291,7 +293,7 @@ def diagnose_profile(record: dict) -> dict:
 
     truth, curves, captures = record["truth"], record["curves"], record["captures"]
     fold_sets = folds(len(captures), None)
-    out = {"truth": truth, "variants": {}}
+    out = {"truth": truth, "verdict": record.get("verdict"), "variants": {}}
     if truth["cause"] in ("bias_shear_softness", "nonlinear_bending"):
         m = 1.0 - truth["params"]["shear_ratio"] if truth["cause"] == "bias_shear_softness" else truth["params"]["softening"]
         out["signal"] = profile_signal(curves, profile_features(captures), fold_sets, truth["cause"], m)
@@ -307,6 +309,34 @@ def diagnose_profile(record: dict) -> dict:
                                                   "signature_p", "signature_z", "significant")} for c in cands}
     out["rule"] = {"min_gain": MIN_GAIN, "alpha": ALPHA / 2}
     return out
+
+
+def diagnosis_markdown(diagnoses: dict) -> str:
+    """One row per diagnosed case: the truth, the signal a bending length cannot mimic, and the profile test
+    with the committed rules and with each noise term removed; which rule drops the cause."""
+    lines = ["| case | truth | c mm | change beyond c (noise units) | ideal z | committed: fit, pen. gain, p (z) | "
+             "no floor: p | no interp. error: p | dropped by | verdict |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, d in diagnoses.items():
+        t = d["truth"]
+        if t["cause"] not in ("bias_shear_softness", "nonlinear_bending"):
+            continue
+        c = d["variants"]["committed"][t["cause"]]
+        rule = d["rule"]
+        why = [w for w, bad in (("gain", c["gain_penalised"] < rule["min_gain"]),
+                                ("projection test", c["signature_p"] >= rule["alpha"])) if bad]
+        sig = d.get("signal", {})
+        lines.append(f"| {name} | {t['cause']} {_params_text(t['params'])} | {1000 * t['bending_length_m']:.0f} | "
+                     f"{sig.get('change_beyond_bending_length', float('nan')):.1f} of "
+                     f"{sig.get('change_noise_units', float('nan')):.1f} | {sig.get('ideal_z', float('nan')):.1f} | "
+                     f"{_params_text(c['params'])}, {c['gain_penalised']:.2f}, {c['signature_p']:.1e} "
+                     f"({c['signature_z']:.1f}) | {d['variants']['no feature floor'][t['cause']]['signature_p']:.1e} | "
+                     f"{d['variants']['no interpolation error'][t['cause']]['signature_p']:.1e} | "
+                     f"{', '.join(why) or '- (significant)'} | {d.get('verdict') or '?'} |")
+    return "\n".join(lines) + "\n"
+
+
+def _params_text(p: dict) -> str:
+    return ", ".join(f"{k} {v:.2f}" for k, v in p.items())
 
 
 def markdown(result: dict) -> str:
@@ -374,7 +404,12 @@ def main(argv=None) -> int:
         import pickle
 
         out = {Path(f).stem: diagnose_profile(pickle.loads(Path(f).read_bytes())) for f in args.diagnose}
-        sys.stdout.write(json.dumps(out, indent=1, default=str) + "\n")
+        if args.json_out and args.md_out:
+            atomic_write_text(Path(args.json_out), json.dumps(out, indent=1, default=str))
+            atomic_write_text(Path(args.md_out), "# Profile causes: which rule drops them (development cases)\n\n"
+                              + diagnosis_markdown(out))
+        else:
+            sys.stdout.write(json.dumps(out, indent=1, default=str) + "\n")
         return 0
     if args.run:
         if not args.dev_out:
@@ -401,7 +436,7 @@ def main(argv=None) -> int:
 
                 Path(args.keep).mkdir(parents=True, exist_ok=True)
                 (Path(args.keep) / (spec.replace(":", "_") + ".pkl")).write_bytes(
-                    pickle.dumps({"spec": spec, "truth": truth.to_dict(), "curves": rec.curves[-1],
+                    pickle.dumps({"spec": spec, "truth": truth.to_dict(), "verdict": row["verdict"], "curves": rec.curves[-1],
                                   "captures": caps.captures}))
         return 0
     if not (args.json_out and args.md_out):
