@@ -332,6 +332,14 @@ def diagnosis_markdown(diagnoses: dict) -> str:
                      f"({c['signature_z']:.1f}) | {d['variants']['no feature floor'][t['cause']]['signature_p']:.1e} | "
                      f"{d['variants']['no interpolation error'][t['cause']]['signature_p']:.1e} | "
                      f"{', '.join(why) or '- (significant)'} | {d.get('verdict') or '?'} |")
+    variants = list(next(iter(diagnoses.values()))["variants"]) if diagnoses else []
+    lines += ["", "Profile causes significant under each variant (a profile cause on a case whose truth is another "
+              "cause or none is a false alarm):", "",
+              "| case | truth | verdict | " + " | ".join(variants) + " |", "|---|---|---|" + "---|" * len(variants)]
+    for name, d in diagnoses.items():
+        cells = [", ".join(f"{c} {x['signature_p']:.0e}" for c, x in d["variants"][v].items() if x["significant"])
+                 or "-" for v in variants]
+        lines.append(f"| {name} | {d['truth']['cause']} | {d.get('verdict') or '?'} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
