@@ -16,9 +16,15 @@ Three sources, kept apart in the output:
   (:func:`calibrate_placement_readoff`: every table case's true per-capture placements are reproduced from
   its seeds, no simulation, and compared with the mean the method read off the meshes).
 
-Run: ``python -m sim.discovery.detectability OUT.json OUT.md --tables T.json ... [--dev DEV.json ...]`` and
-``python -m sim.discovery.detectability --run CAUSE:MAGNITUDE:C_MM:SEED ... --dev-out DEV.json`` (one heavy
-job: 6 captures + discovery, ~70 s CPU per case).
+And a diagnosis of the profile family (:func:`diagnose_profile`): with ``--run ... --keep DIR`` the curves
+and captures a case handed to the profile family are recorded (:class:`RecordProfileInputs`; the pipeline
+returns only their summary), and ``--diagnose`` re-runs the family's held-out comparison on them without
+simulating, with the committed rules and with each noise term removed, next to the truth's own signal
+beyond a bending-length shift (:func:`profile_signal`). It diagnoses; it does not change the method.
+
+Run: ``python -m sim.discovery.detectability OUT.json OUT.md --tables T.json ... [--dev DEV.json ...]``,
+``python -m sim.discovery.detectability --run CAUSE:MAGNITUDE:C_MM:SEED ... --dev-out DEV.json [--keep DIR]``
+(one heavy job: 6 captures + discovery, 30-45 s CPU per case) and ``python -m sim.discovery.detectability OUT.json OUT.md --diagnose DIR/*.pkl``.
 """
 
 from __future__ import annotations
@@ -425,7 +431,6 @@ def main(argv=None) -> int:
         from sim.discovery.confusion import run_truth
 
         path = Path(args.dev_out)
-        rows = json.loads(path.read_text())["rows"] if path.exists() else []
         for spec in args.run:
             try:
                 cause, mag, c_mm, seed = spec.split(":")
@@ -436,6 +441,8 @@ def main(argv=None) -> int:
             with RecordProfileInputs() as rec, _CaptureRecorder() as caps:
                 row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
             row.update({"case": f"dev {spec}", "source": f"dev seed {seed}", "cpu_seconds": time.process_time() - t_cpu})
+            # re-read before writing: another run may have added rows meanwhile (one case = one row, by name)
+            rows = [r for r in (json.loads(path.read_text())["rows"] if path.exists() else []) if r["case"] != row["case"]]
             rows.append(row)
             sys.stderr.write(f"detectability: {spec} -> {row['verdict']} {row['params']}\n")
             atomic_write_text(path, json.dumps({"rows": rows}, indent=1, default=str))
