@@ -138,3 +138,16 @@ def test_profile_signal_is_what_no_bending_length_can_mimic():
     half = det.profile_signal(_curves(own), feats, fs, "bias_shear_softness", 0.5)
     assert half["change_beyond_bending_length"] == pytest.approx(0.5 * sig["change_beyond_bending_length"])
     assert sig["ideal_z"] > half["ideal_z"] > 0
+
+
+def test_false_causes_counts_none_cases_and_lists_what_was_named():
+    rows = [{"truth": {"cause": "none", "params": {}, "bending_length_m": 0.015}, "verdict": "none", "candidates": []},
+            {"truth": {"cause": "none", "params": {}, "bending_length_m": 0.015}, "verdict": "bending_anisotropy",
+             "candidates": [{"cause": "bending_anisotropy", "signature_p": 0.0049, "significant": True}],
+             "source": "dev seed 60"},
+            {"truth": {"cause": "none", "params": {}, "bending_length_m": 0.03}, "verdict": "none", "candidates": []},
+            _row("off_centre", 3.0, 0.03, "off_centre", True)]
+    fc = det.false_causes(rows)
+    assert fc["soft"]["cases"] == 2 and fc["stiff"] == {"cases": 1, "named": []}
+    assert fc["soft"]["named"] == [{"verdict": "bending_anisotropy", "c_mm": 15.0, "signature_p": 0.0049,
+                                    "source": "dev seed 60"}]

@@ -93,6 +93,21 @@ def detection_limits(rows: Sequence[dict]) -> dict:
     return out
 
 
+def false_causes(rows: Sequence[dict]) -> dict:
+    """The ``none`` cases per stiffness bin: how many, and those where a cause was named (with its signature p)."""
+    out: dict = {}
+    for r in rows:
+        if r["truth"]["cause"] != "none":
+            continue
+        cell = out.setdefault(stiffness_bin(r["truth"]["bending_length_m"]), {"cases": 0, "named": []})
+        cell["cases"] += 1
+        if r["verdict"] != "none":
+            p = next((c["signature_p"] for c in r.get("candidates", []) if c["cause"] == r["verdict"]), None)
+            cell["named"].append({"verdict": r["verdict"], "c_mm": 1000 * r["truth"]["bending_length_m"],
+                                  "signature_p": p, "source": r.get("source", "?")})
+    return out
+
+
 def true_placements(seed: int, index: int, n_captures: int) -> np.ndarray:
     """(M,) complex, m: every capture's true placement (systematic offset + re-laying jitter) of case ``index``
     of the confusion table of generator ``seed``, reproduced from its seeds without simulating."""
@@ -372,6 +387,15 @@ def markdown(result: dict) -> str:
             num = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
             lines.append(f"| {cause} ({UNITS[cause]}) | {b} | {num(cell['weakest_named'])} | "
                          f"{num(cell['weakest_significant'])} | {num(cell['strongest_missed'])} | {cases} |")
+    nc = result.get("none_cases")
+    if nc:
+        lines += ["", "## Causes named on `none` cases", "", "| fabric | none cases | cause named (c mm, signature p, source) |",
+                  "|---|---|---|"]
+        for b in ("soft", "stiff"):
+            if b in nc:
+                named = "; ".join(f"{x['verdict']} ({x['c_mm']:.0f}, p {x['signature_p']:.1e}, {x['source']})"
+                                  for x in nc[b]["named"]) or "-"
+                lines.append(f"| {b} | {nc[b]['cases']} | {named} |")
     pr = result.get("offset_power")
     if pr:
         lines += ["", "## off_centre: detection probability of the model-free placement test", "",
@@ -463,7 +487,7 @@ def main(argv=None) -> int:
     for f in args.dev:
         rows += json.loads(Path(f).read_text())["rows"]
     result = {"sources": [f"table seed {t['meta']['seed']}" for t in tables] + [Path(f).name for f in args.dev],
-              "limits": detection_limits(rows)}
+              "limits": detection_limits(rows), "none_cases": false_causes(rows)}
     cal_tables = [json.loads(Path(f).read_text()) for f in args.calibrate] if args.calibrate else tables
     if cal_tables:
         from sim.discovery.synthetic import PLACEMENT_JITTER_M
