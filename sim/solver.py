@@ -140,7 +140,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
           block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None,
-          wide: bool = False) -> SolveResult:
+          wide: bool = False, tail_damping: float | None = None, tail_checks: int = 5,
+          tail_speed: float = 2e-2) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
@@ -155,7 +156,10 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     ``block_dim``: threads per CUDA block (Warp's default 256). ``skip_held=False`` gives the fast kernel
     threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
     on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up. ``wide=True`` gives
-    the fast kernel vec4 state arrays instead (one 16-byte load per neighbour on CUDA; overrides ``soa``)."""
+    the fast kernel vec4 state arrays instead (one 16-byte load per neighbour on CUDA; overrides ``soa``).
+    ``tail_damping`` (1/s, None: off): a cloth whose window speed has fallen at ``tail_checks`` consecutive
+    checks and is below ``tail_speed`` (m/s) switches to this damping for the rest of its solve (the
+    equilibrium of the damped static problem does not depend on the damping; the path to it does)."""
     import warp as wp
 
     kernel = DEFAULT_KERNEL if kernel is None else kernel
@@ -222,6 +226,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         use_graph = wp.get_device(device).is_cuda
     steps = np.zeros(B, dtype=np.int64)
     quiet = np.zeros(B, dtype=np.int64)
+    falling = np.zeros(B, dtype=np.int64)  # consecutive checks with a falling window speed (tail damping)
+    prev_speed = np.full(B, np.inf)
+    tail_on = np.zeros(B, dtype=bool)
     converged = np.zeros(B, dtype=bool)
     failure: list = [None] * B
     last = np.zeros((B, K.NSTAT))
@@ -248,6 +255,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             history.append((done, st[:, K.S_DISP] / (n * model.prm[:, K.P_DT]), st[:, K.S_RESID].copy()))
         steps[live] += n
         changed = False
+        retuned = False
         for b in np.flatnonzero(live):
             last[b] = st[b]
             why = None
@@ -265,12 +273,20 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             window_speed = st[b, K.S_DISP] / (n * model.prm[b, K.P_DT])
             last[b, K.S_SPEED] = window_speed
             quiet[b] = quiet[b] + 1 if window_speed < speed_tol else 0
+            if tail_damping is not None and not tail_on[b]:
+                falling[b] = falling[b] + 1 if window_speed < prev_speed[b] else 0
+                prev_speed[b] = window_speed
+                if falling[b] >= tail_checks and window_speed < tail_speed:
+                    tail_on[b] = True
+                    prm[b, K.P_DAMP] = tail_damping
+                    retuned = True
             if quiet[b] >= 2:
                 converged[b] = True
                 prm[b, K.P_FROZEN] = 1.0
                 changed = True
-        if changed:
+        if changed or retuned:
             model.prm_wp.assign(prm)
+        if changed:
             if fast and not np.all(prm[:, K.P_FROZEN] > 0.5):  # drop the frozen cloths' nodes: re-pack, re-capture
                 pack_launches()
                 graph = None
