@@ -11,7 +11,8 @@ A cloth's trajectory does not depend on where it is stopped or on its batch, so 
     PYTHONPATH=. python benchmarks/sim_speed_study.py --dt gershgorin --json /tmp/study_g.json
     PYTHONPATH=. python benchmarks/sim_speed_study.py --dt exact --json /tmp/study_e.json
 
-``--dt exact`` replaces the time step's membrane bound 4 k_s + 8 k_d by the lattice's exact 4 k_s + 4 k_d.
+``--dt gershgorin`` uses the earlier default time step (membrane bound 4 k_s + 8 k_d), ``--dt exact`` the
+lattice's exact 4 k_s + 4 k_d (sim.builder.stable_dt's default since this study).
 """
 
 from __future__ import annotations
@@ -32,10 +33,12 @@ from sim.params import ClothParams
 from sim.solver import solve
 
 
-def exact_dt(p: ClothParams, h: float, mass: float) -> float:
-    """DT_SAFETY of 2/omega_max with the lattice's exact membrane eigenvalue 4 k_s + 4 k_d (docs/simulator.md)."""
+def membrane_dt(p: ClothParams, h: float, mass: float, diagonal_factor: float) -> float:
+    """DT_SAFETY of 2/omega_max with the springs' bound 4 k_s + diagonal_factor k_d: 8 is the Gershgorin
+    bound of the earlier default, 4 the lattice's exact maximum (sim.builder.stable_dt now)."""
     cx, cy, ct = p.stencil_weights()
-    lam = 4.0 * p.stretch_stiffness + 4.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
+    lam = (4.0 * p.stretch_stiffness + diagonal_factor * p.shear_stiffness * p.shear_ratio
+           + 16.0 * (cx + cy + ct) / h**2)
     return DT_SAFETY * 2.0 * math.sqrt(mass / lam)
 
 
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-steps", type=int, default=80000)
     ap.add_argument("--check-every", type=int, default=200)
     ap.add_argument("--snap-every", type=int, default=1000)
-    ap.add_argument("--tail-damping", type=float, default=None, help="solve(tail_damping=...), 1/s")
+    ap.add_argument("--tail-damping", default=None, help="solve(tail_damping=...): 1/s or 'critical'")
     ap.add_argument("--tail-checks", type=int, default=5)
     ap.add_argument("--tail-speed", type=float, default=2e-2)
     ap.add_argument("--json", required=True)
@@ -88,9 +91,9 @@ def main(argv=None) -> int:
             params.append(ClothParams.from_bending_length(c))
             seeds.append(s)
     model, init = build_drape_model(params, seeds)
-    if args.dt == "exact":
-        for b, p in enumerate(params):
-            model.prm[b, K.P_DT] = exact_dt(p, model.grid.h, float(model.prm[b, K.P_MASS]))
+    for b, p in enumerate(params):  # explicit either way, so that old runs stay reproducible
+        model.prm[b, K.P_DT] = membrane_dt(p, model.grid.h, float(model.prm[b, K.P_MASS]),
+                                           8.0 if args.dt == "gershgorin" else 4.0)
     B, ncell = len(params), model.grid.ncell
     tols = sorted(args.tols)
     quiet = np.zeros((B, len(tols)), dtype=int)
@@ -127,7 +130,8 @@ def main(argv=None) -> int:
 
     t0, c0 = time.perf_counter(), time.process_time()
     res = solve(model, init, max_steps=args.max_steps, check_every=args.check_every, speed_tol=args.ref_tol,
-                kernel="fast", callback=callback, tail_damping=args.tail_damping, tail_checks=args.tail_checks,
+                kernel="fast", callback=callback, tail_damping=(None if args.tail_damping is None else args.tail_damping if args.tail_damping == "critical"
+                              else float(args.tail_damping)), tail_checks=args.tail_checks,
                 tail_speed=args.tail_speed)
     step_wall, step_cpu = time.perf_counter() - t0, time.process_time() - c0
     print(f"stepping {step_wall:.0f} s wall, {step_cpu:.0f} s CPU, {int(res.steps.sum())} cloth-steps", flush=True)
@@ -156,6 +160,7 @@ def main(argv=None) -> int:
             dc, nodes = quick_dc_nodes(model, pos.astype(np.float64), p)
             path.append((int(s), dc, nodes))
         drapes.append({"c": p.bending_length, "seed": seed, "dt": float(model.prm[b, K.P_DT]),
+                       "final_damping": float(res.damping[b]),
                        "reference": {"tol": args.ref_tol, "steps": int(res.steps[b]),
                                      "converged": bool(res.converged[b]), "dc": ref[0], "nodes": ref[1],
                                      "quick_dc": ref_quick[0], "quick_nodes": ref_quick[1]},

@@ -82,12 +82,14 @@ def strip_free_length(grid: Grid, clamped_columns: int = 2) -> float:
 def stable_dt(p: ClothParams, h: float, mass: float | None = None) -> float:
     """Time step at DT_SAFETY of the stability limit of symplectic Euler, dt < 2/omega_max.
 
-    omega_max^2 = lambda_max / m with a Gershgorin-type bound on the stiffness's largest eigenvalue per
-    displacement component: axial springs give 4 k_s + 8 k_d and the three bending stencils
-    16 (c_x + c_y + c_t) / h^2 (tight for the checkerboard mode). Implicit damping adds no limit.
+    omega_max^2 = lambda_max / m, bounded by the sum of the springs' and the bending stencils' largest
+    eigenvalues (Weyl): the spring lattice's is at most 4 k_s + 4 k_d (exact for the infinite lattice, at the
+    wave vector (pi, 0); a cut or held lattice has less by interlacing; tests/test_sim_speed.py), the three
+    bending stencils' at most 16 (c_x + c_y + c_t) / h^2 (Gershgorin per displacement component, tight for
+    the checkerboard mode). Implicit damping adds no limit.
     """
     cx, cy, ct = p.stencil_weights()
-    lam = 4.0 * p.stretch_stiffness + 8.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
+    lam = 4.0 * p.stretch_stiffness + 4.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
     mass = p.areal_density * h * h if mass is None else mass
     return DT_SAFETY * 2.0 * math.sqrt(mass / lam)
 

@@ -18,6 +18,7 @@ A converged cloth is frozen while the others run on.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 
@@ -89,6 +90,7 @@ class SolveResult:
     cpu_seconds: float  # CPU time of this process during the stepping (on a shared machine: the load-free cost)
     compile_seconds: float  # Warp module compile (or kernel-cache load) time
     sim_time: np.ndarray  # (B,) simulated seconds
+    damping: np.ndarray | None = None  # (B,) damping (1/s) each cloth ended with (differs where tail_damping switched it)
 
 
 _COMPILED: set = set()
@@ -140,7 +142,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
           speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
           block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None,
-          wide: bool = False, tail_damping: float | None = None, tail_checks: int = 5,
+          wide: bool = False, tail_damping: float | str | None = None, tail_checks: int = 5,
           tail_speed: float = 2e-2) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
@@ -159,7 +161,10 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     the fast kernel vec4 state arrays instead (one 16-byte load per neighbour on CUDA; overrides ``soa``).
     ``tail_damping`` (1/s, None: off): a cloth whose window speed has fallen at ``tail_checks`` consecutive
     checks and is below ``tail_speed`` (m/s) switches to this damping for the rest of its solve (the
-    equilibrium of the damped static problem does not depend on the damping; the path to it does)."""
+    equilibrium of the damped static problem does not depend on the damping; the path to it does).
+    ``"critical"``: the damping that damps the creeping mode critically, 2 sqrt(r (c - r)) for a window
+    speed decaying at the rate r (1/s) under damping c (an overdamped mode of frequency w decays at
+    r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; a tail that already decays at r >= 0.4 c keeps c."""
     import warp as wp
 
     kernel = DEFAULT_KERNEL if kernel is None else kernel
@@ -227,7 +232,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     steps = np.zeros(B, dtype=np.int64)
     quiet = np.zeros(B, dtype=np.int64)
     falling = np.zeros(B, dtype=np.int64)  # consecutive checks with a falling window speed (tail damping)
-    prev_speed = np.full(B, np.inf)
+    prev_speed = np.full(B, -np.inf)  # the first check starts a run
+    run_start = np.zeros(B)  # window speed at the start of the current falling run (tail damping)
     tail_on = np.zeros(B, dtype=bool)
     converged = np.zeros(B, dtype=bool)
     failure: list = [None] * B
@@ -274,12 +280,23 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             last[b, K.S_SPEED] = window_speed
             quiet[b] = quiet[b] + 1 if window_speed < speed_tol else 0
             if tail_damping is not None and not tail_on[b]:
-                falling[b] = falling[b] + 1 if window_speed < prev_speed[b] else 0
+                if window_speed < prev_speed[b]:
+                    falling[b] += 1
+                else:
+                    falling[b], run_start[b] = 0, window_speed
                 prev_speed[b] = window_speed
                 if falling[b] >= tail_checks and window_speed < tail_speed:
                     tail_on[b] = True
-                    prm[b, K.P_DAMP] = tail_damping
-                    retuned = True
+                    damp = float(prm[b, K.P_DAMP])
+                    if tail_damping == "critical":
+                        rate = math.log(run_start[b] / max(window_speed, 1e-30)) / (falling[b] * n * float(prm[b, K.P_DT]))
+                        new = (2.0 * math.sqrt(rate * (damp - rate)) if rate < 0.4 * damp else damp)
+                        new = min(max(new, 0.25 * damp), damp)
+                    else:
+                        new = float(tail_damping)
+                    if new != damp:
+                        prm[b, K.P_DAMP] = new
+                        retuned = True
             if quiet[b] >= 2:
                 converged[b] = True
                 prm[b, K.P_FROZEN] = 1.0
@@ -313,4 +330,4 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                        speed=last[:, K.S_SPEED].copy(), residual=last[:, K.S_RESID].copy(),
                        strain=last[:, K.S_STRAIN].copy(), seconds=seconds, cpu_seconds=cpu_seconds,
                        compile_seconds=compile_s,
-                       sim_time=steps * model.dt())
+                       sim_time=steps * model.dt(), damping=prm[:, K.P_DAMP].astype(np.float64))
