@@ -130,7 +130,7 @@ def main(argv=None) -> int:
 
     t0, c0 = time.perf_counter(), time.process_time()
     res = solve(model, init, max_steps=args.max_steps, check_every=args.check_every, speed_tol=args.ref_tol,
-                kernel="fast", callback=callback, tail_damping=(None if args.tail_damping is None else args.tail_damping if args.tail_damping == "critical"
+                kernel="fast", callback=callback, tail_damping=(None if args.tail_damping is None else args.tail_damping if args.tail_damping in ("critical", "auto")
                               else float(args.tail_damping)), tail_checks=args.tail_checks,
                 tail_speed=args.tail_speed)
     step_wall, step_cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -164,7 +164,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     equilibrium of the damped static problem does not depend on the damping; the path to it does).
     ``"critical"``: the damping that damps the creeping mode critically, 2 sqrt(r (c - r)) for a window
     speed decaying at the rate r (1/s) under damping c (an overdamped mode of frequency w decays at
-    r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; a tail that already decays at r >= 0.4 c keeps c."""
+    r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; ``"auto"``: c/2 for such a tail. With either, a tail
+    that already decays at r >= 0.4 c (not an overdamped creep) keeps c."""
     import warp as wp
 
     kernel = DEFAULT_KERNEL if kernel is None else kernel
@@ -288,10 +289,14 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                 if falling[b] >= tail_checks and window_speed < tail_speed:
                     tail_on[b] = True
                     damp = float(prm[b, K.P_DAMP])
-                    if tail_damping == "critical":
+                    if tail_damping in ("critical", "auto"):
                         rate = math.log(run_start[b] / max(window_speed, 1e-30)) / (falling[b] * n * float(prm[b, K.P_DT]))
-                        new = (2.0 * math.sqrt(rate * (damp - rate)) if rate < 0.4 * damp else damp)
-                        new = min(max(new, 0.25 * damp), damp)
+                        if rate >= 0.4 * damp:  # not an overdamped creep: less damping would only make it ring
+                            new = damp
+                        elif tail_damping == "auto":
+                            new = 0.5 * damp
+                        else:
+                            new = min(max(2.0 * math.sqrt(rate * (damp - rate)), 0.25 * damp), damp)
                     else:
                         new = float(tail_damping)
                     if new != damp:

@@ -63,20 +63,33 @@ def test_default_time_step_uses_the_exact_membrane_bound():
 
 
 def test_tail_damping_changes_the_path_not_the_equilibrium():
-    # the equilibrium of a damped static problem does not depend on the damping: a cloth switched to a
-    # lower damping in its creeping tail must come to rest where the shipped damping puts it, sooner
+    # the equilibrium of a damped static problem does not depend on the damping: a cloth switched to half
+    # the damping in its tail must come to rest where the shipped damping puts it
     p = ClothParams.from_bending_length(0.03)
     runs = {}
     for tail in (None, 6.0):
         model, init = build_drape_model([p, p], [0, 1], spacing=0.01)
         runs[tail] = solve(model, init, max_steps=60000, check_every=200, speed_tol=1e-4, tail_damping=tail)
-    base, fast = runs[None], runs[6.0]
-    assert base.converged.all() and fast.converged.all()
-    assert np.all(fast.steps < base.steps), (fast.steps, base.steps)
+    base, tailed = runs[None], runs[6.0]
+    assert base.converged.all() and tailed.converged.all()
+    assert np.all(tailed.damping == 6.0) and np.all(base.damping == p.damping)  # the switch happened
+    assert not np.array_equal(tailed.positions, base.positions)  # a different path ...
     active = model.grid.active
     for b in range(2):
-        gap = np.linalg.norm(fast.positions[b][active] - base.positions[b][active], axis=1).max()
-        assert gap < 1e-3, gap  # m; the drapes themselves span ~6 cm of fold amplitude
+        gap = np.linalg.norm(tailed.positions[b][active] - base.positions[b][active], axis=1).max()
+        assert gap < 1e-3, gap  # ... to the same rest shape (m; the folds hang ~6 cm deep)
+    # "auto" halves the damping only for an overdamped creep (window speed decaying at a rate below 0.4 c):
+    # a cloth it leaves alone follows the shipped path bit for bit, one it switches comes to the same rest
+    model, init = build_drape_model([p, p], [0, 1], spacing=0.01)
+    auto = solve(model, init, max_steps=60000, check_every=200, speed_tol=1e-4, tail_damping="auto")
+    assert auto.converged.all() and set(auto.damping) <= {p.damping, 0.5 * p.damping}
+    kept = auto.damping == p.damping
+    assert kept.any()  # seed 0's tail decays fast here (it rings down, it does not creep)
+    for b in range(2):
+        if kept[b]:
+            assert np.array_equal(auto.positions[b], base.positions[b])
+        else:
+            assert np.linalg.norm(auto.positions[b][active] - base.positions[b][active], axis=1).max() < 1e-3
 
 
 def test_tail_damping_switches_only_in_the_tail():

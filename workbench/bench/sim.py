@@ -3,13 +3,15 @@
 One call measures everything issue 3 asks for, on the chosen device:
 - ``compile``: cold compile of the kernel module (fresh kernel cache, in a subprocess) and warm load;
 - ``single``: one drape (c = 2 cm) to equilibrium at the default resolution, a few seeds: steps, seconds;
+- ``every_seed``: one drape per solve for 12 seeds at c = 1.2 / 2 / 3 cm: the slowest seed's CPU time;
 - ``throughput``: a fixed number of steps for batches of 1 .. 2000 drapes (CUDA) or 1 .. 16 (CPU):
   vertex-steps per second (active particles x steps / wall seconds, compile excluded);
 - ``equilibrium_batch``: a batch of drapes with bending lengths 0.8 - 4 cm to equilibrium: time per drape;
 - ``bandwidth``: bytes moved per particle-step and the memory-bandwidth floor where the card is known;
 - ``consistency`` (CUDA only): the same drape on CPU and CUDA, compared by node positions and a
   numpy-only drape coefficient.
-- ``newton``: Newton's cloth solver on the same problem when the ``newton`` package is installed.
+- ``newton``: Newton's cloth solver on the same problem when the ``newton`` package is installed
+  (``python -m workbench.bench.sim --no-newton`` skips it).
 
 Only numpy and warp are needed (the GPU machine may have nothing else), so the DC here is a numpy polar
 envelope of the mesh, not scanner_io.measure.
@@ -107,6 +109,32 @@ def _single(device, seeds, spacing):
     return {"bending_length_m": 0.02, "runs": rows, "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
             "cpu_seconds_mean": float(np.mean([r["cpu_seconds"] for r in rows])),
             "steps_mean": float(np.mean([r["steps"] for r in rows]))}
+
+
+def _every_seed(device, lengths, seeds, spacing):
+    """One drape per solve to equilibrium for every (bending length, seed): the slowest seed, not the mean,
+    decides whether "one drape in under 2 s" holds (issue #3, goal B)."""
+    from sim.builder import build_drape_model
+    from sim.solver import solve
+
+    rows = []
+    for c in lengths:
+        for seed in seeds:
+            model, init = build_drape_model([_params(c)], [seed], spacing=spacing, device=device)
+            res = solve(model, init, check_every=200)
+            rows.append({"bending_length_m": c, "seed": seed, "steps": int(res.steps[0]),
+                         "converged": bool(res.converged[0]), "seconds": res.seconds, "cpu_seconds": res.cpu_seconds})
+        done = [r for r in rows if r["bending_length_m"] == c]
+        _log(f"every seed, c = {c * 100:g} cm: max {max(r['cpu_seconds'] for r in done):.2f} CPU-s, "
+             f"max {max(r['steps'] for r in done)} steps")
+    cpu = np.array([r["cpu_seconds"] for r in rows])
+    return {"bending_lengths_m": list(lengths), "seeds": list(seeds), "runs": rows,
+            "converged": int(sum(r["converged"] for r in rows)), "drapes": len(rows),
+            "cpu_seconds_mean": float(cpu.mean()), "cpu_seconds_max": float(cpu.max()),
+            "seconds_max": float(max(r["seconds"] for r in rows)),
+            "steps_mean": float(np.mean([r["steps"] for r in rows])), "steps_max": int(max(r["steps"] for r in rows)),
+            "cpu_seconds_per_step": float(cpu.sum() / sum(r["steps"] for r in rows)),
+            "drapes_over_2_cpu_s": int((cpu > 2.0).sum())}
 
 
 def _throughput(device, batches, steps, spacing):
@@ -217,6 +245,7 @@ def run(args) -> dict:
     result["compile"] = {"cold_seconds": None if quick else _cold_compile_seconds(device),
                          "warm_load_seconds": load_kernels(device)}
     result["single"] = _single(device, [0] if quick else [0, 1, 2], spacing)
+    result["every_seed"] = _every_seed(device, [0.012, 0.02, 0.03], range(2) if quick else range(12), spacing)
     if dev.is_cuda:
         batches = [1, 10, 100] if quick else [1, 10, 100, 1000, 2000]
         steps = 400 if quick else 2000
@@ -245,6 +274,8 @@ def run(args) -> dict:
         result["consistency"] = _consistency(spacing)
     if quick:  # Newton's first CPU compile alone takes minutes
         result["newton"] = {"available": None, "reason": "skipped with --quick"}
+    elif getattr(args, "no_newton", False):
+        result["newton"] = {"available": None, "reason": "skipped with --no-newton"}
     else:
         _log("newton comparison")
         result["newton"] = _newton(device, quick, spacing, result["single"])
@@ -265,6 +296,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kernel", choices=["reference", "fast"], default=None,
                     help="step kernel for every solve (default: sim.solver.DEFAULT_KERNEL)")
+    ap.add_argument("--no-newton", action="store_true", help="skip the Newton comparison (minutes on a CPU)")
     ap.add_argument("--json", default="-")
     args = ap.parse_args(argv)
     if args.kernel:
