@@ -15,10 +15,11 @@ import numpy as np
 from sim.builder import DEFAULT_SPACING, build_drape_model
 from sim.mesh import grid_mesh
 from sim.params import ClothParams
+from sim import solver
 from sim.solver import solve
 
 DEFAULT_MAX_STEPS = 40000
-DEFAULT_SPEED_TOL = 1e-3  # m/s, window-averaged (sim/solver.py)
+DEFAULT_SPEED_TOL = solver.DEFAULT_SPEED_TOL  # m/s, window-averaged (sim/solver.py)
 
 
 @dataclasses.dataclass

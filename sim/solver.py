@@ -10,9 +10,17 @@ Convergence test, evaluated every ``check_every`` steps for every cloth: the lar
 the window divided by the window's duration (a window-averaged speed) is below ``speed_tol`` (m/s) at two
 consecutive checks. (The instantaneous speed carries float32 round-off jitter of about omega_max times
 the position ulp, ~1e-4 m/s, which the window average removes.) With damping c, a residual force F on a node of mass m drives
-it at about F/(m c), so this bounds the residual to m c speed_tol (reported as ``residual``, the largest
-|net force| / (m g) including the contact reaction; float32 round-off alone leaves about 1e-2 of it).
+it at about F/(m c), so this bounds the residual to m c speed_tol (exactly: the net force averaged over
+the window is m (dv + c dx) / T for a free node, and dv is negligible in the tail), i.e. 0.24 % of a node's
+weight at the default 2 mm/s and c = 12 1/s. The instantaneous ``residual`` reported (the largest
+|net force| / (m g) including the contact reaction) is float32-limited: round-off alone leaves about 1e-2.
 A converged cloth is frozen while the others run on.
+
+Tail damping (``tail_damping``, default "auto"): once a cloth's window speed falls steadily but slowly (an
+overdamped creep of a fold: decay rate r < 0.4 c), its damping is halved for the rest of the solve. An
+overdamped mode of frequency w decays at about w^2 / c, so less damping reaches the same rest shape sooner;
+the equilibrium of the damped static problem does not depend on c (measured: the 36 study drapes' rest
+shapes agree with and without it to 0.01 DC points). The convergence bound above then tightens with c.
 """
 
 from __future__ import annotations
@@ -33,6 +41,13 @@ BLOWUP_STRAIN = 0.5  # springs stretched by 50 % mean the explicit step has dive
 # The step kernel solve uses unless told: "reference" (kernels.step_kernel) until the fast kernel's GPU speed-up
 # is measured (benchmarks/gpu/kernel_compare.py); both give the same result (tests/test_sim_kernels_fast.py).
 DEFAULT_KERNEL = "reference"
+# Convergence defaults (docs/simulator.md, "Steps to equilibrium"): stop when the window-averaged speed is below
+# 2 mm/s at two consecutive checks, i.e. the persisting net force on every node is below c * 2 mm/s / g =
+# 0.24 % of its weight at the shipped damping c = 12 1/s (0.12 % once the tail damping has halved c).
+# Measured on 36 drapes (c = 1.2 / 2 / 3 cm x 12 seeds, 6 mm): DC within 0.059 points of the drape run on to
+# 0.1 mm/s, -18 / -26 / -27 % steps against the earlier 1 mm/s without tail damping.
+DEFAULT_SPEED_TOL = 2e-3  # m/s
+DEFAULT_TAIL_DAMPING = "auto"  # halve the damping of an overdamped creeping tail (see solve)
 
 
 class InstabilityError(RuntimeError):
@@ -139,10 +154,10 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
 
 
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
-          speed_tol: float = 1e-3, progress: bool = False, raise_on_failure: bool = True,
+          speed_tol: float = DEFAULT_SPEED_TOL, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
           block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None,
-          wide: bool = False, tail_damping: float | str | None = None, tail_checks: int = 5,
+          wide: bool = False, tail_damping: float | str | None = DEFAULT_TAIL_DAMPING, tail_checks: int = 5,
           tail_speed: float = 2e-2) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
@@ -159,13 +174,14 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     threads for the held nodes too, ``soa`` picks the fast kernel's state layout (default: structure-of-arrays
     on CUDA, vec3 on the CPU); both only for the benchmark's attribution of the speed-up. ``wide=True`` gives
     the fast kernel vec4 state arrays instead (one 16-byte load per neighbour on CUDA; overrides ``soa``).
-    ``tail_damping`` (1/s, None: off): a cloth whose window speed has fallen at ``tail_checks`` consecutive
+    ``tail_damping`` (1/s, None: off; default DEFAULT_TAIL_DAMPING): a cloth whose window speed has fallen at ``tail_checks`` consecutive
     checks and is below ``tail_speed`` (m/s) switches to this damping for the rest of its solve (the
     equilibrium of the damped static problem does not depend on the damping; the path to it does).
     ``"critical"``: the damping that damps the creeping mode critically, 2 sqrt(r (c - r)) for a window
     speed decaying at the rate r (1/s) under damping c (an overdamped mode of frequency w decays at
-    r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; ``"auto"``: c/2 for such a tail. With either, a tail
-    that already decays at r >= 0.4 c (not an overdamped creep) keeps c."""
+    r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; ``"auto"``: c/2 for such a tail. With either, a run
+    that decays at r >= 0.4 c (ringing down, not an overdamped creep) keeps c, and the next falling run is
+    judged afresh; a cloth switches at most once."""
     import warp as wp
 
     kernel = DEFAULT_KERNEL if kernel is None else kernel
@@ -287,7 +303,6 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                     falling[b], run_start[b] = 0, window_speed
                 prev_speed[b] = window_speed
                 if falling[b] >= tail_checks and window_speed < tail_speed:
-                    tail_on[b] = True
                     damp = float(prm[b, K.P_DAMP])
                     if tail_damping in ("critical", "auto"):
                         rate = math.log(run_start[b] / max(window_speed, 1e-30)) / (falling[b] * n * float(prm[b, K.P_DT]))
@@ -300,8 +315,11 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                     else:
                         new = float(tail_damping)
                     if new != damp:
+                        tail_on[b] = True
                         prm[b, K.P_DAMP] = new
                         retuned = True
+                    else:  # a fast decay (ringing down, not creeping): watch the next falling run
+                        falling[b], run_start[b] = 0, window_speed
             if quiet[b] >= 2:
                 converged[b] = True
                 prm[b, K.P_FROZEN] = 1.0
