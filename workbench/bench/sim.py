@@ -199,7 +199,10 @@ def _newton(device, quick, spacing, ours: dict):
     from sim.newton_compare import newton_drape
 
     max_steps = 100 if quick else (20000 if wp_is_cuda(device) else 600)
-    r = newton_drape(_params(), 0, spacing=spacing, device=device, max_steps=max_steps)
+    from sim.solver import DEFAULT_SPEED_TOL
+
+    # the same stopping rule and tolerance as ours (equal-tolerance comparison)
+    r = newton_drape(_params(), 0, spacing=spacing, device=device, max_steps=max_steps, speed_tol=DEFAULT_SPEED_TOL)
     v, f = r.pop("vertices"), r.pop("faces")
     r["dc_percent_approx"] = quick_dc(v, f)
     r["seconds_per_step"] = r["seconds"] / max(r["steps"], 1)
