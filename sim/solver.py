@@ -184,6 +184,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     judged afresh; a cloth switches at most once."""
     import warp as wp
 
+    if tail_damping is not None and tail_damping not in ("auto", "critical") and not (
+            isinstance(tail_damping, (int, float)) and math.isfinite(tail_damping) and tail_damping >= 0):
+        raise ValueError(f"tail_damping must be None, 'auto', 'critical' or a damping >= 0 in 1/s, got {tail_damping!r}")
     kernel = DEFAULT_KERNEL if kernel is None else kernel
     if kernel not in ("fast", "reference"):
         raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")

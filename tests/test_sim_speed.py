@@ -101,3 +101,11 @@ def test_tail_damping_switches_only_in_the_tail():
     b = solve(model, init, max_steps=600, check_every=200, speed_tol=0.0, tail_damping=6.0, tail_speed=1e-3)
     assert np.array_equal(a.positions, b.positions)
     assert model.prm[0, K.P_DAMP] == pytest.approx(p.damping)  # the model's own table is left alone
+
+
+@pytest.mark.parametrize("bad", ["fast", -1.0, float("nan")])
+def test_bad_tail_damping_is_refused(bad):
+    p = ClothParams.from_bending_length(0.02)
+    model, init = build_drape_model([p], [0], spacing=0.01)
+    with pytest.raises(ValueError, match="tail_damping"):
+        solve(model, init, max_steps=10, tail_damping=bad)
