@@ -108,6 +108,36 @@ def triangle_strain_metrics(garment: Garment, positions: np.ndarray) -> dict:
     return out
 
 
+TOUCH = 1.5e-3  # m: a triangle with a corner this close to the body touches it (contact offset 1 mm)
+
+
+def strain_locations(garment: Garment, positions: np.ndarray, clearance: np.ndarray) -> dict:
+    """Where the triangles beyond 2 % principal strain are, split by their larger part (tension σ₁ − 1 or
+    compression 1 − σ₂): how many have a pinned corner (waistband or shoulder seam), touch the body (a corner
+    within ``TOUCH``), lie in the yoke (mean pattern distance to the anchor below ``YOKE``), or none of these
+    (free folds); and the max of each part with the place of the worst triangle."""
+    free = ~garment.pinned[garment.faces].all(axis=1)
+    faces = garment.faces[free]
+    sigma = principal_stretches(positions, faces, garment.corner_uv[free])
+    tension, compression = sigma[:, 0] - 1.0, 1.0 - sigma[:, 1]
+    pinned = garment.pinned[faces].any(axis=1)
+    touching = clearance[faces].min(axis=1) < TOUCH
+    yoke = garment.tether[faces].mean(axis=1) < YOKE
+    out = {}
+    larger = {"tension": tension >= compression, "compression": compression > tension}  # each triangle once
+    for name, part in (("tension", tension), ("compression", compression)):
+        over = (part > 0.02) & larger[name]
+        worst = int(np.argmax(part))
+        out[name] = {"triangles": int(over.sum()), "pinned_corner": int((over & pinned).sum()),
+                     "touching_body": int((over & touching).sum()), "in_yoke": int((over & yoke).sum()),
+                     "free_folds": int((over & ~pinned & ~touching & ~yoke).sum()),
+                     "max_percent": float(part[worst] * 100),
+                     "worst_depth_m": float(garment.tether[faces[worst]].mean()),
+                     "worst_clearance_mm": float(clearance[faces[worst]].min() * 1e3),
+                     "worst_pinned_corner": bool(pinned[worst])}
+    return out
+
+
 def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np.ndarray,
                   device: str = "cpu") -> dict:
     """The numbers issue #9 asks for (SI in the computation; mm and % at the edge, as named)."""
@@ -128,6 +158,7 @@ def tryon_metrics(garment: Garment, model: TryonModel, body: Body, positions: np
     hem_loop = np.vstack([hem, hem[:1]])
     return {
         **triangle_strain_metrics(garment, positions),
+        "strain_over_2_percent_where": strain_locations(garment, positions, sd),
         "penetration_max_mm": float(max(0.0, -sd.min()) * 1e3),
         "vertices_inside_body": int((sd < 0).sum()),
         "min_clearance_mm": float(sd.min() * 1e3),

@@ -54,6 +54,16 @@ COMPRESSION_LIMIT = 0.019  # and never shorter than 1.9 % below it (within the 2
 # (with triangle limiting, the default, both bound the principal stretches of every triangle)
 COMPRESSION_SOFTENING = 30.0  # an edge in compression is 30 × more compliant than in tension (see docs)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
+# Settling in three phases (docs/tryon.md, "Settling"): the fall with the fabric's damping; once the window
+# speed is below REST_PHASE_SPEED the fold pattern creeps, which the fabric's mass-proportional damping
+# (12/s) overdamps (a mode of frequency ω decays at c/2 − √(c²/4 − ω²) ≈ ω²/c), so the damping is lowered
+# to REST_DAMPING; below FINAL_PHASE_SPEED the constraints are iterated FINAL_ITERATIONS times per step with
+# the fabric's damping again, which removes the constraint conflict that otherwise keeps the yoke
+# oscillating and drives the strain towards its bounds; convergence is tested in that phase.
+REST_PHASE_SPEED = 0.1  # m/s
+REST_DAMPING = 4.0  # 1/s
+FINAL_PHASE_SPEED = 0.03  # m/s
+FINAL_ITERATIONS = 16
 
 _LOADED: set = set()
 
@@ -74,6 +84,10 @@ class SettleResult:
     # how far the final state is from satisfying the hard strain bounds: the largest amount (strain, not %)
     # by which an edge is longer than (1 + strain_limit)·l₀ or shorter than (1 − compression_limit)·l₀
     bound_residual: float = 0.0
+    # the steps at which the rest phase (lowered damping) and the final phase (more iterations) began;
+    # -1 if never
+    rest_phase_step: int = -1
+    final_phase_step: int = -1
 
 
 def load_kernels(device: str) -> float:
@@ -104,7 +118,10 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            compression_limit: float = COMPRESSION_LIMIT, compression_softening: float = COMPRESSION_SOFTENING, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
            progress: bool = False, use_graph: bool | None = None,
            strain_limiting: str = "triangles", limits_last: bool = True,
-           relax_passes: int | None = None, extra_limit_passes: int = 0) -> SettleResult:
+           relax_passes: int | None = None, extra_limit_passes: int = 0, on_check=None,
+           rest_damping: float | None = REST_DAMPING, rest_phase_speed: float = REST_PHASE_SPEED,
+           final_iterations: int | None = FINAL_ITERATIONS,
+           final_phase_speed: float = FINAL_PHASE_SPEED) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -221,7 +238,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             # the iteration count
             collide.launch()
             lam.zero_()
-            for _ in range(iterations):
+            for _ in range(iters):
                 for sweep in sweeps:
                     sweep.launch()
                 if limits_last:
@@ -246,11 +263,15 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         use_graph = wp.get_device(device).is_cuda
     use_graph = bool(use_graph) and check_every % self_contact_every == 0
     graph = None
+    rest_step = -1
+    iters = iterations  # constraint iterations per step (``final_iterations`` in the final phase)
+    final_step = -1
+    in_final = final_iterations is None  # without a final phase, convergence is tested from the start
     if use_graph and grid is not None:
         grid.reserve(n)  # the grid's buffers must exist before the capture (no allocation inside it)
 
-    while steps < max_steps:
-        block = min(check_every, max_steps - steps)
+    def run_block(block: int) -> None:
+        nonlocal graph, use_graph
         if use_graph and block == check_every:
             if graph is None:
                 try:
@@ -265,6 +286,10 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 wp.capture_launch(graph)
         else:
             advance(steps, block)
+
+    while steps < max_steps:
+        block = min(check_every, max_steps - steps)
+        run_block(block)
         steps += block
         now = x.numpy().astype(np.float64)
         why = None
@@ -284,13 +309,28 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 f"{model.dt_bending_limit:.3g} s), membrane {model.membrane_stiffness:g} N/m, bending "
                 f"{p.bending_rigidity:.3g} N·m, density {p.areal_density:g} kg/m²")
         snap = now
-        quiet = quiet + 1 if speed < speed_tol else 0
+        if on_check is not None:  # diagnostics (benchmarks/tryon_settle_diag.py): the state at each check
+            on_check(steps, now, speed)
+        quiet = quiet + 1 if (speed < speed_tol and in_final) else 0
         if progress and time.perf_counter() > next_report:
             next_report = time.perf_counter() + 2.0
             sys.stderr.write(f"tryon: {steps} steps, window speed {speed:.2e} m/s, max strain {history[-1][2]:.4f}\n")
         if quiet >= 2:
             converged = True
             break
+        if rest_damping is not None and rest_step < 0 and final_step < 0 and speed < rest_phase_speed:
+            # the fall is over; the fold pattern's creep is overdamped by the fabric's damping: lower it
+            rest_step = steps
+            pred.set_param_at_index(6, float(rest_damping))
+            graph = None  # recapture with the new parameter
+        if not in_final and speed < final_phase_speed:
+            # nearly at rest: converge the constraints (contact and attachments included) with the fabric's
+            # damping, which ends the yoke's constraint-conflict oscillation and lowers the strain residual
+            in_final = True
+            final_step = steps
+            iters = final_iterations
+            pred.set_param_at_index(6, float(p.damping))
+            graph = None
     wp.synchronize_device(device)
     if strain_limiting == "triangles":  # the bounds are on principal stretches
         free = (model.inv_mass[model.triangles] > 0).any(axis=1)
@@ -301,6 +341,6 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         over = under = edge_strain(snap, model.edges[free], model.rest_length[free])
     residual = float(np.maximum(over - strain_limit, -compression_limit - under).clip(min=0.0).max()) \
         if strain_limit > 0 else float("nan")
-    return SettleResult(bound_residual=residual, positions=snap, steps=steps, converged=converged, speed=speed,
+    return SettleResult(bound_residual=residual, rest_phase_step=rest_step, final_phase_step=final_step, positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
