@@ -22,7 +22,10 @@ from sim.tryon.model import build_model
 CASES = {"base": (0.03, None, 4), "iterations x2": (0.03, None, 8), "dt / 2": (0.03, 5e-4, 4),
          "mesh 2 cm": (0.02, None, 4), "mesh 2 cm, iterations x2": (0.02, None, 8),
          # the mesh study (third round; ~4x and ~9x the 3 cm vertices: for the GPU, --device cuda)
-         "mesh 1.5 cm": (0.015, None, 4), "mesh 1 cm": (0.01, None, 4)}
+         "mesh 1.5 cm": (0.015, None, 4), "mesh 1 cm": (0.01, None, 4),
+         # fourth round: below the soft fabric's bending length (8 mm), where its folds can be resolved
+         # (~16x and ~36x the 3 cm vertices; GPU only)
+         "mesh 7.5 mm": (0.0075, None, 4), "mesh 5 mm": (0.005, None, 4)}
 FABRICS = (0.008, 0.035)
 
 

@@ -1,7 +1,7 @@
 """Why the stiff 0.5 m skirt did not settle, and what the settle's phases change (docs/tryon.md, "Settling"):
-settle the benchmark's circular skirt (2 cm, 0.5 m, default body) with the old single phase (the fabric's
-damping and 4 iterations throughout), with only the rest phase's lowered damping, and with the default three
-phases; print one JSON line per run with the steps, the phase changes, the window-speed history and how the
+settle the benchmark's circular skirt (2 cm, 0.5 m, default body) with the default single phase (the
+fabric's damping and 4 iterations throughout), with the rest phase's lowered damping, and with a final phase
+(the fabric's damping again, 4, 8 or 16 iterations); print one JSON line per run with the steps, the phase changes, the window-speed history and how the
 fastest vertex moves at the end: its path over the last 1000 steps against its net displacement (a creep
 has path ≈ net, an oscillation path ≫ net) and its pattern distance below the waist.
 
@@ -22,10 +22,12 @@ from sim.tryon.tryon import run_tryon
 
 # name -> settle options
 CASES = {
-    "one phase": {"rest_damping": None, "final_iterations": None},
-    "rest damping 4/s only": {"final_iterations": None},
-    "rest damping 2/s only": {"rest_damping": 2.0, "final_iterations": None},
-    "phases (default)": {},
+    "one phase (default)": {},
+    "rest damping 4/s": {"rest_damping": 4.0},
+    "rest damping 2/s": {"rest_damping": 2.0},
+    "rest 4/s, final phase at the fabric's damping": {"rest_damping": 4.0, "final_iterations": 4},
+    "rest 4/s, final phase 8 iterations": {"rest_damping": 4.0, "final_iterations": 8},
+    "rest 4/s, final phase 16 iterations": {"rest_damping": 4.0, "final_iterations": 16},
 }
 
 

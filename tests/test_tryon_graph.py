@@ -5,6 +5,7 @@ same positions, bit for bit, as stepping directly."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim.params import ClothParams
 from sim.tryon.body import make_body
@@ -13,7 +14,12 @@ from sim.tryon.model import build_model
 from sim.tryon.settle import settle
 
 
-def test_graph_replay_matches_direct_stepping(monkeypatch):
+@pytest.mark.parametrize("phases", [{}, {"rest_damping": 4.0, "rest_phase_speed": 10.0, "final_iterations": 8,
+                                         "final_phase_speed": 10.0}],
+                         ids=["fall", "rest and final phases from the first check"])
+def test_graph_replay_matches_direct_stepping(monkeypatch, phases):
+    """With ``phases`` forced at the first check, the second block is recaptured with the rest damping and
+    the final phase's iterations: the recaptured graph must replay those, as the direct path steps them."""
     import warp as wp
 
     replays = []
@@ -23,8 +29,10 @@ def test_graph_replay_matches_direct_stepping(monkeypatch):
     garment = make_garment("skirt", body, length=0.3, spacing=0.05, seed=0)
     model = build_model(garment, ClothParams.from_bending_length(0.02))
     # 250 steps: two captured blocks of 100 and a direct tail of 50 (the odd block is not captured)
-    runs = [settle(model, garment, body, max_steps=250, check_every=100, use_graph=g, speed_tol=0.0)
+    runs = [settle(model, garment, body, max_steps=250, check_every=100, use_graph=g, speed_tol=0.0, **phases)
             for g in (False, True)]
+    if phases:
+        assert runs[1].rest_phase_step == runs[1].final_phase_step == 100
     assert runs[0].steps == runs[1].steps == 250
     assert len(replays) == 2  # the graph run really replayed a captured graph, twice
     moved = np.linalg.norm(runs[0].positions - garment.positions, axis=1).max()

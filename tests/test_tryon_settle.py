@@ -60,6 +60,11 @@ def test_strain_principal_stretches_and_edges(two_fabrics):
         sigma = principal_stretches(r.positions, r.garment.faces, r.garment.corner_uv)
         strain = np.maximum(sigma[:, 0] - 1, 1 - sigma[:, 1])
         assert m["strain_principal_max_percent"] == pytest.approx(strain.max() * 100, rel=1e-9)
+        # every triangle beyond 2 % is located once, by its larger part (tension or compression)
+        where = m["strain_over_2_percent_where"]
+        assert where["tension"]["triangles"] + where["compression"]["triangles"] == m["triangles_over_2_percent"]
+        assert max(where["tension"]["max_percent"], where["compression"]["max_percent"]) == pytest.approx(
+            m["strain_principal_max_percent"], rel=1e-9)
         assert m["strain_principal_max_percent"] < 4.0
         assert m["strain_principal_p99_percent"] < 3.0
         assert np.mean(strain > 0.02) < 0.08

@@ -267,4 +267,3 @@ def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
         x[j] = shift + qj
     if wk > 0.0:
         x[k] = shift + qk
-

@@ -54,16 +54,15 @@ COMPRESSION_LIMIT = 0.019  # and never shorter than 1.9 % below it (within the 2
 # (with triangle limiting, the default, both bound the principal stretches of every triangle)
 COMPRESSION_SOFTENING = 30.0  # an edge in compression is 30 × more compliant than in tension (see docs)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
-# Settling in three phases (docs/tryon.md, "Settling"): the fall with the fabric's damping; once the window
-# speed is below REST_PHASE_SPEED the fold pattern creeps, which the fabric's mass-proportional damping
-# (12/s) overdamps (a mode of frequency ω decays at c/2 − √(c²/4 − ω²) ≈ ω²/c), so the damping is lowered
-# to REST_DAMPING; below FINAL_PHASE_SPEED the constraints are iterated FINAL_ITERATIONS times per step with
-# the fabric's damping again, which removes the constraint conflict that otherwise keeps the yoke
-# oscillating and drives the strain towards its bounds; convergence is tested in that phase.
+# Optional settling phases (docs/tryon.md, "Settling, fourth round"; off by default: measured, they do not
+# make the stiff 2 cm skirt settle). Once the window speed is below REST_PHASE_SPEED the fall is over and the
+# fold pattern creeps, which the fabric's mass-proportional damping (12/s) overdamps (a mode of frequency ω
+# decays at c/2 − √(c²/4 − ω²) ≈ ω²/c): ``rest_damping`` lowers it. Below FINAL_PHASE_SPEED the final phase
+# restores the fabric's damping and iterates the constraints ``final_iterations`` times per step;
+# with a final phase, convergence is tested in it only.
 REST_PHASE_SPEED = 0.1  # m/s
-REST_DAMPING = 4.0  # 1/s
+REST_DAMPING = 4.0  # 1/s: the value measured with (``benchmarks/tryon_settle.py``)
 FINAL_PHASE_SPEED = 0.03  # m/s
-FINAL_ITERATIONS = 16
 
 _LOADED: set = set()
 
@@ -119,8 +118,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            progress: bool = False, use_graph: bool | None = None,
            strain_limiting: str = "triangles", limits_last: bool = True,
            relax_passes: int | None = None, extra_limit_passes: int = 0, on_check=None,
-           rest_damping: float | None = REST_DAMPING, rest_phase_speed: float = REST_PHASE_SPEED,
-           final_iterations: int | None = FINAL_ITERATIONS,
+           rest_damping: float | None = None, rest_phase_speed: float = REST_PHASE_SPEED,
+           final_iterations: int | None = None,
            final_phase_speed: float = FINAL_PHASE_SPEED) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
