@@ -55,13 +55,12 @@ COMPRESSION_LIMIT = 0.019  # and never shorter than 1.9 % below it (within the 2
 COMPRESSION_SOFTENING = 30.0  # an edge in compression is 30 × more compliant than in tension (see docs)
 THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 # Optional settling phases (docs/tryon.md, "Settling, fourth round"; off by default: measured, they do not
-# make the stiff 2 cm skirt settle). Once the window speed is below REST_PHASE_SPEED the fall is over and the
-# fold pattern creeps, which the fabric's mass-proportional damping (12/s) overdamps (a mode of frequency ω
-# decays at c/2 − √(c²/4 − ω²) ≈ ω²/c): ``rest_damping`` lowers it. Below FINAL_PHASE_SPEED the final phase
-# restores the fabric's damping and iterates the constraints ``final_iterations`` times per step;
-# with a final phase, convergence is tested in it only.
+# make the stiff 2 cm skirt settle). Once the window speed is below REST_PHASE_SPEED the fall is over and
+# the fold pattern creeps, which the fabric's mass-proportional damping (12/s) overdamps (a mode of
+# frequency ω decays at c/2 − √(c²/4 − ω²) ≈ ω²/c): ``rest_damping`` lowers it (4/s was measured). Below
+# FINAL_PHASE_SPEED the final phase restores the fabric's damping and iterates the constraints
+# ``final_iterations`` times per step; with a final phase, convergence is tested in it only.
 REST_PHASE_SPEED = 0.1  # m/s
-REST_DAMPING = 4.0  # 1/s: the value measured with (``benchmarks/tryon_settle.py``)
 FINAL_PHASE_SPEED = 0.03  # m/s
 
 _LOADED: set = set()
@@ -124,7 +123,13 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
-    at 3 cm with every edge within 1.7 % / 3.2 %)."""
+    at 3 cm with every edge within 1.7 % / 3.2 %).
+
+    ``on_check(steps, positions, window_speed)`` is called at every convergence check (diagnostics).
+    ``rest_damping`` (1/s) replaces the fabric's damping once the window speed is below
+    ``rest_phase_speed``; ``final_iterations`` starts a final phase below ``final_phase_speed`` (the fabric's
+    damping, that many constraint iterations per step; convergence is tested only in it). Both are off by
+    default (docs/tryon.md, "Settling, fourth round")."""
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -308,7 +313,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 f"{model.dt_bending_limit:.3g} s), membrane {model.membrane_stiffness:g} N/m, bending "
                 f"{p.bending_rigidity:.3g} N·m, density {p.areal_density:g} kg/m²")
         snap = now
-        if on_check is not None:  # diagnostics (benchmarks/tryon_settle_diag.py): the state at each check
+        if on_check is not None:  # diagnostics (benchmarks/tryon_settle.py): the state at each check
             on_check(steps, now, speed)
         quiet = quiet + 1 if (speed < speed_tol and in_final) else 0
         if progress and time.perf_counter() > next_report:
@@ -323,8 +328,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             pred.set_param_at_index(6, float(rest_damping))
             graph = None  # recapture with the new parameter
         if not in_final and speed < final_phase_speed:
-            # nearly at rest: converge the constraints (contact and attachments included) with the fabric's
-            # damping, which ends the yoke's constraint-conflict oscillation and lowers the strain residual
+            # nearly at rest: the fabric's damping again, and the constraints (contact and attachments
+            # included) iterated ``final_iterations`` times per step, to damp what the rest phase left moving
+            # and to lower the strain residual (measured: neither settles the stiff 2 cm skirt; docs)
             in_final = True
             final_step = steps
             iters = final_iterations
@@ -340,6 +346,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         over = under = edge_strain(snap, model.edges[free], model.rest_length[free])
     residual = float(np.maximum(over - strain_limit, -compression_limit - under).clip(min=0.0).max()) \
         if strain_limit > 0 else float("nan")
-    return SettleResult(bound_residual=residual, rest_phase_step=rest_step, final_phase_step=final_step, positions=snap, steps=steps, converged=converged, speed=speed,
+    return SettleResult(bound_residual=residual, rest_phase_step=rest_step, final_phase_step=final_step,
+                        positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
