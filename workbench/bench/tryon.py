@@ -52,7 +52,8 @@ def run(args) -> dict:
         m = s["metrics"]
         _log(f"  {s['steps']} steps, converged {s['converged']}, {s['settle_seconds']:.1f} s wall, "
              f"{s['settle_cpu_seconds']:.1f} s CPU; hem {m['hem_circumference_mm']:.0f} mm, nodes {m['hem_nodes']}, "
-             f"strain max {m['strain_max_percent']:.2f} %, penetration {m['penetration_max_mm']:.2f} mm")
+             f"strain max {m['strain_principal_max_percent']:.2f} % (principal; edges {m['strain_max_percent']:.2f} %), "
+             f"penetration {m['penetration_max_mm']:.2f} mm")
     soft, stiff = result["cases"][0]["metrics"], result["cases"][1]["metrics"]
     result["two_fabrics"] = {"bending_length_mm": [8.0, 35.0],
                              "hem_circumference_mm": [soft["hem_circumference_mm"], stiff["hem_circumference_mm"]],
