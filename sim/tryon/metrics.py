@@ -8,6 +8,8 @@ hangs.
   the 3 × 2 F); tension is σ₁ − 1, compression 1 − σ₂, the strain of a triangle max(σ₁ − 1, 1 − σ₂);
   reported as max and 99th percentile over the triangles that have a free vertex, for all, tension and
   compression. It bounds every direction in the triangle, shear included.
+* ``strain_over_2_percent_where``: the triangles beyond 2 % split by their larger part and located (pinned
+  corner, touching the body, in the yoke, free folds), to see what holds the strain up (fourth round).
 * ``edge_strain``: (l − l₀)/l₀ of every mesh edge against the flat pattern (the second round's measure;
   an edge's strain lies between σ₂ − 1 and σ₁ − 1 of its triangles, so it can miss shear).
 * ``hem``: the hem's plan-view envelope about the body axis, R(φ) (the largest radius of the hem polyline
