@@ -25,9 +25,9 @@ CASES = {
     "one phase (default)": {},
     "rest damping 4/s": {"rest_damping": 4.0},
     "rest damping 2/s": {"rest_damping": 2.0},
-    "rest 4/s, final phase at the fabric's damping": {"rest_damping": 4.0, "final_iterations": 4},
-    "rest 4/s, final phase 8 iterations": {"rest_damping": 4.0, "final_iterations": 8},
-    "rest 4/s, final phase 16 iterations": {"rest_damping": 4.0, "final_iterations": 16},
+    "rest 4/s then final phase at the fabric's damping": {"rest_damping": 4.0, "final_iterations": 4},
+    "rest 4/s then final phase 8 iterations": {"rest_damping": 4.0, "final_iterations": 8},
+    "rest 4/s then final phase 16 iterations": {"rest_damping": 4.0, "final_iterations": 16},
 }
 
 
