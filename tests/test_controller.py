@@ -131,7 +131,8 @@ def test_live_cloth_streams_one_cloth_until_it_settles_and_can_stop_the_solve():
     from sim.solver import SolveCancelled, solve
     from workbench.app.simulation import LiveCloth
 
-    stiff, soft = ClothParams.from_bending_length(0.04), ClothParams.from_bending_length(0.012)
+    # two bending lengths whose drapes settle at different checks (with the solver's defaults)
+    stiff, soft = ClothParams.from_bending_length(0.04), ClothParams.from_bending_length(0.008)
     model, init = build_drape_model([stiff, soft], [0, 1], spacing=0.01)
     reference = solve(model, init, max_steps=20000, check_every=200)
     shown = int(np.argmin(reference.steps))  # the cloth that settles first; the other runs on
