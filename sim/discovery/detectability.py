@@ -322,8 +322,8 @@ def diagnose_profile(record: dict) -> dict:
     for name, patch in variants.items():
         with mock.patch.multiple(profile, **patch) if patch else nullcontext():
             null, cands = profile_candidates(captures, curves, fold_sets, MIN_GAIN, ALPHA / 2)
-        out["variants"][name] = {c["cause"]: {k: c[k] for k in ("params", "gain_penalised", "signature_p",
-                                                                 "signature_z", "significant")} for c in cands}
+        out["variants"][name] = {c["cause"]: {k: c.get(k) for k in ("params", "gain_penalised", "signature_p",
+                                                                 "signature_z", "significant", "nameable")} for c in cands}
     with mock.patch.object(type(curves), "interpolation_error", lambda self: np.zeros(self.x_c.shape[2])):
         null, cands = profile_candidates(captures, curves, fold_sets, MIN_GAIN, ALPHA / 2)
     out["variants"]["no interpolation error"] = {c["cause"]: {k: c[k] for k in ("params", "gain_penalised",

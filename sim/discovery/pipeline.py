@@ -163,13 +163,24 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
               offset_model(resp.offset_d, resp.offset_p1, resp.offset_p2)]
     placements = capture_offsets(captures)
     placement_c2 = None
-    if twins is not None:
+    # the twins are drapes of the base model: where its bending length stopped at the refinement's bound the
+    # base does not fit the fabric, and the twins' own 2nd harmonic is no measure of the placement's (real
+    # fabric 03: base at its bound, mean-radius misfit 7.2 mm, no locked 2nd harmonic, named anisotropy 14.9
+    # from the twins' c_2 alone); the offset response's correction is used there instead
+    base_at_bound = bool(refinement.get("at_limit"))
+    if twins is not None and not base_at_bound:
         placement_c2 = twin_c2(captures, groups, resp.extra.get("c/0.0"), placements, models[1])
     sel = select(captures, models, placements, groups,
                  profile=lambda fold_sets, alpha: profile_candidates(captures, curves, fold_sets, MIN_GAIN, alpha),
                  placement_c2=placement_c2)
     simulations = resp.simulations + int(refinement.get("simulations", 0))
     verdict = sel.verdict
+    if base_at_bound:
+        verdict["base_at_bound"] = True
+        if verdict["cause"] not in ("none", "off_centre"):  # off_centre is judged model-free
+            verdict["note"] = ((verdict.get("note", "") + "; ") if verdict.get("note") else "") + \
+                "the base bending length stopped at its refinement bound: the base model does not fit the " \
+                "fabric's mean radius, so a model-based cause is a rough estimate"
     if verdict["cause"] == "bending_anisotropy":
         verdict["params"]["axis_from_declared_warp_deg"] = (verdict["params"]["axis_deg"] - warp + 90.0) % 180.0 - 90.0
     candidates = []
@@ -181,7 +192,7 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
             x["extrapolated"] = bool(x["params"].get("ratio", 1.0) > largest_ratio)
         candidates.append(x)
     if verdict["cause"] == "bending_anisotropy" and verdict["params"]["ratio"] > largest_ratio:
-        verdict["note"] = (f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
+        verdict["note"] = ((verdict["note"] + "; ") if verdict.get("note") else "") + (f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
                            "extrapolated there, so the ratio is a rough estimate (the axis is not affected)")
     not_evaluated = [{"cause": c.name, "reason": c.not_evaluated_reason} for c in CAUSES.values() if not c.evaluated]
     baseline = {**sel.baseline, "model": "isotropic linear (bending length only)",

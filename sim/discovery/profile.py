@@ -40,7 +40,14 @@ from sim.discovery.residuals import harmonic_stack
 # references of each profile cause: magnitude m and the ClothParams change that makes it
 SOFTENINGS = (0.7, 2.0)  # softening s
 SHEAR_SOFTNESS = (0.5, 0.85)  # m = 1 - shear_ratio (shear_ratio 0.5, 0.15)
-FEATURE_FLOOR_M = 0.0003  # noise floor per feature (the scanner's vertex noise): a feature is never trusted more
+# Noise floor per feature: a feature is a whole section's MEAN radius, so the scanner's per-vertex noise
+# (0.3 mm, synthetic.VERTEX_NOISE_M) averages down over the section's points. A level of a 10 mm mesh is cut
+# at ~80-140 edge crossings (perimeter 0.6-0.7 m); neighbouring crossings share vertices, so ~40 are taken as
+# independent (conservative; denser real scans have more). The first floor, 0.3 mm per feature, capped
+# the top level's weight exactly where soft bias shear shows (development shear 0.1 at c 14 mm: projection
+# test p 6.6e-3 with it, 1.3e-5 without; no new false alarm on 19 non-shear development cases).
+SECTION_INDEPENDENT_POINTS = 40
+FEATURE_FLOOR_M = 0.0003 / math.sqrt(SECTION_INDEPENDENT_POINTS)
 PROFILE_CAUSES = ("nonlinear_bending", "bias_shear_softness")
 
 
@@ -87,11 +94,12 @@ def _lerp(xs: np.ndarray, ys: np.ndarray, x: float) -> np.ndarray:
     return ys[j] + f * (ys[j + 1] - ys[j])
 
 
-# ln c offsets from the base at which each cause's references are simulated. Softening's change grows with
-# the bending length (its curvature scale is s c) and a softened drape is fitted by a much shorter isotropic
-# one (dev case: c 19.8 mm, s 1.77 -> 14.3 mm), so it gets a second row at e^0.3 x base; shear softness
-# moves the fitted bending length less (17.8 -> 14.7 mm at shear_ratio 0.21) and keeps one row (CPU).
-PROFILE_G_STEPS = {"nonlinear_bending": (0.0, 0.3), "bias_shear_softness": (0.0,)}
+# ln c offsets from the base at which each cause's references are simulated. Both causes are first fitted
+# by a SHORTER isotropic bending length (softening: dev case c 19.8 mm, s 1.77 -> 14.3 mm; shear softness:
+# x 0.78-0.89 at shear_ratio 0.15-0.35, x 0.65, the refinement's bound, at 0.10), so the truth lies above the
+# base and each cause gets a second row at e^0.3 x base. Shear had only the base row until the sixth session:
+# dev shear 0.1 at c 14 mm (base 9.0 mm) was fitted at 0.36 at c 12.6 mm, its references far from the truth.
+PROFILE_G_STEPS = {"nonlinear_bending": (0.0, 0.3), "bias_shear_softness": (0.0, 0.3)}
 
 
 @dataclass
@@ -284,6 +292,16 @@ def fit_profile(curves: ProfileCurves, target: np.ndarray, weights: np.ndarray, 
     return {**fit, "cost": c} if c < best["cost"] else best
 
 
+def fit_at_edge(curves: ProfileCurves, cause: str, fit: dict) -> tuple[bool, bool]:
+    """(at the grid's edge, bending length past every simulated one) for a joint fit of ``cause``: the edge
+    is within one grid step of the ln c span (+-G_SPAN about the base) or of the magnitude's top."""
+    gs, ms, _ = _grids(curves, cause)
+    step_g, step_m = gs[1] - gs[0], ms[1] - ms[0]
+    edge = bool(fit["g"] <= gs[0] + step_g or fit["g"] >= gs[-1] - step_g or fit["m"] >= ms[-1] - step_m)
+    beyond = bool(fit["g"] < curves.ln_c.min() - 1e-9 or fit["g"] > curves.ln_c.max() + 1e-9)
+    return edge, beyond
+
+
 def _vertex(cost: np.ndarray, k: int) -> float:
     """Offset (in grid steps, within +-1) of the vertex of the parabola through cost[k-1], cost[k], cost[k+1]."""
     if k == 0 or k == len(cost) - 1:
@@ -380,6 +398,7 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
         gain = 1.0 - e.sum() / e0.sum() if e0.sum() > 0 else 0.0
         gain_pen = 1.0 - penalty * e.sum() / e0.sum() if e0.sum() > 0 else 0.0
         mags = curves.causes[cause][0]
+        edge, beyond = fit_at_edge(curves, cause, full)
         if not dirs:
             p_sig, z = 1.0, 0.0
         else:
@@ -418,5 +437,10 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
                                       ("; units against their placement twins" if curves.paired else
                                        "; capture + simulation seed variance"),
                     "extrapolated": bool(full["m"] > float(mags.max())),
+                    "at_grid_edge": edge, "bending_length_extrapolated": beyond,
+                    # a fit that runs to the grid's edge, or past every simulated reference in magnitude AND
+                    # bending length, is the profile family absorbing a shape no simulated drape has (real
+                    # fabric 06: softening 2.60 at c 38 mm = e^0.6 x base): significant, but not a finding
+                    "nameable": not (edge or (beyond and full["m"] > float(mags.max()))),
                     "significant": bool(gain_pen >= min_gain and p_sig < alpha and full["m"] > 0), "n_params": 1})
     return null, out

@@ -405,19 +405,28 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     # placement candidate's own gain is on its offsets, so its gains are not comparable with the others')
     best = max(significant, key=lambda x: x["held_out_reduction_mm2"], default=None)
     profile_null = None
+    unnameable = []
     if profile is not None:
         profile_null, prof = profile(fold_sets, ALPHA / 2)
         candidates.extend(prof)
         prof_sig = [x for x in prof if x["significant"]]
         significant += prof_sig
         if best is None:  # the profile family: ranked by its own held-out gain (both causes have 1 parameter)
-            best = max(prof_sig, key=lambda x: x["gain_penalised"], default=None)
+            # only fits inside the simulated references may be named (profile.fit_at_edge)
+            best = max((x for x in prof_sig if x.get("nameable", True)), key=lambda x: x["gain_penalised"],
+                       default=None)
+            unnameable = [x["cause"] for x in prof_sig if not x.get("nameable", True)] if best is None else []
     repeatable = {"rms_radial_mm": 1000 * math.sqrt(e_rep.mean()), "gain": rep_gain, "gain_penalised": rep_pen,
                   "p_value": rep_p,
                   "significant": bool(rep_pen >= MIN_GAIN and _any_locked(group_means(c, fold_sets)))}
     if best is not None:
         verdict = {"cause": best["cause"], "params": best["params"], "params_se": best["params_se"],
                    "gain": best["gain"], "also_significant": [x["cause"] for x in significant if x is not best]}
+    elif profile is not None and unnameable:
+        verdict = {"cause": "unexplained", "params": {}, "gain": 0.0, "profile_significant": unnameable,
+                   "note": "the drape's profile differs significantly from the base model's, but the profile "
+                           "causes fit it only at the edge of their grid or past every simulated reference: "
+                           "a shape that no simulated cause has"}
     elif repeatable["significant"]:
         verdict = {"cause": "unexplained", "params": {}, "gain": rep_gain,
                    "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}
