@@ -169,3 +169,59 @@ def test_twins_at_the_captures_placements_take_the_placement_scatter_out():
     null, cands = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
     soft = next(c for c in cands if c["cause"] == "nonlinear_bending")
     assert soft["significant"] and soft["params"]["softening"] == pytest.approx(0.5, rel=0.3)
+
+
+def _select_verdict(caps, cur):
+    """The whole selection (locked family too) on profile-only captures: their 1st and 2nd harmonics are 0."""
+    from sim.discovery.select import anisotropy_model, offset_model, select
+
+    t_ref, d_ref = np.log([1.3, 2.0, 3.2]), np.array([0.0015, 0.003, 0.006])
+    shape = np.linspace(0.1, 5.5, L)[None] * 1e-3
+    models = [anisotropy_model(t_ref, (shape * t_ref[:, None]).astype(complex)),
+              offset_model(d_ref, (-0.5 * shape / 1e-3 * d_ref[:, None]).astype(complex),
+                           (-0.1 * shape * d_ref[:, None] / 0.005).astype(complex))]
+    return select(caps, models, profile=lambda fs, a: profile_candidates(caps, cur, fs, MIN_GAIN, a)).verdict
+
+
+def test_a_profile_fit_past_every_simulated_reference_is_unexplained_not_named():
+    """Real fabric 06's false verdict: a profile shape no simulated drape has is absorbed by a softening
+    extrapolated past its largest reference AND at a bending length past every simulated one. Such a fit is
+    significant but not a finding: the verdict is `unexplained`. The same softening inside the references is
+    named."""
+    cur = curves()
+    g_far = LN_C[2] + 0.2  # c 39 mm: beyond the simulated 21-32 mm
+    rng = np.random.default_rng(61)
+    caps = sample(rng, cur, g_far, "nonlinear_bending", 2.6, sd=0.2e-3)
+    null, cands = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
+    soft = next(c for c in cands if c["cause"] == "nonlinear_bending")
+    assert soft["significant"] and soft["extrapolated"] and soft["bending_length_extrapolated"]
+    assert not soft["nameable"]
+    v = _select_verdict(caps, cur)
+    assert v["cause"] == "unexplained" and "nonlinear_bending" in v["profile_significant"]
+    rng = np.random.default_rng(62)
+    caps = sample(rng, cur, LN_C[1] - 0.05, "nonlinear_bending", 1.5, sd=0.2e-3)
+    v = _select_verdict(caps, cur)
+    assert v["cause"] == "nonlinear_bending" and v["params"]["softening"] == pytest.approx(1.5, rel=0.3)
+
+
+def test_a_profile_fit_at_the_grid_edge_is_flagged():
+    from sim.discovery.profile import G_SPAN, fit_at_edge
+
+    cur = curves()
+    g0 = cur.base_ln_c
+    assert fit_at_edge(cur, "nonlinear_bending", {"g": g0 + G_SPAN, "m": 1.0}) == (True, True)
+    assert fit_at_edge(cur, "bias_shear_softness", {"g": g0, "m": 0.98}) == (True, False)
+    assert fit_at_edge(cur, "nonlinear_bending", {"g": g0 + 0.1, "m": 1.0}) == (False, False)
+
+
+def test_the_feature_floor_is_the_vertex_noise_averaged_over_a_section():
+    """A feature is a section's mean radius: the scanner's per-vertex noise averages down over the section's
+    independent points, so the floor is far below the per-vertex 0.3 mm that capped the top level's weight
+    (development shear 0.1 at c 14 mm: p 6.6e-3 with that floor, 2e-5 with this one)."""
+    from sim.discovery import profile
+    from sim.discovery.synthetic import VERTEX_NOISE_M
+
+    assert profile.FEATURE_FLOOR_M == pytest.approx(VERTEX_NOISE_M / math.sqrt(profile.SECTION_INDEPENDENT_POINTS))
+    x = np.tile(RADIUS, (6, 1))  # no scatter at all: every feature is weighted by the floor alone
+    w = profile.feature_weights(x, folds(6))
+    assert np.allclose(w, 1.0 / profile.FEATURE_FLOOR_M)
