@@ -113,3 +113,31 @@ def test_specimens_are_held_out_whole():
     assert named_by_capture > named_by_specimen  # re-drapes treated as independent overstate the evidence
     with pytest.raises(InputError):
         select(caps, models, capture_offsets(caps), np.repeat(np.arange(2), 6))  # 2 specimens: too few
+
+
+@pytest.mark.slow
+def test_no_twin_second_harmonic_is_used_where_the_base_refinement_stops_at_its_bound(monkeypatch):
+    """Real fabric 03's false anisotropy: its base bending length stopped at the refinement's bound, so the
+    base model did not fit the fabric and the twins' own 2nd harmonic (drapes of that base) was subtracted
+    as if it were the placement's. Here the start point is made 2.5 x too stiff (the truth is drawn by the
+    test, never passed on), so the refinement (0.65-1.55 x start) cannot reach it: the twins' c_2 must not be
+    read, and the verdict must say the base is at its bound."""
+    from sim.discovery import pipeline
+    from sim.discovery.placement import measure_placed_capture
+    from sim.discovery.response import SimSettings
+    from sim.discovery.synthetic import draw_truth, make_sample_set
+
+    rng = np.random.default_rng(91)
+    truth = draw_truth(rng, causes=("none",), strength=0.0, bending_length_range_m=(0.014, 0.02))
+    meshes, meta = make_sample_set(truth, n_captures=3, seed=5, spacing=0.012, max_steps=12000)
+    captures = [measure_placed_capture(mesh, meta, f"capture_{k}") for k, mesh in enumerate(meshes)]
+    too_stiff = 0.045  # the refinement's lowest reach, 0.65 x 45 = 29 mm, is above the truth's range (14-20 mm)
+    monkeypatch.setattr(pipeline, "base_bending_length", lambda caps, levels: (too_stiff, "test start"))
+    calls = []
+    real_twin_c2 = pipeline.twin_c2
+    monkeypatch.setattr(pipeline, "twin_c2", lambda *a, **k: calls.append(1) or real_twin_c2(*a, **k))
+    result = pipeline.discover_captures(captures, SampleMeta(warp_angle_deg=meta.warp_angle_deg), seeds=[0, 1],
+                                        settings=SimSettings(spacing=0.012, max_steps=12000))
+    assert result["baseline"]["bending_length_refinement"]["at_limit"]
+    assert not calls
+    assert result["verdict"].get("base_at_bound") is True
