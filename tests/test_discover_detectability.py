@@ -151,3 +151,15 @@ def test_false_causes_counts_none_cases_and_lists_what_was_named():
     assert fc["soft"]["cases"] == 2 and fc["stiff"] == {"cases": 1, "named": []}
     assert fc["soft"]["named"] == [{"verdict": "bending_anisotropy", "c_mm": 15.0, "signature_p": 0.0049,
                                     "source": "dev seed 60"}]
+
+
+def test_record_returns_keeps_what_the_wrapped_function_returned_and_restores_it():
+    import types
+
+    from sim.discovery.detectability import RecordReturns
+
+    module = types.SimpleNamespace(double=lambda x: 2 * x)
+    original = module.double
+    with RecordReturns(module, "double") as rec:
+        assert module.double(2) == 4 and module.double(3) == 6  # the wrapper passes the result through
+    assert rec.returned == [4, 6] and module.double is original

@@ -17,7 +17,7 @@ Three sources, kept apart in the output:
   its seeds, no simulation, and compared with the mean the method read off the meshes).
 
 And a diagnosis of the profile family (:func:`diagnose_profile`): with ``--run ... --keep DIR`` the curves
-and captures a case handed to the profile family are recorded (:class:`RecordProfileInputs`; the pipeline
+and captures a case handed to the profile family are recorded (:func:`record_profile_inputs`; the pipeline
 returns only their summary), and ``--diagnose`` re-runs the family's held-out comparison on them without
 simulating, with the committed rules and with each noise term removed, next to the truth's own signal
 beyond a bending-length shift (:func:`profile_signal`). It diagnoses; it does not change the method.
@@ -219,55 +219,42 @@ def dev_truth(cause: str, magnitude: float, bending_length_m: float, seed: int, 
     return Truth(cause, params, float(bending_length_m), float(warp_angle_deg), seeds)
 
 
-class RecordProfileInputs:
-    """Context manager that keeps what the profile family was handed in a discovery run (the simulated
-    :class:`sim.discovery.profile.ProfileCurves` and the captures' profile features), so that a miss can be
-    diagnosed afterwards without simulating again (:func:`profile_signal`). Wraps ``build_curves``, which
-    :func:`sim.discovery.pipeline.discover_captures` imports at call time."""
+class RecordReturns:
+    """Context manager that wraps the function ``name`` of ``module`` and keeps every value it returns
+    (``returned``), so that a discovery run's inputs can be diagnosed afterwards without simulating again
+    (:func:`profile_signal`). The pipeline imports the wrapped functions at call time, so the wrapper is seen."""
+
+    def __init__(self, module, name: str):
+        self.module, self.name, self.returned = module, name, []
 
     def __enter__(self):
-        from sim.discovery import profile
-
-        self._orig = profile.build_curves
-        self.curves = []
+        self._orig = getattr(self.module, self.name)
 
         def recording(*args, **kwargs):
-            c = self._orig(*args, **kwargs)
-            self.curves.append(c)
-            return c
+            value = self._orig(*args, **kwargs)
+            self.returned.append(value)
+            return value
 
-        profile.build_curves = recording
+        setattr(self.module, self.name, recording)
         return self
 
     def __exit__(self, *exc):
-        from sim.discovery import profile
-
-        profile.build_curves = self._orig
+        setattr(self.module, self.name, self._orig)
         return False
 
 
-class _CaptureRecorder:
-    """Keeps the capture dicts a run hands to discovery (wraps ``measure_placed_capture`` in its module)."""
+def record_profile_inputs() -> RecordReturns:
+    """What the profile family is handed: the simulated :class:`sim.discovery.profile.ProfileCurves`."""
+    from sim.discovery import profile
 
-    def __enter__(self):
-        from sim.discovery import placement
+    return RecordReturns(profile, "build_curves")
 
-        self._orig = placement.measure_placed_capture
-        self.captures = []
 
-        def recording(*args, **kwargs):
-            c = self._orig(*args, **kwargs)
-            self.captures.append(c)
-            return c
+def record_captures() -> RecordReturns:
+    """The capture dicts a run hands to discovery (``placement.measure_placed_capture``'s results)."""
+    from sim.discovery import placement
 
-        placement.measure_placed_capture = recording
-        return self
-
-    def __exit__(self, *exc):
-        from sim.discovery import placement
-
-        placement.measure_placed_capture = self._orig
-        return False
+    return RecordReturns(placement, "measure_placed_capture")
 
 
 def profile_signal(curves, features: np.ndarray, fold_sets: Sequence[np.ndarray], cause: str, magnitude: float) -> dict:
@@ -462,7 +449,7 @@ def main(argv=None) -> int:
             except (ValueError, InputError) as exc:  # a bad spec or a magnitude outside the cause's range
                 ap.error(f"--run {spec}: {exc}")
             t_cpu = time.process_time()
-            with RecordProfileInputs() as rec, _CaptureRecorder() as caps:
+            with record_profile_inputs() as rec, record_captures() as caps:
                 row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
             row.update({"case": f"dev {spec}", "source": f"dev seed {seed}", "cpu_seconds": time.process_time() - t_cpu})
             # re-read before writing: another run may have added rows meanwhile (one case = one row, by name)
@@ -470,13 +457,13 @@ def main(argv=None) -> int:
             rows.append(row)
             sys.stderr.write(f"detectability: {spec} -> {row['verdict']} {row['params']}\n")
             atomic_write_text(path, json.dumps({"rows": rows}, indent=1, default=str))
-            if args.keep and rec.curves:
+            if args.keep and rec.returned:
                 import pickle
 
                 Path(args.keep).mkdir(parents=True, exist_ok=True)
                 (Path(args.keep) / (spec.replace(":", "_") + ".pkl")).write_bytes(
-                    pickle.dumps({"spec": spec, "truth": truth.to_dict(), "verdict": row["verdict"], "curves": rec.curves[-1],
-                                  "captures": caps.captures}))
+                    pickle.dumps({"spec": spec, "truth": truth.to_dict(), "verdict": row["verdict"], "curves": rec.returned[-1],
+                                  "captures": caps.returned}))
         return 0
     if not (args.json_out and args.md_out):
         ap.error("give OUT.json OUT.md (or --run ... --dev-out)")
