@@ -99,6 +99,11 @@ def twin_c2(captures: Sequence[dict], groups: list | None, twin_caps: list | Non
     return out
 
 
+def _add_note(verdict: dict, note: str) -> None:
+    """Append ``note`` to the verdict's note (joined by "; "), or make it the note."""
+    verdict["note"] = f"{verdict['note']}; {note}" if verdict.get("note") else note
+
+
 def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | None = None,
                       base_source: str | None = None, seeds: Sequence[int] = (0, 1, 2),
                       settings: SimSettings | None = None) -> dict:
@@ -178,9 +183,8 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
     if base_at_bound:
         verdict["base_at_bound"] = True
         if verdict["cause"] not in ("none", "off_centre"):  # off_centre is judged model-free
-            verdict["note"] = ((verdict.get("note", "") + "; ") if verdict.get("note") else "") + \
-                "the base bending length stopped at its refinement bound: the base model does not fit the " \
-                "fabric's mean radius, so a model-based cause is a rough estimate"
+            _add_note(verdict, "the base bending length stopped at its refinement bound: the base model does not fit "
+                               "the fabric's mean radius, so a model-based cause is a rough estimate")
     if verdict["cause"] == "bending_anisotropy":
         verdict["params"]["axis_from_declared_warp_deg"] = (verdict["params"]["axis_deg"] - warp + 90.0) % 180.0 - 90.0
     candidates = []
@@ -192,7 +196,7 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
             x["extrapolated"] = bool(x["params"].get("ratio", 1.0) > largest_ratio)
         candidates.append(x)
     if verdict["cause"] == "bending_anisotropy" and verdict["params"]["ratio"] > largest_ratio:
-        verdict["note"] = ((verdict["note"] + "; ") if verdict.get("note") else "") + (f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
+        _add_note(verdict, f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
                            "extrapolated there, so the ratio is a rough estimate (the axis is not affected)")
     not_evaluated = [{"cause": c.name, "reason": c.not_evaluated_reason} for c in CAUSES.values() if not c.evaluated]
     baseline = {**sel.baseline, "model": "isotropic linear (bending length only)",
