@@ -228,71 +228,39 @@ def twist_cell(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), i00: int
 
 
 @wp.func
-def angle_pulls(e1: wp.vec4, e2: wp.vec4):
-    """theta * d(theta)/d(e1) and theta * d(theta)/d(e2) for the angle theta between two edges given as
-    (unit vector, length) (edge_kernel): -(theta / sin theta) (e_other^ - cos theta e_side^) / |e_side|, finite as
-    theta -> 0 (bend_form "angle"). Both from one atan2."""
-    l1 = e1[3]
-    l2 = e2[3]
-    if l1 < 1.0e-12 or l2 < 1.0e-12:
-        return wp.vec3(0.0), wp.vec3(0.0)
-    u1 = wp.vec3(e1[0], e1[1], e1[2])
-    u2 = wp.vec3(e2[0], e2[1], e2[2])
-    sn = wp.length(wp.cross(u1, u2))
-    cs = wp.dot(u1, u2)
-    th = wp.atan2(sn, cs)
-    ratio = float(1.0)
-    if sn > 1.0e-6:
-        ratio = th / sn
-    return -ratio * (u2 - cs * u1) / l1, -ratio * (u1 - cs * u2) / l2
-
-
-@wp.func
-def line_bend_angle(pull: wp.array2d(dtype=wp.vec3), pullw: wp.array(dtype=wp.vec3), axis: int, fl: int, tid: int,
-                    stride: int, fm: int, fp: int, f2m: int, f2p: int):
-    """line_bend's large-angle form: force on a node from the three triplets along one grid direction that contain
-    it, from angle_terms_kernel's terms (F_a = C q1, F_b = C (q2 - q1), F_c = -C q2 with q = angle_pulls)."""
-    f = wp.vec3(0.0)
-    k = 2 * axis
-    if (fl & fm) != 0 and (fl & fp) != 0:  # centre of the triplet (i-1, i, i+1)
-        f = f + pullw[tid][axis] * (pull[tid, k + 1] - pull[tid, k])
-    if (fl & f2m) != 0:  # end c of the triplet (i-2, i-1, i)
-        f = f - pullw[tid - stride][axis] * pull[tid - stride, k + 1]
-    if (fl & f2p) != 0:  # end a of the triplet (i, i+1, i+2)
-        f = f + pullw[tid + stride][axis] * pull[tid + stride, k]
-    return f
-
-
-@wp.func
-def twist_cell_angle(pull: wp.array2d(dtype=wp.vec3), pullw: wp.array(dtype=wp.vec3), i00: int, corner: int):
-    """twist_cell's large-angle form: force on one corner (0, 1, 2, 3 = node 00, 10, 01, 11) of the cell with
-    lower-left node i00, from angle_terms_kernel's terms."""
-    c = pullw[i00][2]
-    if corner == 0:
-        return c * (pull[i00, 4] + pull[i00, 6])
-    if corner == 1:
-        return c * (pull[i00, 5] - pull[i00, 6])
-    if corner == 2:
-        return c * (pull[i00, 7] - pull[i00, 4])
-    return -c * (pull[i00, 5] + pull[i00, 7])
-
-
-@wp.func
-def angle_bend(f: wp.vec3, pull: wp.array2d(dtype=wp.vec3), pullw: wp.array(dtype=wp.vec3), m: int, tid: int,
-               nx: int):
-    """``f`` plus the large-angle bending force on node ``tid`` (bend_form "angle"): the line triplets along x and
-    y and the twist of the four cells it is a corner of, read from angle_terms_kernel's terms. Both step kernels
-    call it; ``f`` is passed in so that the sum keeps the kernels' order of addition."""
-    f = f + line_bend_angle(pull, pullw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P)
-    f = f + line_bend_angle(pull, pullw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P)
+def angle_bend(f: wp.vec3, terms: wp.array2d(dtype=wp.vec3), m: int, tid: int, nx: int):
+    """``f`` plus the angle-form cloth's element forces on node ``tid`` from angle_terms_kernel (layout there): its
+    four axial springs (unless SIM_ARC_SPRINGS), the line triplets along x and y that contain it, and the twist and
+    cell shear of the four cells it is a corner of. Fourteen vec3 loads, no atomics. Both step kernels call it."""
+    if ARC_SPRINGS == 0:
+        if (m & F_XP) != 0:
+            f = f + terms[8, tid]
+        if (m & F_XM) != 0:
+            f = f - terms[8, tid - 1]
+        if (m & F_YP) != 0:
+            f = f + terms[9, tid]
+        if (m & F_YM) != 0:
+            f = f - terms[9, tid - nx]
+    if (m & F_XM) != 0 and (m & F_XP) != 0:  # centre b of the x triplet (i-1, i, i+1): F_b = -(F_a + F_c)
+        f = f - (terms[0, tid] + terms[1, tid])
+    if (m & F_X2M) != 0:  # end c of the triplet (i-2, i-1, i)
+        f = f + terms[1, tid - 1]
+    if (m & F_X2P) != 0:  # end a of the triplet (i, i+1, i+2)
+        f = f + terms[0, tid + 1]
+    if (m & F_YM) != 0 and (m & F_YP) != 0:
+        f = f - (terms[2, tid] + terms[3, tid])
+    if (m & F_Y2M) != 0:
+        f = f + terms[3, tid - nx]
+    if (m & F_Y2P) != 0:
+        f = f + terms[2, tid + nx]
     if (m & F_CMM) != 0:  # corner 11 of cell (i-1, j-1)
-        f = f + twist_cell_angle(pull, pullw, tid - nx - 1, 3)
+        f = f + terms[7, tid - nx - 1]
     if (m & F_CPM) != 0:  # corner 01 of cell (i, j-1)
-        f = f + twist_cell_angle(pull, pullw, tid - nx, 2)
+        f = f + terms[6, tid - nx]
     if (m & F_CMP) != 0:  # corner 10 of cell (i-1, j)
-        f = f + twist_cell_angle(pull, pullw, tid - 1, 1)
+        f = f + terms[5, tid - 1]
     if (m & F_CPP) != 0:  # corner 00 of cell (i, j)
-        f = f + twist_cell_angle(pull, pullw, tid, 0)
+        f = f + terms[4, tid]
     return f
 
 
@@ -301,11 +269,11 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
                 mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: wp.array(dtype=wp.vec4),
                 nx: int, ny: int, ncell: int, icx: float, icy: float, record: int,
-                stats: wp.array2d(dtype=wp.float32), pull: wp.array2d(dtype=wp.vec3), pullw: wp.array(dtype=wp.vec3)):
+                stats: wp.array2d(dtype=wp.float32), terms: wp.array2d(dtype=wp.vec3)):
     """One time step of every node of every cloth (symplectic Euler, implicit mass damping, contact).
     ``cw[tid]`` = (x-line and y-line bending weight of the triplet centred on the node, 1 if clamped, twist
-    weight of the cell whose lower-left corner is the node). ``pull``, ``pullw``: angle_terms_kernel's output for
-    ``x`` where a cloth has bend_form "angle" (read only there: chord-only batches may pass one-row arrays)."""
+    weight of the cell whose lower-left corner is the node). ``terms``: angle_terms_kernel's output for ``x``
+    where a cloth has bend_form "angle" (read only there: chord-only batches may pass a one-column array)."""
     tid = wp.tid()
     b = tid // ncell
     c = tid - b * ncell
@@ -333,6 +301,8 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     kd = prm[b, P_KD]
     diag = h * 1.41421356237
     f = wp.vec3(0.0, 0.0, -mass * prm[b, P_G])
+    # bend_form "angle" (opt-in): its bending, axial springs and cell shear come from angle_terms_kernel (angle_bend)
+    angle = prm[b, P_BANGLE] > 0.5
     if ARC_SPRINGS != 0:
         if (m & F_XP) != 0:
             f = f + spring_force(xi, x[tid + 1], ks, arc_rest_axial(x, mask, tid, c, 1, 1, F_XM, F_XP, h))
@@ -351,14 +321,15 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
         if (m & F_MM) != 0:
             f = f + spring_force(xi, x[tid - nx - 1], kd, arc_rest_diag(x, mask, tid, c, -1, -1, nx, F_CMM, h))
     else:
-        if (m & F_XP) != 0:
-            f = f + spring_force(xi, x[tid + 1], ks, h)
-        if (m & F_XM) != 0:
-            f = f + spring_force(xi, x[tid - 1], ks, h)
-        if (m & F_YP) != 0:
-            f = f + spring_force(xi, x[tid + nx], ks, h)
-        if (m & F_YM) != 0:
-            f = f + spring_force(xi, x[tid - nx], ks, h)
+        if not angle:
+            if (m & F_XP) != 0:
+                f = f + spring_force(xi, x[tid + 1], ks, h)
+            if (m & F_XM) != 0:
+                f = f + spring_force(xi, x[tid - 1], ks, h)
+            if (m & F_YP) != 0:
+                f = f + spring_force(xi, x[tid + nx], ks, h)
+            if (m & F_YM) != 0:
+                f = f + spring_force(xi, x[tid - nx], ks, h)
         if kd != 0.0:  # kd = 0: no diagonal springs (shear_model "cell"): skip their four roots
             if (m & F_PP) != 0:
                 f = f + spring_force(xi, x[tid + nx + 1], kd, diag)
@@ -370,8 +341,8 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 f = f + spring_force(xi, x[tid - nx - 1], kd, diag)
     soft = prm[b, P_SOFT]
     kt = prm[b, P_BT]
-    if prm[b, P_BANGLE] > 0.5:  # bend_form "angle" (opt-in): the stencils' terms from angle_terms_kernel
-        f = angle_bend(f, pull, pullw, m, tid, nx)
+    if angle:
+        f = angle_bend(f, terms, m, tid, nx)
     else:
         f = f + line_bend(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
         f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
@@ -384,7 +355,7 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
         if (m & F_CPP) != 0:
             f = f + twist_cell(x, cw, tid, nx, 1.0, kt, soft)
     kc = prm[b, P_KC]
-    if kc != 0.0:  # cell shear (shear_model "cell"; the diagonal springs then have kd = 0)
+    if kc != 0.0 and not angle:  # cell shear (shear_model "cell"; the diagonal springs then have kd = 0)
         kc = kc / (h * h)
         if (m & F_CMM) != 0:  # the node is corner 11 of cell (i-1, j-1)
             f = f + shear_cell(x[tid - nx - 1], x[tid - nx], x[tid - 1], xi, -1.0, 0.0, kc)
@@ -516,58 +487,94 @@ def clamp_at(cw: wp.array(dtype=wp.vec4), k: int, i: int):  # noqa: F811
     return cw[i][k]
 
 
-# The large-angle form (bend_form "angle", docs/simulator.md, "Bending energy on an oblique cylinder") in three
-# passes per step: edge_kernel normalises every grid edge once, angle_terms_kernel computes every stencil's angle
-# gradients once (one atan2 per line triplet, two per cell), and step_kernel (or step_kernel_fast) gathers them
-# for each node of the stencil (line_bend_angle, twist_cell_angle).
-# Computed inside step_kernel instead, each stencil's angle was recomputed by every node that reads it (sixteen
-# atan2 per node, 4.4-4.7x the chord form's CPU per step). Per node ``tid`` (cloth b's grid):
-#   pull[tid, 0], pull[tid, 1]  angle_pulls of the x-line triplet centred on the node (chords e1 = x_i - x_{i-1},
-#                               e2 = x_{i+1} - x_i); pull[tid, 2], pull[tid, 3]: the same for the y-line triplet;
-#   pull[tid, 4], pull[tid, 5]  angle_pulls of the y edges 00->01, 10->11 of the cell whose lower-left corner is
-#                               the node; pull[tid, 6], pull[tid, 7]: of its x edges 00->10, 01->11;
-#   pullw[tid]                  the stencils' weights C (x triplet, y triplet, cell; 0 where the stencil is absent).
-ANGLE_PULLS = 8
+# The large-angle form (bend_form "angle", docs/simulator.md, "Bending energy on an oblique cylinder") in two passes
+# per step. angle_terms_kernel computes, once per element, each element's force on each of its nodes: per grid node
+# the x- and y-line triplets centred on it, the cell whose lower-left corner it is (twist, and cell shear where
+# shear_model is "cell") and its two axial springs to (i+1, j) and (i, j+1); the step kernels then gather, for each
+# node, the forces of the elements it belongs to (angle_bend: fourteen vec3 loads, no atomics) and integrate.
+# Recomputed by every node that reads them (the first form, inside step_kernel), each triplet's and cell's angle
+# cost sixteen atan2 per node, 4.4-4.7x the chord form's CPU per step; stored as angle gradients and weights and
+# combined in the gather (session 5), 2.5-3.2x. Per node ``tid`` (cloth b's grid), ``terms[k, tid]``:
+#   k = 0, 1  force on end a (node i-1) and on end c (node i+1) of the x-line triplet centred on the node
+#             (the centre's is -(F_a + F_c)); k = 2, 3: the same for the y-line triplet (nodes j-1, j+1);
+#   k = 4..7  force on corner 00, 10, 01, 11 of the cell whose lower-left corner is the node (twist + cell shear);
+#   k = 8, 9  force on the node from its axial spring to (i+1, j), (i, j+1) (the other end's is minus that); not
+#             written with SIM_ARC_SPRINGS (the step kernels compute those springs themselves).
+# Row-major in k (ANGLE_TERMS, B*ncell): consecutive threads write and read consecutive vec3 of a row (coalesced
+# on CUDA; on the CPU each row is one stream). Entries of absent elements are left unwritten and never read.
+ANGLE_TERMS = 10
+
+# theta / sin(theta) as a polynomial in y = 1 - cos(theta), for 0 <= theta <= pi/2 (0 <= y <= 1): the exact
+# function acos(1 - y) / sqrt(y (2 - y)) = sum_n 2^n n!^2 / (2n+1)! y^n (singular only at y = 2), fitted (degree 9)
+# by relative least squares at 400 Chebyshev nodes of [0, 1] with the constant fixed at 1 (the theta -> 0 limit).
+# Relative error 1.4e-8 in float64 and 2.3e-7 (4 ulp) evaluated in float32 by Estrin's scheme below (against
+# 1.1e-7 by Horner's: Estrin's four-deep tree instead of Horner's nine-deep chain, since the pass is bound by its
+# latency on the CPU); atan2f's own error is about 1 ulp. tests/test_sim_kernels_angle.py checks the bound in the
+# kernel (< 1e-6 relative up to theta = pi/2) and the forces against float64.
+AR1 = wp.constant(0.33333468437194824)
+AR2 = wp.constant(0.13328048586845398)
+AR3 = wp.constant(0.05785621702671051)
+AR4 = wp.constant(0.020730262622237206)
+AR5 = wp.constant(0.028525160625576973)
+AR6 = wp.constant(-0.031066132709383965)
+AR7 = wp.constant(0.04859692230820656)
+AR8 = wp.constant(-0.031354427337646484)
+AR9 = wp.constant(0.010893146507441998)
 
 
 @wp.func
-def unit_edge(e: wp.vec3):
-    l = wp.length(e)
-    if l < 1.0e-12:
-        return wp.vec4(0.0, 0.0, 0.0, l)
-    u = e / l
-    return wp.vec4(u[0], u[1], u[2], l)
+def angle_ratio(cs: float):
+    """theta / sin(theta) for the angle theta = acos(cs), 0 <= theta <= pi/2 (cs >= 0): the polynomial above."""
+    y = 1.0 - cs
+    y2 = y * y
+    y4 = y2 * y2
+    return (((1.0 + AR1 * y) + y2 * (AR2 + AR3 * y)) + y4 * ((AR4 + AR5 * y) + y2 * (AR6 + AR7 * y))
+            + (y4 * y4) * (AR8 + AR9 * y))
 
 
-@wp.kernel
-def edge_kernel(x: Any, mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), nx: int, ncell: int,
-                edges: wp.array2d(dtype=wp.vec4)):
-    """The angle form's first pass: every grid edge's unit vector and length, (u, |e|) as vec4, once per step
-    (each edge is a chord of two line triplets and an edge of two cells): edges[tid, 0] the edge to (i+1, j),
-    edges[tid, 1] to (i, j+1), where that node is in the sample."""
-    tid = wp.tid()
-    b = tid // ncell
-    m = mask[tid - b * ncell]
-    if (m & 1) == 0 or prm[b, P_FROZEN] > 0.5:
-        return
-    xi = ld3(x, tid)
-    if (m & F_XP) != 0:
-        edges[tid, 0] = unit_edge(ld3(x, tid + 1) - xi)
-    if (m & F_YP) != 0:
-        edges[tid, 1] = unit_edge(ld3(x, tid + nx) - xi)
+@wp.func
+def angle_forces(e1: wp.vec3, e2: wp.vec3, r1: float, r2: float, il1: float, il2: float, c: float):
+    """Forces of the energy c/2 theta^2 of the angle theta between two edges e1, e2 (given with 1/|e|^2 and 1/|e|, 0
+    for a degenerate edge: then no force) on the node at the tail of e1 and on the node at the head of e2 (e1 and e2
+    meet at their middle node; for a cell's opposite edges, the forces on the tails are the negatives of these):
+    c theta grad theta = -c (theta / sin theta) / (|e1| |e2|) (e_other - (e1.e2 / |e_side|^2) e_side), finite as
+    theta -> 0. theta / sin theta from angle_ratio up to pi/2 (no root, no atan2), from atan2 beyond (where a drape's
+    hinges rarely go), with the theta -> pi guard of the atan2 form."""
+    p = wp.dot(e1, e2)
+    inv = il1 * il2  # 1 / (|e1| |e2|)
+    cs = p * inv
+    ratio = float(1.0)
+    if cs >= 0.0:
+        ratio = angle_ratio(cs)
+    else:
+        sn = wp.length(wp.cross(e1, e2)) * inv
+        if sn > 1.0e-6:
+            ratio = wp.atan2(sn, cs) / sn
+    k = c * ratio * inv
+    return k * ((p * r1) * e1 - e2), k * (e1 - (p * r2) * e2)
+
+
+@wp.func
+def inv_sq(e: wp.vec3):
+    """1 / |e|^2, 0 for an edge shorter than 1e-12 m (the stencils of a collapsed edge exert no force)."""
+    a = wp.dot(e, e)
+    if a < 1.0e-24:
+        return 0.0
+    return 1.0 / a
 
 
 @wp.kernel
 def angle_terms_kernel(x: Any, mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int,
-                       ncell: int, edges: wp.array2d(dtype=wp.vec4), pull: wp.array2d(dtype=wp.vec3),
-                       pullw: wp.array(dtype=wp.vec3)):
-    """The angle form's per-stencil terms of positions ``x`` (layout above): energy per line triplet (a, b, c)
-    C/2 theta^2, C = c_line times the triplet's clamp/hem weight and the softening's secant, theta the turning
-    angle between its chords; per cell C/4 (psi_x^2 + psi_y^2), C = c_t times the cell's clamp weight (and the
-    secant), psi_y (psi_x) the angle between its opposite y (x) edges. Both equal the chord stencils to
-    O(theta^4). Held nodes are included (their stencils pull on moving neighbours); frozen cloths are skipped
-    (step_kernel does not read them). One thread per grid cell of every cloth; ``x`` and ``cw`` in any of the
-    step kernels' layouts (ld3, clamp_at above)."""
+                       ncell: int, terms: wp.array2d(dtype=wp.vec3)):
+    """The angle-form cloth's element forces at positions ``x`` (layout above). Bending energy per line triplet
+    (a, b, c) C/2 theta^2, C = c_line times the triplet's clamp/hem weight and the softening's secant, theta the
+    turning angle between its chords; per cell C/4 (psi_x^2 + psi_y^2), C = c_t times the cell's clamp weight (and
+    the secant), psi_y (psi_x) the angle between its opposite y (x) edges. Both equal the chord stencils to
+    O(theta^4). The axial springs and the cell shear are step_kernel's (spring_force, shear_cell), evaluated once
+    per spring and cell instead of once per end. Held nodes are included (their elements pull on moving
+    neighbours); frozen cloths are skipped (the step kernels do not read them). One thread per grid cell of every
+    cloth; ``x`` and ``cw`` in any of the step kernels' layouts (ld3, clamp_at above). Six edges per node (its own
+    two, the other chords of its triplets and the far edges of its cell), each squared and inverted once."""
     tid = wp.tid()
     b = tid // ncell
     m = mask[tid - b * ncell]
@@ -577,35 +584,66 @@ def angle_terms_kernel(x: Any, mask: wp.array(dtype=wp.int32), prm: wp.array2d(d
     hh = h * h
     soft = prm[b, P_SOFT]
     xi = ld3(x, tid)
-    wx = float(0.0)
-    wy = float(0.0)
-    wt = float(0.0)
-    if (m & F_XM) != 0 and (m & F_XP) != 0:
-        xm = ld3(x, tid - 1)
-        xp = ld3(x, tid + 1)
-        wx = clamp_at(cw, 0, tid) * soft_weight(prm[b, P_BX], soft, xm - 2.0 * xi + xp) * hh
-        p1, p2 = angle_pulls(edges[tid - 1, 0], edges[tid, 0])
-        pull[tid, 0] = p1
-        pull[tid, 1] = p2
-    if (m & F_YM) != 0 and (m & F_YP) != 0:
-        xm = ld3(x, tid - nx)
-        xp = ld3(x, tid + nx)
-        wy = clamp_at(cw, 1, tid) * soft_weight(prm[b, P_BY], soft, xm - 2.0 * xi + xp) * hh
-        p1, p2 = angle_pulls(edges[tid - nx, 1], edges[tid, 1])
-        pull[tid, 2] = p1
-        pull[tid, 3] = p2
-    if (m & F_CPP) != 0:
+    x10 = xi
+    x01 = xi
+    if (m & F_XP) != 0:
         x10 = ld3(x, tid + 1)
+    if (m & F_YP) != 0:
         x01 = ld3(x, tid + nx)
+    ex = x10 - xi  # edge to (i+1, j): chord of the x triplet, bottom edge of the cell, an axial spring
+    ey = x01 - xi  # edge to (i, j+1)
+    rx = inv_sq(ex)
+    ry = inv_sq(ey)
+    ilx = wp.sqrt(rx)
+    ily = wp.sqrt(ry)
+    if ARC_SPRINGS == 0:
+        ks = prm[b, P_KS]
+        if (m & F_XP) != 0:  # spring_force(xi, x10, ks, h) with 1/|ex| from above
+            terms[8, tid] = ex * (ks * (1.0 - h * ilx))
+        if (m & F_YP) != 0:
+            terms[9, tid] = ey * (ks * (1.0 - h * ily))
+    if (m & F_XM) != 0 and (m & F_XP) != 0:
+        em = xi - ld3(x, tid - 1)
+        rm = inv_sq(em)
+        c = clamp_at(cw, 0, tid) * soft_weight(prm[b, P_BX], soft, ex - em) * hh
+        fa, fc = angle_forces(em, ex, rm, rx, wp.sqrt(rm), ilx, c)
+        terms[0, tid] = fa
+        terms[1, tid] = fc
+    if (m & F_YM) != 0 and (m & F_YP) != 0:
+        em = xi - ld3(x, tid - nx)
+        rm = inv_sq(em)
+        c = clamp_at(cw, 1, tid) * soft_weight(prm[b, P_BY], soft, ey - em) * hh
+        fa, fc = angle_forces(em, ey, rm, ry, wp.sqrt(rm), ily, c)
+        terms[2, tid] = fa
+        terms[3, tid] = fc
+    if (m & F_CPP) != 0:
         x11 = ld3(x, tid + nx + 1)
-        wt = 0.5 * clamp_at(cw, 3, tid) * soft_weight(prm[b, P_BT], soft, xi - x10 - x01 + x11) * h * h
-        a1, a2 = angle_pulls(edges[tid, 1], edges[tid + 1, 1])
-        b1, b2 = angle_pulls(edges[tid, 0], edges[tid + nx, 0])
-        pull[tid, 4] = a1
-        pull[tid, 5] = a2
-        pull[tid, 6] = b1
-        pull[tid, 7] = b2
-    pullw[tid] = wp.vec3(wx, wy, wt)
+        e_r = x11 - x10  # right y edge 10 -> 11
+        e_t = x11 - x01  # top x edge 01 -> 11
+        r_r = inv_sq(e_r)
+        r_t = inv_sq(e_t)
+        c = 0.5 * clamp_at(cw, 3, tid) * soft_weight(prm[b, P_BT], soft, e_r - ey) * hh
+        # psi_y between ey (00 -> 01) and e_r (10 -> 11): forces on 00 (tail of ey) and 11 (head of e_r); those on
+        # 01 and 10 are their negatives. psi_x between ex (00 -> 10) and e_t (01 -> 11): on 00 and 11, minus on 10, 01.
+        ya, yb = angle_forces(ey, e_r, ry, r_r, ily, wp.sqrt(r_r), c)
+        xa, xb = angle_forces(ex, e_t, rx, r_t, ilx, wp.sqrt(r_t), c)
+        f00 = ya + xa
+        f10 = -(yb + xa)
+        f01 = -(ya + xb)
+        f11 = yb + xb
+        kc = prm[b, P_KC]
+        if kc != 0.0:  # cell shear (shear_cell): k_c gamma / 2 (+-d1 on 00/11, -+d2 on 10/01)
+            d1 = x11 - xi
+            d2 = x01 - x10
+            s = 0.125 * (kc / hh) * (wp.dot(d1, d1) - wp.dot(d2, d2))
+            f00 = f00 + s * d1
+            f11 = f11 - s * d1
+            f10 = f10 - s * d2
+            f01 = f01 + s * d2
+        terms[4, tid] = f00
+        terms[5, tid] = f10
+        terms[6, tid] = f01
+        terms[7, tid] = f11
 
 
 @wp.func
@@ -674,11 +712,10 @@ def twist_cell_fast(x: Any, cw: Any, i00: int, nx: int, sign: float, k: float, s
 @wp.kernel
 def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any, v_out: Any,
                      mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int,
-                     ncell: int, record: int, stats: wp.array2d(dtype=wp.float32), pull: wp.array2d(dtype=wp.vec3),
-                     pullw: wp.array(dtype=wp.vec3)):
+                     ncell: int, record: int, stats: wp.array2d(dtype=wp.float32), terms: wp.array2d(dtype=wp.vec3)):
     """step_kernel for the nodes listed in ``nodes``; state and clamp data either (3, N) structure-of-arrays
-    float32 (the GPU layout) or (N,) vec3 (the CPU layout: one cache line per neighbour). ``pull``, ``pullw``
-    as in step_kernel."""
+    float32 (the GPU layout) or (N,) vec3 (the CPU layout: one cache line per neighbour). ``terms`` as in
+    step_kernel."""
     tid = nodes[wp.tid()]
     b = tid // ncell
     c = tid - b * ncell
@@ -698,6 +735,7 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
     g = prm[b, P_G]
     diag = h * 1.41421356237
     f = wp.vec3(0.0, 0.0, -mass * g)
+    angle = prm[b, P_BANGLE] > 0.5  # as in step_kernel
     if ARC_SPRINGS != 0:
         if (m & F_XP) != 0:
             f = f + spring_force(xi, ld3(x, tid + 1), ks, arc_rest_axial_fast(x, mask, tid, c, 1, 1, F_XM, F_XP, h))
@@ -721,14 +759,15 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
             f = f + spring_force(xi, ld3(x, tid - nx - 1), kd,
                                  arc_rest_diag_fast(x, mask, tid, c, -1, -1, nx, F_CMM, h))
     else:
-        if (m & F_XP) != 0:
-            f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
-        if (m & F_XM) != 0:
-            f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
-        if (m & F_YP) != 0:
-            f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
-        if (m & F_YM) != 0:
-            f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
+        if not angle:
+            if (m & F_XP) != 0:
+                f = f + spring_force(xi, ld3(x, tid + 1), ks, h)
+            if (m & F_XM) != 0:
+                f = f + spring_force(xi, ld3(x, tid - 1), ks, h)
+            if (m & F_YP) != 0:
+                f = f + spring_force(xi, ld3(x, tid + nx), ks, h)
+            if (m & F_YM) != 0:
+                f = f + spring_force(xi, ld3(x, tid - nx), ks, h)
         if kd != 0.0:
             if (m & F_PP) != 0:
                 f = f + spring_force(xi, ld3(x, tid + nx + 1), kd, diag)
@@ -738,8 +777,8 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
                 f = f + spring_force(xi, ld3(x, tid - nx + 1), kd, diag)
             if (m & F_MM) != 0:
                 f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
-    if prm[b, P_BANGLE] > 0.5:  # bend_form "angle": as in step_kernel
-        f = angle_bend(f, pull, pullw, m, tid, nx)
+    if angle:
+        f = angle_bend(f, terms, m, tid, nx)
     else:
         soft = prm[b, P_SOFT]
         f = f + line_bend_fast(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
@@ -754,7 +793,7 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
         if (m & F_CPP) != 0:
             f = f + twist_cell_fast(x, cw, tid, nx, 1.0, kt, soft)
     kc = prm[b, P_KC]
-    if kc != 0.0:
+    if kc != 0.0 and not angle:
         kc = kc / (h * h)
         if (m & F_CMM) != 0:
             f = f + shear_cell(ld3(x, tid - nx - 1), ld3(x, tid - nx), ld3(x, tid - 1), xi, -1.0, 0.0, kc)
@@ -828,4 +867,3 @@ for _t, _c in ((wp.array2d(dtype=wp.float32), wp.array2d(dtype=wp.float32)),
     wp.overload(step_kernel_fast, {"x": _t, "v": _t, "x_out": _t, "v_out": _t, "cw": _c})
     wp.overload(window_kernel_fast, {"x": _t, "x_snap": _t})
     wp.overload(angle_terms_kernel, {"x": _t, "cw": _c})
-    wp.overload(edge_kernel, {"x": _t})

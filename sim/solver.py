@@ -187,7 +187,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     if tail_damping is not None and tail_damping not in ("auto", "critical") and not (
             isinstance(tail_damping, (int, float)) and math.isfinite(tail_damping) and tail_damping >= 0):
         raise ValueError(f"tail_damping must be None, 'auto', 'critical' or a damping >= 0 in 1/s, got {tail_damping!r}")
-    # the opt-in large-angle bend form: two more passes per step (kernels.edge_kernel, angle_terms_kernel)
+    # the opt-in large-angle bend form: one more pass per step (kernels.angle_terms_kernel)
     angle_bending = bool(np.any(model.prm[:, K.P_BANGLE] > 0.5))
     if kernel is None:
         kernel = DEFAULT_KERNEL
@@ -217,11 +217,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     launch_opts = {} if block_dim is None else {"block_dim": int(block_dim)}
     launches = {}
     window = None
-    # the angle form's per-edge and per-stencil terms, computed by their own passes before each step
+    # the angle form's per-stencil forces, computed by their own pass before each step
     angle_terms = {}
-    pull = wp.zeros((dim if angle_bending else 1, K.ANGLE_PULLS), dtype=wp.vec3, device=device)
-    pullw = wp.zeros(dim if angle_bending else 1, dtype=wp.vec3, device=device)
-    edges = wp.zeros((dim if angle_bending else 1, 2), dtype=wp.vec4, device=device)
+    terms = wp.zeros((K.ANGLE_TERMS, dim if angle_bending else 1), dtype=wp.vec3, device=device)
 
     def pack_launches():
         """Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
@@ -236,33 +234,29 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             window = (K.window_kernel, dim, [a.x, snap, model.mask_wp, g.ncell, stats])
         for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
             if angle_bending:
-                angle_terms[direction] = (
-                    wp.launch(K.edge_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
-                              inputs=[src.x, model.mask_wp, model.prm_wp, g.nx, g.ncell, edges]),
-                    wp.launch(K.angle_terms_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
-                              inputs=[src.x, model.mask_wp, model.prm_wp,
-                                      model.clamp_soa_wp if a.soa else model.clamp_wp, g.nx, g.ncell, edges, pull,
-                                      pullw]))
+                angle_terms[direction] = wp.launch(
+                    K.angle_terms_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
+                    inputs=[src.x, model.mask_wp, model.prm_wp, model.clamp_soa_wp if a.soa else model.clamp_wp,
+                            g.nx, g.ncell, terms])
             for record in (0, 1):
                 if fast:
                     launches[direction, record] = wp.launch(
                         K.step_kernel_fast, dim=len(nodes), device=device, record_cmd=True, **launch_opts,
                         inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp,
                                 model.clamp_soa_wp if a.soa else model.clamp_wp,
-                                g.nx, g.ncell, record, stats, pull, pullw])
+                                g.nx, g.ncell, record, stats, terms])
                 else:
                     launches[direction, record] = wp.launch(
                         K.step_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
                         inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny,
-                                g.ncell, float(g.icx), float(g.icy), record, stats, pull, pullw])
+                                g.ncell, float(g.icx), float(g.icy), record, stats, terms])
 
     pack_launches()
 
     def chunk(n: int):
         for s in range(n):
             if angle_bending:
-                for pass_ in angle_terms[s % 2]:
-                    pass_.launch()
+                angle_terms[s % 2].launch()
             launches[s % 2, int(s == n - 1)].launch()
 
     graph = None

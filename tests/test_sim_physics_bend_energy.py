@@ -13,7 +13,7 @@ from sim.solver import load_kernels
 
 def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
     """Bending force on every node of a (ny, nx, 3) patch, all nodes in the sample, from one step of
-    kernels.step_kernel (after kernels.edge_kernel and angle_terms_kernel, which the angle form reads) at rest
+    kernels.step_kernel (after kernels.angle_terms_kernel, which the angle form reads) at rest
     velocity with gravity, springs, damping and pedestal off: f = m v_out / dt."""
     import warp as wp
 
@@ -34,14 +34,10 @@ def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
     mask = wp.array(flags, dtype=wp.int32, device="cpu")
     prm = wp.array(row[None].astype(np.float32), dtype=wp.float32, device="cpu")
     clamp = wp.array(cw, dtype=wp.vec4, device="cpu")
-    pull = wp.zeros((nx * ny, K.ANGLE_PULLS), dtype=wp.vec3, device="cpu")
-    pullw = wp.zeros(nx * ny, dtype=wp.vec3, device="cpu")
-    edges = wp.zeros((nx * ny, 2), dtype=wp.vec4, device="cpu")
-    wp.launch(K.edge_kernel, dim=nx * ny, device="cpu", inputs=[x, mask, prm, nx, nx * ny, edges])
-    wp.launch(K.angle_terms_kernel, dim=nx * ny, device="cpu",
-              inputs=[x, mask, prm, clamp, nx, nx * ny, edges, pull, pullw])
+    terms = wp.zeros((K.ANGLE_TERMS, nx * ny), dtype=wp.vec3, device="cpu")
+    wp.launch(K.angle_terms_kernel, dim=nx * ny, device="cpu", inputs=[x, mask, prm, clamp, nx, nx * ny, terms])
     wp.launch(K.step_kernel, dim=nx * ny, device="cpu",
-              inputs=[x, v, x_out, v_out, mask, prm, clamp, nx, ny, nx * ny, 0.0, 0.0, 0, stats, pull, pullw])
+              inputs=[x, v, x_out, v_out, mask, prm, clamp, nx, ny, nx * ny, 0.0, 0.0, 0, stats, terms])
     return v_out.numpy().astype(np.float64) * row[K.P_MASS] / row[K.P_DT]
 
 
