@@ -504,13 +504,18 @@ def clamp_at(cw: wp.array(dtype=wp.vec4), k: int, i: int):  # noqa: F811
 # on CUDA; on the CPU each row is one stream). Entries of absent elements are left unwritten and never read.
 ANGLE_TERMS = 10
 
-# theta / sin(theta) as a polynomial in y = 1 - cos(theta), for 0 <= theta <= pi/2 (0 <= y <= 1): the exact
-# function acos(1 - y) / sqrt(y (2 - y)) = sum_n 2^n n!^2 / (2n+1)! y^n (singular only at y = 2), fitted (degree 9)
-# by relative least squares at 400 Chebyshev nodes of [0, 1] with the constant fixed at 1 (the theta -> 0 limit).
-# Relative error 1.4e-8 in float64 and 2.3e-7 (4 ulp) evaluated in float32 by Estrin's scheme below (against
-# 1.1e-7 by Horner's: Estrin's four-deep tree instead of Horner's nine-deep chain, since the pass is bound by its
-# latency on the CPU); atan2f's own error is about 1 ulp. tests/test_sim_kernels_angle.py checks the bound in the
-# kernel (< 1e-6 relative up to theta = pi/2) and the forces against float64.
+# theta / sin(theta) = acos(1 - y) / sqrt(y (2 - y)) = sum_n 2^n n!^2 / (2n+1)! y^n, y = 1 - cos(theta) (singular
+# only at y = 2, theta = pi), as two polynomials in y, each fitted by relative least squares at 400 Chebyshev nodes
+# of its range with the constant fixed at 1 (the theta -> 0 limit): degree 4 for y <= 0.25 (theta <= 0.72 rad, where
+# 99 % of a drape's hinge angles lie at c = 1.2 cm, 6 mm), degree 9 for y <= 1 (theta <= pi/2); atan2 beyond.
+# Relative error in float32 (against float64 at the same cos theta): 1.0e-7 (Horner, degree 4) and 2.3e-7 (Estrin,
+# degree 9; its four-deep tree instead of Horner's nine-deep chain: the pass is bound by latency on the CPU);
+# atan2f's own error is about 1 ulp (6e-8). tests/test_sim_kernels_angle.py checks < 1e-6 in the kernel up to
+# theta = pi/2 and the forces against float64 (benchmarks/bend_angle_identity.py: against the atan2 form).
+AS1 = wp.constant(0.3333290219306946)
+AS2 = wp.constant(0.13349710404872894)
+AS3 = wp.constant(0.05522497743368149)
+AS4 = wp.constant(0.033976711332798004)
 AR1 = wp.constant(0.33333468437194824)
 AR2 = wp.constant(0.13328048586845398)
 AR3 = wp.constant(0.05785621702671051)
@@ -520,62 +525,75 @@ AR6 = wp.constant(-0.031066132709383965)
 AR7 = wp.constant(0.04859692230820656)
 AR8 = wp.constant(-0.031354427337646484)
 AR9 = wp.constant(0.010893146507441998)
+ANGLE_SMALL_Y = wp.constant(0.25)
 
 
 @wp.func
-def angle_ratio(cs: float):
-    """theta / sin(theta) for the angle theta = acos(cs), 0 <= theta <= pi/2 (cs >= 0): the polynomial above."""
-    y = 1.0 - cs
-    y2 = y * y
-    y4 = y2 * y2
-    return (((1.0 + AR1 * y) + y2 * (AR2 + AR3 * y)) + y4 * ((AR4 + AR5 * y) + y2 * (AR6 + AR7 * y))
-            + (y4 * y4) * (AR8 + AR9 * y))
+def angle_ratios(cs: wp.vec4):
+    """theta / sin(theta) of four angles (lanes) from their cosines, all >= 0 (theta <= pi/2): the degree-4
+    polynomial when every lane has y = 1 - cs <= 0.25, else the degree-9 one for all four (one branch per node,
+    predictable: most nodes of a drape have no hinge above 0.72 rad)."""
+    y = wp.vec4(1.0) - cs
+    if wp.max(y) <= ANGLE_SMALL_Y:
+        return wp.vec4(1.0) + wp.cw_mul(y, wp.vec4(AS1) + wp.cw_mul(y, wp.vec4(AS2) + wp.cw_mul(
+            y, wp.vec4(AS3) + AS4 * y)))
+    y2 = wp.cw_mul(y, y)
+    y4 = wp.cw_mul(y2, y2)
+    return (((wp.vec4(1.0) + AR1 * y) + wp.cw_mul(y2, wp.vec4(AR2) + AR3 * y))
+            + wp.cw_mul(y4, (wp.vec4(AR4) + AR5 * y) + wp.cw_mul(y2, wp.vec4(AR6) + AR7 * y))
+            + wp.cw_mul(wp.cw_mul(y4, y4), wp.vec4(AR8) + AR9 * y))
 
 
 @wp.func
-def angle_forces(e1: wp.vec3, e2: wp.vec3, r1: float, r2: float, il1: float, il2: float, c: float):
-    """Forces of the energy c/2 theta^2 of the angle theta between two edges e1, e2 (given with 1/|e|^2 and 1/|e|, 0
-    for a degenerate edge: then no force) on the node at the tail of e1 and on the node at the head of e2 (e1 and e2
-    meet at their middle node; for a cell's opposite edges, the forces on the tails are the negatives of these):
-    c theta grad theta = -c (theta / sin theta) / (|e1| |e2|) (e_other - (e1.e2 / |e_side|^2) e_side), finite as
-    theta -> 0. theta / sin theta from angle_ratio up to pi/2 (no root, no atan2), from atan2 beyond (where a drape's
-    hinges rarely go), with the theta -> pi guard of the atan2 form."""
-    p = wp.dot(e1, e2)
-    inv = il1 * il2  # 1 / (|e1| |e2|)
-    cs = p * inv
-    ratio = float(1.0)
-    if cs >= 0.0:
-        ratio = angle_ratio(cs)
-    else:
-        sn = wp.length(wp.cross(e1, e2)) * inv
-        if sn > 1.0e-6:
-            ratio = wp.atan2(sn, cs) / sn
-    k = c * ratio * inv
-    return k * ((p * r1) * e1 - e2), k * (e1 - (p * r2) * e2)
+def angle_ratio_wide(cs: float, e1: wp.vec3, e2: wp.vec3, inv: float):
+    """theta / sin(theta) beyond pi/2 (cs < 0; a drape's hinges rarely go there) by atan2, with the theta -> pi guard
+    of the atan2 form (1 where sin theta <= 1e-6); ``inv`` = 1 / (|e1| |e2|)."""
+    sn = wp.length(wp.cross(e1, e2)) * inv
+    if sn > 1.0e-6:
+        return wp.atan2(sn, cs) / sn
+    return 1.0
 
 
 @wp.func
-def inv_sq(e: wp.vec3):
-    """1 / |e|^2, 0 for an edge shorter than 1e-12 m (the stencils of a collapsed edge exert no force)."""
-    a = wp.dot(e, e)
-    if a < 1.0e-24:
-        return 0.0
-    return 1.0 / a
+def inv_sq(a: float):
+    """1 / a for a squared edge length a, 0 below (1e-12 m)^2 (the stencils of a collapsed or absent edge exert no
+    force)."""
+    return wp.where(a < 1.0e-24, 0.0, 1.0 / wp.max(a, 1.0e-24))
+
+
+@wp.func
+def lanes(a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3, k: int):
+    """Component k of four vectors as the lanes of a vec4."""
+    return wp.vec4(a[k], b[k], c[k], d[k])
+
+
+@wp.func
+def lane(vx: wp.vec4, vy: wp.vec4, vz: wp.vec4, i: int):
+    """Lane i of three component vec4 as a vec3."""
+    return wp.vec3(vx[i], vy[i], vz[i])
 
 
 @wp.kernel
-def angle_terms_kernel(x: Any, mask: wp.array(dtype=wp.int32), prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int,
-                       ncell: int, terms: wp.array2d(dtype=wp.vec3)):
+def angle_terms_kernel(nodes: wp.array(dtype=wp.int32), x: Any, mask: wp.array(dtype=wp.int32),
+                       prm: wp.array2d(dtype=wp.float32), cw: Any, nx: int, ncell: int, terms: wp.array2d(dtype=wp.vec3)):
     """The angle-form cloth's element forces at positions ``x`` (layout above). Bending energy per line triplet
     (a, b, c) C/2 theta^2, C = c_line times the triplet's clamp/hem weight and the softening's secant, theta the
     turning angle between its chords; per cell C/4 (psi_x^2 + psi_y^2), C = c_t times the cell's clamp weight (and
     the secant), psi_y (psi_x) the angle between its opposite y (x) edges. Both equal the chord stencils to
     O(theta^4). The axial springs and the cell shear are step_kernel's (spring_force, shear_cell), evaluated once
     per spring and cell instead of once per end. Held nodes are included (their elements pull on moving
-    neighbours); frozen cloths are skipped (the step kernels do not read them). One thread per grid cell of every
-    cloth; ``x`` and ``cw`` in any of the step kernels' layouts (ld3, clamp_at above). Six edges per node (its own
-    two, the other chords of its triplets and the far edges of its cell), each squared and inverted once."""
-    tid = wp.tid()
+    neighbours); frozen cloths are skipped (the step kernels do not read them). One thread per listed node
+    (``nodes``: global node numbers b*ncell + c; the solver lists the nodes whose elements contain a moving node,
+    solver.angle_element_nodes, so the elements inside the held disc cost nothing); ``x`` and ``cw`` in any of the
+    step kernels' layouts (ld3, clamp_at above).
+
+    A node's four angles (x triplet, y triplet, the cell's psi_y and psi_x) are the four lanes of vec4 arithmetic,
+    between the edges e1 (lanes: x_i - x_{i-1}, x_j - x_{j-1}, the cell's 00 -> 01, 00 -> 10) and e2 (x_{i+1} - x_i,
+    x_{j+1} - x_j, 10 -> 11, 01 -> 11): for each, the forces c theta grad(theta) on the tail of e1 and the head of e2,
+    F1 = c (theta / sin theta) / (|e1| |e2|) ((e1.e2 / |e1|^2) e1 - e2), F2 = c (...) (e1 - (e1.e2 / |e2|^2) e2)
+    (finite as theta -> 0; in a triplet the middle node gets -(F1 + F2), in a cell the other ends of e1 and e2 get
+    -F1 and -F2). Absent neighbours give zero edges (no force; those lanes are not stored)."""
+    tid = nodes[wp.tid()]
     b = tid // ncell
     m = mask[tid - b * ncell]
     if (m & 1) == 0 or prm[b, P_FROZEN] > 0.5:
@@ -586,47 +604,73 @@ def angle_terms_kernel(x: Any, mask: wp.array(dtype=wp.int32), prm: wp.array2d(d
     xi = ld3(x, tid)
     x10 = xi
     x01 = xi
+    xm = xi
+    ym = xi
+    x11 = xi
     if (m & F_XP) != 0:
         x10 = ld3(x, tid + 1)
     if (m & F_YP) != 0:
         x01 = ld3(x, tid + nx)
+    if (m & F_XM) != 0:
+        xm = ld3(x, tid - 1)
+    if (m & F_YM) != 0:
+        ym = ld3(x, tid - nx)
+    if (m & F_CPP) != 0:
+        x11 = ld3(x, tid + nx + 1)
     ex = x10 - xi  # edge to (i+1, j): chord of the x triplet, bottom edge of the cell, an axial spring
     ey = x01 - xi  # edge to (i, j+1)
-    rx = inv_sq(ex)
-    ry = inv_sq(ey)
-    ilx = wp.sqrt(rx)
-    ily = wp.sqrt(ry)
+    emx = xi - xm
+    emy = xi - ym
+    e_r = x11 - x10  # the cell's right y edge 10 -> 11
+    e_t = x11 - x01  # its top x edge 01 -> 11
+    e1x = lanes(emx, emy, ey, ex, 0)
+    e1y = lanes(emx, emy, ey, ex, 1)
+    e1z = lanes(emx, emy, ey, ex, 2)
+    e2x = lanes(ex, ey, e_r, e_t, 0)
+    e2y = lanes(ex, ey, e_r, e_t, 1)
+    e2z = lanes(ex, ey, e_r, e_t, 2)
+    a1 = wp.cw_mul(e1x, e1x) + wp.cw_mul(e1y, e1y) + wp.cw_mul(e1z, e1z)
+    a2 = wp.cw_mul(e2x, e2x) + wp.cw_mul(e2y, e2y) + wp.cw_mul(e2z, e2z)
+    p = wp.cw_mul(e1x, e2x) + wp.cw_mul(e1y, e2y) + wp.cw_mul(e1z, e2z)
+    r1 = wp.vec4(inv_sq(a1[0]), inv_sq(a1[1]), inv_sq(a1[2]), inv_sq(a1[3]))
+    r2 = wp.vec4(inv_sq(a2[0]), inv_sq(a2[1]), inv_sq(a2[2]), inv_sq(a2[3]))
+    il2 = wp.vec4(wp.sqrt(r2[0]), wp.sqrt(r2[1]), wp.sqrt(r2[2]), wp.sqrt(r2[3]))  # 1 / |e2|
+    inv = wp.cw_mul(wp.vec4(wp.sqrt(r1[0]), wp.sqrt(r1[1]), wp.sqrt(r1[2]), wp.sqrt(r1[3])), il2)
+    cs = wp.cw_mul(p, inv)
+    ratio = angle_ratios(wp.max(cs, wp.vec4(0.0)))
+    if wp.min(cs) < 0.0:
+        for i in range(4):
+            if cs[i] < 0.0:
+                ratio[i] = angle_ratio_wide(cs[i], lane(e1x, e1y, e1z, i), lane(e2x, e2y, e2z, i), inv[i])
+    wx = clamp_at(cw, 0, tid) * soft_weight(prm[b, P_BX], soft, ex - emx) * hh
+    wy = clamp_at(cw, 1, tid) * soft_weight(prm[b, P_BY], soft, ey - emy) * hh
+    wt = 0.5 * clamp_at(cw, 3, tid) * soft_weight(prm[b, P_BT], soft, e_r - ey) * hh
+    k = wp.cw_mul(wp.cw_mul(wp.vec4(wx, wy, wt, wt), ratio), inv)
+    pr1 = wp.cw_mul(p, r1)
+    pr2 = wp.cw_mul(p, r2)
+    f1x = wp.cw_mul(k, wp.cw_mul(pr1, e1x) - e2x)
+    f1y = wp.cw_mul(k, wp.cw_mul(pr1, e1y) - e2y)
+    f1z = wp.cw_mul(k, wp.cw_mul(pr1, e1z) - e2z)
+    f2x = wp.cw_mul(k, e1x - wp.cw_mul(pr2, e2x))
+    f2y = wp.cw_mul(k, e1y - wp.cw_mul(pr2, e2y))
+    f2z = wp.cw_mul(k, e1z - wp.cw_mul(pr2, e2z))
     if ARC_SPRINGS == 0:
         ks = prm[b, P_KS]
         if (m & F_XP) != 0:  # spring_force(xi, x10, ks, h) with 1/|ex| from above
-            terms[8, tid] = ex * (ks * (1.0 - h * ilx))
+            terms[8, tid] = ex * (ks * (1.0 - h * il2[0]))
         if (m & F_YP) != 0:
-            terms[9, tid] = ey * (ks * (1.0 - h * ily))
+            terms[9, tid] = ey * (ks * (1.0 - h * il2[1]))
     if (m & F_XM) != 0 and (m & F_XP) != 0:
-        em = xi - ld3(x, tid - 1)
-        rm = inv_sq(em)
-        c = clamp_at(cw, 0, tid) * soft_weight(prm[b, P_BX], soft, ex - em) * hh
-        fa, fc = angle_forces(em, ex, rm, rx, wp.sqrt(rm), ilx, c)
-        terms[0, tid] = fa
-        terms[1, tid] = fc
+        terms[0, tid] = lane(f1x, f1y, f1z, 0)
+        terms[1, tid] = lane(f2x, f2y, f2z, 0)
     if (m & F_YM) != 0 and (m & F_YP) != 0:
-        em = xi - ld3(x, tid - nx)
-        rm = inv_sq(em)
-        c = clamp_at(cw, 1, tid) * soft_weight(prm[b, P_BY], soft, ey - em) * hh
-        fa, fc = angle_forces(em, ey, rm, ry, wp.sqrt(rm), ily, c)
-        terms[2, tid] = fa
-        terms[3, tid] = fc
+        terms[2, tid] = lane(f1x, f1y, f1z, 1)
+        terms[3, tid] = lane(f2x, f2y, f2z, 1)
     if (m & F_CPP) != 0:
-        x11 = ld3(x, tid + nx + 1)
-        e_r = x11 - x10  # right y edge 10 -> 11
-        e_t = x11 - x01  # top x edge 01 -> 11
-        r_r = inv_sq(e_r)
-        r_t = inv_sq(e_t)
-        c = 0.5 * clamp_at(cw, 3, tid) * soft_weight(prm[b, P_BT], soft, e_r - ey) * hh
-        # psi_y between ey (00 -> 01) and e_r (10 -> 11): forces on 00 (tail of ey) and 11 (head of e_r); those on
-        # 01 and 10 are their negatives. psi_x between ex (00 -> 10) and e_t (01 -> 11): on 00 and 11, minus on 10, 01.
-        ya, yb = angle_forces(ey, e_r, ry, r_r, ily, wp.sqrt(r_r), c)
-        xa, xb = angle_forces(ex, e_t, rx, r_t, ilx, wp.sqrt(r_t), c)
+        ya = lane(f1x, f1y, f1z, 2)  # psi_y: on 00 (tail of ey); 01 gets -ya
+        yb = lane(f2x, f2y, f2z, 2)  # on 11 (head of e_r); 10 gets -yb
+        xa = lane(f1x, f1y, f1z, 3)  # psi_x: on 00 (tail of ex); 10 gets -xa
+        xb = lane(f2x, f2y, f2z, 3)  # on 11 (head of e_t); 01 gets -xb
         f00 = ya + xa
         f10 = -(yb + xa)
         f01 = -(ya + xb)

@@ -153,6 +153,22 @@ def _instability_message(model: Model, b: int, steps: int, why: str) -> str:
             f"check the contact parameters (friction {p.friction:g}, edge radius {p.edge_radius:g} m)")
 
 
+def angle_element_nodes(model: Model) -> np.ndarray:
+    """(B, ncell) bool: the sample nodes whose elements in kernels.angle_terms_kernel (the x and y triplets centred
+    on the node, the cell whose lower-left corner it is, its springs to (i+1, j) and (i, j+1)) contain a node that
+    moves, i.e. node (i, j) where one of (i, j), (i -/+ 1, j), (i, j -/+ 1), (i+1, j+1) moves. Only these elements'
+    forces are read (held and rig-clamped nodes take no step), so the pass skips the inside of the held disc."""
+    g = model.grid
+    mv = model.moving_nodes().reshape(model.n_cloths, g.ny, g.nx)
+    need = mv.copy()
+    need[:, :, 1:] |= mv[:, :, :-1]
+    need[:, :, :-1] |= mv[:, :, 1:]
+    need[:, 1:, :] |= mv[:, :-1, :]
+    need[:, :-1, :] |= mv[:, 1:, :]
+    need[:, :-1, :-1] |= mv[:, 1:, 1:]
+    return need.reshape(model.n_cloths, g.ncell) & g.active[None, :]
+
+
 def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: int = 50,
           speed_tol: float = DEFAULT_SPEED_TOL, progress: bool = False, raise_on_failure: bool = True,
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
@@ -187,7 +203,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     if tail_damping is not None and tail_damping not in ("auto", "critical") and not (
             isinstance(tail_damping, (int, float)) and math.isfinite(tail_damping) and tail_damping >= 0):
         raise ValueError(f"tail_damping must be None, 'auto', 'critical' or a damping >= 0 in 1/s, got {tail_damping!r}")
-    # the opt-in large-angle bend form: one more pass per step (kernels.angle_terms_kernel)
+    # the opt-in large-angle bend form: one more pass per step (kernels.angle_terms_kernel, then the step's gather)
     angle_bending = bool(np.any(model.prm[:, K.P_BANGLE] > 0.5))
     if kernel is None:
         kernel = DEFAULT_KERNEL
@@ -214,18 +230,24 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     dim = B * g.ncell
     if fast:
         listed = model.moving_nodes() if skip_held else np.broadcast_to(g.active, (B, g.ncell))
+    if angle_bending:
+        element_nodes = angle_element_nodes(model)
     launch_opts = {} if block_dim is None else {"block_dim": int(block_dim)}
     launches = {}
     window = None
-    # the angle form's per-stencil forces, computed by their own pass before each step
+    # the angle form's element forces (bending, axial springs, cell shear), computed by their own pass before each step
     angle_terms = {}
     terms = wp.zeros((K.ANGLE_TERMS, dim if angle_bending else 1), dtype=wp.vec3, device=device)
 
     def pack_launches():
         """Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
         small batches, so the argument packing is done once, for both buffer directions and record flags.
-        The fast kernel's node list holds the moving nodes of the cloths that still run."""
+        The fast kernel's node list holds the moving nodes of the cloths that still run (the angle form's element
+        pass, for either kernel, the nodes of angle_element_nodes of those cloths)."""
         nonlocal window
+        if angle_bending:  # the element pass's nodes, of the cloths that still run
+            terms_nodes = wp.array(np.flatnonzero(element_nodes & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
+                                   dtype=wp.int32, device=device)
         if fast:
             nodes = wp.array(np.flatnonzero(listed & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
                              dtype=wp.int32, device=device)
@@ -235,9 +257,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
             if angle_bending:
                 angle_terms[direction] = wp.launch(
-                    K.angle_terms_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
-                    inputs=[src.x, model.mask_wp, model.prm_wp, model.clamp_soa_wp if a.soa else model.clamp_wp,
-                            g.nx, g.ncell, terms])
+                    K.angle_terms_kernel, dim=len(terms_nodes), device=device, record_cmd=True, **launch_opts,
+                    inputs=[terms_nodes, src.x, model.mask_wp, model.prm_wp,
+                            model.clamp_soa_wp if a.soa else model.clamp_wp, g.nx, g.ncell, terms])
             for record in (0, 1):
                 if fast:
                     launches[direction, record] = wp.launch(

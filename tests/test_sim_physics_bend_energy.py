@@ -35,7 +35,8 @@ def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
     prm = wp.array(row[None].astype(np.float32), dtype=wp.float32, device="cpu")
     clamp = wp.array(cw, dtype=wp.vec4, device="cpu")
     terms = wp.zeros((K.ANGLE_TERMS, nx * ny), dtype=wp.vec3, device="cpu")
-    wp.launch(K.angle_terms_kernel, dim=nx * ny, device="cpu", inputs=[x, mask, prm, clamp, nx, nx * ny, terms])
+    nodes = wp.array(np.arange(nx * ny, dtype=np.int32), dtype=wp.int32, device="cpu")
+    wp.launch(K.angle_terms_kernel, dim=nx * ny, device="cpu", inputs=[nodes, x, mask, prm, clamp, nx, nx * ny, terms])
     wp.launch(K.step_kernel, dim=nx * ny, device="cpu",
               inputs=[x, v, x_out, v_out, mask, prm, clamp, nx, ny, nx * ny, 0.0, 0.0, 0, stats, terms])
     return v_out.numpy().astype(np.float64) * row[K.P_MASS] / row[K.P_DT]
