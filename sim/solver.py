@@ -157,9 +157,11 @@ def angle_element_nodes(model: Model) -> np.ndarray:
     """(B, ncell) bool: the sample nodes whose elements in kernels.angle_terms_kernel (the x and y triplets centred
     on the node, the cell whose lower-left corner it is, its springs to (i+1, j) and (i, j+1)) contain a node that
     moves, i.e. node (i, j) where one of (i, j), (i -/+ 1, j), (i, j -/+ 1), (i+1, j+1) moves. Only these elements'
-    forces are read (held and rig-clamped nodes take no step), so the pass skips the inside of the held disc."""
+    forces are read (held and rig-clamped nodes take no step), so the pass skips the inside of the held disc (and the
+    chord-form cloths of a mixed batch)."""
     g = model.grid
-    mv = model.moving_nodes().reshape(model.n_cloths, g.ny, g.nx)
+    mv = model.moving_nodes() & (model.prm[:, K.P_BANGLE] > 0.5)[:, None]  # a chord cloth of a batch needs none
+    mv = mv.reshape(model.n_cloths, g.ny, g.nx)
     need = mv.copy()
     need[:, :, 1:] |= mv[:, :, :-1]
     need[:, :, :-1] |= mv[:, :, 1:]
