@@ -98,7 +98,7 @@ def test_bad_bend_form_is_refused():
 @pytest.mark.parametrize("soa,wide", [(False, False), (True, False), (False, True)],
                          ids=["vec3", "structure-of-arrays", "vec4"])
 def test_fast_kernel_runs_the_angle_form_as_the_reference_kernel(soa, wide):
-    # the angle form's per-stencil pass (kernels.angle_terms_kernel) feeds both step kernels: same positions
+    # the angle form's element pass (kernels.angle_terms_kernel) feeds both step kernels: same positions
     # after 300 steps in every state layout, for a chord cloth and two angle cloths in one batch (anisotropic,
     # cell shear, no clamp: every weight the pass reads)
     import dataclasses
