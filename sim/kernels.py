@@ -228,7 +228,7 @@ def twist_cell(x: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec4), i00: int
 
 
 @wp.func
-def angle_bend(f: wp.vec3, terms: wp.array2d(dtype=wp.vec3), m: int, tid: int, nx: int):
+def angle_gather(f: wp.vec3, terms: wp.array2d(dtype=wp.vec3), m: int, tid: int, nx: int):
     """``f`` plus the angle-form cloth's element forces on node ``tid`` from angle_terms_kernel (layout there): its
     four axial springs (unless SIM_ARC_SPRINGS), the line triplets along x and y that contain it, and the twist and
     cell shear of the four cells it is a corner of. Fourteen vec3 loads, no atomics. Both step kernels call it."""
@@ -301,7 +301,7 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     kd = prm[b, P_KD]
     diag = h * 1.41421356237
     f = wp.vec3(0.0, 0.0, -mass * prm[b, P_G])
-    # bend_form "angle" (opt-in): its bending, axial springs and cell shear come from angle_terms_kernel (angle_bend)
+    # bend_form "angle" (opt-in): its bending, axial springs and cell shear come from angle_terms_kernel (angle_gather)
     angle = prm[b, P_BANGLE] > 0.5
     if ARC_SPRINGS != 0:
         if (m & F_XP) != 0:
@@ -342,7 +342,7 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     soft = prm[b, P_SOFT]
     kt = prm[b, P_BT]
     if angle:
-        f = angle_bend(f, terms, m, tid, nx)
+        f = angle_gather(f, terms, m, tid, nx)
     else:
         f = f + line_bend(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
         f = f + line_bend(x, cw, 1, m, tid, nx, F_YM, F_YP, F_Y2M, F_Y2P, xi, prm[b, P_BY], soft)
@@ -491,7 +491,7 @@ def clamp_at(cw: wp.array(dtype=wp.vec4), k: int, i: int):  # noqa: F811
 # per step. angle_terms_kernel computes, once per element, each element's force on each of its nodes: per grid node
 # the x- and y-line triplets centred on it, the cell whose lower-left corner it is (twist, and cell shear where
 # shear_model is "cell") and its two axial springs to (i+1, j) and (i, j+1); the step kernels then gather, for each
-# node, the forces of the elements it belongs to (angle_bend: fourteen vec3 loads, no atomics) and integrate.
+# node, the forces of the elements it belongs to (angle_gather: fourteen vec3 loads, no atomics) and integrate.
 # Recomputed by every node that reads them (the first form, inside step_kernel), each triplet's and cell's angle
 # cost sixteen atan2 per node, 4.4-4.7x the chord form's CPU per step; stored as angle gradients and weights and
 # combined in the gather (session 5), 2.5-3.2x. Per node ``tid`` (cloth b's grid), ``terms[k, tid]``:
@@ -822,7 +822,7 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
             if (m & F_MM) != 0:
                 f = f + spring_force(xi, ld3(x, tid - nx - 1), kd, diag)
     if angle:
-        f = angle_bend(f, terms, m, tid, nx)
+        f = angle_gather(f, terms, m, tid, nx)
     else:
         soft = prm[b, P_SOFT]
         f = f + line_bend_fast(x, cw, 0, m, tid, 1, F_XM, F_XP, F_X2M, F_X2P, xi, prm[b, P_BX], soft)
