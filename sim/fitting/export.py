@@ -23,23 +23,42 @@ _NOT_MEASURED = ("stretch_stiffness", "shear_stiffness", "damping", "friction")
 
 def cloth_params_json(bending_length_m: float, bending_ratio: float, bending_axis_deg: float,
                       density_kg_m2: float | None, sample_diameter_m: float = 0.30,
-                      pedestal_diameter_m: float = 0.18) -> dict:
-    """The export block of a fit: ClothParams fields plus which were fitted and which assumed."""
+                      pedestal_diameter_m: float = 0.18, shear_ratio: float | None = None,
+                      softening: float | None = None) -> dict:
+    """The export block of a fit: ClothParams fields plus which were fitted and which assumed. ``shear_ratio``
+    (and ``softening``): set where the fit's node-count stage fitted them (None: the simulator's defaults,
+    assumed, and the block as without the stage)."""
     from sim.params import DEFAULT_DENSITY, ClothParams
 
     w = density_kg_m2 if density_kg_m2 is not None else DEFAULT_DENSITY
+    node_fitted = {} if shear_ratio is None else {"shear_ratio": shear_ratio, "softening": softening or 0.0}
     p = ClothParams.from_bending_length(bending_length_m, w, bending_ratio=bending_ratio,
                                         bending_axis_deg=bending_axis_deg, sample_diameter=sample_diameter_m,
-                                        pedestal_diameter=pedestal_diameter_m)
+                                        pedestal_diameter=pedestal_diameter_m, **node_fitted)
     fields = dataclasses.asdict(p)
-    assumed = list(_NOT_MEASURED) + ([] if density_kg_m2 is not None else ["areal_density", "bending_rigidity"])
-    return {"format": EXPORT_FORMAT, "cloth_params": fields,
-            "fitted": ["bending_length"] + [f for f in _FITTED if f not in assumed],
-            "assumed": assumed,
-            "note": ("the static drape fixes the bending length c = (B/(w g))^(1/3); B is fitted only where the "
-                     "areal density w is known" + ("" if density_kg_m2 is not None else
-                                                  f", here it is not, so B is given for the assumed w = {w} kg/m²")),
-            "simulators": simulator_mapping(p)}
+    # the node-count stage fits the effective shear stiffness shear_stiffness x shear_ratio (the first a scale)
+    assumed = [f for f in _NOT_MEASURED if not (node_fitted and f == "shear_stiffness")]
+    assumed += [] if density_kg_m2 is not None else ["areal_density", "bending_rigidity"]
+    fitted = ["bending_length"] + [f for f in _FITTED if f not in assumed]
+    if node_fitted:
+        fitted += ["shear_ratio"] + (["softening"] if node_fitted["softening"] else [])
+    out = {"format": EXPORT_FORMAT, "cloth_params": fields, "fitted": fitted, "assumed": assumed,
+           "note": ("the static drape fixes the bending length c = (B/(w g))^(1/3); B is fitted only where the "
+                    "areal density w is known" + ("" if density_kg_m2 is not None else
+                                                 f", here it is not, so B is given for the assumed w = {w} kg/m²")),
+           "simulators": simulator_mapping(p)}
+    if node_fitted:
+        out["note"] += ("; the in-plane shear stiffness (shear_stiffness x shear_ratio) was fitted by the node-count "
+                        "stage, through the node count only: known to a factor of about 3 (the ladder's spacing)")
+        out["simulators"]["in_plane_shear"] = {
+            "shear_stiffness_N_per_m": p.shear_stiffness * p.shear_ratio,
+            "comment": "G·t of the membrane, the cell-diagonal springs' or shear-angle energy's modulus; for a "
+                       "shell of thickness t, G = this / t; identifiable only through the node count"}
+        if node_fitted["softening"]:
+            out["simulators"]["nonlinear_bending"] = {
+                "softening": p.softening,
+                "comment": "moment M = B k / (1 + s c k) (sim.params.ClothParams); feng2022's s = -k2/(k1 c)"}
+    return out
 
 
 def simulator_mapping(p) -> dict:

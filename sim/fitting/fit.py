@@ -85,6 +85,12 @@ class FitOptions:
     refine_below_c_over_h: float = 2.0
     fine_spacing: float | None = None
     fine_max_simulations: int = 16
+    # Node-count stage (sim.fitting.node_stage, docs/fitting.md "Node-count stage"): where the verified modal
+    # node count misses the measured mode by more than 1, a ladder of lower shear stiffnesses (and softening)
+    # with c re-searched, accepted only if it matches the nodes, keeps the DC and does not worsen J; its own
+    # budget of ``node_max_simulations`` drapes; False: the base fit only (bit for bit the fit without the stage)
+    node_stage: bool = True
+    node_max_simulations: int = 20
     max_steps: int | None = None
     device: str = "cpu"
     seed: int = 0
@@ -131,6 +137,8 @@ class Evaluator:
     sim_seconds: float = 0.0
     steps: int = 0  # solver steps summed over the simulated cloths (the CPU cost: sim.fitting.simulate)
     states: list = field(default_factory=list)  # (x, seed, grid positions) of every converged drape so far
+    # ClothParams fields held fixed for every candidate (the node-count stage's shear_ratio, softening)
+    extra: dict = field(default_factory=dict)
 
     @property
     def grid_spacing(self) -> float:
@@ -144,7 +152,8 @@ class Evaluator:
         c, r = math.exp(x[0]), math.exp(x[1])
         return ClothParams.from_bending_length(c, PLAN_DENSITY, bending_ratio=r, bending_axis_deg=self.axis_deg,
                                                sample_diameter=self.meta.sample_diameter_m,
-                                               pedestal_diameter=self.meta.pedestal_diameter_m).validate()
+                                               pedestal_diameter=self.meta.pedestal_diameter_m,
+                                               **self.extra).validate()
 
     def warm_start_for(self, x: np.ndarray, seed: int) -> np.ndarray | None:
         """Grid positions of the converged earlier drape of ``seed`` nearest to ``x`` (distance in units of the
@@ -410,10 +419,10 @@ RMS_DEFINITION = ("per capture, the simulated seed (of the verification batch) c
                   "the 1 degree angles and the levels, by Parseval from the Fourier coefficients; mean over captures")
 
 
-def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
+def quality(captures: Sequence[dict], evaluation: Evaluation, floor: dict | None = None) -> dict:
     """rms radial error (best seed per capture, and averaged over seeds), DC and node counts, measured versus
     simulated, and the repeatability floor of the rms (real captures against each other,
-    :mod:`sim.fitting.floor`)."""
+    :mod:`sim.fitting.floor`; ``floor``: one already computed for these captures and as many seeds)."""
     sims = [s for s in evaluation.sims if s is not None]
     if not sims:
         raise InputError("every simulation of the fitted parameters failed; the fit has no result")
@@ -452,7 +461,8 @@ def quality(captures: Sequence[dict], evaluation: Evaluation) -> dict:
            "objective": evaluation.j, "sections_example": example}
     if len(captures) >= max(3, len(sims) + 1):
         # what a second real capture achieves with as many tries as the simulation had seeds
-        out["rms_floor"] = repeatability_floor(captures, k_best=len(sims))
+        reuse = floor is not None and floor.get("k_best") == len(sims)
+        out["rms_floor"] = floor if reuse else repeatability_floor(captures, k_best=len(sims))
     return out
 
 
@@ -547,6 +557,31 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     ev.history.pop()  # the verification batch uses other seeds: keep it out of the regression
     # the spread and SE from the final grid's evaluations only (the coarse grid's objective is another one)
     unc = parameter_uncertainty(ev.history, active, seed=options.seed)
+    q = quality(captures, final)
+    # the node-count stage (sim.fitting.node_stage): only where the verified node count misses the measured mode
+    node_record, node_evs, extra = None, [], {}
+    if options.node_stage:
+        from sim.fitting.node_stage import node_count_missed, run_node_stage
+
+        if node_count_missed(q["nodes_measured"], q["nodes_sim"]):
+            if options.progress:
+                sys.stderr.write(f"fit: {q['nodes_sim']} nodes simulated against {q['nodes_measured']} measured: "
+                                 "node-count stage\n")
+            node_record, accepted, node_evs = run_node_stage(ev, final, final.x, q["nodes_measured"],
+                                                             q["dc_percent_measured"], final_seeds)
+            node_record["base"] = {"bending_length_m": math.exp(final.x[0]), "bending_ratio": math.exp(final.x[1]),
+                                   "uncertainty": unc,
+                                   "quality": {k: v for k, v in q.items() if k != "sections_example"}}
+            if accepted is not None:
+                _, final, ev_node, extra = accepted
+                q = quality(captures, final, floor=q.get("rms_floor"))
+                # c's spread and SE from the stage's own star (the base's objective is another model's);
+                # the ratio and axis are the base fit's, not re-searched
+                unc = {**unc, **parameter_uncertainty(ev_node.history, (True, False), seed=options.seed)}
+        else:
+            node_record = {"enabled": True, "triggered": False, "nodes_measured": q["nodes_measured"],
+                           "nodes_sim": q["nodes_sim"],
+                           "reason": "the verified modal node count is within 1 of the measured mode"}
     c, r = math.exp(final.x[0]), math.exp(final.x[1])
     resolution["final_c_over_h"] = c / ev.grid_spacing
     axis_out = math.degrees(axis) % 180.0
@@ -555,20 +590,31 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     density = getattr(meta, "areal_density_kg_m2", None)
     params = {"bending_length_m": c, "bending_ratio": r if active[1] else 1.0,
               "bending_axis_deg": axis_out if active[1] else 0.0}
-    return {"model": model, "params": params, "start": {"method": start_method, "bending_length_m": math.exp(x0[0]),
-                                                          "bending_ratio": math.exp(x0[1])},
-            "uncertainty": unc, "quality": quality(captures, final),
-            "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance,
-                          "significance_threshold": _significance_threshold(len(captures)),
-                          "second_harmonic_mm": 1000 * amplitude, "floor_mm": 1000 * ANISOTROPY_FLOOR_M},
-            "simulations": sum(e.simulations for e in stages),
-            "simulation_seconds": sum(e.sim_seconds for e in stages), "solver_steps": sum(e.steps for e in stages),
-            "spacing_m": ev.grid_spacing, "resolution": resolution,
-            "simulations_per_grid": {f"{1000 * e.grid_spacing:g} mm": e.simulations for e in stages},
-            "seconds": time.perf_counter() - t0, "density_used_kg_m2": density,
-            "evaluations": [{"bending_length_m": math.exp(e.x[0]), "bending_ratio": math.exp(e.x[1]),
-                             "objective_m2": e.j, "spacing_m": stage.grid_spacing,
-                             # what each candidate's seeds draped: the diagnosis of a DC or node-count miss
-                             "dc_percent_sim": [s["dc_percent"] if s else None for s in e.sims],
-                             "nodes_sim": [int(s["nodes"]) if s else None for s in e.sims]}
-                            for stage in stages for e in stage.history]}
+    if extra:
+        # fitted by the node-count stage (known only to its ladder's resolution: node_stage.identifiability)
+        params.update(shear_ratio=extra["shear_ratio"], softening=extra.get("softening", 0.0),
+                      shear_ratio_upper_bound=node_record["shear_ratio_upper_bound"])
+    all_evs = stages + node_evs
+    out = {"model": model, "params": params, "start": {"method": start_method, "bending_length_m": math.exp(x0[0]),
+                                                         "bending_ratio": math.exp(x0[1])},
+           "uncertainty": unc, "quality": q,
+           "warp_axis": {"estimated_deg": math.degrees(axis_est) % 180.0, "significance": significance,
+                         "significance_threshold": _significance_threshold(len(captures)),
+                         "second_harmonic_mm": 1000 * amplitude, "floor_mm": 1000 * ANISOTROPY_FLOOR_M},
+           "simulations": sum(e.simulations for e in all_evs),
+           "simulation_seconds": sum(e.sim_seconds for e in all_evs), "solver_steps": sum(e.steps for e in all_evs),
+           "spacing_m": ev.grid_spacing, "resolution": resolution,
+           "simulations_per_grid": {f"{1000 * e.grid_spacing:g} mm": e.simulations for e in stages},
+           "seconds": time.perf_counter() - t0, "density_used_kg_m2": density,
+           "evaluations": [{"bending_length_m": math.exp(e.x[0]), "bending_ratio": math.exp(e.x[1]),
+                            "objective_m2": e.j, "spacing_m": stage.grid_spacing,
+                            # what each candidate's seeds draped: the diagnosis of a DC or node-count miss
+                            "dc_percent_sim": [s["dc_percent"] if s else None for s in e.sims],
+                            "nodes_sim": [int(s["nodes"]) if s else None for s in e.sims],
+                            **({"stage": "node", **stage.extra} if stage.extra else {})}
+                           for stage in all_evs for e in stage.history]}
+    if node_record is not None:
+        out["node_stage"] = node_record
+        if node_evs:
+            out["simulations_per_grid"]["node stage"] = sum(e.simulations for e in node_evs)
+    return out

@@ -47,6 +47,10 @@ def add_parser(sub):
                         "rounds and the verification run on a finer grid (default 2; 0 = never)")
     p.add_argument("--fine-spacing", type=float, default=None, metavar="M",
                    help="grid of the refined rounds (default 2/3 of the database's, i.e. 4 mm)")
+    p.add_argument("--no-node-stage", dest="node_stage", action="store_false",
+                   help="skip the node-count stage (default: where the fitted drape's modal node count misses the "
+                        "measured mode by more than 1, a lower shear stiffness, with softening if needed, is tried "
+                        "with the bending length re-searched; own budget 20 drapes; docs/fitting.md)")
     p.add_argument("--max-captures", type=int, default=24,
                    help="use at most this many captures, evenly spread (default 24; 0 = all)")
     p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
@@ -167,7 +171,8 @@ def _run(args, solve_callback=None, on_evaluation=None):
                          rounds=args.rounds, max_simulations=args.max_simulations, optimiser=args.optimiser, mean_weight=args.mean_weight,
                          shadow_weight=args.shadow_weight, warm_start=args.warm_start, spacing=db_meta.get("spacing_m"),
                          max_steps=db_meta.get("max_steps"), device=args.device, seed=args.seed,
-                         refine_below_c_over_h=args.refine_below, fine_spacing=args.fine_spacing)
+                         refine_below_c_over_h=args.refine_below, fine_spacing=args.fine_spacing,
+                         node_stage=args.node_stage)
     options.solve_callback, options.on_evaluation = solve_callback, on_evaluation
     meta_d = meta if density is None else dataclasses.replace(meta, areal_density_kg_m2=density)
     result = fit_captures(captures, meta_d, sets, options, model=args.model, start_method=args.start,
@@ -195,8 +200,12 @@ def _run(args, solve_callback=None, on_evaluation=None):
     }
     result["input"] = {"path": str(path), "captures_used": len(captures), "levels_z_m": cap_levels,
                        "database": str(db_path), "database_drapes": len(rows)}
+    if "shear_ratio" in p:
+        # fitted by the node-count stage: through the node count only, to the ladder's resolution
+        result["weakly_determined"] = {"shear_ratio": result["node_stage"]["identifiability"]}
     result["export"] = cloth_params_json(c, p["bending_ratio"], p["bending_axis_deg"], density,
-                                         meta.sample_diameter_m, meta.pedestal_diameter_m)
+                                         meta.sample_diameter_m, meta.pedestal_diameter_m,
+                                         shear_ratio=p.get("shear_ratio"), softening=p.get("softening"))
     result["seconds"] = time.perf_counter() - t0
     result["cpu_seconds"] = time.process_time() - cpu0  # this process (all its threads)
     result["seed"] = args.seed
