@@ -14,8 +14,8 @@ only where the base fit's verification misses the node count:
   is re-searched with the fit's own objective (DC term included) by one star round of the fit's machinery
   (centre and ±h, 2 seeds each, one Warp launch, the parabola's vertex), started at c times the measured
   c shift that puts the DC back (:data:`LADDER`'s factor);
-* early reject: where the star's drapes (3 c values x 2 seeds) already miss the node mode by more than one,
-  the candidate is dropped without its verification;
+* early reject: where the median node count of the star's drapes (3 c values x 2 seeds) already misses the
+  measured mode by more than one, the candidate is dropped without its verification (6 drapes instead of 10);
 * verification: the vertex draped from flat with the base fit's 4 verification seeds (common random numbers:
   a paired comparison), accepted only if its modal node count is within ±1 of the measured mode, its DC within
   2 points of the measured mean, and its objective J not worse than the base's by more than 2 standard errors
@@ -113,8 +113,11 @@ def run_node_stage(ev_base, base, x_base: np.ndarray, nodes_measured_mode: int, 
         row = {"shear_ratio": shear_ratio, "softening": softening, "start_bending_length_m": math.exp(x0[0]),
                "bending_length_m": math.exp(x[0]), "star_nodes_sim": star_nodes,
                "star_dc_percent_sim": [s["dc_percent"] for e in ev.history for s in e.sims if s is not None]}
-        if not star_nodes or node_count_missed(nodes_measured_mode, _mode(star_nodes)):
-            # the star's six drapes around the re-searched c already miss the node count: no verification
+        # the screen takes the median of the star's six node counts, not the mode: six drapes often tie between
+        # two or three counts, and the mode's tie-break (the lowest count) would favour fewer nodes
+        row["star_nodes_median"] = float(np.median(star_nodes)) if star_nodes else None
+        if not star_nodes or abs(row["star_nodes_median"] - nodes_measured_mode) > NODE_TOLERANCE:
+            # the star's drapes around the re-searched c already miss the node count: no verification
             used += ev.simulations
             rows.append({**row, "simulations": ev.simulations, "accepted": False,
                          "reason": "the star's drapes miss the node count (no verification)"})
