@@ -95,7 +95,9 @@ def plot_fabric(fit: dict, out: Path, title: str, floor: dict | None = None) -> 
     ax3.set_title("node-count distribution", fontsize=9)
     p = fit["params"]
     fig.suptitle(f"{title}: c = {1000 * p['bending_length_m']:.1f} ± {1000 * (p['bending_length_sd_m'] or 0):.1f} mm "
-                 f"(capture spread), ratio {p['bending_ratio']:.2f}, model {fit['model']}", fontsize=10)
+                 f"(capture spread), ratio {p['bending_ratio']:.2f}, model {fit['model']}"
+                 + (f", node stage: shear_ratio {p['shear_ratio']:g}, softening {p['softening']:g}"
+                    if "shear_ratio" in p else ""), fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=80)
     plt.close(fig)
@@ -111,8 +113,8 @@ def goals_met(fit: dict) -> dict:
 def table(fits: dict) -> str:
     lines = ["| fabric | model | c (mm) ± capture SD (± SE) | ratio ± SD | axis (deg) | DC meas ± SD | DC sim | "
              "nodes meas (mode) | nodes sim (mode) | rms best seed (mm) | rms seed avg | rms floor: real best of k | "
-             "mean-shape rms | goals met (DC/nodes/rms) | grid (mm) | sims | s (CPU s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "mean-shape rms | goals met (DC/nodes/rms) | node stage | grid (mm) | sims | s (CPU s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, f in fits.items():
         p, q = f["params"], f["quality"]
         ok = goals_met(f)
@@ -131,7 +133,7 @@ def table(fits: dict) -> str:
             f"{q.get('rms_radial_mm_seed_mean', float('nan')):.1f} | {floor} | "
             f"{q.get('rms_mean_shape_mm', float('nan')):.1f} | "
             f"{'yes' if ok['dc'] else 'NO'}/{'yes' if ok['nodes'] else 'NO'}/{'yes' if ok['rms'] else 'NO'} | "
-            f"{_grid(f)} | {f['simulations']} | {f['seconds']:.0f}{cpu} |")
+            f"{_node_stage(f)} | {_grid(f)} | {f['simulations']} | {f['seconds']:.0f}{cpu} |")
     n = len(fits)
     met = {k: sum(goals_met(f)[k] for f in fits.values()) for k in ("dc", "nodes", "rms")}
     lines.append("")
@@ -144,6 +146,19 @@ def table(fits: dict) -> str:
                                                          if v.get(k))
                                  for name, v in made.items()) + ".")
     return "\n".join(lines) + "\n"
+
+
+def _node_stage(fit: dict) -> str:
+    """What the node-count stage did (sim.fitting.node_stage): absent in fits made before it or with it off."""
+    rec = fit.get("node_stage")
+    if not rec:
+        return "-"
+    if not rec["triggered"]:
+        return "not needed"
+    if not rec["accepted"]:
+        return f"tried {len(rec['candidates'])}, none accepted ({rec['simulations']} sims)"
+    soft = f" + softening {rec['softening']:g}" if rec.get("softening") else ""
+    return f"shear_ratio {rec['shear_ratio']:g}{soft} (< {rec['shear_ratio_upper_bound']:g}; {rec['simulations']} sims)"
 
 
 def _grid(fit: dict) -> str:
