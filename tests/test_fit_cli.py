@@ -128,11 +128,13 @@ def test_negative_shadow_weight_is_refused(tmp_path, cli):
 @pytest.mark.slow
 def test_resolution_rule_through_the_cli(small_case, cli):
     """The CLI's rule options reach the fit: with the limit raised to 3 spacings, c = 21 mm on this 15 mm grid
-    is refined to the given 10 mm grid, and the JSON says so."""
+    is refined to the given 10 mm grid, and the JSON says so. The node-count stage is off: the truth is the
+    15 mm grid's own drape (6 nodes), the 10 mm verification drapes 8, and the stage would then try a lower
+    shear (measured: it accepts shear_ratio 0.1 here, a false positive of the grid change, docs/fitting.md)."""
     folder, _ = small_case
     res = cli("fit", str(folder / "measure.json"), "--db", str(folder / "db.sqlite"), "--json", "-",
               "--rounds", "1", "--seeds-per-candidate", "1", "--final-seeds", "2", "--model", "isotropic",
-              "--refine-below", "3", "--fine-spacing", "0.01")
+              "--refine-below", "3", "--fine-spacing", "0.01", "--no-node-stage")
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout)
     r = out["resolution"]
