@@ -28,6 +28,10 @@ Resolution rule (:func:`fine_spacing_for`): where the search's c falls below 2 g
 under-resolves the folds (at c/h ~ 1 the 6 mm grid drapes 5-6 DC points too high), so the remaining rounds
 and the verification run on a grid of 2/3 h, in a separate :class:`Evaluator` (docs/fitting.md).
 
+Node-count stage (:mod:`sim.fitting.node_stage`): where the verified modal node count still misses the
+measured mode by more than one, a short ladder of lower shear stiffnesses (with softening) is tried, c
+re-searched for each, and accepted only if it matches the node count without losing the DC or the objective.
+
 Uncertainty (:func:`parameter_uncertainty`): per-capture optima from the same evaluations (the
 capture-to-capture spread) and a bootstrap over captures of the joint optimum (the standard error).
 """

@@ -141,7 +141,8 @@ def run_node_stage(ev_base, base, x_base: np.ndarray, nodes_measured_mode: int, 
               "dc_percent_measured": float(dc_measured_mean), "budget_simulations": budget, "simulations": used,
               "ladder": [{"shear_ratio": a, "softening": b, "start_factor": f} for a, b, f in LADDER],
               "rule": ("triggered where the verified modal node count misses the measured mode by more than "
-                       f"{NODE_TOLERANCE}; candidates mildest first, c re-searched by one star round (2 seeds) from "
+                       f"{NODE_TOLERANCE}; candidates mildest first, c re-searched by one star round "
+                       f"({star_opts.seeds_per_candidate} seeds) from "
                        "c x the measured DC-restoring factor, verified with the base fit's seeds; accepted if the "
                        f"node mode is within ±{NODE_TOLERANCE}, the DC within {DC_TOLERANCE_POINTS:g} points and "
                        f"J rises by at most {J_TOLERANCE_SE:g} SE over captures"),
