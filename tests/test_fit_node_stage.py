@@ -102,7 +102,7 @@ def test_stage_triggers_on_a_node_miss_within_its_budget(captures):
         assert abs(on["quality"]["nodes_sim"] - rec["nodes_measured"]) <= 1
         assert abs(on["quality"]["dc_percent_sim"] - on["quality"]["dc_percent_measured"]) <= 2
     else:
-        assert _without(on["params"], set()) == off["params"] and on["quality"]["nodes_sim"] == off["quality"]["nodes_sim"]
+        assert on["params"] == off["params"] and on["quality"]["nodes_sim"] == off["quality"]["nodes_sim"]
         assert not any(c["accepted"] for c in rec["candidates"])
     assert math.isfinite(on["quality"]["objective"])
 

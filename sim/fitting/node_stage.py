@@ -134,8 +134,8 @@ def run_node_stage(ev_base, base, x_base: np.ndarray, nodes_measured_mode: int, 
     # base fit's 1 (which missed the node count); the next stronger value is not tried (the first accepted ends it)
     upper = None
     if accepted is not None:
-        milder = [r["shear_ratio"] for r in rows[:-1]
-                  if r["shear_ratio"] > accepted[3]["shear_ratio"] and r["softening"] == accepted[3].get("softening", 0.0)]
+        shear, soft = accepted[3]["shear_ratio"], accepted[3].get("softening", 0.0)
+        milder = [r["shear_ratio"] for r in rows[:-1] if r["shear_ratio"] > shear and r["softening"] == soft]
         upper = min(milder) if milder else 1.0
     record = {"enabled": True, "triggered": True, "nodes_measured": int(nodes_measured_mode),
               "dc_percent_measured": float(dc_measured_mean), "budget_simulations": budget, "simulations": used,
