@@ -61,10 +61,19 @@ def verdict(caps):
     return null, cands, (best["cause"] if best else "none"), best
 
 
-def test_features_read_back_the_mean_radius():
+def test_features_read_back_the_mean_radius_and_the_free_harmonics_rms():
     rng = np.random.default_rng(0)
     x = RADIUS[None].repeat(3, axis=0)
-    assert np.allclose(profile_features(captures_with(x, rng)), x, atol=1e-12)
+    caps = captures_with(x, rng)
+    assert np.allclose(profile_features(caps, free_rms=False), x, atol=1e-12)
+    # with the free rms (the default since the eighth session): the node harmonic's rms (amplitude 10 mm, k = 6)
+    # per level appended
+    from sim.discovery import profile
+
+    both = profile_features(caps, free_rms=True)
+    assert both.shape == (3, 2 * L) and np.allclose(both[:, :L], x, atol=1e-12)
+    assert np.allclose(both[:, L:], 0.01 / math.sqrt(2), atol=1e-12)
+    assert profile_features(caps).shape[1] == (2 * L if profile.USE_FREE_RMS else L)
 
 
 def test_the_bending_length_alone_is_fitted_where_no_cause_is_hidden():
@@ -225,3 +234,78 @@ def test_the_feature_floor_is_the_vertex_noise_averaged_over_a_section():
     x = np.tile(RADIUS, (6, 1))  # no scatter at all: every feature is weighted by the floor alone
     w = profile.feature_weights(x, folds(6))
     assert np.allclose(w, 1.0 / profile.FEATURE_FLOOR_M)
+
+
+def _residual_no_cause_fits(rng) -> np.ndarray:
+    """A random profile shape (L,) orthogonal to what the bending length and the catalogue's profile causes
+    can make (their changes at every magnitude and d/d ln c): a repeatable residual that no cause fits."""
+    cur = curves()
+    span = [D_RADIUS_DG] + [cur.change(c, m)[0] for c in ("nonlinear_bending", "bias_shear_softness")
+                            for m in (0.3, 0.7, 1.0, 1.5, 2.0) if not (c == "bias_shear_softness" and m > 0.98)]
+    u, sv, _ = np.linalg.svd(np.array(span).T, full_matrices=False)
+    q = u[:, sv > 1e-9 * sv[0]]  # the changes at several magnitudes share directions: their rank
+    assert q.shape[1] < L
+    r = rng.normal(size=L)
+    r -= q @ (q.T @ r)
+    return r / np.linalg.norm(r)
+
+
+def test_a_repeatable_misfit_no_cause_fits_is_unexplained_and_noise_is_none():
+    """`none` only when the base model is within the noise (issue 5): captures that repeat a profile shape no
+    cause and no bending length makes (1.5 mm rms, 5x the 0.3 mm capture scatter; the shape drawn at random
+    here, never passed on) get `unexplained` from the base-misfit test; the same captures without it, `none`.
+    Real fabric 06 was `none` this way with the free-harmonic rms (its mean radius 2-3 mm off every
+    isotropic drape, specimen scatter 0.3-0.7 mm)."""
+    for trial in range(3):
+        rng = np.random.default_rng(500 + trial)
+        cur = curves()
+        g = LN_C[1] + rng.uniform(-0.1, 0.1)
+        shape = _residual_no_cause_fits(rng) * 1.5e-3 * math.sqrt(L)
+        # each level's scatter exactly 0.3 mm: the fit's per-level weights are then equal, and a shape
+        # orthogonal to what the causes make cannot be fitted by them in the weighted sense either
+        noise = rng.normal(0, 1.0, (6, L))
+        noise = (noise - noise.mean(axis=0)) / noise.std(axis=0, ddof=1) * 0.3e-3
+        x = cur.base(g)[0]
+        gap = captures_with(x[None] + shape[None] + noise, rng)
+        v = _select_verdict(gap, cur)
+        assert v["cause"] == "unexplained" and v.get("base_misfit"), v
+        null, cands = profile_candidates(gap, cur, folds(6), MIN_GAIN, ALPHA / 2)
+        assert not any(c["significant"] and c["nameable"] for c in cands)  # no cause fits it
+        mt = null["misfit_test"]
+        assert mt["significant"] and mt["p_value"] < ALPHA / 2 and mt["held_out_rms_mm"] > 3 * mt["noise_rms_mm"] / 2
+        clean = captures_with(x[None] + noise, rng)
+        assert _select_verdict(clean, cur)["cause"] == "none"
+
+
+def test_the_base_misfit_test_rarely_fires_on_noise():
+    """The misfit test's size: on 20 null sets (bending length alone, 0.6 mm scatter; 10 of them with twins
+    at each capture's placement, 0.6 mm sd) at most one is `unexplained` by it (test level 0.005)."""
+    fired = 0
+    for trial in range(10):
+        rng = np.random.default_rng(600 + trial)
+        caps = sample(rng, curves(), LN_C[1] + rng.uniform(-0.2, 0.2))
+        fired += profile_candidates(caps, curves(), folds(6), MIN_GAIN, ALPHA / 2)[0]["misfit_test"]["significant"]
+        rng = np.random.default_rng(700 + trial)
+        cur, place = twin_curves(rng, 6)
+        caps = twin_sample(rng, cur, place, LN_C[1] + rng.uniform(-0.2, 0.2))
+        fired += profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)[0]["misfit_test"]["significant"]
+    assert fired <= 1
+
+
+def test_the_base_misfit_test_reads_the_mean_radius_only():
+    """With the free rms in the curves (2 L features) the misfit test still compares the mean radius alone:
+    a systematic offset of the captures' free rms (real drapes' nodes are not the simulator's) is no base
+    misfit, a mean-radius one is."""
+    rng = np.random.default_rng(81)
+    base = curves()
+    free = np.full(L, 0.01 / math.sqrt(2))  # the test captures' node harmonic rms
+    x_c = np.concatenate([base.x_c[:, 0], np.repeat(free[None], len(LN_C), axis=0) + 2e-3], axis=1)  # rms 2 mm off
+    causes = {k: (m, g, np.concatenate([d, np.zeros_like(d)], axis=-1)) for k, (m, g, d) in base.causes.items()}
+    cur = ProfileCurves(LN_C, x_c, base.base_ln_c, np.full(2 * L, (0.3e-3) ** 2), 3, causes)
+    caps = captures_with(base.base(LN_C[1])[0][None] + rng.normal(0, 0.3e-3, (6, L)), rng)
+    null, _ = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
+    assert null["misfit_test"]["features"] == "mean radius per level" and not null["misfit_test"]["significant"]
+    shape = _residual_no_cause_fits(rng) * 1.5e-3 * math.sqrt(L)
+    caps = captures_with(base.base(LN_C[1])[0][None] + shape[None] + rng.normal(0, 0.3e-3, (6, L)), rng)
+    # (a cause may absorb part of the shape here, the per-level weights being uneven: only the test is asked)
+    assert profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)[0]["misfit_test"]["significant"]

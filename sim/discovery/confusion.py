@@ -97,7 +97,10 @@ def run_truth(truth, sample_seed: int, seed: int, n_captures: int, spacing: floa
            "candidates_detail": [{k: x for k, x in c.items() if k != "_full" and not isinstance(x, (list, dict))}
                                  for c in result["candidates"]],
            "profile_null": {k: x for k, x in result["baseline"].get("profile", {}).items()
-                            if not isinstance(x, (list, dict))}}
+                            if not isinstance(x, (list, dict))},
+           # is the base model within the noise (the `none` verdict needs it: profile.base_misfit_test)
+           "base_misfit": {k: x for k, x in result["baseline"].get("profile", {}).get("misfit_test", {}).items()
+                           if not isinstance(x, (list, dict, str))}}
     if truth.cause == "bending_anisotropy" and v["cause"] == truth.cause:
         row["ratio_error"] = v["params"]["ratio"] / truth.params["ratio"] - 1.0
         d = (v["params"]["axis_deg"] - truth.params["axis_deg"] + 90.0) % 180.0 - 90.0
@@ -256,8 +259,10 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--spacing", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--free-rms", action="store_true", help="discover with profile.USE_FREE_RMS on (the free-"
-                    "harmonic rms per level added to the profile features; a development switch, off by default)")
+    ap.add_argument("--free-rms", action=argparse.BooleanOptionalAction, default=None,
+                    help="the free-harmonic rms per level in the profile features (profile.USE_FREE_RMS, on by "
+                         "default since the eighth session); --no-free-rms: the mean radius alone, as the tables of "
+                         "seeds 2026-2030")
     ap.add_argument("--design", default=None, help="generator design (magnitude ranges): v2 (default: from the "
                     "measured detection thresholds to strong plausible magnitudes) or v1 (tables of seeds 2026-2029)")
     ap.add_argument("--extra-cases", type=int, default=0,
@@ -291,9 +296,12 @@ def main(argv=None) -> int:
                                                           indent=1, default=str))
         atomic_write_text(Path(args.md_out), markdown(rows, {**meta, "cases": len(rows)}))
         return 0
+    from sim.discovery import profile
+
+    free_rms = profile.USE_FREE_RMS if args.free_rms is None else bool(args.free_rms)
     rows = []
     meta = {"cases": args.cases, "captures": args.captures, "spacing": args.spacing, "seed": args.seed,
-            "design": generator_design, "free_rms": bool(args.free_rms), "extra_cases": args.extra_cases, "load_average": "%.1f" % os.getloadavg()[0]}
+            "design": generator_design, "free_rms": free_rms, "base_misfit_rule": True, "extra_cases": args.extra_cases, "load_average": "%.1f" % os.getloadavg()[0]}
     jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
            [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
     if args.jobs:
@@ -308,9 +316,7 @@ def main(argv=None) -> int:
         t_cpu = time.process_time()
         from unittest import mock
 
-        from sim.discovery import profile
-
-        with mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms)):
+        with mock.patch.object(profile, "USE_FREE_RMS", free_rms):
             rows.append(run_case(i, args.seed, args.captures, args.spacing, causes=causes,
                                  generator_design=generator_design))
         r = rows[-1]

@@ -364,7 +364,8 @@ def diagnose_profile(record: dict) -> dict:
     out = {"truth": truth, "verdict": record.get("verdict"), "variants": {}}
     if truth["cause"] in ("bias_shear_softness", "nonlinear_bending"):
         m = 1.0 - truth["params"]["shear_ratio"] if truth["cause"] == "bias_shear_softness" else truth["params"]["softening"]
-        out["signal"] = profile_signal(curves, profile_features(captures), fold_sets, truth["cause"], m)
+        out["signal"] = profile_signal(curves, profile_features(captures, free_rms=curves.x_c.shape[2] == 2 * len(captures[0]["levels"])),
+                                       fold_sets, truth["cause"], m)
     variants = {"committed": {}, "no feature floor": {"FEATURE_FLOOR_M": 0.0}}
     for name, patch in variants.items():
         with mock.patch.multiple(profile, **patch) if patch else nullcontext():
@@ -480,8 +481,9 @@ def main(argv=None) -> int:
     ap.add_argument("--diagnose", nargs="*", metavar="PKL", help="diagnose the profile family on --keep records "
                                                                   "(JSON to stdout) and stop")
     ap.add_argument("--free-rms", action="store_true",
-                    help="with --run: discover with profile.USE_FREE_RMS on (its curves carry both feature sets); "
-                         "with --diagnose: compare the profile family with and without the free-harmonic rms")
+                    help="with --run: discover with profile.USE_FREE_RMS on (the default since the eighth session; "
+                         "its curves carry both feature sets); with --diagnose: compare the profile family with and "
+                         "without the free-harmonic rms")
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--draws", type=int, default=2000, help="Monte Carlo draws per offset")
     args = ap.parse_args(argv)
@@ -520,9 +522,9 @@ def main(argv=None) -> int:
             from sim.discovery import profile
 
             with record_profile_inputs() as rec, record_captures() as caps, \
-                    mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms)):
+                    mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms) or profile.USE_FREE_RMS):
                 row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
-            row["free_rms"] = bool(args.free_rms)
+            row["free_rms"] = bool(args.free_rms) or profile.USE_FREE_RMS
             row.update({"case": f"dev {spec}", "source": f"dev seed {seed}", "cpu_seconds": time.process_time() - t_cpu})
             # re-read before writing: another run may have added rows meanwhile (one case = one row, by name)
             rows = [r for r in (json.loads(path.read_text())["rows"] if path.exists() else []) if r["case"] != row["case"]]

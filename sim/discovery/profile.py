@@ -29,6 +29,7 @@ simulated curve that is off by its seed noise is not taken for a cause.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -69,19 +70,23 @@ def magnitude_to_params(cause: str, m: float) -> dict:
     return {"softening": float(m)} if cause == "nonlinear_bending" else {"shear_ratio": float(1.0 - m)}
 
 
-# The free harmonics' rms (k >= 3) would tell softening from a shorter bending length at soft c (measured:
-# 0.3-1.6 mm weaker node harmonics at equal mean radius), but it is not used: it also moves with where the
-# nodes lock onto each capture's placement error and with the node-count mix of the few response seeds, a
-# systematic mismatch that made development none case 15 (c 24.5 mm) a false cause with it (p 0.004) and
-# not without it (p 0.022). The mean radius is insensitive to a small offset (second order in d / R).
-USE_FREE_RMS = False
+# The free harmonics' rms (k >= 3) per level is appended to the mean radius (eighth session): at equal mean
+# radius a softened drape's node harmonics are 0.3-1.6 mm weaker (c = 13 mm), which tells softening from a
+# shorter bending length and from bias shear. The first try (before twins) was dropped: the rms also moves
+# with where the nodes lock onto each capture's placement error and with the node-count mix of the few
+# response seeds (development none case 15, c 24.5 mm: a false cause, p 0.004). With twins at each unit's
+# measured placement it was tried again (seventh session, docs/discovery.md "Free-harmonic rms, tried
+# again": shear 1/8 -> 3/8 on a paired rerun of 21 seed-2030 cases, no false cause on 12 none cases) and is
+# on since the eighth, with the base-misfit rule (:func:`base_misfit_test`) that keeps a model gap the rms
+# no longer lets a profile cause absorb (real fabric 06) from being called `none`.
+USE_FREE_RMS = True
 
 
-def profile_features(captures: Sequence[dict]) -> np.ndarray:
-    """(M, L) mean radius a0/2 per level (m); with :data:`USE_FREE_RMS`, (M, 2L) with the rms amplitude of
-    harmonics k >= 3 per level appended."""
+def profile_features(captures: Sequence[dict], free_rms: bool | None = None) -> np.ndarray:
+    """(M, L) mean radius a0/2 per level (m); with the free rms (``free_rms``, default
+    :data:`USE_FREE_RMS`), (M, 2L) with the rms amplitude of harmonics k >= 3 per level appended."""
     h, c = harmonic_stack(list(captures), None)
-    if not USE_FREE_RMS:
+    if not (USE_FREE_RMS if free_rms is None else free_rms):
         return h
     free = np.sqrt(0.5 * np.sum(np.abs(c[:, :, 2:]) ** 2, axis=2))
     return np.concatenate([h, free], axis=1)
@@ -336,15 +341,122 @@ def _var_along(features: np.ndarray | None, direction: np.ndarray) -> float:
     return float(np.var(features @ direction, ddof=1))
 
 
+def _projection_test(curves: ProfileCurves, x: np.ndarray, proj: np.ndarray, dirs: list, w: np.ndarray,
+                     model_error: np.ndarray, n_units: int) -> tuple[float, float]:
+    """(p, z) of the one-sided t test that the held-out projections ``proj`` (one per unit, each on a
+    direction ``dirs`` fitted without that unit) have a positive mean. The variance adds what the simulated
+    curves share between the units: the interpolation error along the mean direction (a systematic miss,
+    same sign for every unit) and, for one shared centred curve (no twins), its seed noise."""
+    from scipy.stats import t as student_t
+
+    if not dirs:
+        return 1.0, 0.0
+    u = np.mean(dirs, axis=0)
+    along = u * w
+    if curves.paired:
+        # each unit is compared with its own twin: the twins' simulation noise is in the units' scatter
+        # already (proj), nothing shared is left but the interpolation error
+        var_sim = 0.0
+    else:
+        # one shared curve, the mean of n_seeds centred drapes (and the paired change: two such means): its
+        # seed noise along u, the larger of the response drapes' and the captures' own (3 stiff drapes that
+        # fell into the same node count say ~0)
+        var_seed = _var_along(curves.seed_features, along) if curves.seed_features is not None \
+            and len(curves.seed_features) > 1 else float(np.sum((along * np.sqrt(curves.seed_var)) ** 2))
+        var_seed = max(var_seed, _var_along(x, along))
+        var_sim = 2.0 * var_seed / max(curves.n_seeds, 1)
+    var_sim += float(np.sum(u * model_error * w) ** 2)
+    var = float(proj.var(ddof=1)) / n_units + var_sim
+    z = float(proj.mean()) / math.sqrt(var) if var > 0 else 0.0
+    return float(student_t.sf(z, n_units - 1)), z
+
+
+def mean_radius_curves(curves: ProfileCurves, n_levels: int) -> ProfileCurves:
+    """The curves cut to their first ``n_levels`` features, the mean radius per level (a run with
+    :data:`USE_FREE_RMS` appends the free-harmonic rms after them): the same drapes, the base model's own
+    observable."""
+    if curves.x_c.shape[2] == n_levels:
+        return curves
+    causes = {k: (m, g, tab[..., :n_levels]) for k, (m, g, tab) in curves.causes.items()}
+    return dataclasses.replace(curves, x_c=curves.x_c[..., :n_levels], seed_var=curves.seed_var[:n_levels],
+                               causes=causes, seed_features=None if curves.seed_features is None
+                               else curves.seed_features[:, :n_levels])
+
+
+def base_misfit_test(captures: Sequence[dict], curves: ProfileCurves, fold_sets: Sequence[np.ndarray],
+                     min_gain: float, alpha: float) -> dict:
+    """Does the base model (the isotropic drape at the bending length alone) miss the captures' MEAN RADIUS
+    per level by more than the capture-to-capture noise, and repeatably? The test behind "`none` only when
+    the base model is already within the noise" (issue 5): where it is significant and no cause of the
+    catalogue is, the verdict is ``unexplained``, not ``none`` (real fabric 06: every isotropic drape misses
+    its mean radius by 2-3 mm rms against 0.3-0.7 mm specimen scatter).
+
+    The same two-part rule as a cause's, with the cause replaced by a free per-level offset (L parameters)
+    on top of the bending length: held out one unit (capture, or specimen) at a time, the bending length is
+    fitted to the other units (each against its placement twin where there are twins) and their mean
+    residual r per level is the offset. Significant when (1) the offset's penalised held-out gain
+    (E x (1 + 2 L / n)) over the bending length alone is >= ``min_gain``, and (2) the held-out unit's own
+    residual, projected on r (weighted by the per-feature noise; r fitted without it, so unbiased under
+    the null), has a positive mean across units: one-sided t test at ``alpha`` with the curves'
+    interpolation error (and, without twins, their seed noise) in the variance, as the profile causes'.
+    One projection per unit, so correlated levels (a placement or a node count moves them together) do
+    not count several times, which a chi-square over the levels would do. Mean radius only: the free-
+    harmonic rms (:data:`USE_FREE_RMS`) is where real drapes' nodes differ from simulated ones, and the
+    bending length, the base model's one parameter, is fitted to the mean radius."""
+    x, _ = harmonic_stack(list(captures), None)  # (M, L) mean radius per level
+    m_caps, n_levels = x.shape
+    cur = mean_radius_curves(curves, n_levels)
+    n_units = len(fold_sets)
+    twin_of_unit = cur.twins(n_units)
+    model_error = cur.interpolation_error()
+    units = np.array([x[f].mean(axis=0) for f in fold_sets])
+    ref = predict(cur, {"g": cur.base_ln_c, "m": 0.0}, None, twin_of_unit) if cur.paired else None
+    w = feature_weights(x, fold_sets, model_error, ref)
+    e0, e1, e0_m2 = np.empty(m_caps), np.empty(m_caps), np.empty(m_caps)
+    proj, dirs, offsets = [], [], []
+    for u, f in enumerate(fold_sets):
+        train_units = np.delete(np.arange(n_units), u)
+        tw = twin_of_unit[train_units]
+        p0 = fit_profile(cur, np.delete(x, f, axis=0).mean(axis=0), w, None, tw)
+        r = (units[train_units] - predict(cur, p0, None, tw)).mean(axis=0)  # the training units' mean misfit
+        pred0 = predict(cur, p0, None, twin_of_unit[[u]])[0]
+        e0[f] = np.sum(((x[f] - pred0[None]) * w) ** 2, axis=1)
+        e1[f] = np.sum(((x[f] - pred0[None] - r[None]) * w) ** 2, axis=1)
+        e0_m2[f] = np.mean((x[f] - pred0[None]) ** 2, axis=1)
+        offsets.append(r)
+        d = r * w
+        n = float(np.linalg.norm(d))
+        if n > 0:
+            proj.append(float(((units[u] - pred0) * w) @ (d / n)))
+            dirs.append(d / n)
+    proj = np.asarray(proj)
+    p, z = _projection_test(cur, x, proj, dirs, w, model_error, n_units)
+    penalty = 1.0 + 2.0 * n_levels / (m_caps * n_levels)
+    gain = 1.0 - e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
+    gain_pen = 1.0 - penalty * e1.sum() / e0.sum() if e0.sum() > 0 else 0.0
+    return {"features": "mean radius per level", "held_out_rms_mm": 1000 * math.sqrt(float(e0_m2.mean())),
+            # the per-level noise the misfit is measured against: the units' scatter about their twins, the
+            # curves' interpolation error and the floor, in quadrature (rms over the levels)
+            "noise_rms_mm": 1000 * math.sqrt(float(np.mean(1.0 / w ** 2))),
+            "held_out_error": float(e0.mean()), "held_out_error_with_offset": float(e1.mean()),
+            "offset_mm": (1000 * np.mean(offsets, axis=0)).round(3).tolist(),
+            "gain": gain, "gain_penalised": gain_pen, "p_value": p, "z": z, "alpha": alpha, "min_gain": min_gain,
+            "test": "held-out free per-level offset of the mean radius against the bending length alone: "
+                    "penalised gain, and one-sided t test of the held-out residuals projected on the offset "
+                    "fitted without them",
+            "significant": bool(gain_pen >= min_gain and p < alpha)}
+
+
 def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_sets: Sequence[np.ndarray],
                        min_gain: float, alpha: float) -> tuple[dict, list[dict]]:
     """The null (bending length alone) and one candidate per profile cause, held out fold by fold; unit u
     of ``fold_sets`` is compared with twin u of the curves (or with the shared profile when unpaired)."""
-    from scipy.stats import t as student_t
-
     from sim.discovery.select import jackknife
 
-    x = profile_features(captures)
+    # the captures' features as the curves were simulated: 2 L with the free rms, L without (curves built or
+    # recorded with the mean radius only)
+    n_levels = len(captures[0]["levels"])
+    x = profile_features(captures, free_rms=curves.x_c.shape[2] == 2 * n_levels)
     m_caps, n_feat = x.shape
     n_units = len(fold_sets)
     twin_of_unit = curves.twins(n_units)
@@ -387,7 +499,9 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
             "rms_radial_mm": 1000 * math.sqrt(float(e0_m2.mean())),
             "bending_length_se_m": jackknife([math.exp(p["g"]) for p in fits0]),
             "twins": bool(curves.paired),
-            "what": "profile (mean radius per level) fitted by the bending length alone"}
+            "what": "profile (mean radius per level) fitted by the bending length alone",
+            # is the base model within the noise? (the `none` verdict needs it: select.select)
+            "misfit_test": base_misfit_test(captures, curves, fold_sets, min_gain, alpha)}
     out = []
     for cause in PROFILE_CAUSES:
         if cause not in curves.causes:
@@ -399,28 +513,7 @@ def profile_candidates(captures: Sequence[dict], curves: ProfileCurves, fold_set
         gain_pen = 1.0 - penalty * e.sum() / e0.sum() if e0.sum() > 0 else 0.0
         mags = curves.causes[cause][0]
         edge, beyond = fit_at_edge(curves, cause, full)
-        if not dirs:
-            p_sig, z = 1.0, 0.0
-        else:
-            u = np.mean(dirs, axis=0)
-            along = u * w
-            if curves.paired:
-                # each unit is compared with its own twin: the twins' simulation noise is in the units'
-                # scatter already (proj), nothing shared is left but the interpolation error
-                var_sim = 0.0
-            else:
-                # one shared curve, the mean of n_seeds centred drapes (and the paired change: two such
-                # means): its seed noise along u, the larger of the response drapes' and the captures' own
-                # (3 stiff drapes that fell into the same node count say ~0)
-                var_seed = _var_along(curves.seed_features, along) if curves.seed_features is not None \
-                    and len(curves.seed_features) > 1 else float(np.sum((along * np.sqrt(curves.seed_var)) ** 2))
-                var_seed = max(var_seed, _var_along(x, along))
-                var_sim = 2.0 * var_seed / max(curves.n_seeds, 1)
-            # the interpolation error along u (a systematic miss, same sign for every unit)
-            var_sim += float(np.sum(u * model_error * w) ** 2)
-            var = float(proj.var(ddof=1)) / n_units + var_sim
-            z = float(proj.mean()) / math.sqrt(var) if var > 0 else 0.0
-            p_sig = float(student_t.sf(z, n_units - 1))
+        p_sig, z = _projection_test(curves, x, proj, dirs, w, model_error, n_units)
         params = magnitude_to_params(cause, full["m"])
         name = next(iter(params))
         se = jackknife([magnitude_to_params(cause, p["m"])[name] for p in fits])

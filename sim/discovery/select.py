@@ -430,6 +430,14 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     elif repeatable["significant"]:
         verdict = {"cause": "unexplained", "params": {}, "gain": rep_gain,
                    "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}
+    elif profile_null is not None and profile_null.get("misfit_test", {}).get("significant"):
+        # `none` says the base model is within the noise; a significant, repeatable misfit of the mean radius
+        # that no cause fits is a model gap (real fabric 06), not nothing (profile.base_misfit_test)
+        mt = profile_null["misfit_test"]
+        verdict = {"cause": "unexplained", "params": {}, "gain": mt["gain"], "base_misfit": True,
+                   "note": f"the base model misses the mean radius per level by {mt['held_out_rms_mm']:.2f} mm rms "
+                           f"held out, against {mt['noise_rms_mm']:.2f} mm capture-to-capture noise (repeatable: "
+                           f"p {mt['p_value']:.1g}), and no cause of the catalogue fits it"}
     else:
         verdict = {"cause": "none", "params": {}, "gain": 0.0}
     baseline = {"rms_radial_mm": 1000 * math.sqrt(e_base.mean()),
@@ -444,4 +452,7 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         baseline["profile"] = profile_null
         rule["profile_family"] = {"alpha": ALPHA, "bonferroni_alpha": ALPHA / 2,
                                   "order": "a profile cause is named only when no locked cause is significant"}
+        rule["none_needs"] = ("the base model within the noise: no significant held-out misfit of the mean radius "
+                              "per level (profile.base_misfit_test, gain >= min_gain and p < the profile family's "
+                              "per-test alpha); else `unexplained`")
     return Selection(baseline, candidates, verdict, repeatable, rule)
