@@ -30,7 +30,6 @@ Run: ``python -m sim.discovery.detectability OUT.json OUT.md --tables T.json ...
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -291,11 +290,10 @@ def profile_signal(curves, features: np.ndarray, fold_sets: Sequence[np.ndarray]
 
 def mean_radius_only(curves):
     """The profile curves of a run made with ``profile.USE_FREE_RMS`` (features: L mean radii, then L free-
-    harmonic rms) cut to the mean radii, as the committed method would have simulated them (same drapes)."""
-    n = curves.x_c.shape[2] // 2
-    causes = {k: (m, g, tab[..., :n]) for k, (m, g, tab) in curves.causes.items()}
-    return dataclasses.replace(curves, x_c=curves.x_c[..., :n], seed_var=curves.seed_var[:n], causes=causes,
-                               seed_features=None if curves.seed_features is None else curves.seed_features[:, :n])
+    harmonic rms) cut to the mean radii, as the mean-radius method would have simulated them (same drapes)."""
+    from sim.discovery.profile import mean_radius_curves
+
+    return mean_radius_curves(curves, curves.x_c.shape[2] // 2)
 
 
 def _profile_variant(captures, curves, fold_sets) -> dict:
