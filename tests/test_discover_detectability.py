@@ -184,3 +184,21 @@ def test_mean_radius_only_cuts_free_rms_curves_to_the_committed_features():
     a = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)[1]
     b = profile_candidates(caps, cut, folds(6), MIN_GAIN, ALPHA / 2)[1]
     assert [(c["cause"], c["signature_p"], c["params"]) for c in a] == [(c["cause"], c["signature_p"], c["params"]) for c in b]
+
+
+def test_the_misfit_diagnosis_turns_a_recorded_none_with_a_model_gap_into_unexplained():
+    """--misfit --diagnose on a record: a `none` whose captures repeat a mean-radius shape no cause makes is
+    `unexplained` under the base-misfit rule; a `none` within the noise stays `none`."""
+    from test_discover_profile import L, _residual_no_cause_fits, captures_with, curves
+
+    rng = np.random.default_rng(11)
+    cur = curves()
+    x = cur.base(cur.base_ln_c)[0]
+    noise = rng.normal(0, 0.3e-3, (6, L))
+    truth = {"cause": "none", "params": {}, "bending_length_m": float(np.exp(cur.base_ln_c))}
+    gap = captures_with(x[None] + 1.5e-3 * math.sqrt(L) * _residual_no_cause_fits(rng)[None] + noise, rng)
+    d = det.diagnose_misfit({"truth": truth, "verdict": "none", "curves": cur, "captures": gap})
+    assert d["misfit_test"]["significant"] and d["verdict_with_rule"] == "unexplained"
+    d = det.diagnose_misfit({"truth": truth, "verdict": "none", "curves": cur, "captures": captures_with(x[None] + noise, rng)})
+    assert not d["misfit_test"]["significant"] and d["verdict_with_rule"] == "none"
+    assert "| none |" in det.misfit_markdown({"case": d})
