@@ -27,6 +27,8 @@ def test_collects_verdict_evidence_timing_and_comparison(tmp_path):
     k2 = r["locking"]["2"]
     assert f"{k2['rayleigh_rbar']:.2f} / {k2['rayleigh_p']:.0e}" in row  # the 2nd harmonic's locking
     assert f"{t['cpu_s']:.0f} | {t['wall_s']:.0f} |" in row
+    mt = r["baseline"]["profile"]["misfit_test"]  # the base-misfit rule's evidence (eighth session on)
+    assert f"{mt['held_out_rms_mm']:.2f} / {mt['noise_rms_mm']:.2f}, p {mt['p_value']:.0e}" in row
     assert "## Against the previous run (session 3)" in md
     assert f"| fabric_01 | none () | - | {r['verdict']['cause']} (" in md
     assert "20.0 -> " in md

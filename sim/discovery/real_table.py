@@ -94,8 +94,9 @@ def evidence_markdown(results: dict) -> str:
     """Per fabric: the 2nd and 1st harmonics' phase locking across all captures (Rbar / Rayleigh p / re-drape
     mean amplitude per level and direction), the placement test and the anisotropy signature test."""
     lines = ["| fabric | k=2 locking, warp frame: Rbar / p / mean (dir) | k=1 locking, pedestal frame | placement "
-             "offset mm (se), F-test p, scatter sd mm | anisotropy signature p (specimen means) | CPU s | wall s |",
-             "|---|---|---|---|---|---|---|"]
+             "offset mm (se), F-test p, scatter sd mm | anisotropy signature p (specimen means) | base misfit of the "
+             "mean radius held out / noise mm rms, p (* significant) | CPU s | wall s |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in sorted(results.items()):
         lk = r.get("locking", {})
         cand = {c["cause"]: c for c in r["candidates"]}
@@ -107,8 +108,11 @@ def evidence_markdown(results: dict) -> str:
                      f"p {oc['signature_p']:.0e}, {oc['placement_scatter_sd_mm']:.2f}")
         t = r.get("timing", {})
         an_p = f"{an['signature_p']:.0e}" if an else "-"
+        mt = r["baseline"].get("profile", {}).get("misfit_test")  # profile.base_misfit_test (eighth session on)
+        misfit = (f"{mt['held_out_rms_mm']:.2f} / {mt['noise_rms_mm']:.2f}, p {mt['p_value']:.0e}"
+                  + (" *" if mt["significant"] else "")) if mt else "-"
         lines.append(f"| {name} | {_lock(lk['2']) if '2' in lk else '-'} | {_lock(lk['1']) if '1' in lk else '-'} | "
-                     f"{place} | {an_p} | {_num(t.get('cpu_s'))} | {_num(t.get('wall_s'))} |")
+                     f"{place} | {an_p} | {misfit} | {_num(t.get('cpu_s'))} | {_num(t.get('wall_s'))} |")
     return "\n".join(lines) + "\n"
 
 
