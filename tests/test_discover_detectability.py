@@ -199,6 +199,7 @@ def test_the_misfit_diagnosis_turns_a_recorded_none_with_a_model_gap_into_unexpl
     gap = captures_with(x[None] + 1.5e-3 * math.sqrt(L) * _residual_no_cause_fits(rng)[None] + noise, rng)
     d = det.diagnose_misfit({"truth": truth, "verdict": "none", "curves": cur, "captures": gap})
     assert d["misfit_test"]["significant"] and d["verdict_with_rule"] == "unexplained"
-    d = det.diagnose_misfit({"truth": truth, "verdict": "none", "curves": cur, "captures": captures_with(x[None] + noise, rng)})
+    clean = captures_with(x[None] + noise, rng)
+    d = det.diagnose_misfit({"truth": truth, "verdict": "none", "curves": cur, "captures": clean})
     assert not d["misfit_test"]["significant"] and d["verdict_with_rule"] == "none"
     assert "| none |" in det.misfit_markdown({"case": d})

@@ -301,7 +301,8 @@ def main(argv=None) -> int:
     free_rms = profile.USE_FREE_RMS if args.free_rms is None else bool(args.free_rms)
     rows = []
     meta = {"cases": args.cases, "captures": args.captures, "spacing": args.spacing, "seed": args.seed,
-            "design": generator_design, "free_rms": free_rms, "base_misfit_rule": True, "extra_cases": args.extra_cases, "load_average": "%.1f" % os.getloadavg()[0]}
+            "design": generator_design, "free_rms": free_rms, "base_misfit_rule": True, "extra_cases": args.extra_cases,
+            "load_average": "%.1f" % os.getloadavg()[0]}
     jobs = [(i, EVALUATED_CAUSES, True) for i in range(args.cases)] + \
            [(args.cases + i, NOT_EVALUATED_CAUSES, False) for i in range(args.extra_cases)]
     if args.jobs:

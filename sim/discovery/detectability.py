@@ -388,8 +388,9 @@ def diagnose_profile(record: dict) -> dict:
     out = {"truth": truth, "verdict": record.get("verdict"), "variants": {}}
     if truth["cause"] in ("bias_shear_softness", "nonlinear_bending"):
         m = 1.0 - truth["params"]["shear_ratio"] if truth["cause"] == "bias_shear_softness" else truth["params"]["softening"]
-        out["signal"] = profile_signal(curves, profile_features(captures, free_rms=curves.x_c.shape[2] == 2 * len(captures[0]["levels"])),
-                                       fold_sets, truth["cause"], m)
+        free_rms = curves.x_c.shape[2] == 2 * len(captures[0]["levels"])  # the features the curves hold
+        out["signal"] = profile_signal(curves, profile_features(captures, free_rms=free_rms), fold_sets,
+                                       truth["cause"], m)
     variants = {"committed": {}, "no feature floor": {"FEATURE_FLOOR_M": 0.0}}
     for name, patch in variants.items():
         with mock.patch.multiple(profile, **patch) if patch else nullcontext():
