@@ -30,7 +30,6 @@ Run: ``python -m sim.discovery.detectability OUT.json OUT.md --tables T.json ...
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -291,11 +290,10 @@ def profile_signal(curves, features: np.ndarray, fold_sets: Sequence[np.ndarray]
 
 def mean_radius_only(curves):
     """The profile curves of a run made with ``profile.USE_FREE_RMS`` (features: L mean radii, then L free-
-    harmonic rms) cut to the mean radii, as the committed method would have simulated them (same drapes)."""
-    n = curves.x_c.shape[2] // 2
-    causes = {k: (m, g, tab[..., :n]) for k, (m, g, tab) in curves.causes.items()}
-    return dataclasses.replace(curves, x_c=curves.x_c[..., :n], seed_var=curves.seed_var[:n], causes=causes,
-                               seed_features=None if curves.seed_features is None else curves.seed_features[:, :n])
+    harmonic rms) cut to the mean radii, as the mean-radius method would have simulated them (same drapes)."""
+    from sim.discovery.profile import mean_radius_curves
+
+    return mean_radius_curves(curves, curves.x_c.shape[2] // 2)
 
 
 def _profile_variant(captures, curves, fold_sets) -> dict:
@@ -346,6 +344,32 @@ def free_rms_markdown(diagnoses: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def diagnose_misfit(record: dict) -> dict:
+    """The base-misfit rule (:func:`sim.discovery.profile.base_misfit_test`) on one ``--keep`` record: is the
+    base model off the captures' mean radius by more than their scatter? Recorded curves of either feature
+    set (the test reads the mean radius only). No simulation."""
+    from sim.discovery.profile import base_misfit_test
+    from sim.discovery.select import ALPHA, MIN_GAIN, folds
+
+    captures = record["captures"]
+    mt = base_misfit_test(captures, record["curves"], folds(len(captures), None), MIN_GAIN, ALPHA / 2)
+    return {"truth": record["truth"], "verdict": record.get("verdict"), "misfit_test": mt,
+            "verdict_with_rule": "unexplained" if record.get("verdict") == "none" and mt["significant"]
+            else record.get("verdict")}
+
+
+def misfit_markdown(diagnoses: dict) -> str:
+    lines = ["| case | truth | c mm | recorded verdict | base misfit held out, mm rms | noise, mm rms | penalised gain "
+             "| p | significant | verdict with the rule |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, d in diagnoses.items():
+        t, mt = d["truth"], d["misfit_test"]
+        lines.append(f"| {name} | {t['cause']} {_params_text(t['params'])} | {1000 * t['bending_length_m']:.0f} | "
+                     f"{d.get('verdict') or '?'} | {mt['held_out_rms_mm']:.2f} | {mt['noise_rms_mm']:.2f} | "
+                     f"{mt['gain_penalised']:+.2f} | {mt['p_value']:.1e} | {'yes' if mt['significant'] else 'no'} | "
+                     f"{d['verdict_with_rule']} |")
+    return "\n".join(lines) + "\n"
+
+
 def diagnose_profile(record: dict) -> dict:
     """Which rule drops a profile cause? ``record``: what ``--keep`` pickled for one case (truth, curves,
     captures). Re-runs the profile family's held-out comparison on the recorded curves (no simulation) with
@@ -364,7 +388,9 @@ def diagnose_profile(record: dict) -> dict:
     out = {"truth": truth, "verdict": record.get("verdict"), "variants": {}}
     if truth["cause"] in ("bias_shear_softness", "nonlinear_bending"):
         m = 1.0 - truth["params"]["shear_ratio"] if truth["cause"] == "bias_shear_softness" else truth["params"]["softening"]
-        out["signal"] = profile_signal(curves, profile_features(captures), fold_sets, truth["cause"], m)
+        free_rms = curves.x_c.shape[2] == 2 * len(captures[0]["levels"])  # the features the curves hold
+        out["signal"] = profile_signal(curves, profile_features(captures, free_rms=free_rms), fold_sets,
+                                       truth["cause"], m)
     variants = {"committed": {}, "no feature floor": {"FEATURE_FLOOR_M": 0.0}}
     for name, patch in variants.items():
         with mock.patch.multiple(profile, **patch) if patch else nullcontext():
@@ -480,8 +506,11 @@ def main(argv=None) -> int:
     ap.add_argument("--diagnose", nargs="*", metavar="PKL", help="diagnose the profile family on --keep records "
                                                                   "(JSON to stdout) and stop")
     ap.add_argument("--free-rms", action="store_true",
-                    help="with --run: discover with profile.USE_FREE_RMS on (its curves carry both feature sets); "
-                         "with --diagnose: compare the profile family with and without the free-harmonic rms")
+                    help="with --run: discover with profile.USE_FREE_RMS on (the default since the eighth session; "
+                         "its curves carry both feature sets); with --diagnose: compare the profile family with and "
+                         "without the free-harmonic rms")
+    ap.add_argument("--misfit", action="store_true",
+                    help="with --diagnose: the base-misfit rule (profile.base_misfit_test) on the records")
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--draws", type=int, default=2000, help="Monte Carlo draws per offset")
     args = ap.parse_args(argv)
@@ -491,9 +520,14 @@ def main(argv=None) -> int:
     if args.diagnose:
         import pickle
 
-        diagnose = diagnose_free_rms if args.free_rms else diagnose_profile
+        diagnose = diagnose_misfit if args.misfit else diagnose_free_rms if args.free_rms else diagnose_profile
         out = {Path(f).stem: diagnose(pickle.loads(Path(f).read_bytes())) for f in args.diagnose}
-        if args.json_out and args.md_out:
+        if args.json_out and args.md_out and args.misfit:
+            atomic_write_text(Path(args.json_out), json.dumps(out, indent=1, default=str))
+            atomic_write_text(Path(args.md_out), "# The base-misfit rule on recorded development cases (no simulation)"
+                              "\n\nGenerated by `python -m sim.discovery.detectability OUT.json OUT.md --misfit "
+                              "--diagnose KEEP/*.pkl`.\n\n" + misfit_markdown(out))
+        elif args.json_out and args.md_out:
             atomic_write_text(Path(args.json_out), json.dumps(out, indent=1, default=str))
             atomic_write_text(Path(args.md_out), (
                 "# Profile causes with the free-harmonic rms (development cases)\n\n" + free_rms_markdown(out)
@@ -520,9 +554,9 @@ def main(argv=None) -> int:
             from sim.discovery import profile
 
             with record_profile_inputs() as rec, record_captures() as caps, \
-                    mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms)):
+                    mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms) or profile.USE_FREE_RMS):
                 row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
-            row["free_rms"] = bool(args.free_rms)
+            row["free_rms"] = bool(args.free_rms) or profile.USE_FREE_RMS
             row.update({"case": f"dev {spec}", "source": f"dev seed {seed}", "cpu_seconds": time.process_time() - t_cpu})
             # re-read before writing: another run may have added rows meanwhile (one case = one row, by name)
             rows = [r for r in (json.loads(path.read_text())["rows"] if path.exists() else []) if r["case"] != row["case"]]
