@@ -79,7 +79,8 @@ def strip_free_length(grid: Grid, clamped_columns: int = 2) -> float:
     return (grid.nx - clamped_columns + 1) * grid.h
 
 
-def stable_dt(p: ClothParams, h: float, mass: float | None = None) -> float:
+def stable_dt(p: ClothParams, h: float, mass: float | None = None,
+              row_bounds: tuple[float, float, float] | None = None) -> float:
     """Time step at DT_SAFETY of the stability limit of symplectic Euler, dt < 2/omega_max.
 
     omega_max^2 = lambda_max / m, bounded by the sum of the springs' and the bending stencils' largest
@@ -87,9 +88,18 @@ def stable_dt(p: ClothParams, h: float, mass: float | None = None) -> float:
     wave vector (pi, 0); a cut or held lattice has less by interlacing; tests/test_sim_speed.py), the three
     bending stencils' at most 16 (c_x + c_y + c_t) / h^2 (Gershgorin per displacement component, tight for
     the checkerboard mode). Implicit damping adds no limit.
+
+    ``row_bounds``: the largest Gershgorin row sum of the x-line, y-line and twist stencils over the moving nodes
+    (:func:`bending_row_bounds`, each at least the interior's 16) where the clamp weights exceed the interior's
+    (``clamp_order`` 2); None: 16 for each, the shipped bound.
     """
     cx, cy, ct = p.stencil_weights()
-    lam = 4.0 * p.stretch_stiffness + 4.0 * p.shear_stiffness * p.shear_ratio + 16.0 * (cx + cy + ct) / h**2
+    if row_bounds is None:
+        bend = 16.0 * (cx + cy + ct) / h**2
+    else:
+        rx, ry, rt = (max(16.0, float(r)) for r in row_bounds)
+        bend = (rx * cx + ry * cy + rt * ct) / h**2
+    lam = 4.0 * p.stretch_stiffness + 4.0 * p.shear_stiffness * p.shear_ratio + bend
     mass = p.areal_density * h * h if mass is None else mass
     return DT_SAFETY * 2.0 * math.sqrt(mass / lam)
 
@@ -131,8 +141,37 @@ HEM_WEIGHTS = False  # weight the free edge's bending stencils (hem_weights): me
 CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stable_dt bound (see clamp_arrays)
 
 
+CLAMP2_HOLD = 0.4  # clamp_order 2: a node is held when it lies within 0.4 h beyond the clamp (see clamp2_weights)
+CLAMP2_HINGE_RANGE = (0.5, 12.5)  # clamp_order 2: the clamp hinge's weight 2/e^2 for e in [0.4, 2]
+CLAMP2_FIRST_RANGE = (1.0, 4.0 / 3.0)  # clamp_order 2: the first free node's hinge 2/(1 + 2e - e^2)
+
+
+def clamp2_weights(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (clamp hinge at the last held node H, hinge at the first free node F) of the second-order clamp, for
+    the first free node at ``e`` spacings beyond the clamp line along the grid line (held H at e - 1).
+
+    Along a line the clamped continuum near the clamp is w = a xi^2 + O(xi^3) (w = w' = 0 at the clamp, xi the
+    distance beyond it). The weights make the sampled w = a xi^2 (held nodes at 0, free nodes at a xi_k^2) an exact
+    equilibrium of the discrete line: with F at e, F+1 at e + 1, ... the force on F+1 vanishes for
+    c_F (1 + 2e - e^2) = 2 and the force on F for c_H e^2 = 4 - 2 = 2, so
+
+        c_H = 2 / e^2,    c_F = 2 / (1 + 2e - e^2).
+
+    Then the first free node lies where the continuum puts it (to O(h^3)) at every clamp position, instead of the
+    held node K sitting flat up to h/2 beyond the clamp (clamp_order 1, docs/simulator.md, "... it is the clamp").
+    For e = 1 (the clamp on a node) this is the textbook finite-difference clamp (ghost node w_-1 = w_1: c_H = 2,
+    c_F = 1). What is left is a constant O(h^2) slope error -w_xxx(0) h^2 / 8 after F (two scalar weights cannot
+    also be exact for the cubic part), the same at every e, so the spread over clamp positions is O(h^3).
+    Clipped to CLAMP2_HINGE_RANGE and CLAMP2_FIRST_RANGE (grazing lines, e > 1.7)."""
+    e = np.asarray(e, dtype=float)
+    c_h = np.clip(2.0 / np.maximum(e * e, 1e-30), *CLAMP2_HINGE_RANGE)
+    den = 1.0 + 2.0 * e - e * e
+    c_f = np.where(den > 2.0 / CLAMP2_FIRST_RANGE[1], 2.0 / np.maximum(den, 1e-30), CLAMP2_FIRST_RANGE[1])
+    return c_h, np.clip(c_f, *CLAMP2_FIRST_RANGE)
+
+
 def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0),
-                 weight_twist: bool = True, weight_hem: bool | None = None) -> np.ndarray:
+                 weight_twist: bool = True, weight_hem: bool | None = None, order: int = 1) -> np.ndarray:
     """(ncell, 4) per-node clamp data of one cloth for the step kernel: (weight of the x-line bending
     triplet centred on the node, the same for the y-line, 1.0 if the node is held by the clamp, weight of
     the twist stencil of the cell whose lower-left corner is the node: :func:`twist_weights`).
@@ -153,6 +192,11 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
 
     The free edge's stencils are weighted by :func:`hem_weights` (``weight_hem``), multiplied into
     columns 0, 1 and 3 (None: the module's HEM_WEIGHTS).
+
+    ``order`` 2 (ClothParams.clamp_order): a node is held when r < clamp_r + CLAMP2_HOLD h, and along each grid line
+    the clamp hinge (the triplet centred on the last held node) and the first free node's triplet get
+    :func:`clamp2_weights` of the first free node's distance beyond the clamp circle along the line. The twist cells
+    across the clamp keep :func:`twist_weights` (with this held set). Order 1 is the shipped rule above.
     """
     weight_hem = HEM_WEIGHTS if weight_hem is None else weight_hem
     cw = np.ones((grid.ncell, 4))
@@ -164,7 +208,8 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
     h, nx, ny = grid.h, grid.nx, grid.ny
     active = grid.active
     xy = rest[:, :2]
-    held = active & (np.hypot(xy[:, 0], xy[:, 1]) < clamp_r + 0.5 * h)
+    margin = 0.5 if order == 1 else CLAMP2_HOLD
+    held = active & (np.hypot(xy[:, 0], xy[:, 1]) < clamp_r + margin * h)
     cw[:, 2] = held
     lo, hi = CLAMP_WEIGHT_RANGE
     free = np.zeros((ny + 2, nx + 2), dtype=bool)
@@ -182,9 +227,16 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
         pd = np.einsum("ij,ij->i", p, d)
         disc = pd * pd - np.einsum("ij,ij->i", p, p) + clamp_r * clamp_r
         s = -pd + np.sqrt(np.maximum(disc, 0.0))  # distance from K to the clamp circle along the line
-        free_len = 0.5 * h - s
-        w = np.where(free_len <= h / hi, hi, np.clip(h / np.maximum(free_len, 1e-30), lo, hi))
-        cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
+        if order == 1:
+            free_len = 0.5 * h - s
+            w = np.where(free_len <= h / hi, hi, np.clip(h / np.maximum(free_len, 1e-30), lo, hi))
+            cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
+            continue
+        # order 2: K is the last held node H, its neighbour towards the free side the first free node F
+        c_h, c_f = clamp2_weights((h - s) / h)
+        cw[edge, axis] = np.where(disc < 0, CLAMP2_HINGE_RANGE[0], c_h)
+        first = np.flatnonzero(edge) + np.where(plus, 1, -1)[edge] * (1 if axis == 0 else nx)
+        np.maximum.at(cw[:, axis], first, np.where(disc < 0, 1.0, c_f))  # first free from both sides (rare): larger
     if weight_twist:
         cw[:, 3] = twist_weights(grid, xy, held, clamp_r)
     if weight_hem:
@@ -276,6 +328,43 @@ def twist_weights(grid: Grid, xy: np.ndarray, held: np.ndarray, clamp_r: float) 
     return w
 
 
+def bending_row_bounds(grid: Grid, cw: np.ndarray) -> tuple[float, float, float]:
+    """Largest Gershgorin row sum, over the moving nodes of one cloth, of the x-line, y-line and twist stencil
+    matrices with the weights ``cw`` (clamp_arrays' columns 0, 1, 3; held nodes, column 2, do not move). A triplet
+    (a, b, c) of weight w adds w |coef_i| sum_{j moving} |coef_j| to row i (coefficients 1, -2, 1), a cell w times
+    its number of moving corners to each moving corner's row. The interior's rows are 16 in each family."""
+    nx, ny = grid.nx, grid.ny
+    a = grid.active.reshape(ny, nx)
+    mov = a & (cw[:, 2] < 0.5).reshape(ny, nx) & ((grid.mask & MASK_FIXED) == 0).reshape(ny, nx)
+    out = []
+    for axis in (0, 1):
+        w = cw[:, axis].reshape(ny, nx)
+        if axis == 0:
+            sl = [(slice(None), slice(k, nx - 2 + k)) for k in range(3)]
+        else:
+            sl = [(slice(k, ny - 2 + k), slice(None)) for k in range(3)]
+        exists = a[sl[0]] & a[sl[1]] & a[sl[2]]
+        wb = np.where(exists, w[sl[1]], 0.0)
+        mm, mb, mp = (mov[s].astype(float) for s in sl)
+        colsum = mm + 2.0 * mb + mp  # sum over the triplet's moving nodes of |coef|
+        rows = np.zeros((ny, nx))
+        rows[sl[0]] += wb * colsum * mm
+        rows[sl[1]] += wb * 2.0 * colsum * mb
+        rows[sl[2]] += wb * colsum * mp
+        out.append(float(rows.max()))
+    w = cw[:, 3].reshape(ny, nx)[:-1, :-1]
+    cell = a[:-1, :-1] & a[:-1, 1:] & a[1:, :-1] & a[1:, 1:]
+    corners = [mov[:-1, :-1], mov[:-1, 1:], mov[1:, :-1], mov[1:, 1:]]
+    wc = np.where(cell, w, 0.0) * sum(c.astype(float) for c in corners)
+    rows = np.zeros((ny, nx))
+    rows[:-1, :-1] += wc * corners[0]
+    rows[:-1, 1:] += wc * corners[1]
+    rows[1:, :-1] += wc * corners[2]
+    rows[1:, 1:] += wc * corners[3]
+    out.append(float(rows.max()))
+    return out[0], out[1], out[2]
+
+
 def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
     """(ncell, 3) flat rest positions of one cloth in the pedestal frame."""
     uv = grid.material_coords()
@@ -319,7 +408,9 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     rows = np.stack([param_row(p, spacing, dt, node_area=area_per_node) for p in params])
     rest = np.stack([rest_positions(grid, r) for r in rows])
     clamp = np.stack([clamp_arrays(grid, rest[b], float(rows[b, K.P_CLAMP]),
-                                   (float(rows[b, K.P_COS]), float(rows[b, K.P_SIN]))) for b in range(len(params))])
+                                   (float(rows[b, K.P_COS]), float(rows[b, K.P_SIN])), order=params[b].clamp_order)
+                      for b in range(len(params))])
+    _clamp2_dt(params, rows, grid, clamp, spacing, dt)
     init = rest.copy()
     for b, (p, seed) in enumerate(zip(params, seeds)):
         # held nodes stay flat in the clamp (those beyond the pedestal radius would otherwise keep a trace of it)
@@ -328,6 +419,16 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
     model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
                   clamp=clamp.astype(np.float32))
     return model, init.reshape(-1, 3)
+
+
+def _clamp2_dt(params, rows, grid, clamp, spacing, dt) -> None:
+    """clamp_order 2 weights the clamp hinges up to CLAMP2_HINGE_RANGE[1]: re-bound those cloths' time step with the
+    actual Gershgorin rows (stable_dt's row_bounds). Order-1 cloths keep the shipped bound (bit-identical)."""
+    if dt is not None:
+        return
+    for b, p in enumerate(params):
+        if p.clamp_order == 2:
+            rows[b, K.P_DT] = stable_dt(p, spacing, float(rows[b, K.P_MASS]), bending_row_bounds(grid, clamp[b]))
 
 
 def build_strip_model(params: list[ClothParams], length: float, width: float, spacing: float,
@@ -342,6 +443,8 @@ def build_strip_model(params: list[ClothParams], length: float, width: float, sp
     ``strip_free_length(grid, 3) - clamp_line``. Tests the clamp between grid nodes against the elastica."""
     for p in params:
         p.validate()
+        if p.clamp_order != 1 and clamp_line is None:
+            raise _input_error("clamp_order 2 needs the strip's clamp_line (the held-columns strip is the order-1 clamp)")
     grid = strip_grid(length, width, spacing, clamped_columns=2 if clamp_line is None else 3)
     if clamp_line is not None:  # no fixed columns: the clamp array holds the nodes
         grid.mask = neighbour_flags(np.ones(grid.ncell, dtype=bool), np.zeros(grid.ncell, dtype=bool),
@@ -353,7 +456,9 @@ def build_strip_model(params: list[ClothParams], length: float, width: float, sp
     if clamp_line is not None:
         big = 1000.0  # m: the clamp circle's centre lies far on -x, so x < clamp_line is inside it
         shifted = rest[0] + np.array([big - clamp_line, 0.0, 0.0])
-        clamp = np.concatenate([clamp_arrays(grid, shifted, big)] * len(params)).astype(np.float32)
+        per = [clamp_arrays(grid, shifted, big, order=p.clamp_order) for p in params]
+        _clamp2_dt(params, rows, grid, per, spacing, dt)
+        clamp = np.concatenate(per).astype(np.float32)
     model = Model(grid=grid, params=list(params), prm=rows.astype(np.float32), rest=rest, device=device,
                   clamp=clamp)
     return model, rest.reshape(-1, 3).copy()

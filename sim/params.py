@@ -19,6 +19,7 @@ DEFAULT_DENSITY = 0.2  # kg/m^2: DESIGN §4 default areal density, used when onl
 
 SHEAR_MODELS = ("springs", "cell")  # ClothParams.shear_model
 BEND_FORMS = ("chord", "angle")  # ClothParams.bend_form
+CLAMP_ORDERS = (1, 2)  # ClothParams.clamp_order
 
 
 class ParameterError(ValueError):
@@ -70,6 +71,11 @@ class ClothParams:
     # (energy 2c sin^2(theta/2) per turning angle theta: soft at large theta); "angle", c theta^2/2 per triplet and
     # the angles between each cell's opposite edges (docs/simulator.md, "Bending energy on an oblique cylinder")
     bend_form: str = "chord"
+    # how the clamp is put between grid nodes (CLAMP_ORDERS): 1, the shipped sub-cell hinge weight (second order in the
+    # clamp's flexibility, first order in the position of the last held node); 2, hold only nodes within 0.4 h of the
+    # clamp and weight the clamp hinge and the first free node's hinge so that a constant-curvature field is an exact
+    # discrete equilibrium (builder.clamp_arrays; docs/simulator.md, "A second-order clamp")
+    clamp_order: int = 1
     friction: float = 0.3  # Coulomb coefficient between fabric and pedestal
     damping: float = 12.0  # 1/s, mass-proportional
     sample_diameter: float = 0.30  # m
@@ -139,6 +145,8 @@ class ClothParams:
             raise _input_error(f"shear model must be one of {', '.join(SHEAR_MODELS)}, got {self.shear_model!r}")
         if self.bend_form not in BEND_FORMS:
             raise _input_error(f"bend form must be one of {', '.join(BEND_FORMS)}, got {self.bend_form!r}")
+        if self.clamp_order not in CLAMP_ORDERS:
+            raise _input_error(f"clamp order must be one of {', '.join(map(str, CLAMP_ORDERS))}, got {self.clamp_order!r}")
         if self.clamp_radius is not None and not (math.isfinite(self.clamp_radius)
                                                   and 0 < self.clamp_radius < 0.5 * self.sample_diameter):
             raise _input_error(f"clamp radius must be positive and smaller than the sample radius, "

@@ -370,6 +370,50 @@ def clamp_offset_chain(c: float, length: float, h: float, curvature: str = "angl
             "error_percent": 100 * (elastica.bending_length_from_tip(free, tip) / c - 1)}
 
 
+def clamp_chain(c: float, length: float, h: float, fraction: float, curvature: str = "angle", order: int = 1) -> dict:
+    """Inextensible hinged chain with the Warp strip's geometry (:func:`sim.builder.build_strip_model` with
+    ``clamp_line = fraction * h``: nodes at material (i - 3/2) h, tip edge at strip_free_length(grid, 3)) and the
+    drape clamp's rule of ``order`` (ClothParams.clamp_order): order 1 holds nodes up to h/2 beyond the clamp line and
+    weights the last held node's hinge h / (h/2 - s) (capped at 6); order 2 holds nodes up to CLAMP2_HOLD h beyond it
+    and weights the clamp hinge and the first free node's hinge with builder.clamp2_weights. Each free node carries
+    its cell's weight w g h; hinge energy B w f(theta)^2 / (2 h) (f as in :func:`hinged_chain_cantilever`).
+    Returns the first free node's distance e beyond the clamp (in h), the weights, the tip drop and the error (%)."""
+    from scipy.optimize import minimize
+
+    from sim import elastica
+    from sim.builder import CLAMP2_HOLD, CLAMP_WEIGHT_RANGE, clamp2_weights
+
+    nfree = max(int(round(length / h)) - 1, 2)
+    x = (np.arange(3 + nfree) - 1.5)  # node positions in h
+    margin = 0.5 if order == 1 else CLAMP2_HOLD
+    first = int(np.argmax(x >= fraction + margin))
+    e = x[first] - fraction
+    if order == 1:
+        lo, hi = CLAMP_WEIGHT_RANGE
+        c_h, c_f = (hi if e - 0.5 <= 1 / hi else float(np.clip(1 / (e - 0.5), lo, hi))), 1.0
+    else:
+        c_h, c_f = (float(w) for w in clamp2_weights(e))
+    n = len(x) - first
+    free = (nfree + 1 - fraction) * h
+    weight = np.ones(n)
+    weight[0], weight[1] = c_h, c_f
+    stiff = c ** 3  # w g = 1
+
+    def drop(phi):  # node heights (H first) from the segment angles below the horizontal
+        return np.concatenate([[0.0], -h * np.cumsum(np.sin(phi))])
+
+    def energy(phi):
+        theta = np.diff(np.concatenate([[0.0], phi]))
+        f = {"chord": 2 * np.sin(theta / 2), "angle": theta, "tangent": 2 * np.tan(theta / 2)}[curvature]
+        return stiff / (2 * h) * np.sum(weight * f ** 2) + h * np.sum(drop(phi)[1:])
+
+    res = minimize(energy, np.linspace(0.0, 0.5, n), method="BFGS", options={"gtol": 1e-12, "maxiter": 40000})
+    z = drop(res.x)
+    tip = -(z[-1] - 0.5 * h * np.sin(res.x[-1]))
+    return {"first_free_e": float(e), "clamp_hinge_weight": c_h, "first_free_weight": c_f, "free_length_m": free,
+            "tip_drop_m": float(tip), "error_percent": 100 * (elastica.bending_length_from_tip(free, tip) / c - 1)}
+
+
 def chain_error_decomposition(c: float, length: float, h: float, curvature: str = "angle") -> dict:
     """Where the strip's bending-length error comes from, for the standard strip (clamp half a cell before the last
     held node, :func:`clamp_offset_chain` at offset -1/2), by linearisation about the exact elastica.
