@@ -407,7 +407,15 @@ def clamp_chain(c: float, length: float, h: float, fraction: float, curvature: s
         f = {"chord": 2 * np.sin(theta / 2), "angle": theta, "tangent": 2 * np.tan(theta / 2)}[curvature]
         return stiff / (2 * h) * np.sum(weight * f ** 2) + h * np.sum(drop(phi)[1:])
 
-    res = minimize(energy, np.linspace(0.0, 0.5, n), method="BFGS", options={"gtol": 1e-12, "maxiter": 40000})
+    def gradient(phi):  # dE/dphi: hinge j and j + 1 turn with segment j; segment j lowers every node from j on
+        theta = np.diff(np.concatenate([[0.0], phi]))
+        ff = {"chord": np.sin(theta), "angle": theta,
+              "tangent": 2 * np.tan(theta / 2) / np.cos(theta / 2) ** 2}[curvature]  # f(theta) f'(theta)
+        m = stiff / h * weight * ff
+        return m - np.concatenate([m[1:], [0.0]]) - h * h * np.cos(phi) * np.arange(n, 0, -1)
+
+    res = minimize(energy, np.linspace(0.0, 0.5, n), jac=gradient, method="BFGS",
+                   options={"gtol": 1e-12, "maxiter": 40000})
     z = drop(res.x)
     tip = -(z[-1] - 0.5 * h * np.sin(res.x[-1]))
     return {"first_free_e": float(e), "clamp_hinge_weight": c_h, "first_free_weight": c_f, "free_length_m": free,

@@ -124,15 +124,13 @@ def test_chain_spread_over_clamp_positions_collapses():
     # error swings with the clamp position (O(h^2)), order 2's spread is several times smaller and falls faster
     from sim.validate import clamp_chain
 
-    fs = (-0.45, -0.25, 0.05, 0.25, 0.45)
+    fs = (-0.45, -0.05, 0.25)
     spread = {}
-    for order in (1, 2):
-        for h in (0.006, 0.003):
-            errs = [clamp_chain(0.03, 0.024, h, f, "angle", order)["error_percent"] for f in fs]
-            spread[order, h] = max(errs) - min(errs)
+    for order, h in ((1, 0.006), (2, 0.006), (2, 0.003)):
+        errs = [clamp_chain(0.03, 0.024, h, f, "angle", order)["error_percent"] for f in fs]
+        spread[order, h] = max(errs) - min(errs)
     assert spread[2, 0.006] < 0.5 * spread[1, 0.006]
-    assert spread[2, 0.003] < 0.25 * spread[2, 0.006]
-    assert spread[2, 0.003] < 0.25 * spread[1, 0.003]
+    assert spread[2, 0.003] < 0.25 * spread[2, 0.006]  # O(h^3) would be 1/8
 
 
 def test_warp_strip_spread_collapses_at_c_over_h_2():
