@@ -144,9 +144,12 @@ CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stabl
 CLAMP2_HOLD = 0.4  # clamp_order 2: a node is held when it lies within 0.4 h beyond the clamp (see clamp2_weights)
 CLAMP2_HINGE_RANGE = (0.5, 12.5)  # clamp_order 2: the clamp hinge's weight 2/e^2 for e in [0.4, 2]
 CLAMP2_FIRST_RANGE = (1.0, 4.0 / 3.0)  # clamp_order 2: the first free node's hinge 2/(1 + 2e - e^2)
+# clamp_order 2's gamma (clamp2_weights): 0 = exact for constant curvature (adopted for order 2); the measured variant
+# gamma = 1/16 with CLAMP2_HOLD = 0.5 is in docs/simulator.md ("A second-order clamp"), not used by default
+CLAMP2_GAMMA = 0.0
 
 
-def clamp2_weights(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def clamp2_weights(e: np.ndarray, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weights (clamp hinge at the last held node H, hinge at the first free node F) of the second-order clamp, for
     the first free node at ``e`` spacings beyond the clamp line along the grid line (held H at e - 1).
 
@@ -162,10 +165,15 @@ def clamp2_weights(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     For e = 1 (the clamp on a node) this is the textbook finite-difference clamp (ghost node w_-1 = w_1: c_H = 2,
     c_F = 1). What is left is a constant O(h^2) slope error -w_xxx(0) h^2 / 8 after F (two scalar weights cannot
     also be exact for the cubic part), the same at every e, so the spread over clamp positions is O(h^3).
-    Clipped to CLAMP2_HINGE_RANGE and CLAMP2_FIRST_RANGE (grazing lines, e > 1.7)."""
+    Clipped to CLAMP2_HINGE_RANGE and CLAMP2_FIRST_RANGE (grazing lines, e > 1.7).
+
+    ``gamma`` (None: CLAMP2_GAMMA): the one-parameter family c_H = 1 / (e^2/2 - gamma), c_F = 1 / (e + 1/2 - e^2/2 +
+    gamma), whose error is also the same at every e; gamma = 0 is the one above (position exact), gamma = 1/8 makes
+    the slope after F exact and leaves the first free node h^2 w''(0)/8 high (the "2 held columns" strip at every e)."""
     e = np.asarray(e, dtype=float)
-    c_h = np.clip(2.0 / np.maximum(e * e, 1e-30), *CLAMP2_HINGE_RANGE)
-    den = 1.0 + 2.0 * e - e * e
+    gamma = CLAMP2_GAMMA if gamma is None else gamma
+    c_h = np.clip(1.0 / np.maximum(0.5 * e * e - gamma, 1e-30), *CLAMP2_HINGE_RANGE)
+    den = 1.0 + 2.0 * e - e * e + 2.0 * gamma
     c_f = np.where(den > 2.0 / CLAMP2_FIRST_RANGE[1], 2.0 / np.maximum(den, 1e-30), CLAMP2_FIRST_RANGE[1])
     return c_h, np.clip(c_f, *CLAMP2_FIRST_RANGE)
 

@@ -381,11 +381,12 @@ def clamp_chain(c: float, length: float, h: float, fraction: float, curvature: s
     from scipy.optimize import minimize
 
     from sim import elastica
-    from sim.builder import CLAMP2_HOLD, CLAMP_WEIGHT_RANGE, clamp2_weights
+    from sim import builder as SB
+    from sim.builder import CLAMP_WEIGHT_RANGE, clamp2_weights
 
     nfree = max(int(round(length / h)) - 1, 2)
     x = (np.arange(3 + nfree) - 1.5)  # node positions in h
-    margin = 0.5 if order == 1 else CLAMP2_HOLD
+    margin = 0.5 if order == 1 else SB.CLAMP2_HOLD
     first = int(np.argmax(x >= fraction + margin))
     e = x[first] - fraction
     if order == 1:
