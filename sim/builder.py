@@ -143,7 +143,8 @@ CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stabl
 
 CLAMP2_HOLD = 0.4  # clamp_order 2: a node is held when it lies within 0.4 h beyond the clamp (see clamp2_weights)
 CLAMP2_HINGE_RANGE = (0.5, 12.5)  # clamp_order 2: the clamp hinge's weight 2/e^2 for e in [0.4, 2]
-CLAMP2_FIRST_RANGE = (1.0, 4.0 / 3.0)  # clamp_order 2: the first free node's hinge 2/(1 + 2e - e^2)
+CLAMP2_FIRST_RANGE = (1.0, 4.0 / 3.0)  # clamp_order 2: the first free node's hinge 2/(1 + 2e - e^2) >= 1 at gamma 0
+# (a gamma > 0 needs a lower end below 1: c_F = 0.94 at e = 1 for gamma = 1/16)
 # clamp_order 2's gamma (clamp2_weights): 0 = exact for constant curvature (adopted for order 2); the measured variant
 # gamma = 1/16 with CLAMP2_HOLD = 0.5 is in docs/simulator.md ("A second-order clamp"), not used by default
 CLAMP2_GAMMA = 0.0
