@@ -245,7 +245,9 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
         c_h, c_f = clamp2_weights((h - s) / h)
         cw[edge, axis] = np.where(disc < 0, CLAMP2_HINGE_RANGE[0], c_h)
         first = np.flatnonzero(edge) + np.where(plus, 1, -1)[edge] * (1 if axis == 0 else nx)
-        np.maximum.at(cw[:, axis], first, np.where(disc < 0, 1.0, c_f))  # first free from both sides (rare): larger
+        first_w = np.zeros(grid.ncell)
+        np.maximum.at(first_w, first, np.where(disc < 0, 1.0, c_f))  # first free from both sides (rare): the larger
+        cw[first_w > 0, axis] = first_w[first_w > 0]
     if weight_twist:
         cw[:, 3] = twist_weights(grid, xy, held, clamp_r)
     if weight_hem:
