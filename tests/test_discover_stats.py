@@ -159,3 +159,49 @@ def test_confusion_design_covers_every_stratum():
     assert len(strata) == 4 * n and {s[0] for s in strata} == set(EVALUATED_CAUSES)
     soft, stiff = design(0)["bending_length_range_m"], design(2 * n)["bending_length_range_m"]
     assert soft[1] <= stiff[0]
+
+
+def _elongated(rng, n, m, kappa, mean=0.0):
+    """n samples of m complex values, Gaussian scatter with principal variances 1 +- kappa at a random
+    orientation (the same within a sample), around ``mean``."""
+    z = rng.normal(size=(n, m)) * math.sqrt(1 + kappa) + 1j * rng.normal(size=(n, m)) * math.sqrt(1 - kappa)
+    return z * np.exp(1j * rng.uniform(0, math.pi, size=(n, 1))) + mean
+
+
+def test_shaped_mean_test_holds_its_size_where_the_isotropic_test_does_not():
+    """Scatter along a line (noncircularity 0.95, what stiff drapes' node-locked 2nd harmonic gives): the
+    isotropic F test rejects ~2.3 % at a nominal 0.5 %; the p-value taken under the sample's own shape stays
+    near its level, and for isotropic scatter it is not too liberal either."""
+    from sim.discovery.repeatability import isotropic_mean_test, shaped_mean_test
+
+    rng = np.random.default_rng(5)
+    alpha = 0.005
+    for kappa, n, iso_at_least in ((0.95, 2000, 0.015), (0.0, 1000, None)):
+        z = _elongated(rng, n, 6, kappa)
+        p_iso = np.array([isotropic_mean_test(x)[1] for x in z])
+        p_shaped = np.array([shaped_mean_test(x, n_draws=4000, seed=k)[1] for k, x in enumerate(z)])
+        if iso_at_least is not None:
+            assert np.mean(p_iso < alpha) > iso_at_least  # the miscalibration this test exists for
+        assert np.mean(p_shaped < alpha) < 0.0115  # binomial sd at 0.007 and n 2000: 0.0019
+
+
+def test_shaped_mean_test_keeps_more_power_than_hotelling():
+    from sim.discovery.repeatability import hotelling_mean_test, shaped_mean_test
+
+    rng = np.random.default_rng(6)
+    z = _elongated(rng, 600, 6, 0.0, mean=2.0)
+    p_shaped = np.array([shaped_mean_test(x, n_draws=4000)[1] for x in z])
+    p_hot = np.array([hotelling_mean_test(x)[1] for x in z])
+    assert np.mean(p_shaped < 0.005) > 0.45  # measured 0.55 by a larger Monte Carlo
+    assert np.mean(p_shaped < 0.005) > 1.5 * np.mean(p_hot < 0.005)  # Hotelling: 0.26
+
+
+def test_shaped_mean_test_statistic_is_the_isotropic_one_and_reproducible():
+    from sim.discovery.repeatability import isotropic_mean_test, shaped_mean_test
+
+    z = np.array([1 + 0.1j, 0.8 - 0.2j, 1.3 + 0.05j, 0.9 + 0.3j, 1.1 - 0.1j, 0.7 + 0.0j])
+    f, p, kappa = shaped_mean_test(z)
+    assert f == pytest.approx(isotropic_mean_test(z)[0])
+    assert shaped_mean_test(z)[1] == p and 0 <= kappa <= 1
+    with pytest.raises(InputError):
+        shaped_mean_test(z[:2])

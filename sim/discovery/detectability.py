@@ -552,8 +552,10 @@ def main(argv=None) -> int:
             from unittest import mock
 
             from sim.discovery import profile
+            from sim.discovery.aniso_null import LockedRecorder
 
-            with record_profile_inputs() as rec, record_captures() as caps, \
+            # LockedRecorder: the locked family's inputs too, so its anisotropy test can be re-run (aniso_null)
+            with record_profile_inputs() as rec, record_captures() as caps, LockedRecorder() as locked, \
                     mock.patch.object(profile, "USE_FREE_RMS", bool(args.free_rms) or profile.USE_FREE_RMS):
                 row = run_truth(truth, int(seed) * 7919 + 1, int(seed), args.captures)
             row["free_rms"] = bool(args.free_rms) or profile.USE_FREE_RMS
@@ -569,7 +571,7 @@ def main(argv=None) -> int:
                 Path(args.keep).mkdir(parents=True, exist_ok=True)
                 (Path(args.keep) / (spec.replace(":", "_") + ".pkl")).write_bytes(
                     pickle.dumps({"spec": spec, "truth": truth.to_dict(), "verdict": row["verdict"], "curves": rec.returned[-1],
-                                  "captures": caps.returned}))
+                                  "captures": caps.returned, "locked": locked.record()}))
         return 0
     if not (args.json_out and args.md_out):
         ap.error("give OUT.json OUT.md (or --run ... --dev-out)")

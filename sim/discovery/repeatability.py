@@ -78,6 +78,38 @@ def isotropic_mean_test(z: np.ndarray) -> tuple[float, float, float]:
     return float(stat), float(f_dist.sf(stat, 2, 2 * (m - 1))), math.sqrt(s2)
 
 
+def shaped_mean_test(z: np.ndarray, n_draws: int = 200_000, seed: int = 0) -> tuple[float, float, float]:
+    """:func:`isotropic_mean_test`'s statistic, its p-value taken under Gaussian scatter of the SAMPLE's own
+    shape instead of isotropic scatter (a parametric bootstrap): ``(F, p, noncircularity)``.
+
+    Why: the isotropic F test is too liberal when the scatter is longer in one direction (stiff drapes whose
+    nodes lock onto the mesh grid scatter their 2nd harmonic along a line: at 6 units and a true
+    noncircularity of 0.6 / 0.95 it rejects 1.0 % / 2.3 % at a nominal 0.5 %; docs/discovery.md "The
+    anisotropy test's null"). The statistic F = M |mean|^2 / (2 s^2) does not depend on the scatter's scale or
+    orientation, only on its noncircularity kappa = (major - minor) / (major + minor) of the principal
+    variances; with variances 1 +- kappa, M |mean|^2 = (1 + kappa) X1 + (1 - kappa) X2 and 2 (M - 1) s^2 =
+    (1 + kappa) Y1 + (1 - kappa) Y2 (X chi-square 1, Y chi-square M - 1, all independent), drawn ``n_draws``
+    times (fixed ``seed``: the p-value is reproducible) at the sample's kappa. Measured by Monte Carlo at
+    M = 6 (tests/test_discover_stats.py): size 0.3-0.7 % at nominal 0.5 % for every true kappa from 0 to 1,
+    where Hotelling's T^2 (exact, any covariance) keeps 0.5 % but has a third to a half of the power.
+    """
+    z = np.asarray(z, dtype=complex).ravel()
+    m = len(z)
+    stat, p_iso, _ = isotropic_mean_test(z)
+    d = z - z.mean()
+    den = float(np.sum(np.abs(d) ** 2))
+    if den == 0:
+        return stat, p_iso, 0.0
+    kappa = min(float(abs(np.sum(d ** 2)) / den), 1.0)
+    rng = np.random.default_rng(seed)
+    x = rng.chisquare(1, (2, n_draws))
+    y = rng.chisquare(m - 1, (2, n_draws))
+    a, b = 1.0 + kappa, 1.0 - kappa
+    null = (m - 1) * (a * x[0] + b * x[1]) / (a * y[0] + b * y[1])
+    p = float((np.sum(null >= stat) + 1) / (n_draws + 1))
+    return float(stat), p, kappa
+
+
 def hotelling_mean_test(c: np.ndarray) -> tuple[float, float]:
     """(T², p-value) of Hotelling's test that the mean of the complex samples ``c`` (M,) is zero."""
     from scipy.stats import f as f_dist

@@ -36,11 +36,15 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from scanner_io.errors import InputError
-from sim.discovery.repeatability import isotropic_mean_test, rayleigh_test
+from sim.discovery.repeatability import isotropic_mean_test, rayleigh_test, shaped_mean_test
 from sim.discovery.residuals import harmonic_stack
 
 MIN_GAIN = 0.05
 ALPHA = 0.01
+# the projection (signature) tests' p-value under the projections' own scatter shape (a parametric bootstrap,
+# repeatability.shaped_mean_test) instead of isotropic scatter, which stiff drapes' 2nd harmonic does not have
+# (docs/discovery.md "The anisotropy test's null", ninth session)
+SHAPED_SIGNATURE_TEST = True
 
 
 def locked_coefficients(captures: Sequence[dict]) -> np.ndarray:
@@ -384,9 +388,13 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         if model.project:
             proj = np.array([model.project(cj, full) for cj in cm])
             rbar = rayleigh_test(np.angle(proj))[0]
-            p_lock = isotropic_mean_test(group_means(proj, fold_sets))[1]
+            units = group_means(proj, fold_sets)
+            p_iso = isotropic_mean_test(units)[1]
+            # the p-value under scatter of the units' own shape, not assumed isotropic (repeatability.shaped_mean_test)
+            _, p_shaped, kappa = shaped_mean_test(units)
+            p_lock = p_shaped if SHAPED_SIGNATURE_TEST else p_iso
         else:
-            rbar, p_lock = 0.0, 1.0
+            rbar, p_lock, p_iso, kappa = 0.0, 1.0, 1.0, 0.0
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
@@ -397,7 +405,10 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                            "rms_radial_mm": 1000 * math.sqrt(e.mean()), "gain": gain, "gain_penalised": gain_pen,
                            "held_out_reduction_mm2": 1e6 * float((eb - e).mean()),
                            "p_value": p, "signature_rayleigh_rbar": rbar, "signature_p": p_lock,
-                           "signature_test": "F test of a non-zero mean projection (isotropic scatter)",
+                           "signature_test": ("F statistic of a non-zero mean projection, p under Gaussian scatter of "
+                                              "the projections' own shape" if SHAPED_SIGNATURE_TEST else
+                                              "F test of a non-zero mean projection (isotropic scatter)"),
+                           "signature_p_isotropic": p_iso, "signature_noncircularity": kappa,
                            "share_of_repeatable": share, "significant": significant,
                            "n_params": model.n_params, "_full": full})
     significant = [x for x in candidates if x["significant"]]
