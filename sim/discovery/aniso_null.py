@@ -78,6 +78,16 @@ class LockedRecorder:
                 "placements": a.get("placements"), "groups": a.get("groups"), "placement_c2": a.get("placement_c2")}
 
 
+def compact_record(record: dict) -> dict:
+    """What :func:`rerun_locked` needs of a ``--keep`` record (a few kB instead of ~17 MB): the truth, the
+    captures cut to their mean radius and harmonics 1-2 per level, and the locked family's inputs."""
+    caps = [{"name": c.get("name"), "placement_offset_m": c.get("placement_offset_m"),
+             "levels": [{"z_m": l["z_m"], "a": list(l["a"][:3]), "b": list(l["b"][:3])} for l in c["levels"]]}
+            for c in record["captures"]]
+    return {"spec": record.get("spec"), "truth": record["truth"], "verdict": record.get("verdict"), "captures": caps,
+            "locked": record["locked"]}
+
+
 def rerun_locked(record: dict) -> dict:
     """The locked family's selection re-run on a ``--keep`` record (captures + ``locked``), without simulation,
     with the signature test's p-value under isotropic scatter (the method up to the eighth session) and under
@@ -243,6 +253,8 @@ def main(argv=None) -> int:
     ap.add_argument("json_out")
     ap.add_argument("md_out")
     ap.add_argument("records", nargs="+", metavar="PKL", help="detectability --run --keep records")
+    ap.add_argument("--compact", metavar="DIR", help="also write each record cut to what this re-run needs (kB, "
+                                                     "committable) into DIR")
     ap.add_argument("--alpha", type=float, default=None, help="per-test level (default: the locked family's Bonferroni level)")
     args = ap.parse_args(argv)
     import pickle
@@ -258,6 +270,9 @@ def main(argv=None) -> int:
             skipped.append(Path(f).name)  # recorded before the locked inputs were kept
             continue
         cases[Path(f).stem] = {"truth": rec["truth"], **rerun_locked(rec)}
+        if args.compact:
+            Path(args.compact).mkdir(parents=True, exist_ok=True)
+            (Path(args.compact) / Path(f).name).write_bytes(pickle.dumps(compact_record(rec)))
     if not cases:
         sys.stderr.write("aniso_null: none of the records carries the locked family's inputs (record them with "
                          "detectability --run --keep)\n")
