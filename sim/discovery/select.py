@@ -44,7 +44,7 @@ ALPHA = 0.01
 # the projection (signature) tests' p-value under the projections' own scatter shape (a parametric bootstrap,
 # repeatability.shaped_mean_test) instead of isotropic scatter, which stiff drapes' 2nd harmonic does not have
 # (docs/discovery.md "The anisotropy test's null", ninth session)
-SHAPED_SIGNATURE_TEST = True
+SHAPED_SIGNATURE_TEST = False
 
 
 def locked_coefficients(captures: Sequence[dict]) -> np.ndarray:
