@@ -42,7 +42,9 @@ from sim.discovery.residuals import harmonic_stack
 MIN_GAIN = 0.05
 ALPHA = 0.01
 # the projection (signature) tests' p-value under the projections' own scatter shape (a parametric bootstrap,
-# repeatability.shaped_mean_test) instead of isotropic scatter, which stiff drapes' 2nd harmonic does not have
+# repeatability.shaped_mean_test) instead of isotropic scatter, which stiff drapes' 2nd harmonic does not have.
+# Off: it holds its size for Gaussian scatter of any shape, but the scatter measured on development nulls is
+# often bimodal (discrete node arrangements), where it helps little, and it cost a soft 1.30 anisotropy
 # (docs/discovery.md "The anisotropy test's null", ninth session)
 SHAPED_SIGNATURE_TEST = False
 
