@@ -96,9 +96,10 @@ def refinement(lengths, seeds, spacings, params_kw: dict | None = None) -> dict:
     return {"seeds": list(seeds), "spacings_m": list(spacings), "by_bending_length": out}
 
 
-def cantilever_table(cases) -> list[dict]:
+def cantilever_table(cases, params_kw: dict | None = None) -> list[dict]:
     """Cantilever strips (c, free length, h[, clamp line as a fraction of h]) against the elastica. With a
-    clamp line the strip is held by the drape's clamp discretisation (builder.clamp_arrays) between nodes."""
+    clamp line the strip is held by the drape's clamp discretisation (builder.clamp_arrays) between nodes.
+    ``params_kw``: further ClothParams settings (e.g. ``{"bend_form": "angle"}``)."""
     from sim import elastica
     from sim.builder import build_strip_model, strip_free_length
     from sim.solver import solve
@@ -107,7 +108,7 @@ def cantilever_table(cases) -> list[dict]:
     for case in cases:
         c, length, h = case[:3]
         frac = case[3] if len(case) > 3 else None
-        p = ClothParams.from_bending_length(c)
+        p = ClothParams.from_bending_length(c, **(params_kw or {}))
         model, init = build_strip_model([p], length, 0.012, h, clamp_line=None if frac is None else frac * h)
         res = solve(model, init, max_steps=200000, speed_tol=2e-5)
         g = model.grid
@@ -538,7 +539,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plot")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--shear-model", choices=("springs", "cell"), default=None,
-                    help="ClothParams.shear_model for the curve, refinement, rotation and locking parts (default: the model's)")
+                    help="ClothParams.shear_model for the curve, refinement, rotation, density, stiffness, cantilever and locking parts (default: the model's)")
+    ap.add_argument("--bend-form", choices=("chord", "angle"), default=None,
+                    help="ClothParams.bend_form for the curve, refinement, rotation, density, stiffness, cantilever and locking parts (default: the model's)")
     ap.add_argument("--refinement-seeds", type=int, default=None,
                     help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
@@ -546,6 +549,8 @@ def main(argv=None) -> int:
                          "membrane-split bend-energy")
     args = ap.parse_args(argv)
     model_kw = {} if args.shear_model is None else {"shear_model": args.shear_model}
+    if args.bend_form is not None:
+        model_kw["bend_form"] = args.bend_form
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
     out: dict = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
@@ -572,15 +577,17 @@ def main(argv=None) -> int:
             out["grid_rotation_45"][str(c)] = mean_dc_pair(c, few, dict(model_kw), {"grid_angle_deg": 45.0, **model_kw})
     if "density" in parts:
         _log("B/w invariance at c = 2 cm: w = 0.1 vs 0.3 kg/m² (fixed springs, then springs scaled with w)")
-        out["density_fixed_springs"] = mean_dc_pair(0.02, few, {"areal_density": 0.1}, {"areal_density": 0.3})
+        out["density_fixed_springs"] = mean_dc_pair(0.02, few, {"areal_density": 0.1, **model_kw},
+                                                    {"areal_density": 0.3, **model_kw})
         out["density_scaled_springs"] = mean_dc_pair(
-            0.02, few, {"areal_density": 0.1, "stretch_stiffness": 30.0, "shear_stiffness": 15.0},
-            {"areal_density": 0.3, "stretch_stiffness": 90.0, "shear_stiffness": 45.0})
+            0.02, few, {"areal_density": 0.1, "stretch_stiffness": 30.0, "shear_stiffness": 15.0, **model_kw},
+            {"areal_density": 0.3, "stretch_stiffness": 90.0, "shear_stiffness": 45.0, **model_kw})
     if "stiffness" in parts:
         out["in_plane_stiffness"] = {}
         for ks in (30.0, 60.0, 120.0):
             _log(f"in-plane stiffness at c = 2 cm: stretch {ks:g} N/m, shear {ks / 2:g} N/m")
-            params = [ClothParams.from_bending_length(0.02, stretch_stiffness=ks, shear_stiffness=ks / 2) for _ in few]
+            params = [ClothParams.from_bending_length(0.02, stretch_stiffness=ks, shear_stiffness=ks / 2, **model_kw)
+                      for _ in few]
             _, rows = _run(params, few)
             out["in_plane_stiffness"][str(ks)] = {"dc": [r["dc_percent"] for r in rows],
                                                   "nodes": [r["nodes"] for r in rows],
@@ -589,7 +596,7 @@ def main(argv=None) -> int:
         out["cantilever"] = cantilever_table([(0.02, 0.04, 0.004), (0.02, 0.04, 0.002), (0.02, 0.06, 0.003),
                                               (0.01, 0.03, 0.0015), (0.04, 0.08, 0.004),
                                               (0.02, 0.04, 0.004, -0.45), (0.02, 0.04, 0.004, -0.25),
-                                              (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)])
+                                              (0.02, 0.04, 0.004, 0.2), (0.02, 0.04, 0.004, 0.4)], model_kw)
     if "locking" in parts:  # not in the default set: run with --only locking
         out["membrane_locking"] = membrane_locking(**model_kw)
         out["hinged_chain"] = [{"bending_length_m": 0.012, "free_length_m": L, "spacing_m": h, "curvature": f,
