@@ -66,11 +66,11 @@ class ClothParams:
     shear_ratio: float = 1.0  # soft-bias-shear extension: multiplies shear_stiffness
     # how the lattice resists in-plane shear (SHEAR_MODELS): "springs", springs on both cell diagonals (the
     # paper's Fig. 8); "cell", one shear-angle energy per cell (fewer constraints: less membrane locking)
-    shear_model: str = "springs"
+    shear_model: str = "cell"
     # the bending stencils' large-angle form (BEND_FORMS): "chord", the shipped |x_a - 2x_b + x_c|^2/(2h^2)
     # (energy 2c sin^2(theta/2) per turning angle theta: soft at large theta); "angle", c theta^2/2 per triplet and
     # the angles between each cell's opposite edges (docs/simulator.md, "Bending energy on an oblique cylinder")
-    bend_form: str = "chord"
+    bend_form: str = "angle"
     # how the clamp is put between grid nodes (CLAMP_ORDERS): 1, the shipped sub-cell hinge weight (second order in the
     # clamp's flexibility, first order in the position of the last held node); 2, hold only nodes within 0.4 h of the
     # clamp and weight the clamp hinge and the first free node's hinge so that a constant-curvature field is an exact
