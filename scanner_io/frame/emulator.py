@@ -101,6 +101,7 @@ class GrblEmulator(GcodeMixin, MotionMixin):
         self.rx_overflows = 0
         self._line_buf = bytearray()
         self._line_no = 0
+        self._alarm_armed_line: int | None = None  # the line whose queued move carries the armed alarm
         self._write_lock = threading.Lock()
         self._master = self._slave = None
         self._port = None
@@ -378,12 +379,7 @@ class GrblEmulator(GcodeMixin, MotionMixin):
         response = self._process(raw, n)
         if response is not None:
             self._respond(n, response)
-        if f.alarm_at_line == n:
-            with self._lock:
-                pending = [b for b in self._blocks if b.line_no == n]
-                if pending:
-                    pending[0].alarm_fraction = 0.5
-                    return
+        if f.alarm_at_line == n and self._alarm_armed_line != n:  # a line without a move: the alarm at once
             self.inject_alarm(f.alarm_code)
 
     def _respond(self, n: int, text: str) -> None:

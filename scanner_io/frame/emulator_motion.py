@@ -85,7 +85,12 @@ class MotionMixin:
                 self._idle.wait(0.05)          # planner full: ok is held back until there is room
             if self._state == "Alarm":
                 return "error:9"
-            self._blocks.append(_Block(target, feed, n))
+            # an alarm for this line is armed as the block is queued, under the lock: armed after it, the motion
+            # thread of a loaded machine could already have run the whole move and the alarm would trip at its end
+            armed = self.faults.alarm_at_line == n
+            self._blocks.append(_Block(target, feed, n, alarm_fraction=0.5 if armed else None))
+            if armed:
+                self._alarm_armed_line = n
             if not self._hold:
                 self._state = "Run"
         return "ok"
