@@ -10,10 +10,11 @@ import pytest
 import warp as wp
 
 from sim import kernels as K
-from sim.builder import build_drape_model, neighbour_flags, param_row
+from sim.builder import build_drape_model
 from sim.params import ClothParams
 from sim.solver import angle_element_nodes, load_kernels, solve
 from sim.state import State
+from tests.test_sim_physics_bend_energy import kernel_step_forces
 
 wp.set_module_options({"enable_backward": False})
 
@@ -65,28 +66,7 @@ def element_forces_kernel(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarr
     """Net force of the angle form's elements (bending, axial springs, cell shear; gravity, damping, pedestal off) on
     every node of a (ny, nx, 3) patch, all nodes in the sample, nothing held: one reference step at rest,
     f = m v_out / dt."""
-    ny, nx, _ = pos.shape
-    active = np.ones(nx * ny, dtype=bool)
-    flags = neighbour_flags(active, np.zeros_like(active), nx, ny)
-    row = param_row(p, h, pedestal=False)
-    row[K.P_G] = row[K.P_DAMP] = 0.0
-    row[K.P_DT] = 1.0e-3
-    cw = np.ones((nx * ny, 4), dtype=np.float32)
-    cw[:, 2] = 0.0
-    load_kernels("cpu")
-    x = wp.array(pos.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu")
-    v = wp.zeros(nx * ny, dtype=wp.vec3, device="cpu")
-    x_out, v_out = wp.zeros_like(x), wp.zeros_like(v)
-    stats = wp.zeros((1, K.NSTAT), dtype=wp.float32, device="cpu")
-    mask = wp.array(flags, dtype=wp.int32, device="cpu")
-    prm = wp.array(row[None].astype(np.float32), dtype=wp.float32, device="cpu")
-    clamp = wp.array(cw, dtype=wp.vec4, device="cpu")
-    terms = wp.zeros((K.ANGLE_TERMS, nx * ny), dtype=wp.vec3, device="cpu")
-    nodes = wp.array(np.arange(nx * ny, dtype=np.int32), dtype=wp.int32, device="cpu")
-    wp.launch(K.angle_terms_kernel, dim=nx * ny, device="cpu", inputs=[nodes, x, mask, prm, clamp, nx, nx * ny, terms])
-    wp.launch(K.step_kernel, dim=nx * ny, device="cpu",
-              inputs=[x, v, x_out, v_out, mask, prm, clamp, nx, ny, nx * ny, 0.0, 0.0, 0, stats, terms])
-    return (v_out.numpy().astype(np.float64) * row[K.P_MASS] / row[K.P_DT]).reshape(pos.shape)
+    return kernel_step_forces(pos, p, h, (K.P_G, K.P_DAMP)).reshape(pos.shape)
 
 
 def angle_pull64(e1: np.ndarray, e2: np.ndarray):

@@ -11,17 +11,17 @@ from sim.params import ClothParams
 from sim.solver import load_kernels
 
 
-def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
-    """Bending force on every node of a (ny, nx, 3) patch, all nodes in the sample, from one step of
-    kernels.step_kernel (after kernels.angle_terms_kernel, which the angle form reads) at rest
-    velocity with gravity, springs, damping and pedestal off: f = m v_out / dt."""
+def kernel_step_forces(pos: np.ndarray, p: ClothParams, h: float, zero_columns) -> np.ndarray:
+    """Net force on every node of a (ny, nx, 3) patch, all nodes in the sample, nothing held, from one step of
+    kernels.step_kernel (after kernels.angle_terms_kernel, which the angle form reads) at rest velocity with the
+    parameter-row columns ``zero_columns`` (kernels.P_*) and the pedestal off: f = m v_out / dt, shape (nx*ny, 3)."""
     import warp as wp
 
     ny, nx, _ = pos.shape
     active = np.ones(nx * ny, dtype=bool)
     flags = neighbour_flags(active, np.zeros_like(active), nx, ny)
     row = param_row(p, h, pedestal=False)
-    for col in (K.P_KS, K.P_KD, K.P_KC, K.P_G, K.P_DAMP):
+    for col in zero_columns:
         row[col] = 0.0
     row[K.P_DT] = 1.0e-3
     cw = np.ones((nx * ny, 4), dtype=np.float32)
@@ -40,6 +40,11 @@ def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
     wp.launch(K.step_kernel, dim=nx * ny, device="cpu",
               inputs=[x, v, x_out, v_out, mask, prm, clamp, nx, ny, nx * ny, 0.0, 0.0, 0, stats, terms])
     return v_out.numpy().astype(np.float64) * row[K.P_MASS] / row[K.P_DT]
+
+
+def kernel_bend_forces(pos: np.ndarray, p: ClothParams, h: float) -> np.ndarray:
+    """Bending force alone (gravity, springs, damping and pedestal off)."""
+    return kernel_step_forces(pos, p, h, (K.P_KS, K.P_KD, K.P_KC, K.P_G, K.P_DAMP))
 
 
 def numeric_forces(pos: np.ndarray, h: float, cx: float, cy: float, ct: float, form: str) -> np.ndarray:

@@ -23,29 +23,20 @@ from typing import Sequence
 
 import numpy as np
 
+from sim.discovery.detectability import RecordReturns
 
-class RecordCalls:
+
+class RecordCalls(RecordReturns):
     """Wrap ``module.name`` and keep the positional and keyword arguments of every call (``calls``) and
     every value returned (``returned``); the original is restored on exit."""
 
     def __init__(self, module, name: str):
-        self.module, self.name, self.calls, self.returned = module, name, [], []
+        super().__init__(module, name)
+        self.calls = []
 
-    def __enter__(self):
-        self._orig = getattr(self.module, self.name)
-
-        def recording(*args, **kwargs):
-            self.calls.append((args, kwargs))
-            value = self._orig(*args, **kwargs)
-            self.returned.append(value)
-            return value
-
-        setattr(self.module, self.name, recording)
-        return self
-
-    def __exit__(self, *exc):
-        setattr(self.module, self.name, self._orig)
-        return False
+    def _record(self, args: tuple, kwargs: dict, value) -> None:
+        self.calls.append((args, kwargs))
+        super()._record(args, kwargs, value)
 
 
 class LockedRecorder:

@@ -229,12 +229,15 @@ class RecordReturns:
     def __init__(self, module, name: str):
         self.module, self.name, self.returned = module, name, []
 
+    def _record(self, args: tuple, kwargs: dict, value) -> None:
+        self.returned.append(value)
+
     def __enter__(self):
         self._orig = getattr(self.module, self.name)
 
         def recording(*args, **kwargs):
             value = self._orig(*args, **kwargs)
-            self.returned.append(value)
+            self._record(args, kwargs, value)
             return value
 
         setattr(self.module, self.name, recording)
