@@ -4,22 +4,67 @@ A strip bent into a cylinder has no membrane strain in the continuum, so its ben
 the stretch and shear stiffness. Along a grid line the lattice bends as a hinged chain of flat cells (no spring
 spans a hinge), so it is free of membrane locking there; at 45° to the grid it is not (docs/simulator.md,
 "Membrane locking": measured by ``python -m sim.validate --only locking``, not a test, because it is a known
-shortfall of the model rather than a property it has)."""
+shortfall of the model rather than a property it has).
+
+The same strips check the bending length's accuracy at c/h = 2, the coarsest ratio the product drapes on its
+search grid: the fit's resolution rule (``sim.fitting.fit.fine_spacing_for``) hands only c < 2 h to a finer grid.
+There the error is the clamp's O(h²) position error, whose sign depends on where the clamp falls between two
+nodes (docs/simulator.md, "The cantilever's coarse-grid stiff error with the angle form: it is the clamp"): with
+the default angle form the strip clamped on whole columns is +3.6 %, the stiff end of a −5.9 … +2.7 % spread over
+clamp positions within one cell. The drape's clamp circle crosses the grid lines at every position, so the test
+asserts the 3 % goal for the mean over clamp positions, and that the error falls as h² at fixed c (c/h = 2 → 4),
+which fails if the clamp or the bend form regresses to first order."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from sim import elastica
+from sim.builder import build_strip_model, strip_free_length
 from sim.params import ClothParams
+from sim.solver import solve
 from tests.test_sim_physics import _cantilever_c
+
+# the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): both sides of the
+# node and of the capped sliver f in (-1/6, 0), where the clamp hinge's weight h / (h/2 - s) reaches its cap of 6
+CLAMP_POSITIONS = (-0.45, -0.25, -0.05, 0.05, 0.25, 0.45)
+
+
+def clamp_line_cantilever_c(params: ClothParams, length: float, spacing: float, frac: float,
+                            width: float = 0.012) -> float:
+    """Bending length of a strip clamped for x < frac * spacing with the drape's clamp discretisation."""
+    model, init = build_strip_model([params], length, width, spacing, clamp_line=frac * spacing)
+    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
+    assert res.converged[0]
+    g = model.grid
+    pos = res.positions[0].reshape(g.ny, g.nx, 3)
+    last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
+    tip = last + 0.5 * (last - before)  # the tip cell's edge, half a spacing beyond the last node
+    return elastica.bending_length_from_tip(strip_free_length(g, 3) - frac * spacing, -tip[2])
+
+
+def assert_membrane_free_and_accurate(**model):
+    """The shared body of this test and its cell-shear twin (tests/test_sim_physics_shear.py)."""
+    from sim.fitting.fit import FitOptions, fine_spacing_for
+
+    c, h = 0.012, 0.006  # c = 1.2 cm at the default 6 mm spacing
+    assert fine_spacing_for(c, h, FitOptions()) is None  # the product does drape this c/h = 2 on the 6 mm grid
+    soft, stiff = (_cantilever_c(ClothParams.from_bending_length(c, stretch_stiffness=k, shear_stiffness=k / 2,
+                                                                 **model), 2 * c, h) for k in (15.0, 480.0))
+    # 32x the membrane stiffness: any spurious membrane strain of the bent strip would stiffen it
+    assert stiff == pytest.approx(soft, rel=0.005)
+    # the 3 % goal at c/h = 2, averaged over where the clamp falls between nodes (as the drape's circle samples it)
+    p = ClothParams.from_bending_length(c, stretch_stiffness=15.0, shear_stiffness=7.5, **model)
+    errors = [clamp_line_cantilever_c(p, 2 * c, h, f) / c - 1 for f in CLAMP_POSITIONS]
+    assert abs(np.mean(errors)) < 0.03, errors
+    # and at fixed c the error falls as h^2: halving h leaves below 0.35 of it (a quarter for O(h^2), a half
+    # for O(h); 0.35 lies between), unless it is already at the strips' noise (0.25 %)
+    coarse = soft / c - 1
+    fine = _cantilever_c(p, 2 * c, h / 2) / c - 1
+    assert abs(fine) < max(0.35 * abs(coarse), 0.0025), (coarse, fine)
 
 
 def test_grid_aligned_cantilever_does_not_depend_on_membrane_stiffness():
-    # c = 12 mm at h = 6 mm: the coarsest ratio the drape uses (c = 1.2 cm at the default spacing)
-    c = 0.012
-    soft, stiff = (_cantilever_c(ClothParams.from_bending_length(c, stretch_stiffness=k, shear_stiffness=k / 2),
-                                 2 * c, 0.006) for k in (15.0, 480.0))
-    # 32x the membrane stiffness: any spurious membrane strain of the bent strip would stiffen it
-    assert stiff == pytest.approx(soft, rel=0.005)
-    # and the strip still recovers c within the 3 % asked (it is +2.3 % at c/h = 2: O(h^2) from the clamp)
-    assert abs(soft / c - 1) < 0.03
+    # the springs membrane (axial + diagonal springs; the model shipped before the cell shear became the default)
+    assert_membrane_free_and_accurate(shear_model="springs")

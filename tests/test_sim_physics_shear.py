@@ -14,7 +14,7 @@ from sim import kernels as K
 from sim.builder import build_drape_model, disc_grid
 from sim.params import ClothParams
 from sim.solver import solve
-from tests.test_sim_physics import _cantilever_c
+from tests.test_sim_physics_membrane import assert_membrane_free_and_accurate
 from tests.test_sim_speed import membrane_stiffness
 
 
@@ -125,11 +125,9 @@ def test_shear_model_selects_the_term_and_bad_names_are_refused():
 
 
 def test_grid_aligned_cantilever_with_cell_shear_does_not_depend_on_membrane_stiffness():
-    c = 0.012
-    soft, stiff = (_cantilever_c(ClothParams.from_bending_length(c, stretch_stiffness=k, shear_stiffness=k / 2,
-                                                                 shear_model="cell"), 2 * c, 0.006) for k in (15.0, 480.0))
-    assert stiff == pytest.approx(soft, rel=0.005)
-    assert abs(soft / c - 1) < 0.03
+    # the membrane-stiffness independence (rel 0.5 %) and the c/h = 2 accuracy of tests/test_sim_physics_membrane.py
+    # (the clamp-position mean within 3 %, the error O(h^2) at fixed c) with the cell-shear membrane (the default)
+    assert_membrane_free_and_accurate(shear_model="cell")
 
 
 def test_max_cell_shear_reads_the_angle_of_an_affine_shear():
