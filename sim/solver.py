@@ -21,6 +21,11 @@ overdamped creep of a fold: decay rate r < 0.4 c), its damping is halved for the
 overdamped mode of frequency w decays at about w^2 / c, so less damping reaches the same rest shape sooner;
 the equilibrium of the damped static problem does not depend on c (measured: the 36 study drapes' rest
 shapes agree with and without it to 0.01 DC points). The convergence bound above then tightens with c.
+A drape is multistable (seeds end in different node counts), so a different path could end in another
+mode; measured with the cell + angle and the springs + chord models (c = 1.2 / 2 / 3 cm x 12 seeds, 6 mm,
+benchmarks/tail_damping_multistable.py): "auto" against off ended in the same node count on all 72 pairs,
+DC within 0.019 points; 35 of the 72 switched (the other 37: the same DC and steps). "auto" switches once the
+creep has begun, i.e. after the fold pattern is set; a fixed switch can come before a snap-through.
 """
 
 from __future__ import annotations

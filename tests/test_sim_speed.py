@@ -1,5 +1,6 @@
 """The solver's speed settings keep the physics: the time step's membrane bound holds for the assembled
-lattice (and is tight), and the tail damping changes the path to the equilibrium, not the equilibrium."""
+lattice (and is tight), and the tail damping changes the path to the equilibrium, not the equilibrium (where
+the equilibrium is unique: a drape is multistable, see test_tail_damping_changes_the_path_not_the_equilibrium)."""
 
 from __future__ import annotations
 
@@ -63,33 +64,47 @@ def test_default_time_step_uses_the_exact_membrane_bound():
 
 
 def test_tail_damping_changes_the_path_not_the_equilibrium():
-    # the equilibrium of a damped static problem does not depend on the damping: a cloth switched to half
-    # the damping in its tail must come to rest where the shipped damping puts it
-    p = ClothParams.from_bending_length(0.03)
+    # The equilibrium of a damped static problem does not depend on the damping where it is unique. A Cusick
+    # drape is multistable in general (at c = 3 cm on this grid seeds 0-5 rest in 6-8 nodes), so the premise is
+    # checked where every seed rests in one mode: c = 2 cm on a 10 mm grid (seeds 0-5: 8 nodes, DC 64.78-64.79 %
+    # at this test's 0.1 mm/s, 64.71-64.72 % at the default 2 mm/s in benchmarks/results/adopt8t_tail_damping_10mm.json,
+    # which has the 6-8 nodes of c = 3 cm too). Whether the default "auto" moves multistable drapes:
+    # benchmarks/tail_damping_multistable.py (docs/simulator.md, "Tail damping and multistable drapes").
+    from sim.drape import DrapeResult, measure
+    from sim.mesh import grid_mesh
+
+    p = ClothParams.from_bending_length(0.02)
+    seeds = [0, 1, 2]
     runs = {}
-    for tail in (None, 6.0):
-        model, init = build_drape_model([p, p], [0, 1], spacing=0.01)
+    for tail in (None, 6.0, "auto"):
+        model, init = build_drape_model([p] * len(seeds), seeds, spacing=0.01)
         runs[tail] = solve(model, init, max_steps=60000, check_every=200, speed_tol=1e-4, tail_damping=tail)
-    base, tailed = runs[None], runs[6.0]
-    assert base.converged.all() and tailed.converged.all()
-    assert np.all(tailed.damping == 6.0) and np.all(base.damping == p.damping)  # the switch happened
-    assert not np.array_equal(tailed.positions, base.positions)  # a different path ...
+        assert runs[tail].converged.all()
+    base = runs[None]
     active = model.grid.active
-    for b in range(2):
-        gap = np.linalg.norm(tailed.positions[b][active] - base.positions[b][active], axis=1).max()
-        assert gap < 1e-3, gap  # ... to the same rest shape (m; the folds hang ~6 cm deep)
-    # "auto" halves the damping only for an overdamped creep (window speed decaying at a rate below 0.4 c):
-    # a cloth it leaves alone follows the shipped path bit for bit, one it switches comes to the same rest
-    model, init = build_drape_model([p, p], [0, 1], spacing=0.01)
-    auto = solve(model, init, max_steps=60000, check_every=200, speed_tol=1e-4, tail_damping="auto")
-    assert auto.converged.all() and set(auto.damping) <= {p.damping, 0.5 * p.damping}
-    kept = auto.damping == p.damping
-    assert kept.any()  # seed 0's tail decays fast here (it rings down, it does not creep)
-    for b in range(2):
-        if kept[b]:
-            assert np.array_equal(auto.positions[b], base.positions[b])
-        else:
-            assert np.linalg.norm(auto.positions[b][active] - base.positions[b][active], axis=1).max() < 1e-3
+    assert np.all(base.damping == p.damping)
+    # one mode: the seeds (different perturbations) rest with one node count and DC within 0.05 points
+    shapes = []
+    for b, seed in enumerate(seeds):
+        v, f = grid_mesh(model.grid, base.positions[b], 0.5 * p.sample_diameter)
+        shapes.append(measure(DrapeResult(params=p, seed=seed, vertices=v, faces=f, converged=True, steps=0,
+                                          sim_time_s=0.0, speed=0.0, residual=0.0, strain=0.0, failure=None)))
+    assert len({m["nodes"] for m in shapes}) == 1 and np.ptp([m["dc_percent"] for m in shapes]) < 0.05, shapes
+    # a fixed tail damping (half the shipped one) and "auto" (half of it, only for an overdamped creep: window
+    # speed decaying at a rate below 0.4 c) switch a cloth only once its tail creeps; a cloth left alone follows
+    # the shipped path bit for bit, one switched takes a different path to the same rest shape
+    for tail in (6.0, "auto"):
+        res = runs[tail]
+        switched = res.damping != p.damping
+        assert set(res.damping) <= {p.damping, 0.5 * p.damping}
+        assert switched.any() and not switched.all(), res.damping  # both branches are exercised (seed 2 is kept)
+        for b in range(len(seeds)):
+            if switched[b]:
+                assert not np.array_equal(res.positions[b], base.positions[b])  # a different path ...
+                gap = np.linalg.norm(res.positions[b][active] - base.positions[b][active], axis=1).max()
+                assert gap < 1e-3, (tail, b, gap)  # ... to the same rest shape (m; measured 0.05-0.06 mm)
+            else:
+                assert np.array_equal(res.positions[b], base.positions[b])
 
 
 def test_tail_damping_switches_only_in_the_tail():
