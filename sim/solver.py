@@ -24,8 +24,9 @@ shapes agree with and without it to 0.01 DC points). The convergence bound above
 A drape is multistable (seeds end in different node counts), so a different path could end in another
 mode; measured with the cell + angle and the springs + chord models (c = 1.2 / 2 / 3 cm x 12 seeds, 6 mm,
 benchmarks/tail_damping_multistable.py): "auto" against off ended in the same node count on all 72 pairs,
-DC within 0.019 points; 35 of the 72 switched (the other 37: the same DC and steps). "auto" switches once the
-creep has begun, i.e. after the fold pattern is set; a fixed switch can come before a snap-through.
+DC within 0.019 points; 35 of the 72 switched (the other 37: the same DC and steps). Not a guarantee: a
+fixed switch to 6 1/s once came before a late snap-through and changed that drape's rest shape
+(docs/simulator.md, "Tail damping"); "auto" judges each falling run by its decay rate and leaves ring-downs alone.
 """
 
 from __future__ import annotations
