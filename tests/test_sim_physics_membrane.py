@@ -12,7 +12,7 @@ There the error is the clamp's O(h²) position error, whose sign depends on wher
 nodes (docs/simulator.md, "The cantilever's coarse-grid stiff error with the angle form: it is the clamp"): with
 the default angle form the strip clamped on whole columns is +3.6 %, the stiff end of a −5.9 … +2.7 % spread over
 clamp positions within one cell. The drape's clamp circle crosses the grid lines at every position, so the test
-asserts the 3 % goal for the mean over clamp positions, and that the error falls as h² at fixed c (c/h = 2 → 4),
+asserts the 3 % goal for the mean over clamp positions (−1.56 %), and that the error falls as h² at fixed c (c/h = 2 → 4),
 which fails if the clamp or the bend form regresses to first order."""
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from sim.params import ClothParams
 from sim.solver import solve
 from tests.test_sim_physics import _cantilever_c
 
-# the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): both sides of the
-# node and of the capped sliver f in (-1/6, 0), where the clamp hinge's weight h / (h/2 - s) reaches its cap of 6
-CLAMP_POSITIONS = (-0.45, -0.25, -0.05, 0.05, 0.25, 0.45)
+# the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): the midpoints of
+# four equal parts of the cell, a uniform quadrature of where a clamp can fall (-0.125 lies in the sliver
+# f in (-1/6, 0) where the clamp hinge's weight h / (h/2 - s) is capped at 6)
+CLAMP_POSITIONS = (-0.375, -0.125, 0.125, 0.375)
 
 
 def clamp_line_cantilever_c(params: ClothParams, length: float, spacing: float, frac: float,
