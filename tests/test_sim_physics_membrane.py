@@ -12,8 +12,8 @@ There the error is the clamp's O(h²) position error, whose sign depends on wher
 nodes (docs/simulator.md, "The cantilever's coarse-grid stiff error with the angle form: it is the clamp"): with
 the default angle form the strip clamped on whole columns is +3.6 %, the stiff end of a −5.9 … +2.7 % spread over
 clamp positions within one cell. The drape's clamp circle crosses the grid lines at every position, so the test
-asserts the 3 % goal for the mean over clamp positions (−1.56 %), and that the error falls as h² at fixed c (c/h = 2 → 4),
-which fails if the clamp or the bend form regresses to first order."""
+asserts the 3 % goal for the mean over clamp positions (−1.56 %), and that the error falls as h² at fixed c
+(c/h = 2 → 4), which fails if the clamp or the bend form regresses to first order."""
 
 from __future__ import annotations
 
