@@ -67,7 +67,8 @@ def compare(auto: list[dict], off: list[dict]) -> dict:
     d_dc = np.array([a["dc_percent"] - o["dc_percent"] for a, o in zip(auto, off)])
     same_nodes = np.array([a["nodes"] == o["nodes"] for a, o in zip(auto, off)])
     n = len(d_dc)
-    out = {"seeds": n, "node_count_differs": int((~same_nodes).sum()), "switched_by_auto": int(sum(a["switched"] for a in auto)),
+    out = {"seeds": n, "node_count_differs": int((~same_nodes).sum()),
+           "switched_by_auto": int(sum(a["switched"] for a in auto)),
            "dc_diff_mean": float(d_dc.mean()), "dc_diff_se": float(d_dc.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
            "dc_absdiff_max": float(np.abs(d_dc).max()),
            "dc_absdiff_max_same_nodes": float(np.abs(d_dc[same_nodes]).max()) if same_nodes.any() else None,
@@ -103,7 +104,8 @@ def main(argv=None) -> int:
             cmp_, ca, co = case["comparison"], runs["auto"][1], runs["off"][1]
             print(f"{name:32s} c={c * 100:.1f} cm: nodes auto {cmp_['nodes_auto']} off {cmp_['nodes_off']}; "
                   f"differ {cmp_['node_count_differs']}/{len(seeds)}, switched {cmp_['switched_by_auto']}; "
-                  f"dDC {cmp_['dc_diff_mean']:+.2f} +- {cmp_['dc_diff_se']:.2f} (max |d| {cmp_['dc_absdiff_max']:.2f}); "
+                  f"dDC {cmp_['dc_diff_mean']:+.2f} +- {cmp_['dc_diff_se']:.2f} "
+                  f"(max |d| {cmp_['dc_absdiff_max']:.2f}); "
                   f"steps {ca['steps_total']} vs {co['steps_total']}, CPU {ca['cpu_s']:.1f} vs {co['cpu_s']:.1f} s",
                   flush=True)
             out["cases"].append(case)
