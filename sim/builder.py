@@ -249,7 +249,7 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
         np.maximum.at(first_w, first, np.where(disc < 0, 1.0, c_f))  # first free from both sides (rare): the larger
         cw[first_w > 0, axis] = first_w[first_w > 0]
     if weight_twist:
-        cw[:, 3] = twist_weights(grid, xy, held, clamp_r)
+        cw[:, 3] = twist_weights(grid, xy, held, clamp_r, rotation)
     if weight_hem:
         cw[:, [0, 1, 3]] *= hem_weights(grid, held | ((grid.mask & MASK_FIXED) != 0))
     return cw
@@ -309,7 +309,8 @@ def hem_weights(grid: Grid, pinned: np.ndarray) -> np.ndarray:
 TWIST_WEIGHT_RANGE = (0.5, 4.0)  # twist weights of the cells across the clamp (see twist_weights)
 
 
-def twist_weights(grid: Grid, xy: np.ndarray, held: np.ndarray, clamp_r: float) -> np.ndarray:
+def twist_weights(grid: Grid, xy: np.ndarray, held: np.ndarray, clamp_r: float,
+                  rotation: tuple[float, float] = (1.0, 0.0)) -> np.ndarray:
     """(ncell,) weight of the twist stencil of the cell whose lower-left corner is each node: h_n / l for
     the cells that straddle the clamp circle (some corners held, some free), 1 elsewhere.
 
@@ -333,7 +334,11 @@ def twist_weights(grid: Grid, xy: np.ndarray, held: np.ndarray, clamp_r: float) 
     idx, corners = idx[straddle], corners[straddle]
     centre = xy[corners].mean(axis=1)
     normal = centre / np.maximum(np.hypot(centre[:, :1], centre[:, 1:]), 1e-30)
-    width = h * (np.abs(normal[:, 0]) + np.abs(normal[:, 1]))  # the cell's extent along the clamp normal
+    # the cell's edges run along the grid's axes, which ``rotation`` (cos, sin) turns in the pedestal frame of
+    # ``xy``: its extent along the clamp normal takes the normal's components on those axes
+    c, s = rotation
+    along = np.abs(c * normal[:, 0] + s * normal[:, 1]) + np.abs(-s * normal[:, 0] + c * normal[:, 1])
+    width = h * along  # the cell's extent along the clamp normal
     free_len = np.hypot(xy[corners, 0], xy[corners, 1]).max(axis=1) - clamp_r
     w[idx] = np.clip(width / np.maximum(free_len, 1e-30), *TWIST_WEIGHT_RANGE)
     return w
