@@ -20,6 +20,9 @@ DEFAULT_DENSITY = 0.2  # kg/m^2: DESIGN §4 default areal density, used when onl
 SHEAR_MODELS = ("springs", "cell")  # ClothParams.shear_model
 BEND_FORMS = ("chord", "angle")  # ClothParams.bend_form
 CLAMP_ORDERS = (1, 2)  # ClothParams.clamp_order
+# the fields that choose the discrete model rather than a material: drapes made with other values of them are
+# another simulator, so the expert database records them (model_settings) and a fit compares them
+MODEL_FIELDS = ("shear_model", "bend_form", "clamp_order")
 
 
 class ParameterError(ValueError):
@@ -170,3 +173,11 @@ class ClothParams:
         d = dataclasses.asdict(self)
         d["bending_length"] = self.bending_length
         return d
+
+
+def model_settings(params: "ClothParams | None" = None) -> dict:
+    """The discrete-model choices (MODEL_FIELDS) of ``params``, or of the defaults: what a stored drape's
+    simulator was, beyond the material parameters."""
+    if params is None:
+        return {f.name: f.default for f in dataclasses.fields(ClothParams) if f.name in MODEL_FIELDS}
+    return {name: getattr(params, name) for name in MODEL_FIELDS}

@@ -66,6 +66,37 @@ def test_ingest_writes_a_database_that_lookups_read(tiny_plan, tmp_path, cli):
     # ingesting again into the same file without --append is refused
     again = cli("db", "ingest", str(path), str(npz), "--out", str(db))
     assert again.returncode == 2 and "exists" in again.stderr
+    # the database records the simulator model, and a batch of another model must not join it
+    from sim.params import model_settings
+
+    assert info["meta"]["model"] == model_settings()
+    with np.load(npz) as data:
+        arrays = {k: data[k] for k in data.files}
+    assert json.loads(str(arrays["model"])) == model_settings()
+    arrays["model"] = np.array(json.dumps({**model_settings(), "bend_form": "chord"}))
+    other = tmp_path / "other.npz"
+    np.savez(other, **arrays)
+    mixed = cli("db", "ingest", str(path), str(other), "--out", str(db), "--append")
+    assert mixed.returncode == 2 and "must not mix" in mixed.stderr and "Traceback" not in mixed.stderr
+    with ExpertDatabase(db) as opened:
+        assert len(opened) == 3  # nothing of the refused batch was stored
+
+
+def test_a_database_of_another_model_is_flagged_and_not_extended(tiny_plan, tmp_path, cli):
+    from sim.fitting.expert_db import ExpertDatabase, model_mismatch
+    from sim.params import model_settings
+
+    assert model_mismatch({"model": model_settings()}) is None
+    assert "does not record" in model_mismatch({})
+    other = {**model_settings(), "shear_model": "springs"}
+    assert "another simulator" in model_mismatch({"model": other})
+    db = tmp_path / "old.sqlite"
+    with ExpertDatabase(db, create=True) as opened:
+        opened.set_meta("model", other)
+    path, _ = tiny_plan
+    # refused before any batch is read
+    res = cli("db", "ingest", str(path), str(tmp_path / "never_read.npz"), "--out", str(db), "--append")
+    assert res.returncode == 2 and "must not mix" in res.stderr
 
 
 @pytest.mark.slow
@@ -96,6 +127,10 @@ def test_shipped_database_is_usable(cli):
     assert info["converged"] >= 150
     assert info["bending_length_m"]["min"] < 0.009 and info["bending_length_m"]["max"] > 0.035
     assert info["bending_ratio"]["max"] > 3.0
+    # simulated with the model this code simulates with: a changed default needs a rebuilt database
+    from sim.params import model_settings
+
+    assert info["meta"]["model"] == model_settings()
 
 
 def test_two_readers_can_open_the_database_at_once(tmp_path):

@@ -72,6 +72,30 @@ def test_fit_json_contract_and_export(small_case, cli, tmp_path):
     res = _fit(cli, folder, "--density", "0.15")
     out = json.loads(res.stdout)
     assert out["params"]["bending_rigidity_Nm"] == pytest.approx(0.15 * 9.81 * out["params"]["bending_length_m"] ** 3)
+    # the database records the simulator model it was built with; this one is this code's
+    from sim.params import model_settings
+
+    assert out["input"]["database_model"] == model_settings() and "database_model_warning" not in out["input"]
+
+
+@pytest.mark.slow
+def test_fit_warns_when_the_database_is_another_model(small_case, cli, tmp_path):
+    import shutil
+
+    from sim.fitting.expert_db import ExpertDatabase
+    from sim.params import model_settings
+
+    folder, _ = small_case
+    other = {**model_settings(), "shear_model": "springs", "bend_form": "chord"}
+    shutil.copytree(folder, tmp_path / "case")
+    with ExpertDatabase(tmp_path / "case" / "db.sqlite") as db:
+        db.set_meta("model", other)
+    res = _fit(cli, tmp_path / "case")
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = json.loads(res.stdout)
+    assert out["input"]["database_model"] == other
+    assert "another simulator" in out["input"]["database_model_warning"]
+    assert "fit: warning:" in res.stderr and "workbench db build" in res.stderr
 
 
 def _capture(levels):

@@ -35,13 +35,14 @@ DEFAULT_BENDING_LENGTH_M = 0.02
 def base_bending_length(captures: Sequence[dict], levels_z_m: Sequence[float]) -> tuple[float, str]:
     """Bending length of the base model from the expert database's isotropic start point, or a default."""
     try:
-        from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
+        from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase, model_mismatch
         from sim.fitting.start import group_sets, start_point
 
         for attempt in range(20):  # another process reading the same SQLite file may hold a lock briefly
             try:
                 with ExpertDatabase(DEFAULT_DATABASE) as db:
-                    db_levels = db.meta().get("levels_z_m")
+                    db_meta = db.meta()
+                    db_levels = db_meta.get("levels_z_m")
                     rows = db.drapes()
                 break
             except InputError as exc:
@@ -53,7 +54,9 @@ def base_bending_length(captures: Sequence[dict], levels_z_m: Sequence[float]) -
             return DEFAULT_BENDING_LENGTH_M, "default 20 mm (the captures' levels differ from the expert database's)"
         x = start_point(group_sets(rows), list(captures), "surrogate", fit_ratio=False)
         c = float(np.clip(math.exp(x[0]), 0.005, 0.08))
-        return c, "expert-database start point (isotropic surrogate lookup, no iterative fit)"
+        note = model_mismatch(db_meta)  # the start only: the refinement simulates with this code's model
+        return c, "expert-database start point (isotropic surrogate lookup, no iterative fit)" + (
+            f"; warning: {note}" if note else "")
     except (OSError, ImportError) as exc:  # a missing database is not the user's input error
         return DEFAULT_BENDING_LENGTH_M, f"default 20 mm (expert database unavailable: {exc})"
 

@@ -12,6 +12,7 @@ writes the meshes to an npz there, and :func:`ingest_npz` measures them here.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -79,8 +80,15 @@ def _open_db(out: str | Path, plan: dict, append: bool):
     if "levels_z_m" in meta and np.max(np.abs(np.subtract(meta["levels_z_m"], plan["levels_z_m"]))) > 1e-9:
         db.close()
         raise InputError(f"{out} was built at other levels ({meta['levels_z_m']}); it cannot take this plan")
+    from sim.params import model_settings
+
+    if "model" in meta and meta["model"] != model_settings():
+        db.close()
+        raise InputError(f"{out} was simulated with the model {meta['model']}; this code simulates with "
+                         f"{model_settings()}, and one database must not mix them")
     for key in ("levels_z_m", "order", "spacing_m", "max_steps"):
         db.set_meta(key, plan[key])
+    db.set_meta("model", model_settings())  # the tasks are simulated with ClothParams' model defaults
     return db
 
 
@@ -143,8 +151,15 @@ def ingest_npz(npz_paths: list[str | Path], plan: dict, out: str | Path, append:
                 with np.load(path, allow_pickle=False) as data:
                     arrays = {k: data[k] for k in ("ids", "seeds", "vertices", "faces", "converged", "failed")}
                     spacing = float(data["spacing_m"])
+                    model = json.loads(str(data["model"])) if "model" in data.files else None
             except (OSError, KeyError, ValueError) as exc:
                 raise InputError(f"{path} is not a gpu_batch npz ({exc})") from None
+            if model is None:
+                sys.stderr.write(f"db ingest: {path} does not record its simulator model (made before models were "
+                                 f"recorded); taken as this code's {db.meta()['model']}\n")
+            elif model != db.meta()["model"]:
+                raise InputError(f"{path} was simulated with the model {model}, the database holds "
+                                 f"{db.meta()['model']}; one database must not mix them")
             if abs(spacing - float(plan["spacing_m"])) > 1e-12:
                 raise InputError(f"{path} was simulated at spacing {spacing} m, the plan says {plan['spacing_m']} m")
             for k in range(0, len(arrays["ids"]), 16):

@@ -176,6 +176,25 @@ class ExpertDatabase:
         return rows
 
 
+def model_mismatch(meta: dict) -> str | None:
+    """Why the database's drapes may come from another simulator than this code's defaults, or None.
+
+    ``workbench db build`` records the discrete-model choices it simulated with (``meta['model']``,
+    :func:`sim.params.model_settings`); a database without them was built before they were recorded."""
+    from sim.params import model_settings
+
+    here = model_settings()
+    stored = meta.get("model")
+    if stored is None:
+        return ("the database does not record its simulator model (built before models were recorded); if it was "
+                f"built with another model than this code's {here}, its start points are biased: rebuild it with "
+                "`workbench db build`")
+    if stored != here:
+        return (f"the database was simulated with the model {stored}, this code simulates with {here}: its start "
+                "points come from another simulator; rebuild it with `workbench db build`")
+    return None
+
+
 def database_summary(path: str | Path) -> dict:
     """What ``workbench db info`` prints: size, build settings and the parameter ranges covered."""
     with ExpertDatabase(path) as db:

@@ -26,7 +26,7 @@ def simulate_tasks(tasks: list[dict], spacing: float, device: str = "cpu", max_s
                    batch_size: int | None = None, progress: bool = False) -> dict:
     """Run plan tasks to equilibrium (many cloths per Warp launch) and return the npz arrays."""
     from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
-    from sim.params import ClothParams
+    from sim.params import ClothParams, model_settings
 
     params = [ClothParams(**t["params"]) for t in tasks]
     t0 = time.perf_counter()
@@ -41,7 +41,9 @@ def simulate_tasks(tasks: list[dict], spacing: float, device: str = "cpu", max_s
             "converged": np.array([d.converged for d in batch.drapes]),
             "failed": np.array([d.failure is not None for d in batch.drapes]),
             "steps": np.array([d.steps for d in batch.drapes], dtype=np.int64),
-            "spacing_m": np.float64(spacing), "seconds": np.float64(seconds)}
+            "spacing_m": np.float64(spacing), "seconds": np.float64(seconds),
+            # the simulator's model choices, which the ingest checks against the database's (a plain string)
+            "model": np.array(json.dumps(model_settings(params[0]) if params else model_settings()))}
 
 
 def save_batch(arrays: dict, out: str | Path) -> None:

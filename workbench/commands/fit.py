@@ -126,7 +126,7 @@ def run(args, solve_callback=None, on_evaluation=None):
 def _run(args, solve_callback=None, on_evaluation=None):
     from sim.builder import DEFAULT_SPACING
     from sim.fitting.capture import FIT_LEVELS_Z_M
-    from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase
+    from sim.fitting.expert_db import DEFAULT_DATABASE, ExpertDatabase, model_mismatch
     from sim.fitting.export import cloth_params_json
     from sim.fitting.fit import FitOptions, fit_captures
     from sim.fitting.start import group_sets
@@ -161,6 +161,9 @@ def _run(args, solve_callback=None, on_evaluation=None):
         levels = db_meta.get("levels_z_m", list(FIT_LEVELS_Z_M))
         # the input first: a bad one is refused before the ~1100 stored drapes are unpacked (seconds)
         captures, meta = load_captures(path, levels, args.max_captures)
+        db_model_note = model_mismatch(db_meta)
+        if db_model_note:  # after the input's checks: a bad input is refused with its own error alone
+            sys.stderr.write(f"fit: warning: {db_model_note}\n")
         rows = db.drapes()
     cap_levels = [float(l["z_m"]) for l in captures[0]["levels"]]
     same = len(cap_levels) == len(levels) and max(abs(a - b) for a, b in zip(cap_levels, levels)) < 1e-6
@@ -199,7 +202,9 @@ def _run(args, solve_callback=None, on_evaluation=None):
                                 "the drape fixes only B/w"}),
     }
     result["input"] = {"path": str(path), "captures_used": len(captures), "levels_z_m": cap_levels,
-                       "database": str(db_path), "database_drapes": len(rows)}
+                       "database": str(db_path), "database_drapes": len(rows),
+                       "database_model": db_meta.get("model", "not recorded"),
+                       **({"database_model_warning": db_model_note} if db_model_note else {})}
     if "shear_ratio" in p:
         # fitted by the node-count stage: through the node count only, to the ladder's resolution
         result["weakly_determined"] = {"shear_ratio": result["node_stage"]["identifiability"]}
