@@ -34,6 +34,22 @@ def test_simulate_rigidity_and_density(cli, tmp_path):
     assert data["params"]["bending_ratio"] == 2.0
 
 
+def test_simulate_selects_the_model(cli, tmp_path):
+    # the earlier model stays one option away, and the JSON says which model made the drape
+    from sim.params import model_settings
+
+    runs = {}
+    for name, extra in (("default", []), ("earlier", ["--shear-model", "springs", "--bend-form", "chord"])):
+        r = cli("simulate", "--bending-length", "0.015", "--spacing", "0.012", "--json", "-", *extra)
+        assert r.returncode == 0, r.stderr
+        runs[name] = json.loads(r.stdout)
+    assert {k: runs["default"]["params"][k] for k in model_settings()} == model_settings()
+    assert runs["earlier"]["params"]["shear_model"] == "springs" and runs["earlier"]["params"]["bend_form"] == "chord"
+    assert runs["earlier"]["dc_percent"] != runs["default"]["dc_percent"]  # another discrete model, another drape
+    bad = cli("simulate", "--bending-length", "0.015", "--json", "-", "--bend-form", "exact")
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr and "Traceback" not in bad.stderr
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--bending-length", "-0.02"], "bending-length"),
     (["--bending-rigidity", "1e-5"], "--density"),
