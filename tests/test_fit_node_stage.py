@@ -12,7 +12,7 @@ from sim.fitting.capture import measure_at_levels
 from sim.fitting.fit import Evaluation, FitOptions, fit_captures
 from sim.fitting.node_stage import judge, node_count_missed
 
-TIMING = {"seconds", "simulation_seconds", "cpu_seconds"}
+TIMING = {"seconds", "simulation_seconds", "cpu_seconds", "timing"}
 
 
 def test_trigger_is_a_miss_by_more_than_one_node():

@@ -38,6 +38,7 @@ capture-to-capture spread) and a bootstrap over captures of the joint optimum (t
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
@@ -89,6 +90,14 @@ class FitOptions:
     refine_below_c_over_h: float = 2.0
     fine_spacing: float | None = None
     fine_max_simulations: int = 16
+    # the fine stage stops after a bracketed round whose predicted gain is not significant: where the vertex's J,
+    # interpolated capture by capture on the star's parabolas, improves on the star's best point by less than
+    # ``fine_stop_gain_se`` standard errors (over captures) of that paired difference, a further round cannot
+    # tell its candidates apart (docs/fitting.md, "Fit time"); 0 switches it off (every budgeted round runs)
+    fine_stop_gain_se: float = 1.0
+    # a later flat drop of an (x, seed) already dropped from flat in the same stage (a verification at a star
+    # point) is taken from the earlier drape, which it equals bit for bit; False re-simulates it
+    reuse_flat_drops: bool = True
     # Node-count stage (sim.fitting.node_stage, docs/fitting.md "Node-count stage"): where the verified modal
     # node count misses the measured mode by more than 1, a ladder of lower shear stiffnesses (and softening)
     # with c re-searched, accepted only if it matches the nodes, keeps the DC and does not worsen J; its own
@@ -141,8 +150,16 @@ class Evaluator:
     sim_seconds: float = 0.0
     steps: int = 0  # solver steps summed over the simulated cloths (the CPU cost: sim.fitting.simulate)
     states: list = field(default_factory=list)  # (x, seed, grid positions) of every converged drape so far
+    # every drape dropped from flat so far, by (x, seed): the same x, seed, grid and step cap drape bit for bit the
+    # same (each cloth of a launch is independent), so a later flat drop of it is taken from here, not re-simulated
+    flat_drops: dict = field(default_factory=dict)
     # ClothParams fields held fixed for every candidate (the node-count stage's shear_ratio, softening)
     extra: dict = field(default_factory=dict)
+    stage: str = "search"  # what this evaluator does in the fit (the timing record's label)
+    # one record per launch: kind (star or verification), drapes, warm starts, solver steps, and the process CPU
+    # and wall seconds of the solve and of measuring its meshes (the fit JSON's timing.batches)
+    batches: list = field(default_factory=list)
+    stopped_early: dict | None = None  # set where optimise_star's gain rule ended the search (its figures)
 
     @property
     def grid_spacing(self) -> float:
@@ -170,38 +187,62 @@ class Evaluator:
                 best, best_d = positions, d
         return best
 
-    def evaluate(self, xs: Sequence[np.ndarray], seeds: Sequence[int], warm: bool = False) -> list[Evaluation]:
+    def evaluate(self, xs: Sequence[np.ndarray], seeds: Sequence[int], warm: bool = False,
+                 kind: str = "star") -> list[Evaluation]:
         """Score the candidates ``xs``, each draped with every seed, all in one launch. ``warm``: start each
-        cloth from the nearest earlier drape of its seed (:meth:`warm_start_for`) instead of the flat sample."""
+        cloth from the nearest earlier drape of its seed (:meth:`warm_start_for`) instead of the flat sample.
+        ``kind`` labels the launch in :attr:`batches` (star or verification)."""
         from scanner_io.meshio import mesh_from_arrays
         from sim.fitting.capture import measure_at_levels
         from sim.fitting.simulate import drape_candidates
 
         xs = [np.clip(np.asarray(x, dtype=float), [LOG_C_BOUNDS[0], LOG_R_BOUNDS[0]],
                       [LOG_C_BOUNDS[1], LOG_R_BOUNDS[1]]) for x in xs]
-        params = [self.params(x) for x in xs for _ in seeds]
-        all_seeds = [s for _ in xs for s in seeds]
-        starts = [self.warm_start_for(x, s) if warm else None for x in xs for s in seeds]
-        t0 = time.perf_counter()
+        jobs = [(x, s) for x in xs for s in seeds]
+        starts = [self.warm_start_for(x, s) if warm else None for x, s in jobs]
+        keys = [(x.tobytes(), s) for x, s in jobs]
+        # a flat drop already made (e.g. a verification at a star point of the same evaluator) is not re-simulated
+        reused = [self.options.reuse_flat_drops and start is None and key in self.flat_drops
+                  for start, key in zip(starts, keys)]
+        todo = [i for i, r in enumerate(reused) if not r]
+        t0, cpu0 = time.perf_counter(), time.process_time()
+        steps0 = self.steps
         if self.options.progress:
             n_warm = sum(w is not None for w in starts)
             sys.stderr.write(f"fit: simulating {len(xs)} candidates x {len(seeds)} seeds in one batch"
-                             f"{f' ({n_warm} warm-started)' if n_warm else ''}, grid {1000 * self.grid_spacing:g} mm\n")
-        drapes, _ = drape_candidates(params, all_seeds, spacing=self.grid_spacing,
-                                     device=self.options.device, max_steps=self.max_steps or self.options.max_steps,
-                                     warm_from=starts, callback=self.options.solve_callback)
-        sims = []
-        for x, d in zip([x for x in xs for _ in seeds], drapes):
-            self.steps += d.steps
-            if d.failure is not None:
-                sims.append(None)
+                             f"{f' ({n_warm} warm-started)' if n_warm else ''}"
+                             f"{f' ({len(jobs) - len(todo)} flat drops already made)' if len(todo) < len(jobs) else ''}"
+                             f", grid {1000 * self.grid_spacing:g} mm\n")
+        new = []
+        if todo:
+            new, _ = drape_candidates([self.params(jobs[i][0]) for i in todo], [jobs[i][1] for i in todo],
+                                      spacing=self.grid_spacing, device=self.options.device,
+                                      max_steps=self.max_steps or self.options.max_steps,
+                                      warm_from=[starts[i] for i in todo], callback=self.options.solve_callback)
+        solve_wall, solve_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        new_by_job = dict(zip(todo, new))
+        drapes, sims = [], []
+        for i, (x, _) in enumerate(jobs):
+            if reused[i]:
+                d, sim = self.flat_drops[keys[i]]
+                drapes.append(d)
+                sims.append(sim)
                 continue
-            if d.converged:
-                self.states.append((x, d.seed, d.positions))
-            sims.append(measure_at_levels(mesh_from_arrays(d.vertices, d.faces), self.meta, self.levels_z_m,
-                                          name=f"sim_seed{d.seed}", check=False))
-        self.simulations += len(params)
+            d = new_by_job[i]
+            drapes.append(d)
+            self.steps += d.steps
+            sim = None
+            if d.failure is None:
+                if d.converged:
+                    self.states.append((x, d.seed, d.positions))
+                sim = measure_at_levels(mesh_from_arrays(d.vertices, d.faces), self.meta, self.levels_z_m,
+                                        name=f"sim_seed{d.seed}", check=False)
+            if starts[i] is None:
+                self.flat_drops[keys[i]] = (d, sim)
+            sims.append(sim)
+        self.simulations += len(todo)
         self.sim_seconds += time.perf_counter() - t0
+        measure_cpu = time.process_time() - cpu0 - solve_cpu
         out = []
         measured = [c["levels"] for c in self.captures]
         for k, x in enumerate(xs):
@@ -227,6 +268,13 @@ class Evaluator:
             out.append(e)
             if self.options.on_evaluation is not None:
                 self.options.on_evaluation(e)
+        self.batches.append({"stage": self.stage, "kind": kind, "spacing_m": self.grid_spacing,
+                             "candidates": len(xs), "seeds": len(seeds), "drapes": len(todo),
+                             "reused_flat_drops": len(jobs) - len(todo),
+                             "warm_started": sum(w is not None for w in starts), "solver_steps": self.steps - steps0,
+                             "solve_cpu_s": solve_cpu, "solve_wall_s": solve_wall,
+                             "measure_cpu_s": measure_cpu,
+                             "score_cpu_s": time.process_time() - cpu0 - solve_cpu - measure_cpu, **self.extra})
         return out
 
 
@@ -265,15 +313,36 @@ def _axis_step(f_minus: float, f0: float, f_plus: float, h: float) -> tuple[floa
     return float(np.clip(step, -1.5 * h, 1.5 * h)), abs(step) <= h
 
 
+def predicted_gain(star: Sequence[Evaluation], h: np.ndarray, axes: Sequence[int], x_new: np.ndarray) -> tuple:
+    """Predicted improvement of J at ``x_new`` over the star's best point, capture by capture: each capture's
+    objective interpolated on the star's own parabolas (the diagonal model of :func:`optimise_star`, exact through
+    the star's 3 points per axis). Returns (mean gain, its standard error over captures; m²)."""
+    per = np.array([e.per_capture for e in star])  # (points, M): centre, then -h/+h per axis
+    if not np.all(np.isfinite(per)) or per.shape[1] < 2:
+        return float("nan"), float("nan")
+    centre = per[0]
+    pred = centre.copy()
+    for n, i in enumerate(axes):
+        u = (x_new[i] - star[0].x[i]) / h[i]
+        fm, fp = per[1 + 2 * n], per[2 + 2 * n]
+        pred = pred + 0.5 * (fp - fm) * u + 0.5 * (fm - 2 * centre + fp) * u * u
+    best = per[int(np.argmin(per.mean(axis=1)))]
+    gain = best - pred
+    return float(gain.mean()), float(gain.std(ddof=1) / math.sqrt(len(gain)))
+
+
 def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool], budget: int | None = None,
-                  stop=None) -> np.ndarray:
+                  stop=None, stop_gain_se: float = 0.0) -> np.ndarray:
     """Batched coordinate-parabola search: per round one Warp launch simulates the star (centre and ±h along
     each fitted axis, every point with the same seeds), then each axis takes the vertex of its own parabola
     (a diagonal quadratic model: well determined by the star alone, unlike a full quadratic through noisy
     points). The width shrinks once the minimum is bracketed; at most ``max_extra_rounds`` unshrunk rounds
     follow the minimum out of the star. ``budget``: the most drapes of ``ev`` (default
     ``options.max_simulations``); ``stop(x)`` True after a round ends the search there (the resolution rule
-    hands the remaining rounds to a finer grid)."""
+    hands the remaining rounds to a finer grid). ``stop_gain_se`` > 0: a bracketed round whose vertex is predicted
+    to gain less than that many standard errors over the star's best point (:func:`predicted_gain`) ends the search,
+    where the evaluations made determine the local quadratic that the uncertainty needs (3 points per axis,
+    6 for two)."""
     opts = ev.options
     budget = opts.max_simulations if budget is None else budget
     seeds = [opts.seed * 1000 + k for k in range(opts.seeds_per_candidate)]
@@ -294,11 +363,21 @@ def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool], budget:
             step, inside = _axis_step(values[1 + 2 * n], values[0], values[2 + 2 * n], h[i])
             new[i] += step
             bracketed &= inside
+        gain = predicted_gain(ev.history[-len(star):], h, axes, new) if stop_gain_se > 0 and bracketed else None
         x = new
         if opts.progress:
             sys.stderr.write(f"fit: round {round_ + 1}: c = {1000 * math.exp(x[0]):.2f} mm, "
                              f"ratio = {math.exp(x[1]):.3f}\n")
         if stop is not None and stop(x):
+            break
+        needed = 3 if len(axes) == 1 else 6
+        if gain is not None and round_ + 1 < opts.rounds and len(ev.history) >= needed and gain[0] < stop_gain_se * gain[1]:
+            # the next, narrower star could not tell its points apart: the search ends at this vertex
+            ev.stopped_early = {"round": round_ + 1, "predicted_gain_m2": gain[0], "gain_se_m2": gain[1],
+                                "rule": f"predicted gain < {stop_gain_se:g} SE"}
+            if opts.progress:
+                sys.stderr.write(f"fit: predicted gain {gain[0]:.2e} < {stop_gain_se:g} x SE {gain[1]:.2e} m²: "
+                                 "no further round\n")
             break
         if not bracketed and extra < opts.max_extra_rounds:
             extra += 1
@@ -495,6 +574,47 @@ def _counts(values: Sequence[int]) -> dict:
     return {str(int(a)): int(b) for a, b in zip(v, n)}
 
 
+class _Clock:
+    """Process CPU and wall seconds per named phase of a fit (the fit JSON's ``timing.phases``)."""
+
+    def __init__(self):
+        self.phases: dict = {}
+        self.cpu0, self.wall0 = time.process_time(), time.perf_counter()
+
+    @contextlib.contextmanager
+    def phase(self, name: str):
+        cpu, wall = time.process_time(), time.perf_counter()
+        try:
+            yield
+        finally:
+            p = self.phases.setdefault(name, {"cpu_s": 0.0, "wall_s": 0.0})
+            p["cpu_s"] += time.process_time() - cpu
+            p["wall_s"] += time.perf_counter() - wall
+
+
+def _timing(clock: _Clock, evaluators: Sequence[Evaluator]) -> dict:
+    """The fit's time by phase and by launch, and per stage and grid the drapes, solver steps and CPU seconds
+    (what docs/fitting.md, "Fit time", reads its breakdown from)."""
+    batches = [b for ev in evaluators for b in ev.batches]
+    stages: dict = {}
+    for b in batches:
+        key = f"{b['stage']} {b['kind']} {1000 * b['spacing_m']:g} mm"
+        s = stages.setdefault(key, {"launches": 0, "drapes": 0, "reused_flat_drops": 0, "solver_steps": 0,
+                                    "solve_cpu_s": 0.0, "measure_cpu_s": 0.0})
+        s["launches"] += 1
+        for k in ("drapes", "reused_flat_drops", "solver_steps", "solve_cpu_s", "measure_cpu_s"):
+            s[k] += b[k]
+    for s in stages.values():
+        s["solve_cpu_s_per_drape"] = s["solve_cpu_s"] / s["drapes"] if s["drapes"] else None
+        s["solve_cpu_ms_per_cloth_kstep"] = 1e6 * s["solve_cpu_s"] / s["solver_steps"] if s["solver_steps"] else None
+    return {"cpu_s": time.process_time() - clock.cpu0, "wall_s": time.perf_counter() - clock.wall0,
+            "definition": ("process CPU (time.process_time) and wall seconds inside fit_captures; phases: start "
+                           "(warp axis and database start), launches (solve, measuring the simulated meshes, "
+                           "scoring), quality (incl. the repeatability floor), uncertainty (bootstrap); per stage "
+                           "the launches' sums; the CLI's loading of the captures and the database is outside"),
+            "phases": clock.phases, "stages": stages, "batches": batches}
+
+
 def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions | None = None, model: str = "auto",
                  start_method: str = "surrogate", axis_deg: float | None = None) -> dict:
     """Fit the fabric behind ``captures`` (capture dicts at common levels). ``sets`` are the database's
@@ -505,6 +625,7 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
 
     options = options or FitOptions()
     t0 = time.perf_counter()
+    clock = _Clock()
     levels_z = same_levels(captures)
     if model not in ("auto", "isotropic", "orthotropic"):
         raise InputError(f"unknown model {model!r}; use auto, isotropic or orthotropic")
@@ -517,10 +638,11 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
     active = (True, model == "orthotropic")
     axis = math.radians(axis_deg) if axis_deg is not None else (axis_est if active[1] else 0.0)
     frame = to_material_frame(captures, axis)
-    if sets:
-        x0 = start_point(sets, frame, start_method, fit_ratio=active[1], mean_weight=options.mean_weight)
-    else:
-        x0 = np.array([math.log(0.02), 0.0])
+    with clock.phase("start"):
+        if sets:
+            x0 = start_point(sets, frame, start_method, fit_ratio=active[1], mean_weight=options.mean_weight)
+        else:
+            x0 = np.array([math.log(0.02), 0.0])
     if options.progress:
         sys.stderr.write(f"fit: {len(captures)} captures, model {model}, start c = {1000 * math.exp(x0[0]):.2f} mm, "
                          f"ratio = {math.exp(x0[1]):.3f} ({start_method})\n")
@@ -552,16 +674,20 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
         # from flat, its width the initial one (the grid change moves the optimum by ~10 % at fabric 3's c)
         # the same simulated time as the search grid's cap: the stable step scales with h (docs/simulator.md)
         cap = math.ceil(options.max_steps * coarse_h / fine_h) if options.max_steps else None
-        ev = Evaluator(captures, levels_z, meta, options, axis_deg=math.degrees(axis), spacing=fine_h, max_steps=cap)
+        ev = Evaluator(captures, levels_z, meta, options, axis_deg=math.degrees(axis), spacing=fine_h, max_steps=cap,
+                       stage="fine")
         stages.append(ev)
-        x = optimise_star(ev, x, active, budget=options.fine_max_simulations)
+        x = optimise_star(ev, x, active, budget=options.fine_max_simulations, stop_gain_se=options.fine_stop_gain_se)
     resolution["final_spacing_m"] = ev.grid_spacing
+    resolution["stopped_early"] = ev.stopped_early if fine_h is not None else None
     final_seeds = [options.seed * 1000 + k for k in range(options.final_seeds)]
-    final = ev.evaluate([x], final_seeds)[0]
+    final = ev.evaluate([x], final_seeds, kind="verification")[0]
     ev.history.pop()  # the verification batch uses other seeds: keep it out of the regression
     # the spread and SE from the final grid's evaluations only (the coarse grid's objective is another one)
-    unc = parameter_uncertainty(ev.history, active, seed=options.seed)
-    q = quality(captures, final)
+    with clock.phase("uncertainty"):
+        unc = parameter_uncertainty(ev.history, active, seed=options.seed)
+    with clock.phase("quality"):
+        q = quality(captures, final)
     # the node-count stage (sim.fitting.node_stage): only where the verified node count misses the measured mode
     node_record, node_evs, extra = None, [], {}
     if options.node_stage:
@@ -571,17 +697,20 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
             if options.progress:
                 sys.stderr.write(f"fit: {q['nodes_sim']} nodes simulated against {q['nodes_measured']} measured: "
                                  "node-count stage\n")
-            node_record, accepted, node_evs = run_node_stage(ev, final, final.x, q["nodes_measured"],
-                                                             q["dc_percent_measured"], final_seeds)
+            with clock.phase("node stage"):
+                node_record, accepted, node_evs = run_node_stage(ev, final, final.x, q["nodes_measured"],
+                                                                 q["dc_percent_measured"], final_seeds)
             node_record["base"] = {"bending_length_m": math.exp(final.x[0]), "bending_ratio": math.exp(final.x[1]),
                                    "uncertainty": unc,
                                    "quality": {k: v for k, v in q.items() if k != "sections_example"}}
             if accepted is not None:
                 _, final, ev_node, extra = accepted
-                q = quality(captures, final, floor=q.get("rms_floor"))
+                with clock.phase("quality"):
+                    q = quality(captures, final, floor=q.get("rms_floor"))
                 # c's spread and SE from the stage's own star (the base's objective is another model's);
                 # the ratio and axis are the base fit's, not re-searched
-                unc = {**unc, **parameter_uncertainty(ev_node.history, (True, False), seed=options.seed)}
+                with clock.phase("uncertainty"):
+                    unc = {**unc, **parameter_uncertainty(ev_node.history, (True, False), seed=options.seed)}
         else:
             node_record = {"enabled": True, "triggered": False, "nodes_measured": q["nodes_measured"],
                            "nodes_sim": q["nodes_sim"],
@@ -621,4 +750,5 @@ def fit_captures(captures: Sequence[dict], meta, sets=None, options: FitOptions 
         out["node_stage"] = node_record
         if node_evs:
             out["simulations_per_grid"]["node stage"] = sum(e.simulations for e in node_evs)
+    out["timing"] = _timing(clock, all_evs)
     return out

@@ -101,7 +101,7 @@ def run_node_stage(ev_base, base, x_base: np.ndarray, nodes_measured_mode: int, 
             break
         extra = {"shear_ratio": shear_ratio, **({"softening": softening} if softening else {})}
         ev = Evaluator(ev_base.captures, ev_base.levels_z_m, ev_base.meta, star_opts, axis_deg=ev_base.axis_deg,
-                       spacing=ev_base.grid_spacing, max_steps=ev_base.max_steps, extra=extra)
+                       spacing=ev_base.grid_spacing, max_steps=ev_base.max_steps, extra=extra, stage="node")
         evaluators.append(ev)
         x0 = np.array(x_base, dtype=float)
         x0[0] += math.log(factor)
@@ -122,7 +122,7 @@ def run_node_stage(ev_base, base, x_base: np.ndarray, nodes_measured_mode: int, 
             rows.append({**row, "simulations": ev.simulations, "accepted": False,
                          "reason": "the star's drapes miss the node count (no verification)"})
             continue
-        final = ev.evaluate([x], list(final_seeds))[0]
+        final = ev.evaluate([x], list(final_seeds), kind="verification")[0]
         ev.history.pop()  # verification seeds: kept out of the spread's regression, as in the base fit
         used += ev.simulations
         verdict = judge(base, final, nodes_measured_mode, dc_measured_mean)
