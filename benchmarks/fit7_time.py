@@ -11,6 +11,7 @@ load on this 2-core box; the JSON keeps the per-stage breakdown (the fit JSON's 
 
     python benchmarks/fit7_time.py OUT.json --fabrics 3 1 10 [--seed 1]      # pairs, one fabric at a time
     python benchmarks/fit7_time.py OUT.json --merge A.json B.json             # one file
+    python benchmarks/fit7_time.py OUT.json --table                           # the before/after table (Markdown)
 """
 
 from __future__ import annotations
@@ -62,7 +63,12 @@ def _summary(fit: dict) -> dict:
             "node_stage_base_bending_length_mm": (1000 * ns["base"]["bending_length_m"] if ns.get("base") else None),
             "stopped_early": fit["resolution"].get("stopped_early"),
             "fit_cpu_s": fit.get("cpu_seconds"), "timing_phases": fit["timing"]["phases"],
-            "timing_stages": fit["timing"]["stages"]}
+            "node_stage_candidates": [{k: v for k, v in c.items()} for c in ns.get("candidates", [])],
+            "node_stage_base_uncertainty": ((ns.get("base") or {}).get("uncertainty") or {}).get("bending_length_m"),
+            "node_stage_base_quality": {k: v for k, v in ((ns.get("base") or {}).get("quality") or {}).items()
+                                        if k in ("dc_percent_sim", "nodes_counts_sim", "rms_radial_mm", "objective")},
+            "timing_stages": fit["timing"]["stages"], "timing_batches": fit["timing"]["batches"],
+            "evaluations": fit["evaluations"]}
 
 
 def _start(path: Path, variant: str, seed: int, tmp: Path):
@@ -92,6 +98,40 @@ def run_pair(path: Path, seed: int) -> dict:
                 "pair_wall_s": time.perf_counter() - t0, **rows}
 
 
+def table(result: dict) -> str:
+    """Before and after of every run, side by side, and the per-stage CPU of each."""
+    lines = ["| run | variant | CPU s (load at start) | sims (per grid) | c (mm) | shear | DC sim (meas.) | nodes sim "
+             "(meas. mode) | rms best / seed avg (mm) | J (1e-6 m²) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    stages = ["| run | variant | stage | drapes (+ reused) | solver steps | solve CPU s | CPU s per drape |",
+              "|---|---|---|---|---|---|---|"]
+    for key, r in result["runs"].items():
+        for v in VARIANTS:
+            x = r.get(v, {})
+            if "error" in x or not x:
+                lines.append(f"| {key} | {v} | error: {x.get('error')} | | | | | | | |")
+                continue
+            grids = ", ".join(f"{k}: {n}" for k, n in x["simulations_per_grid"].items())
+            counts = " ".join(f"{k}:{n}" for k, n in x["nodes_counts_sim"].items())
+            lines.append(f"| {key} | {v} | {x['process_cpu_s']:.1f} ({r['load_average_at_start'][0]:.1f}) | "
+                         f"{x['simulations']} ({grids}) | {x['bending_length_mm']:.2f} | {x['shear_ratio']:g} | "
+                         f"{x['dc_sim']:.1f} ({x['dc_measured']:.1f}) | {counts} ({x['nodes_measured_mode']}) | "
+                         f"{x['rms_best_seed_mm']:.2f} / {x['rms_seed_mean_mm']:.2f} | {1e6 * x['objective_m2']:.0f} |")
+            ph = x["timing_phases"]
+            for name, st in x["timing_stages"].items():
+                per = st["solve_cpu_s_per_drape"]
+                stages.append(f"| {key} | {v} | {name} | {st['drapes']} (+{st['reused_flat_drops']}) | "
+                              f"{st['solver_steps']} | {st['solve_cpu_s']:.1f} | {per:.2f} |" if per is not None else
+                              f"| {key} | {v} | {name} | 0 (+{st['reused_flat_drops']}) | 0 | 0 | - |")
+            other = (x["fit_cpu_s"] - sum(st["solve_cpu_s"] + st["measure_cpu_s"] for st in x["timing_stages"].values())
+                     - sum(p["cpu_s"] for p in ph.values() if p is not ph.get("node stage")))
+            stages.append(f"| {key} | {v} | measuring sims / start / quality / uncertainty / rest (loading captures "
+                          f"and database, scoring) | "
+                          f"| | {sum(st['measure_cpu_s'] for st in x['timing_stages'].values()):.1f} / "
+                          f"{ph.get('start', {}).get('cpu_s', 0):.1f} / {ph.get('quality', {}).get('cpu_s', 0):.1f} / "
+                          f"{ph.get('uncertainty', {}).get('cpu_s', 0):.1f} / {other:.1f} | |")
+    return "\n".join(lines) + "\n\n" + "\n".join(stages) + "\n"
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--child":
@@ -101,8 +141,12 @@ def main(argv=None) -> int:
     ap.add_argument("--fabrics", type=int, nargs="*", default=[3])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--merge", nargs="*")
+    ap.add_argument("--table", action="store_true")
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.table:
+        sys.stdout.write(table(json.loads(out.read_text())))
+        return 0
     result = json.loads(out.read_text()) if out.exists() else {
         "command": "python benchmarks/fit7_time.py OUT --fabrics N... [--seed S] (each run: nice -n 5 /usr/bin/time -v "
                    "workbench fit fabric_NN.npz --json OUT --seed S, before and after side by side)",

@@ -78,3 +78,24 @@ def test_a_verification_at_a_star_point_takes_the_stars_flat_drops(captures):
     assert sum(b["drapes"] for b in ev.batches) == ev.simulations
     assert sum(b["solver_steps"] for b in ev.batches) == ev.steps
     assert all(b["solve_cpu_s"] >= 0 and b["measure_cpu_s"] >= 0 for b in ev.batches)
+
+
+def test_gain_rule_stops_only_where_the_gain_is_within_its_noise():
+    from sim.fitting.fit import gain_stop
+
+    h = np.array([0.08, 0.25])
+    rng = np.random.default_rng(2)
+    offsets = rng.random(24)
+    shift = rng.normal(0.0, 0.5, 24)
+    shift -= shift.mean()
+    vertex = np.array([0.4 * h[0], 0.0])
+    # captures that agree: the vertex's gain (0.16) is many SE: go on
+    sharp = _star_evaluations(lambda u: (u - 0.4) ** 2 + 1e-3 * rng.standard_normal(24) + offsets, h[0])
+    assert gain_stop(sharp, h, [0], vertex, 2.0, 3) is None
+    # captures whose optima scatter widely about the vertex: the same gain within 2 SE: stop, with the figures
+    noisy = _star_evaluations(lambda u: (u - 0.4 - 8 * shift) ** 2 + offsets, h[0])
+    stop = gain_stop(noisy, h, [0], vertex, 2.0, 3)
+    assert stop is not None and stop["predicted_gain_m2"] < 2.0 * stop["gain_se_m2"]
+    # switched off, or too few evaluations for the uncertainty's quadratic (a 2-D star of 5 points): go on
+    assert gain_stop(noisy, h, [0], vertex, 0.0, 3) is None
+    assert gain_stop(noisy, h, [0, 1], vertex, 2.0, 5) is None

@@ -92,9 +92,10 @@ class FitOptions:
     fine_max_simulations: int = 16
     # the fine stage stops after a bracketed round whose predicted gain is not significant: where the vertex's J,
     # interpolated capture by capture on the star's parabolas, improves on the star's best point by less than
-    # ``fine_stop_gain_se`` standard errors (over captures) of that paired difference, a further round cannot
-    # tell its candidates apart (docs/fitting.md, "Fit time"); 0 switches it off (every budgeted round runs)
-    fine_stop_gain_se: float = 1.0
+    # ``fine_stop_gain_se`` standard errors (over captures) of that paired difference, the next star (0.4 x as
+    # wide: its J differences ~0.16 x, their noise ~0.4 x) cannot tell its points apart (docs/fitting.md, "Fit
+    # time"); 2 SE is the node stage's test of a J change (node_stage.J_TOLERANCE_SE); 0 switches it off
+    fine_stop_gain_se: float = 2.0
     # a later flat drop of an (x, seed) already dropped from flat in the same stage (a verification at a star
     # point) is taken from the earlier drape, which it equals bit for bit; False re-simulates it
     reuse_flat_drops: bool = True
@@ -272,6 +273,8 @@ class Evaluator:
                              "candidates": len(xs), "seeds": len(seeds), "drapes": len(todo),
                              "reused_flat_drops": len(jobs) - len(todo),
                              "warm_started": sum(w is not None for w in starts), "solver_steps": self.steps - steps0,
+                             "drape_steps": [int(d.steps) for d in new],
+                             "unconverged": sum(not d.converged for d in new),
                              "solve_cpu_s": solve_cpu, "solve_wall_s": solve_wall,
                              "measure_cpu_s": measure_cpu,
                              "score_cpu_s": time.process_time() - cpu0 - solve_cpu - measure_cpu, **self.extra})
@@ -331,6 +334,20 @@ def predicted_gain(star: Sequence[Evaluation], h: np.ndarray, axes: Sequence[int
     return float(gain.mean()), float(gain.std(ddof=1) / math.sqrt(len(gain)))
 
 
+def gain_stop(star: Sequence[Evaluation], h: np.ndarray, axes: Sequence[int], x_new: np.ndarray,
+              stop_gain_se: float, n_evaluations: int) -> dict | None:
+    """The gain rule of :func:`optimise_star` after a bracketed round (``star``: its evaluations, ``x_new``: the
+    vertex): its figures where the predicted gain (:func:`predicted_gain`) is below ``stop_gain_se`` standard
+    errors and the ``n_evaluations`` made so far determine the local quadratic that the uncertainty needs (3 for
+    one fitted axis, 6 for two), else None (go on). ``stop_gain_se`` <= 0: never stop."""
+    if stop_gain_se <= 0 or n_evaluations < (3 if len(axes) == 1 else 6):
+        return None
+    gain, se = predicted_gain(star, h, axes, x_new)
+    if not (np.isfinite(gain) and np.isfinite(se)) or gain >= stop_gain_se * se:
+        return None
+    return {"predicted_gain_m2": gain, "gain_se_m2": se, "rule": f"predicted gain < {stop_gain_se:g} SE"}
+
+
 def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool], budget: int | None = None,
                   stop=None, stop_gain_se: float = 0.0) -> np.ndarray:
     """Batched coordinate-parabola search: per round one Warp launch simulates the star (centre and ±h along
@@ -363,21 +380,20 @@ def optimise_star(ev: Evaluator, x0: np.ndarray, active: Sequence[bool], budget:
             step, inside = _axis_step(values[1 + 2 * n], values[0], values[2 + 2 * n], h[i])
             new[i] += step
             bracketed &= inside
-        gain = predicted_gain(ev.history[-len(star):], h, axes, new) if stop_gain_se > 0 and bracketed else None
+        early = (gain_stop(ev.history[-len(star):], h, axes, new, stop_gain_se, len(ev.history))
+                 if bracketed and round_ + 1 < opts.rounds else None)
         x = new
         if opts.progress:
             sys.stderr.write(f"fit: round {round_ + 1}: c = {1000 * math.exp(x[0]):.2f} mm, "
                              f"ratio = {math.exp(x[1]):.3f}\n")
         if stop is not None and stop(x):
             break
-        needed = 3 if len(axes) == 1 else 6
-        if gain is not None and round_ + 1 < opts.rounds and len(ev.history) >= needed and gain[0] < stop_gain_se * gain[1]:
+        if early is not None:
             # the next, narrower star could not tell its points apart: the search ends at this vertex
-            ev.stopped_early = {"round": round_ + 1, "predicted_gain_m2": gain[0], "gain_se_m2": gain[1],
-                                "rule": f"predicted gain < {stop_gain_se:g} SE"}
+            ev.stopped_early = {"round": round_ + 1, **early}
             if opts.progress:
-                sys.stderr.write(f"fit: predicted gain {gain[0]:.2e} < {stop_gain_se:g} x SE {gain[1]:.2e} m²: "
-                                 "no further round\n")
+                sys.stderr.write(f"fit: predicted gain {early['predicted_gain_m2']:.2e} m² < {stop_gain_se:g} x its SE "
+                                 f"{early['gain_se_m2']:.2e}: no further round\n")
             break
         if not bracketed and extra < opts.max_extra_rounds:
             extra += 1
