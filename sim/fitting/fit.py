@@ -26,7 +26,9 @@ sequential Brent line search by measurement (``optimiser="brent"``).
 
 Resolution rule (:func:`fine_spacing_for`): where the search's c falls below 2 grid spacings the grid
 under-resolves the folds (at c/h ~ 1 the 6 mm grid drapes 5-6 DC points too high), so the remaining rounds
-and the verification run on a grid of 2/3 h, in a separate :class:`Evaluator` (docs/fitting.md).
+and the verification run on a grid of 2/3 h, in a separate :class:`Evaluator` (docs/fitting.md). There the search
+also ends after a bracketed round whose vertex is not predicted to gain significantly (:func:`gain_stop`: less
+than 2 standard errors over captures), since a 4 mm drape costs ~3 times a 6 mm one.
 
 Node-count stage (:mod:`sim.fitting.node_stage`): where the verified modal node count still misses the
 measured mode by more than one, a short ladder of lower shear stiffnesses (with softening) is tried, c
@@ -192,7 +194,9 @@ class Evaluator:
                  kind: str = "star") -> list[Evaluation]:
         """Score the candidates ``xs``, each draped with every seed, all in one launch. ``warm``: start each
         cloth from the nearest earlier drape of its seed (:meth:`warm_start_for`) instead of the flat sample.
-        ``kind`` labels the launch in :attr:`batches` (star or verification)."""
+        ``kind`` labels the launch in :attr:`batches` (star or verification). An (x, seed) this evaluator already
+        dropped from flat is taken from that drape instead of simulated again (``FitOptions.reuse_flat_drops``):
+        the same inputs drape bit for bit the same."""
         from scanner_io.meshio import mesh_from_arrays
         from sim.fitting.capture import measure_at_levels
         from sim.fitting.simulate import drape_candidates
