@@ -29,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_cpu_table import DATA, _time_field  # noqa: E402
 
 VARIANTS = {"before": {"reuse_flat_drops": False, "fine_stop_gain_se": 0.0}, "after": {}}
+# a probe, not a proposed default: the node stage with room for its third rung (run with --child budget30 fit ...)
+PROBES = {"budget30": {"node_max_simulations": 30}}
 
 
 def _child(variant: str, argv: list[str]) -> int:
@@ -40,7 +42,7 @@ def _child(variant: str, argv: list[str]) -> int:
     original = fit_module.fit_captures
 
     def fit_captures(captures, meta, sets=None, options=None, **kw):
-        return original(captures, meta, sets, dataclasses.replace(options, **VARIANTS[variant]), **kw)
+        return original(captures, meta, sets, dataclasses.replace(options, **{**VARIANTS, **PROBES}[variant]), **kw)
 
     fit_module.fit_captures = fit_captures
     return main(argv)
