@@ -30,6 +30,9 @@ from sim.discovery.response import SimSettings, measure_responses, refine_bendin
 from sim.discovery.select import MIN_GAIN, anisotropy_model, offset_model, select
 
 DEFAULT_BENDING_LENGTH_M = 0.02
+# an anisotropy verdict's ratio re-fitted on twins at the units' placements (sim.discovery.anisotropy_twins);
+# off: the ratio of the centred response curve, as up to the seed-2032 table
+TWIN_RATIO = True
 
 
 def base_bending_length(captures: Sequence[dict], levels_z_m: Sequence[float]) -> tuple[float, str]:
@@ -185,6 +188,21 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
         if verdict["cause"] not in ("none", "off_centre"):  # off_centre is judged model-free
             _add_note(verdict, "the base bending length stopped at its refinement bound: the base model does not fit "
                                "the fabric's mean radius, so a model-based cause is a rough estimate")
+    ratio_twins = None
+    if verdict["cause"] == "bending_anisotropy" and TWIN_RATIO and twins is not None:
+        from sim.discovery.anisotropy_twins import reestimate_ratio
+
+        # the centred response curve reads the ratio low (the captures' placements weaken their 2nd harmonic):
+        # the ratio fitted again on twins laid at the units' placements (docs/discovery.md "The anisotropy
+        # ratio's bias"); the verdict and the axis stay the selection's
+        ratio_twins = reestimate_ratio(sel, captures, groups, twins, bending_length_m, meta, levels, list(seeds),
+                                       settings)
+        simulations += ratio_twins["simulations"]
+        if ratio_twins["ratio"] is not None:
+            # copies: the candidate keeps the selection's (centred-curve) estimate
+            verdict["params"] = {**verdict["params"], "ratio": ratio_twins["ratio"]}
+            verdict["params_se"] = {**verdict.get("params_se", {}), "ratio": ratio_twins["ratio_se"]}
+        verdict["ratio_estimate"] = ratio_twins
     if verdict["cause"] == "bending_anisotropy":
         verdict["params"]["axis_from_declared_warp_deg"] = (verdict["params"]["axis_deg"] - warp + 90.0) % 180.0 - 90.0
     candidates = []
@@ -195,7 +213,11 @@ def discover_captures(captures: Sequence[dict], meta, bending_length_m: float | 
             # past the largest simulated reference the response curve is extrapolated linearly: say so
             x["extrapolated"] = bool(x["params"].get("ratio", 1.0) > largest_ratio)
         candidates.append(x)
-    if verdict["cause"] == "bending_anisotropy" and verdict["params"]["ratio"] > largest_ratio:
+    if ratio_twins is not None and ratio_twins["ratio"] is not None:
+        if ratio_twins["extrapolated"]:
+            _add_note(verdict, f"ratio beyond the largest twin reference ({max(ratio_twins['reference_ratios']):.3g}): "
+                               "the response is extrapolated there, so the ratio is a rough estimate")
+    elif verdict["cause"] == "bending_anisotropy" and verdict["params"]["ratio"] > largest_ratio:
         _add_note(verdict, f"ratio beyond the largest simulated reference ({largest_ratio:g}): the response curve is "
                            "extrapolated there, so the ratio is a rough estimate (the axis is not affected)")
     not_evaluated = [{"cause": c.name, "reason": c.not_evaluated_reason} for c in CAUSES.values() if not c.evaluated]

@@ -260,6 +260,9 @@ class Selection:
     verdict: dict
     repeatable: dict
     rule: dict = field(default_factory=dict)
+    # (M, L, 2) complex: the locked harmonics the locked causes were fitted on (c_2 corrected for the placement
+    # where placements are known): what a later re-estimate of a cause's parameter fits (pipeline)
+    material: np.ndarray | None = None
 
 
 def placement_candidate(w: np.ndarray, c: np.ndarray, offset: Model | None, e_base: np.ndarray,
@@ -468,4 +471,5 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         rule["none_needs"] = ("the base model within the noise: no significant held-out misfit of the mean radius "
                               "per level (profile.base_misfit_test, gain >= min_gain and p < the profile family's "
                               "per-test alpha); else `unexplained`")
-    return Selection(baseline, candidates, verdict, repeatable, rule)
+    return Selection(baseline, candidates, verdict, repeatable, rule,
+                     material=c_material if placements is not None else c)

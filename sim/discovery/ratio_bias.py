@@ -1,0 +1,191 @@
+"""The anisotropy ratio's low bias (issue 5, docs/discovery.md "The anisotropy ratio's bias"): recorder and checks.
+
+``--record DIR``: runs confusion-table cases (:func:`sim.discovery.confusion.run_case`) with the locked family's
+inputs recorded (:class:`sim.discovery.aniso_null.LockedRecorder`, the captures cut to harmonics 0-2), plus
+diagnostic drapes that tell where the ratio estimate's error comes from: the truth's ratio draped centred at
+the base bending length and at the truth's (same seeds as the responses), and the isotropic drape at the truth's
+bending length (their pair). Each case is pickled to DIR, so the analysis needs no simulation.
+
+Run: ``python -m sim.discovery.ratio_bias --record DIR --seed 2032 --design v2 --jobs 1,6,11``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pickle
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def diagnostic_drapes(truth, c_base: float, seeds, levels, settings) -> dict:
+    """c_2 profiles (L,) complex, axis along x, of the truth's ratio at ``c_base`` and at the truth's bending
+    length, each minus the isotropic drape of the same seed at the same bending length (mean over ``seeds``)."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.residuals import harmonic_stack
+    from sim.discovery.response import _paired_mean, base_params, simulate_captures
+
+    meta = SampleMeta(warp_angle_deg=truth.warp_angle_deg)
+    r = float(truth.params["ratio"])
+    sets = {"aniso_at_base": dataclasses.replace(base_params(c_base, meta), bending_ratio=r),
+            "iso_at_truth": base_params(truth.bending_length_m, meta),
+            "aniso_at_truth": dataclasses.replace(base_params(truth.bending_length_m, meta), bending_ratio=r),
+            "iso_at_base": base_params(c_base, meta)}
+    params = [p for p in sets.values() for _ in seeds]
+    caps = simulate_captures(params, [s for _ in sets for s in seeds], levels, meta, settings)
+    n = len(seeds)
+    g = {k: caps[i * n:(i + 1) * n] for i, k in enumerate(sets)}
+    return {"p2_true_ratio_at_base_c": _paired_mean(g["aniso_at_base"], g["iso_at_base"], 2),
+            "p2_true_ratio_at_true_c": _paired_mean(g["aniso_at_truth"], g["iso_at_truth"], 2),
+            # the mean radius (a0/2) per level: does the anisotropic drape's differ from the isotropic one's?
+            **{f"mean_radius_{k}": harmonic_stack([c for c in g[k] if c is not None], 2)[0].mean(axis=0) for k in g}}
+
+
+def record_case(index: int, seed: int, n_captures: int, spacing: float, design: str, diagnose: bool = True) -> dict:
+    from sim.discovery import confusion
+    from sim.discovery.aniso_null import LockedRecorder, compact_record
+    from sim.discovery.detectability import record_captures
+    from sim.discovery.response import SimSettings
+
+    t_cpu = time.process_time()
+    with record_captures() as caps, LockedRecorder() as locked:
+        row = confusion.run_case(index, seed, n_captures, spacing, generator_design=design)
+    row["cpu_seconds"] = time.process_time() - t_cpu
+    stratum, truth, _ = confusion.case_truth(index, seed, generator_design=design)
+    rec = compact_record({"spec": f"seed {seed} case {index}", "truth": truth.to_dict(), "verdict": row["verdict"],
+                          "captures": caps.returned, "locked": locked.record()})
+    rec["row"] = row
+    if diagnose and truth.cause == "bending_anisotropy":
+        t1 = time.process_time()
+        levels = [l["z_m"] for l in caps.returned[0]["levels"]]
+        rec["diagnostic"] = diagnostic_drapes(truth, row["base_bending_length_m"], [seed * 1000 + k for k in range(3)],
+                                              levels, SimSettings(spacing=spacing))
+        rec["diagnostic_cpu_seconds"] = time.process_time() - t1
+    return rec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--record", metavar="DIR", required=True)
+    ap.add_argument("--seed", type=int, default=2032)
+    ap.add_argument("--design", default="v2")
+    ap.add_argument("--captures", type=int, default=6)
+    ap.add_argument("--spacing", type=float, default=0.01)
+    ap.add_argument("--jobs", required=True, help="case indices, comma-separated")
+    ap.add_argument("--no-diagnose", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.record)
+    out.mkdir(parents=True, exist_ok=True)
+    for i in [int(x) for x in args.jobs.split(",") if x.strip()]:
+        rec = record_case(i, args.seed, args.captures, args.spacing, args.design, not args.no_diagnose)
+        (out / f"seed{args.seed}_case{i}.pkl").write_bytes(pickle.dumps(rec))
+        r = rec["row"]
+        sys.stderr.write(f"ratio_bias: case {i} {r['truth']['cause']} -> {r['verdict']} {json.dumps(r['params'])} "
+                         f"cpu {r['cpu_seconds']:.0f} s\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+def case_summary(rec: dict) -> dict:
+    """Where one recorded anisotropy case's ratio error comes from (no simulation): the material 2nd harmonic's
+    re-drape mean, turned to the truth's axis, against the centred drapes at the truth's ratio (at the base and
+    at the truth's bending length) and against the response curve interpolated there."""
+    from sim.discovery.aniso_null import material_c
+    from sim.discovery.response import interpolate_curve
+    from sim.discovery.select import anisotropy_model, locked_coefficients, offset_model
+
+    lk, truth, row = rec["locked"], rec["truth"], rec["row"]
+    c = locked_coefficients(rec["captures"])
+    off = offset_model(lk["offset_d"], lk["offset_p1"], lk["offset_p2"])
+    placement_sig = next(x for x in row["candidates"] if x["cause"] == "off_centre")["significant"]
+    cm = material_c(c, lk, placement_sig, off)[:, :, 1]  # (M, L): the material's c_2 per capture
+    turn = np.exp(2j * np.radians(truth["params"]["axis_deg"]))  # c_2 of an axis-A drape is P_2 e^{-2iA}
+    per = cm * turn
+    d = rec["diagnostic"]
+    t_true = float(np.log(truth["params"]["ratio"]))
+    p_interp = interpolate_curve(lk["aniso_t"], lk["aniso_p2"], t_true)
+
+    def amp(p):  # least-squares amplitude of the captures' mean on profile p, and its SE over captures
+        a = (np.conj(p)[None] * per).sum(axis=1).real / float(np.sum(np.abs(p) ** 2))
+        return float(a.mean()), float(a.std(ddof=1) / np.sqrt(len(a)))
+
+    model = anisotropy_model(lk["aniso_t"], lk["aniso_p2"])
+    return {"case": row["case"], "c_true_mm": 1000 * truth["bending_length_m"], "c_base_mm": 1000 * row["base_bending_length_m"],
+            "ratio_true": truth["params"]["ratio"], "ratio_fit": row["params"].get("ratio"),
+            "ratio_refit": model.fit(cm.mean(axis=0)[:, None].repeat(2, axis=1))["ratio"],
+            "amp_vs_true_ratio_true_c": amp(d["p2_true_ratio_at_true_c"]),
+            "amp_vs_true_ratio_base_c": amp(d["p2_true_ratio_at_base_c"]),
+            "amp_vs_interp_base_c": amp(p_interp),
+            "interp_over_sim_base_c": float((np.conj(d["p2_true_ratio_at_base_c"]) * p_interp).sum().real
+                                            / np.sum(np.abs(d["p2_true_ratio_at_base_c"]) ** 2)),
+            "placement_significant": bool(placement_sig),
+            "placement_rms_mm": float(np.sqrt(np.mean(np.abs(np.array([complex(*x[:2]) for x in
+                                                                        [cc["placement_offset_m"] for cc in rec["captures"]]])) ** 2)) * 1000),
+            "mean_radius_aniso_minus_iso_mm": (1000 * (d["mean_radius_aniso_at_truth"] - d["mean_radius_iso_at_truth"])).round(2).tolist()}
+
+
+def jitter_check(rec: dict, seed: int, spacing: float = 0.01, design: str = "v2") -> dict:
+    """Is the captures' 2nd harmonic smaller than the centred references' because of how they were laid? The
+    case's captures re-draped with their own seeds and laying angles but CENTRED (placement jitter removed),
+    and the isotropic drape of the same seeds (their pair): the captures against the first isolates the
+    placement jitter's effect (same seeds), the pair's difference against the reference seeds' response the
+    seed draw's."""
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery import confusion
+    from sim.discovery.response import SimSettings, _paired_mean, simulate_captures
+    from sim.discovery.select import locked_coefficients
+    from sim.discovery.synthetic import Truth, capture_params
+
+    truth = Truth(**rec["truth"])
+    _, _, sample_seed = confusion.case_truth(rec["row"]["case"], seed, generator_design=design)
+    meta = SampleMeta(warp_angle_deg=truth.warp_angle_deg)
+    m = len(rec["captures"])
+    caps_params = capture_params(truth, m, np.random.default_rng(sample_seed), meta)
+    seeds = (truth.seeds * m)[:m]
+    centred = [dataclasses.replace(p, offset_x=0.0, offset_y=0.0) for p in caps_params]
+    iso = [dataclasses.replace(p, bending_ratio=1.0) for p in centred]
+    levels = [l["z_m"] for l in rec["captures"][0]["levels"]]
+    out = simulate_captures(centred + iso, seeds + seeds, levels, meta, SimSettings(spacing=spacing))
+    turn = np.exp(2j * np.radians(truth.params["axis_deg"]))
+    c_caps = locked_coefficients(rec["captures"])[:, :, 1].mean(axis=0) * turn
+    c_centred = locked_coefficients([x for x in out[:m] if x is not None])[:, :, 1].mean(axis=0) * turn
+    p2_capture_seeds = _paired_mean(out[:m], out[m:], 2) * turn
+    ref = rec["diagnostic"]["p2_true_ratio_at_true_c"]
+    a = lambda x, p: float((np.conj(p) * x).sum().real / np.sum(np.abs(p) ** 2))
+    return {"case": rec["row"]["case"], "captures_over_centred_same_seeds": a(c_caps, c_centred),
+            "centred_capture_seeds_over_reference_seeds": a(p2_capture_seeds, ref),
+            "captures_over_reference_seeds": a(c_caps, ref),
+            "c2_captures_mm": np.round(1000 * np.abs(c_caps), 2).tolist(),
+            "c2_centred_mm": np.round(1000 * np.abs(c_centred), 2).tolist(),
+            "p2_capture_seeds_mm": np.round(1000 * np.abs(p2_capture_seeds), 2).tolist(),
+            "p2_reference_seeds_mm": np.round(1000 * np.abs(ref), 2).tolist()}
+
+
+def twin_estimate_on_record(rec: dict, seed: int, spacing: float = 0.01) -> dict:
+    """:func:`sim.discovery.anisotropy_twins.reestimate_ratio` on a recorded case (its selection rebuilt from
+    the record: the material c_2, the verdict's ratio and axis; units = captures, twins at their placements)."""
+    from types import SimpleNamespace
+
+    from scanner_io.meshio import SampleMeta
+    from sim.discovery.aniso_null import material_c
+    from sim.discovery.anisotropy_twins import reestimate_ratio
+    from sim.discovery.response import SimSettings
+    from sim.discovery.select import locked_coefficients, offset_model
+
+    lk, row = rec["locked"], rec["row"]
+    c = locked_coefficients(rec["captures"])
+    off = offset_model(lk["offset_d"], lk["offset_p1"], lk["offset_p2"])
+    sig = next(x for x in row["candidates"] if x["cause"] == "off_centre")["significant"]
+    sel = SimpleNamespace(verdict={"params": row["params"]}, material=material_c(c, lk, sig, off))
+    twins = np.array([complex(*cc["placement_offset_m"][:2]) for cc in rec["captures"]])
+    levels = [l["z_m"] for l in rec["captures"][0]["levels"]]
+    return reestimate_ratio(sel, rec["captures"], lk["groups"], twins, row["base_bending_length_m"],
+                            SampleMeta(warp_angle_deg=rec["truth"]["warp_angle_deg"]), levels,
+                            [seed * 1000 + k for k in range(3)], SimSettings(spacing=spacing))
