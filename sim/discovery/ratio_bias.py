@@ -6,7 +6,13 @@ diagnostic drapes that tell where the ratio estimate's error comes from: the tru
 the base bending length and at the truth's (same seeds as the responses), and the isotropic drape at the truth's
 bending length (their pair). Each case is pickled to DIR, so the analysis needs no simulation.
 
-Run: ``python -m sim.discovery.ratio_bias --record DIR --seed 2032 --design v2 --jobs 1,6,11``.
+``--table OUT.json OUT.md``: the before/after table from ``--before`` (a confusion table, the centred-curve
+ratios), ``--after`` (confusion JSONs run with the twin re-estimate, the anisotropy cases and the ``none``
+cases) and ``--diagnose DIR`` (the records: :func:`case_summary` without simulation and :func:`jitter_check`,
+12 drapes per case).
+
+Run: ``python -m sim.discovery.ratio_bias --record DIR --seed 2032 --design v2 --jobs 1,6,11`` and
+``python -m sim.discovery.ratio_bias --table OUT.json OUT.md --before T.json --after A.json N.json --diagnose DIR``.
 """
 
 from __future__ import annotations
@@ -70,14 +76,22 @@ def record_case(index: int, seed: int, n_captures: int, spacing: float, design: 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--record", metavar="DIR", required=True)
+    ap.add_argument("--record", metavar="DIR")
+    ap.add_argument("--table", nargs=2, metavar=("OUT_JSON", "OUT_MD"))
+    ap.add_argument("--before")
+    ap.add_argument("--after", nargs="+", default=[])
+    ap.add_argument("--diagnose", metavar="DIR")
     ap.add_argument("--seed", type=int, default=2032)
     ap.add_argument("--design", default="v2")
     ap.add_argument("--captures", type=int, default=6)
     ap.add_argument("--spacing", type=float, default=0.01)
-    ap.add_argument("--jobs", required=True, help="case indices, comma-separated")
+    ap.add_argument("--jobs", help="case indices, comma-separated")
     ap.add_argument("--no-diagnose", action="store_true")
     args = ap.parse_args(argv)
+    if args.table:
+        return write_table(args)
+    if not (args.record and args.jobs):
+        ap.error("give --record DIR --jobs I,J,... or --table OUT.json OUT.md")
     out = Path(args.record)
     out.mkdir(parents=True, exist_ok=True)
     for i in [int(x) for x in args.jobs.split(",") if x.strip()]:
@@ -87,10 +101,6 @@ def main(argv=None) -> int:
         sys.stderr.write(f"ratio_bias: case {i} {r['truth']['cause']} -> {r['verdict']} {json.dumps(r['params'])} "
                          f"cpu {r['cpu_seconds']:.0f} s\n")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 def case_summary(rec: dict) -> dict:
@@ -189,3 +199,87 @@ def twin_estimate_on_record(rec: dict, seed: int, spacing: float = 0.01) -> dict
     return reestimate_ratio(sel, rec["captures"], lk["groups"], twins, row["base_bending_length_m"],
                             SampleMeta(warp_angle_deg=rec["truth"]["warp_angle_deg"]), levels,
                             [seed * 1000 + k for k in range(3)], SimSettings(spacing=spacing))
+
+
+def write_table(args) -> int:
+    from scanner_io.atomic import atomic_write_text
+
+    before = {r["case"]: r for r in json.loads(Path(args.before).read_text())["rows"]}
+    after = {r["case"]: r for f in args.after for r in json.loads(Path(f).read_text())["rows"]}
+    diag = {}
+    if args.diagnose:
+        for f in sorted(Path(args.diagnose).glob("*.pkl")):
+            rec = pickle.loads(f.read_bytes())
+            if "diagnostic" in rec:
+                diag[rec["row"]["case"]] = {**case_summary(rec), **jitter_check(rec, args.seed, args.spacing, args.design)}
+    rows = []
+    for k in sorted(after):
+        a, b = after[k], before.get(k, {})
+        t = a["truth"]
+        row = {"case": k, "truth": t["cause"], "c_true_mm": 1000 * t["bending_length_m"],
+               "c_base_mm": 1000 * a["base_bending_length_m"], "verdict_before": b.get("verdict"),
+               "verdict_after": a["verdict"], "cpu_seconds_before": b.get("cpu_seconds"),
+               "cpu_seconds_after": a.get("cpu_seconds")}
+        if t["cause"] == "bending_anisotropy":
+            row.update(ratio_true=t["params"]["ratio"], ratio_before=b.get("params", {}).get("ratio"),
+                       ratio_after=a["params"].get("ratio"), axis_error_before_deg=b.get("axis_error_deg"),
+                       axis_error_after_deg=a.get("axis_error_deg"), ratio_error_before=b.get("ratio_error"),
+                       ratio_error_after=a.get("ratio_error"))
+            if k in diag:
+                d = diag[k]
+                row.update(captures_over_centred=d["captures_over_centred_same_seeds"],
+                           capture_seeds_over_reference_seeds=d["centred_capture_seeds_over_reference_seeds"],
+                           interpolated_over_simulated=d["interp_over_sim_base_c"],
+                           placement_rms_mm=d["placement_rms_mm"],
+                           mean_radius_aniso_minus_iso_mm=d["mean_radius_aniso_minus_iso_mm"])
+        rows.append(row)
+    an = [r for r in rows if r["truth"] == "bending_anisotropy" and r.get("ratio_error_after") is not None]
+    med = lambda xs: float(np.median(xs)) if xs else None
+    summ = {"anisotropy_cases": len(an),
+            "ratio_error_before_median": med([r["ratio_error_before"] for r in an]),
+            "ratio_error_after_median": med([r["ratio_error_after"] for r in an]),
+            "ratio_error_before_max_abs": max((abs(r["ratio_error_before"]) for r in an), default=None),
+            "ratio_error_after_max_abs": max((abs(r["ratio_error_after"]) for r in an), default=None),
+            "verdicts_changed": [r["case"] for r in rows if r["verdict_before"] != r["verdict_after"]],
+            "none_cases": sum(r["truth"] == "none" for r in rows),
+            "none_cases_not_none_after": [r["case"] for r in rows if r["truth"] == "none" and r["verdict_after"] != "none"]}
+    atomic_write_text(Path(args.table[0]), json.dumps({"seed": args.seed, "summary": summ, "rows": rows}, indent=1,
+                                                      default=str))
+    f = lambda x, fmt="%.2f": "-" if x is None else fmt % x
+    lines = ["# The anisotropy ratio's low bias: centred curve (before) against twins at the placements (after)", "",
+             f"Seed-{args.seed} table (design {args.design}, 6 captures, 10 mm), the 8 anisotropy and 8 `none` cases. "
+             "Before: the committed table (`discover_confusion.json`, centred response curve). After: the same cases "
+             "rerun with `pipeline.TWIN_RATIO` (the ratio re-fitted on anisotropic twins at the captures' measured "
+             "placements, axis kept). Generated by `python -m sim.discovery.ratio_bias --table ...`.", "",
+             "| case | c true / base mm | ratio true | before | error | after | error | axis err before / after deg | "
+             "captures / centred c_2 | capture / ref seeds | interp / sim | placements rms mm | cpu s before / after |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in an:
+        lines.append(f"| {r['case']} | {r['c_true_mm']:.1f} / {r['c_base_mm']:.1f} | {r['ratio_true']:.2f} | "
+                     f"{f(r['ratio_before'])} | {100 * r['ratio_error_before']:+.1f} % | {f(r['ratio_after'])} | "
+                     f"{100 * r['ratio_error_after']:+.1f} % | {f(r['axis_error_before_deg'], '%+.1f')} / "
+                     f"{f(r['axis_error_after_deg'], '%+.1f')} | {f(r.get('captures_over_centred'), '%.3f')} | "
+                     f"{f(r.get('capture_seeds_over_reference_seeds'), '%.3f')} | "
+                     f"{f(r.get('interpolated_over_simulated'), '%.3f')} | {f(r.get('placement_rms_mm'))} | "
+                     f"{f(r['cpu_seconds_before'], '%.0f')} / {f(r['cpu_seconds_after'], '%.0f')} |")
+    lines += ["", f"Ratio error median {100 * summ['ratio_error_before_median']:+.1f} % before, "
+              f"{100 * summ['ratio_error_after_median']:+.1f} % after; largest |error| "
+              f"{100 * summ['ratio_error_before_max_abs']:.1f} % before, {100 * summ['ratio_error_after_max_abs']:.1f} % after.",
+              "", "Columns of the diagnosis (amplitudes: least-squares amplitude of one 2nd-harmonic profile on another, "
+              "turned to the truth's axis): `captures / centred c_2`, the captures against the same drapes (seeds, laying "
+              "angles) re-draped centred (the placement jitter's effect); `capture / ref seeds`, the truth's centred "
+              "response with the captures' seeds against the reference seeds' (the seed draw); `interp / sim`, the "
+              "centred curve interpolated at the true ratio against a drape simulated there (the interpolation).", "",
+              "| case | truth | verdict before | verdict after | cpu s before / after |", "|---|---|---|---|---|"]
+    for r in rows:
+        if r["truth"] == "none":
+            lines.append(f"| {r['case']} | none | {r['verdict_before']} | {r['verdict_after']} | "
+                         f"{f(r['cpu_seconds_before'], '%.0f')} / {f(r['cpu_seconds_after'], '%.0f')} |")
+    lines += ["", f"Verdicts changed: {summ['verdicts_changed'] or 'none'}; `none` cases named a cause after: "
+              f"{summ['none_cases_not_none_after'] or 'none'} (of {summ['none_cases']})."]
+    atomic_write_text(Path(args.table[1]), "\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
