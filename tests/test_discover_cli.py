@@ -62,6 +62,10 @@ def test_discover_names_a_hidden_anisotropy(tmp_path, cli):
     assert v["cause"] == truth.cause
     d = (v["params"]["axis_deg"] - truth.params["axis_deg"] + 90) % 180 - 90
     assert abs(d) < 15
+    # the ratio re-fitted on twins at the captures' placements (anisotropy_twins); the candidate keeps the first
+    an = next(c for c in result["candidates"] if c["cause"] == "bending_anisotropy")
+    assert v["ratio_estimate"]["first_estimate_ratio"] == pytest.approx(an["params"]["ratio"])
+    assert abs(v["params"]["ratio"] / truth.params["ratio"] - 1) < 0.2
     assert v["gain"] > 0
     assert (tmp_path / "report" / "index.html").is_file() and (tmp_path / "report" / "spectrum.png").is_file()
 

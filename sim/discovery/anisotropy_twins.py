@@ -33,6 +33,15 @@ TWIN_T_FACTORS = (0.85, 1.4)
 MAX_TWIN_RATIO = 8.0  # the largest reference ratio simulated (well inside the stencils' limit of 13.9)
 
 
+def unit_seed(seeds: Sequence[int], u: int) -> int:
+    """Unit ``u``'s drape seed: ``seeds[u]`` for the first units, then new ones. A seed of its own per unit, not
+    the profile twins' ``seeds[u % len(seeds)]``: each unit's pair is then another node arrangement, and the
+    local response averages over as many as there are units (at soft c a drape's 2nd harmonic varies
+    several-fold with its node arrangement, which the pairing cancels only in part)."""
+    n = len(seeds)
+    return int(seeds[u % n]) + 104729 * (u // n)
+
+
 def twin_parameter_sets(base, placements: Sequence[complex], axis_deg: float, ratios: Sequence[float]) -> list:
     """ClothParams, unit-major: for each placement the isotropic twin with its grid at ``axis_deg``, then the
     anisotropic twins at ``ratios`` (warp at ``axis_deg``; the grid follows the warp, builder.parameter_row)."""
@@ -112,7 +121,7 @@ def reestimate_ratio(selection, captures: Sequence[dict], groups, placements: np
     fold_sets = folds(len(captures), groups)
     params = twin_parameter_sets(base_params(bending_length_m, meta), list(placements), axis, np.exp(t_ref))
     n_var = 1 + len(t_ref)
-    drape_seeds = [seeds[u % len(seeds)] for u in range(len(placements)) for _ in range(n_var)]
+    drape_seeds = [unit_seed(seeds, u) for u in range(len(placements)) for _ in range(n_var)]
     caps = simulate_captures(params, drape_seeds, levels, meta, settings)
     c2 = np.full((len(placements), n_var, len(levels)), np.nan, dtype=complex)
     for i, cap in enumerate(caps):
