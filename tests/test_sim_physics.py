@@ -12,16 +12,21 @@ from sim.params import ClothParams
 from sim.solver import solve
 
 
-def _cantilever_c(params: ClothParams, length: float, spacing: float, width: float = 0.012) -> float:
-    model, init = build_strip_model([params], length, width, spacing)
+def _cantilever_c(params: ClothParams, length: float, spacing: float, width: float = 0.012,
+                  clamp_frac: float | None = None) -> float:
+    """Bending length of a cantilever strip from its tip drop. ``clamp_frac``: the clamp line at that many
+    spacings between two nodes (the drape's sub-cell clamp, build_strip_model's clamp_line); None: two whole
+    columns held."""
+    clamp = {} if clamp_frac is None else {"clamp_line": clamp_frac * spacing}
+    model, init = build_strip_model([params], length, width, spacing, **clamp)
     res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
     assert res.converged[0]
     g = model.grid
     pos = res.positions[0].reshape(g.ny, g.nx, 3)
     last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
     tip = last + 0.5 * (last - before)  # the tip cell's edge, half a spacing beyond the last node
-    drop = -tip[2]
-    return elastica.bending_length_from_tip(strip_free_length(g), drop)
+    free = strip_free_length(g) if clamp_frac is None else strip_free_length(g, 3) - clamp_frac * spacing
+    return elastica.bending_length_from_tip(free, -tip[2])
 
 
 def test_elastica_reference_matches_peirce_classic_angle():
@@ -62,14 +67,7 @@ def test_cantilever_clamped_between_grid_nodes(frac):
     # line itself, wherever it falls between two nodes (with unit weights these two cases are off by -10 %
     # and -7 % in the bending length)
     h, c = 0.004, 0.02
-    model, init = build_strip_model([ClothParams.from_bending_length(c)], 0.04, 0.012, h, clamp_line=frac * h)
-    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
-    assert res.converged[0]
-    g = model.grid
-    pos = res.positions[0].reshape(g.ny, g.nx, 3)
-    last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
-    tip = last + 0.5 * (last - before)
-    c_sim = elastica.bending_length_from_tip(strip_free_length(g, 3) - frac * h, -tip[2])
+    c_sim = _cantilever_c(ClothParams.from_bending_length(c), 0.04, h, clamp_frac=frac)
     assert abs(c_sim / c - 1) < 0.015, f"clamp at {frac:+} h: bending length {c_sim * 1e3:.2f} mm vs {c * 1e3:.0f} mm"
 
 

@@ -20,29 +20,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim import elastica
-from sim.builder import build_strip_model, strip_free_length
 from sim.params import ClothParams
-from sim.solver import solve
 from tests.test_sim_physics import _cantilever_c
 
 # the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): the midpoints of
 # four equal parts of the cell, a uniform quadrature of where a clamp can fall (-0.125 lies in the sliver
 # f in (-1/6, 0) where the clamp hinge's weight h / (h/2 - s) is capped at 6)
 CLAMP_POSITIONS = (-0.375, -0.125, 0.125, 0.375)
-
-
-def clamp_line_cantilever_c(params: ClothParams, length: float, spacing: float, frac: float,
-                            width: float = 0.012) -> float:
-    """Bending length of a strip clamped for x < frac * spacing with the drape's clamp discretisation."""
-    model, init = build_strip_model([params], length, width, spacing, clamp_line=frac * spacing)
-    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
-    assert res.converged[0]
-    g = model.grid
-    pos = res.positions[0].reshape(g.ny, g.nx, 3)
-    last, before = pos[:, -1].mean(axis=0), pos[:, -2].mean(axis=0)
-    tip = last + 0.5 * (last - before)  # the tip cell's edge, half a spacing beyond the last node
-    return elastica.bending_length_from_tip(strip_free_length(g, 3) - frac * spacing, -tip[2])
 
 
 def assert_membrane_free_and_accurate(**model):
@@ -57,7 +41,7 @@ def assert_membrane_free_and_accurate(**model):
     assert stiff == pytest.approx(soft, rel=0.005)
     # the 3 % goal at c/h = 2, averaged over where the clamp falls between nodes (as the drape's circle samples it)
     p = ClothParams.from_bending_length(c, stretch_stiffness=15.0, shear_stiffness=7.5, **model)
-    errors = [clamp_line_cantilever_c(p, 2 * c, h, f) / c - 1 for f in CLAMP_POSITIONS]
+    errors = [_cantilever_c(p, 2 * c, h, clamp_frac=f) / c - 1 for f in CLAMP_POSITIONS]
     assert abs(np.mean(errors)) < 0.03, errors
     # and at fixed c the error falls as h^2: halving h leaves below 0.35 of it (a quarter for O(h^2), a half
     # for O(h); 0.35 lies between), unless it is already at the strips' noise (0.25 %)
