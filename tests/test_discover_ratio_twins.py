@@ -61,10 +61,10 @@ def test_unit_responses_turn_the_pairs_difference_to_the_axis_frame():
     np.testing.assert_allclose(out[0, 0], [3e-3, 5e-3], atol=1e-12)
 
 
-def test_reestimate_on_off_centre_anisotropic_captures_recovers_the_ratio_from_a_low_first_estimate():
+@pytest.fixture(scope="module")
+def off_centre_anisotropic_case():
     """Simulated: a stiff anisotropic fabric (c 35 mm, ratio 2.2 at 30 deg) laid 1.5 mm off centre in four
-    directions. The first estimate is 1.9 (low, as the centred curve reads it); the twins at the captures'
-    placements, with the captures' seeds, bring it back within the interpolation error."""
+    directions, with the material's c_2 known exactly (the captures' minus their isotropic pairs')."""
     import dataclasses
 
     from scanner_io.meshio import SampleMeta
@@ -87,11 +87,37 @@ def test_reestimate_on_off_centre_anisotropic_captures_recovers_the_ratio_from_a
     for k, w in enumerate(placements):
         caps[k]["placement_offset_m"] = [w.real, w.imag]
     c2 = locked_coefficients(caps)[:, :, 1]
-    # the material's c_2: the captures' with the placement's own removed (here exactly, by the isotropic pair)
     material = np.stack([np.zeros((4, len(levels))), c2[:4] - c2[4:]], axis=2)
-    sel = SimpleNamespace(verdict={"params": {"ratio": 1.9, "axis_deg": axis}}, material=material)
-    est = reestimate_ratio(sel, caps[:4], None, np.array(placements), c, meta, levels, seeds, settings)
-    assert est["simulations"] == 12 and est["units"] == 4
-    assert est["reference_ratios"][0] < ratio < est["reference_ratios"][1]
-    assert est["ratio"] == pytest.approx(ratio, rel=0.04), est["ratio"]
+    return SimpleNamespace(caps=caps[:4], placements=np.array(placements), c=c, ratio=ratio, axis=axis, meta=meta,
+                           levels=levels, seeds=seeds, settings=settings, material=material)
+
+
+def _reestimate(case, first_ratio):
+    sel = SimpleNamespace(verdict={"params": {"ratio": first_ratio, "axis_deg": case.axis}}, material=case.material)
+    return reestimate_ratio(sel, case.caps, None, case.placements, case.c, case.meta, case.levels, case.seeds,
+                            case.settings)
+
+
+def test_reestimate_on_off_centre_anisotropic_captures_recovers_the_ratio_from_a_low_first_estimate(
+        off_centre_anisotropic_case):
+    """The first estimate is 1.9 (low, as the centred curve reads it); the twins at the captures' placements,
+    with the captures' seeds, bring it back within the interpolation error in one pass."""
+    case = off_centre_anisotropic_case
+    est = _reestimate(case, 1.9)
+    assert est["simulations"] == 12 and est["units"] == 4 and len(est["passes"]) == 1
+    assert est["reference_ratios"][0] < case.ratio < est["reference_ratios"][1]
+    assert est["ratio"] == pytest.approx(case.ratio, rel=0.04), est["ratio"]
     assert est["ratio"] > 2.05  # it moved off the low first estimate
+
+
+def test_reestimate_simulates_a_second_bracket_when_the_first_fit_is_extrapolated(off_centre_anisotropic_case):
+    """A first estimate far below the truth (1.4 against 2.2) puts the fit beyond the larger reference (1.6): the
+    second pass's references bracket the truth and its fit is within the interpolation error."""
+    case = off_centre_anisotropic_case
+    est = _reestimate(case, 1.4)
+    first, second = est["passes"]
+    assert first["extrapolated"] and first["ratio"] > first["reference_ratios"][1]
+    assert est["simulations"] == 24 and est["reference_ratios"] == second["reference_ratios"]
+    assert second["reference_ratios"][0] < case.ratio < second["reference_ratios"][1]
+    assert not est["extrapolated"]
+    assert est["ratio"] == pytest.approx(case.ratio, rel=0.04), (first, second)

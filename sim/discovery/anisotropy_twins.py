@@ -31,6 +31,9 @@ from scipy.optimize import minimize_scalar
 # further up than down
 TWIN_T_FACTORS = (0.85, 1.4)
 MAX_TWIN_RATIO = 8.0  # the largest reference ratio simulated (well inside the stencils' limit of 13.9)
+# a fit beyond the larger reference reads an extrapolated response (fabric 10: 1.52 against references up to
+# 1.33): one more pass of twins bracketing that estimate
+TWIN_PASSES = 2
 
 
 def unit_seed(seeds: Sequence[int], u: int) -> int:
@@ -107,7 +110,11 @@ def twin_ratio_estimate(material_c2: np.ndarray, fold_sets: Sequence[np.ndarray]
 def reestimate_ratio(selection, captures: Sequence[dict], groups, placements: np.ndarray, bending_length_m: float,
                      meta, levels, seeds: Sequence[int], settings) -> dict:
     """Simulate the twins around the selection's anisotropy verdict and re-fit its ratio (axis kept); returns
-    :func:`twin_ratio_estimate`'s dict plus the first estimate, the drapes simulated and their CPU time."""
+    :func:`twin_ratio_estimate`'s dict plus the first estimate, the drapes simulated and their CPU time.
+
+    Where the fit lands beyond the larger reference (the response extrapolated), the twins are simulated once
+    more around that estimate, up to :data:`TWIN_PASSES` passes; ``passes`` lists each pass's references and
+    ratio, and ``extrapolated`` is the last pass's."""
     import time
 
     from sim.discovery.response import base_params, simulate_captures
@@ -116,19 +123,29 @@ def reestimate_ratio(selection, captures: Sequence[dict], groups, placements: np
     t0 = time.process_time()
     v = selection.verdict
     r0, axis = float(v["params"]["ratio"]), float(v["params"]["axis_deg"])
-    t0_ln = max(math.log(r0), 0.02)
-    t_ref = np.array([min(f * t0_ln, math.log(MAX_TWIN_RATIO)) for f in TWIN_T_FACTORS])
     fold_sets = folds(len(captures), groups)
-    params = twin_parameter_sets(base_params(bending_length_m, meta), list(placements), axis, np.exp(t_ref))
-    n_var = 1 + len(t_ref)
+    base = base_params(bending_length_m, meta)
+    n_var = 1 + len(TWIN_T_FACTORS)
     drape_seeds = [unit_seed(seeds, u) for u in range(len(placements)) for _ in range(n_var)]
-    caps = simulate_captures(params, drape_seeds, levels, meta, settings)
-    c2 = np.full((len(placements), n_var, len(levels)), np.nan, dtype=complex)
-    for i, cap in enumerate(caps):
-        if cap is not None:
-            c2[i // n_var, i % n_var] = locked_coefficients([cap])[0, :, 1]
-    est = twin_ratio_estimate(selection.material[:, :, 1], fold_sets, unit_responses(c2, axis), t_ref, axis)
-    return {**est, "first_estimate_ratio": r0, "axis_deg": axis, "simulations": len(params),
+    passes, simulations, centre = [], 0, r0
+    for _ in range(TWIN_PASSES):
+        t_centre = max(math.log(centre), 0.02)
+        t_ref = np.array([min(f * t_centre, math.log(MAX_TWIN_RATIO)) for f in TWIN_T_FACTORS])
+        params = twin_parameter_sets(base, list(placements), axis, np.exp(t_ref))
+        caps = simulate_captures(params, drape_seeds, levels, meta, settings)
+        simulations += len(params)
+        c2 = np.full((len(placements), n_var, len(levels)), np.nan, dtype=complex)
+        for i, cap in enumerate(caps):
+            if cap is not None:
+                c2[i // n_var, i % n_var] = locked_coefficients([cap])[0, :, 1]
+        est = twin_ratio_estimate(selection.material[:, :, 1], fold_sets, unit_responses(c2, axis), t_ref, axis)
+        passes.append({"reference_ratios": np.exp(t_ref).tolist(), "ratio": est["ratio"],
+                       "extrapolated": est.get("extrapolated", False)})
+        # a new bracket only helps where the last one was extrapolated and the references can still grow
+        if est["ratio"] is None or not est["extrapolated"] or t_ref[-1] >= math.log(MAX_TWIN_RATIO) - 1e-9:
+            break
+        centre = est["ratio"]
+    return {**est, "first_estimate_ratio": r0, "axis_deg": axis, "simulations": simulations, "passes": passes,
             "cpu_seconds": time.process_time() - t0,
             "method": "anisotropic twins at the held-out units' measured placements (axis kept), paired with "
                       "isotropic twins of the same grid angle, seed and placement"}
