@@ -3,6 +3,7 @@ positions (with the seeded symmetry-breaking perturbation). numpy only."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -91,7 +92,7 @@ def stable_dt(p: ClothParams, h: float, mass: float | None = None,
 
     ``row_bounds``: the largest Gershgorin row sum of the x-line, y-line and twist stencils over the moving nodes
     (:func:`bending_row_bounds`, each at least the interior's 16) where the clamp weights exceed the interior's
-    (``clamp_order`` 2); None: 16 for each, the shipped bound.
+    (``clamp_order`` 2 and 3); None: 16 for each, the shipped bound.
     """
     cx, cy, ct = p.stencil_weights()
     if row_bounds is None:
@@ -144,13 +145,42 @@ CLAMP_WEIGHT_RANGE = (0.5, 6.0)  # clamp-line triplet weights; 6 keeps the stabl
 CLAMP2_HOLD = 0.4  # clamp_order 2: a node is held when it lies within 0.4 h beyond the clamp (see clamp2_weights)
 CLAMP2_HINGE_RANGE = (0.5, 12.5)  # clamp_order 2: the clamp hinge's weight 2/e^2 for e in [0.4, 2]
 CLAMP2_FIRST_RANGE = (1.0, 4.0 / 3.0)  # clamp_order 2: the first free node's hinge 2/(1 + 2e - e^2) >= 1 at gamma 0
-# (a gamma > 0 needs a lower end below 1: c_F = 0.94 at e = 1 for gamma = 1/16)
-# clamp_order 2's gamma (clamp2_weights): 0 = exact for constant curvature (adopted for order 2); the measured variant
-# gamma = 1/16 with CLAMP2_HOLD = 0.5 is in docs/simulator.md ("A second-order clamp"), not used by default
+# clamp_order 2's gamma (clamp2_weights): 0 = exact for constant curvature
 CLAMP2_GAMMA = 0.0
 
 
-def clamp2_weights(e: np.ndarray, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+@dataclasses.dataclass(frozen=True)
+class Clamp2Rule:
+    """One member of the second-order clamp family (:func:`clamp2_weights`): its gamma, the held set (a node is held
+    within ``hold`` h beyond the clamp) and the clip ranges of the clamp hinge's and the first free node's weights."""
+
+    gamma: float
+    hold: float
+    hinge_range: tuple[float, float]
+    first_range: tuple[float, float]
+
+
+def clamp2_rule(order: int) -> Clamp2Rule:
+    """The rule of ClothParams.clamp_order ``order`` (2 or 3). Order 2 reads the CLAMP2_* constants (so the
+    session-6 studies that patched them still work); order 3 is the balanced variant measured in session 6:
+    gamma = 1/16 with the held set 0.5 h, so that c_H = 1/(e^2/2 - 1/16) reaches 16 at e = 0.5 and c_F
+    = 2/(1 + 2e - e^2 + 1/8) lies in [0.94, 1.07] for e in [0.5, 1.5) (docs/simulator.md, "The balanced
+    second-order clamp")."""
+    if order == 2:
+        return Clamp2Rule(CLAMP2_GAMMA, CLAMP2_HOLD, CLAMP2_HINGE_RANGE, CLAMP2_FIRST_RANGE)
+    if order == 3:
+        return CLAMP2_BALANCED
+    raise _input_error(f"clamp order {order!r} has no second-order rule (2 or 3)")
+
+
+# clamp_order 3, "order 2, balanced": gamma 1/16 balances the family's two constant O(h^2) clamp errors (position
+# -gamma kappa_0 h^2, slope (gamma - 1/8) w_xxx h^2) against the interior's for a hanging strip; it needs the 0.5 h
+# held set (at 0.4 h, c_H = 1/(0.08 - 1/16) = 57). First-free weights below 1 (0.94 at e = 1) are allowed.
+CLAMP2_BALANCED = Clamp2Rule(gamma=1.0 / 16.0, hold=0.5, hinge_range=(0.5, 16.0), first_range=(0.5, 4.0 / 3.0))
+
+
+def clamp2_weights(e: np.ndarray, gamma: float | None = None,
+                   rule: Clamp2Rule | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weights (clamp hinge at the last held node H, hinge at the first free node F) of the second-order clamp, for
     the first free node at ``e`` spacings beyond the clamp line along the grid line (held H at e - 1).
 
@@ -166,17 +196,22 @@ def clamp2_weights(e: np.ndarray, gamma: float | None = None) -> tuple[np.ndarra
     For e = 1 (the clamp on a node) this is the textbook finite-difference clamp (ghost node w_-1 = w_1: c_H = 2,
     c_F = 1). What is left is a constant O(h^2) slope error -w_xxx(0) h^2 / 8 after F (two scalar weights cannot
     also be exact for the cubic part), the same at every e, so the spread over clamp positions is O(h^3).
-    Clipped to CLAMP2_HINGE_RANGE and CLAMP2_FIRST_RANGE (grazing lines, e > 1.7).
+    Clipped to the rule's ranges (grazing lines, e > 1.7).
 
     ``gamma`` (None: CLAMP2_GAMMA): the one-parameter family c_H = 1 / (e^2/2 - gamma), c_F = 1 / (e + 1/2 - e^2/2 +
     gamma), whose error is also the same at every e; gamma = 0 is the one above (position exact), gamma = 1/8 makes
-    the slope after F exact and leaves the first free node h^2 w''(0)/8 high (the "2 held columns" strip at every e)."""
+    the slope after F exact and leaves the first free node h^2 w''(0)/8 high (the "2 held columns" strip at every e).
+
+    ``rule`` (None: clamp_order 2's, :func:`clamp2_rule`) gives gamma (unless ``gamma`` is given) and the clip ranges;
+    :data:`CLAMP2_BALANCED` is clamp_order 3's."""
     e = np.asarray(e, dtype=float)
-    gamma = CLAMP2_GAMMA if gamma is None else gamma
-    c_h = np.clip(1.0 / np.maximum(0.5 * e * e - gamma, 1e-30), *CLAMP2_HINGE_RANGE)
+    rule = clamp2_rule(2) if rule is None else rule
+    gamma = rule.gamma if gamma is None else gamma
+    first_range = rule.first_range
+    c_h = np.clip(1.0 / np.maximum(0.5 * e * e - gamma, 1e-30), *rule.hinge_range)
     den = 1.0 + 2.0 * e - e * e + 2.0 * gamma
-    c_f = np.where(den > 2.0 / CLAMP2_FIRST_RANGE[1], 2.0 / np.maximum(den, 1e-30), CLAMP2_FIRST_RANGE[1])
-    return c_h, np.clip(c_f, *CLAMP2_FIRST_RANGE)
+    c_f = np.where(den > 2.0 / first_range[1], 2.0 / np.maximum(den, 1e-30), first_range[1])
+    return c_h, np.clip(c_f, *first_range)
 
 
 def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[float, float] = (1.0, 0.0),
@@ -202,10 +237,11 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
     The free edge's stencils are weighted by :func:`hem_weights` (``weight_hem``), multiplied into
     columns 0, 1 and 3 (None: the module's HEM_WEIGHTS).
 
-    ``order`` 2 (ClothParams.clamp_order): a node is held when r < clamp_r + CLAMP2_HOLD h, and along each grid line
-    the clamp hinge (the triplet centred on the last held node) and the first free node's triplet get
-    :func:`clamp2_weights` of the first free node's distance beyond the clamp circle along the line. The twist cells
-    across the clamp keep :func:`twist_weights` (with this held set). Order 1 is the shipped rule above.
+    ``order`` 2 or 3 (ClothParams.clamp_order): a node is held when r < clamp_r + hold h, and along each grid line the
+    clamp hinge (the triplet centred on the last held node) and the first free node's triplet get
+    :func:`clamp2_weights` of the first free node's distance beyond the clamp circle along the line, with the rule
+    :func:`clamp2_rule` (order 2: gamma 0, hold 0.4; order 3, balanced: gamma 1/16, hold 0.5). The twist cells
+    across the clamp keep :func:`twist_weights` (with this held set). Order 1 is the sub-cell hinge rule above.
     """
     weight_hem = HEM_WEIGHTS if weight_hem is None else weight_hem
     cw = np.ones((grid.ncell, 4))
@@ -217,7 +253,8 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
     h, nx, ny = grid.h, grid.nx, grid.ny
     active = grid.active
     xy = rest[:, :2]
-    margin = 0.5 if order == 1 else CLAMP2_HOLD
+    rule = None if order == 1 else clamp2_rule(order)
+    margin = 0.5 if order == 1 else rule.hold
     held = active & (np.hypot(xy[:, 0], xy[:, 1]) < clamp_r + margin * h)
     cw[:, 2] = held
     lo, hi = CLAMP_WEIGHT_RANGE
@@ -242,8 +279,8 @@ def clamp_arrays(grid: Grid, rest: np.ndarray, clamp_r: float, rotation: tuple[f
             cw[edge, axis] = np.where(disc < 0, lo, w)  # disc < 0: the line misses the clamp circle
             continue
         # order 2: K is the last held node H, its neighbour towards the free side the first free node F
-        c_h, c_f = clamp2_weights((h - s) / h)
-        cw[edge, axis] = np.where(disc < 0, CLAMP2_HINGE_RANGE[0], c_h)
+        c_h, c_f = clamp2_weights((h - s) / h, rule=rule)
+        cw[edge, axis] = np.where(disc < 0, rule.hinge_range[0], c_h)
         first = np.flatnonzero(edge) + np.where(plus, 1, -1)[edge] * (1 if axis == 0 else nx)
         first_w = np.zeros(grid.ncell)
         np.maximum.at(first_w, first, np.where(disc < 0, 1.0, c_f))  # first free from both sides (rare): the larger
@@ -438,12 +475,12 @@ def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: floa
 
 
 def _clamp2_dt(params, rows, grid, clamp, spacing, dt) -> None:
-    """clamp_order 2 weights the clamp hinges up to CLAMP2_HINGE_RANGE[1]: re-bound those cloths' time step with the
-    actual Gershgorin rows (stable_dt's row_bounds). Order-1 cloths keep the shipped bound (bit-identical)."""
+    """clamp_order 2 and 3 weight the clamp hinges up to 12.5 / 16 (clamp2_rule): re-bound those cloths' time step with
+    the actual Gershgorin rows (stable_dt's row_bounds). Order-1 cloths keep the shipped bound (bit-identical)."""
     if dt is not None:
         return
     for b, p in enumerate(params):
-        if p.clamp_order == 2:
+        if p.clamp_order != 1:
             rows[b, K.P_DT] = stable_dt(p, spacing, float(rows[b, K.P_MASS]), bending_row_bounds(grid, clamp[b]))
 
 
@@ -460,7 +497,8 @@ def build_strip_model(params: list[ClothParams], length: float, width: float, sp
     for p in params:
         p.validate()
         if p.clamp_order != 1 and clamp_line is None:
-            raise _input_error("clamp_order 2 needs the strip's clamp_line (the held-columns strip is the order-1 clamp)")
+            raise _input_error(f"clamp_order {p.clamp_order} needs the strip's clamp_line (the held-columns strip is "
+                               "the order-1 clamp)")
     grid = strip_grid(length, width, spacing, clamped_columns=2 if clamp_line is None else 3)
     if clamp_line is not None:  # no fixed columns: the clamp array holds the nodes
         grid.mask = neighbour_flags(np.ones(grid.ncell, dtype=bool), np.zeros(grid.ncell, dtype=bool),

@@ -19,7 +19,12 @@ DEFAULT_DENSITY = 0.2  # kg/m^2: DESIGN §4 default areal density, used when onl
 
 SHEAR_MODELS = ("springs", "cell")  # ClothParams.shear_model
 BEND_FORMS = ("chord", "angle")  # ClothParams.bend_form
-CLAMP_ORDERS = (1, 2)  # ClothParams.clamp_order
+CLAMP_ORDERS = (1, 2, 3)  # ClothParams.clamp_order (CLAMP_ORDER_NAMES says what each is)
+CLAMP_ORDER_NAMES = {
+    1: "first order in the last held node's position (sub-cell hinge weight)",
+    2: "order 2, exact for constant curvature (gamma 0, hold 0.4 h)",
+    3: "order 2, balanced (gamma 1/16, hold 0.5 h)",
+}
 # the fields that choose the discrete model rather than a material: drapes made with other values of them are
 # another simulator, so the expert database records them (model_settings) and a fit compares them
 MODEL_FIELDS = ("shear_model", "bend_form", "clamp_order")
@@ -74,10 +79,12 @@ class ClothParams:
     # (energy 2c sin^2(theta/2) per turning angle theta: soft at large theta); "angle", c theta^2/2 per triplet and
     # the angles between each cell's opposite edges (docs/simulator.md, "Bending energy on an oblique cylinder")
     bend_form: str = "angle"
-    # how the clamp is put between grid nodes (CLAMP_ORDERS): 1, the shipped sub-cell hinge weight (second order in the
-    # clamp's flexibility, first order in the position of the last held node); 2, hold only nodes within 0.4 h of the
-    # clamp and weight the clamp hinge and the first free node's hinge so that a constant-curvature field is an exact
-    # discrete equilibrium (builder.clamp_arrays; docs/simulator.md, "A second-order clamp")
+    # how the clamp is put between grid nodes (CLAMP_ORDERS, CLAMP_ORDER_NAMES): 1, the sub-cell hinge weight (second
+    # order in the clamp's flexibility, first order in the position of the last held node); 2, hold only nodes within
+    # 0.4 h of the clamp and weight the clamp hinge and the first free node's hinge so that a constant-curvature field
+    # is an exact discrete equilibrium (docs/simulator.md, "A second-order clamp"); 3, "order 2, balanced": the same
+    # two-hinge closure with gamma = 1/16 and the 0.5 h held set, which balances the closure's constant O(h^2) errors
+    # (docs/simulator.md, "The balanced second-order clamp"). builder.clamp_arrays, builder.clamp2_rule
     clamp_order: int = 1
     friction: float = 0.3  # Coulomb coefficient between fabric and pedestal
     damping: float = 12.0  # 1/s, mass-proportional
@@ -148,8 +155,10 @@ class ClothParams:
             raise _input_error(f"shear model must be one of {', '.join(SHEAR_MODELS)}, got {self.shear_model!r}")
         if self.bend_form not in BEND_FORMS:
             raise _input_error(f"bend form must be one of {', '.join(BEND_FORMS)}, got {self.bend_form!r}")
-        if self.clamp_order not in CLAMP_ORDERS:
-            raise _input_error(f"clamp order must be one of {', '.join(map(str, CLAMP_ORDERS))}, got {self.clamp_order!r}")
+        if isinstance(self.clamp_order, bool) or self.clamp_order not in CLAMP_ORDERS:
+            names = "; ".join(f"{k}: {v}" for k, v in CLAMP_ORDER_NAMES.items())
+            raise _input_error(f"clamp order must be one of {', '.join(map(str, CLAMP_ORDERS))} ({names}), "
+                               f"got {self.clamp_order!r}")
         if self.clamp_radius is not None and not (math.isfinite(self.clamp_radius)
                                                   and 0 < self.clamp_radius < 0.5 * self.sample_diameter):
             raise _input_error(f"clamp radius must be positive and smaller than the sample radius, "

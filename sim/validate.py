@@ -16,7 +16,7 @@ import numpy as np
 
 from sim.builder import DEFAULT_SPACING
 from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
-from sim.params import ClothParams
+from sim.params import CLAMP_ORDER_NAMES, CLAMP_ORDERS, ClothParams
 
 
 # Seeds of the refinement study, decided from the measured mode spread before the study was run (docs/simulator.md,
@@ -109,6 +109,8 @@ def cantilever_table(cases, params_kw: dict | None = None) -> list[dict]:
         c, length, h = case[:3]
         frac = case[3] if len(case) > 3 else None
         p = ClothParams.from_bending_length(c, **(params_kw or {}))
+        if frac is None and p.clamp_order != 1:
+            frac = -0.5  # the held-columns strip has no clamp_order 2/3 form: their clamp line on a node instead
         model, init = build_strip_model([p], length, 0.012, h, clamp_line=None if frac is None else frac * h)
         res = solve(model, init, max_steps=200000, speed_tol=2e-5)
         g = model.grid
@@ -160,7 +162,11 @@ def diagonal_cantilever(c: float, length: float, width: float, h: float, weight_
     big = 1000.0  # m: a clamp circle centred far behind the clamp line along -diagonal
     shifted = rest + (big - clamp_xi) * np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
     weight_hem = SB.HEM_WEIGHTS if weight_hem is None else weight_hem
-    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist, weight_hem=weight_hem).astype(np.float32)
+    clamp = SB.clamp_arrays(grid, shifted, big, weight_twist=weight_twist, weight_hem=weight_hem,
+                            order=p.clamp_order)
+    if p.clamp_order != 1:  # the second-order rules' clamp hinges exceed the interior's rows (builder._clamp2_dt)
+        row[K.P_DT] = SB.stable_dt(p, h, float(row[K.P_MASS]), SB.bending_row_bounds(grid, clamp))
+    clamp = clamp.astype(np.float32)
     model = Model(grid=grid, params=[p], prm=row[None].astype(np.float32), rest=rest[None], device="cpu", clamp=clamp)
     res = solve(model, rest.copy(), max_steps=200000, speed_tol=2e-5)
     z = res.positions[0][:, 2]
@@ -375,8 +381,9 @@ def clamp_chain(c: float, length: float, h: float, fraction: float, curvature: s
     """Inextensible hinged chain with the Warp strip's geometry (:func:`sim.builder.build_strip_model` with
     ``clamp_line = fraction * h``: nodes at material (i - 3/2) h, tip edge at strip_free_length(grid, 3)) and the
     drape clamp's rule of ``order`` (ClothParams.clamp_order): order 1 holds nodes up to h/2 beyond the clamp line and
-    weights the last held node's hinge h / (h/2 - s) (capped at 6); order 2 holds nodes up to CLAMP2_HOLD h beyond it
-    and weights the clamp hinge and the first free node's hinge with builder.clamp2_weights. Each free node carries
+    weights the last held node's hinge h / (h/2 - s) (capped at 6); order 2 (3) holds nodes up to 0.4 h (0.5 h) beyond
+    it and weights the clamp hinge and the first free node's hinge with builder.clamp2_weights of the order's rule
+    (builder.clamp2_rule). Each free node carries
     its cell's weight w g h; hinge energy B w f(theta)^2 / (2 h) (f as in :func:`hinged_chain_cantilever`).
     Returns the first free node's distance e beyond the clamp (in h), the weights, the tip drop and the error (%)."""
     from scipy.optimize import minimize
@@ -387,14 +394,15 @@ def clamp_chain(c: float, length: float, h: float, fraction: float, curvature: s
 
     nfree = max(int(round(length / h)) - 1, 2)
     x = (np.arange(3 + nfree) - 1.5)  # node positions in h
-    margin = 0.5 if order == 1 else SB.CLAMP2_HOLD
+    rule = None if order == 1 else SB.clamp2_rule(order)
+    margin = 0.5 if order == 1 else rule.hold
     first = int(np.argmax(x >= fraction + margin))
     e = x[first] - fraction
     if order == 1:
         lo, hi = CLAMP_WEIGHT_RANGE
         c_h, c_f = (hi if e - 0.5 <= 1 / hi else float(np.clip(1 / (e - 0.5), lo, hi))), 1.0
     else:
-        c_h, c_f = (float(w) for w in clamp2_weights(e))
+        c_h, c_f = (float(w) for w in clamp2_weights(e, rule=rule))
     n = len(x) - first
     free = (nfree + 1 - fraction) * h
     weight = np.ones(n)
@@ -542,6 +550,9 @@ def main(argv=None) -> int:
                     help="ClothParams.shear_model for the curve, refinement, rotation, density, stiffness, cantilever and locking parts (default: the model's)")
     ap.add_argument("--bend-form", choices=("chord", "angle"), default=None,
                     help="ClothParams.bend_form for the curve, refinement, rotation, density, stiffness, cantilever and locking parts (default: the model's)")
+    ap.add_argument("--clamp-order", type=int, choices=CLAMP_ORDERS, default=None,
+                    help="ClothParams.clamp_order for the same parts and the diagonal cantilever (default: the model's; "
+                         + "; ".join(f"{k}: {v}" for k, v in CLAMP_ORDER_NAMES.items()).replace("%", "%%") + ")")
     ap.add_argument("--refinement-seeds", type=int, default=None,
                     help=f"seeds of the refinement study (default {REFINEMENT_SEEDS}, see REFINEMENT_SEEDS; 3 with --quick)")
     ap.add_argument("--only", nargs="*", default=None,
@@ -551,6 +562,8 @@ def main(argv=None) -> int:
     model_kw = {} if args.shear_model is None else {"shear_model": args.shear_model}
     if args.bend_form is not None:
         model_kw["bend_form"] = args.bend_form
+    if args.clamp_order is not None:
+        model_kw["clamp_order"] = args.clamp_order
     seeds = list(range(3 if args.quick else 6))
     parts = args.only or ["curve", "refinement", "rotation", "density", "stiffness", "cantilever"]
     out: dict = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
@@ -620,7 +633,8 @@ def main(argv=None) -> int:
         out["bend_form_cantilevers"] = bend_form_cantilevers()
         out["bend_form_drapes"] = bend_form_drapes()
     if "diagonal" in parts:  # not in the default set: run with --only diagonal
-        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e)
+        out["diagonal_cantilever"] = [diagonal_cantilever(0.02, 0.04, w, 0.004, weight_twist=True, weight_hem=e,
+                                                          **model_kw)
                                       for w in (0.016, 0.032, 0.064) for e in (False, True)]
     out["seconds"] = time.perf_counter() - t0
     _save(out, args.json)

@@ -32,13 +32,16 @@ def add_parser(sub):
                    help="placement offset of the sample centre from the pedestal axis")
     p.add_argument("--softening", type=float, default=0.0, help="nonlinear-bending softening (0 = linear)")
     p.add_argument("--shear-ratio", type=float, default=1.0, help="scale of the shear stiffness")
-    from sim.params import BEND_FORMS, SHEAR_MODELS, model_settings
+    from sim.params import BEND_FORMS, CLAMP_ORDER_NAMES, CLAMP_ORDERS, SHEAR_MODELS, model_settings
 
     defaults = model_settings()
     p.add_argument("--shear-model", choices=SHEAR_MODELS, default=None,
                    help=f"in-plane shear term (default {defaults['shear_model']}; springs: the paper's diagonal springs)")
     p.add_argument("--bend-form", choices=BEND_FORMS, default=None,
                    help=f"bending energy's large-angle form (default {defaults['bend_form']}; chord: the earlier one)")
+    p.add_argument("--clamp-order", type=int, choices=CLAMP_ORDERS, default=None,
+                   help=f"how the clamp is put between grid nodes (default {defaults['clamp_order']}; "
+                        + "; ".join(f"{k}: {v}" for k, v in CLAMP_ORDER_NAMES.items()).replace("%", "%%") + ")")
     return p
 
 
@@ -64,7 +67,8 @@ def run(args):
                   pedestal_diameter=_positive(args.pedestal_diameter, "--pedestal-diameter"),
                   offset_x=args.offset_mm[0] * 1e-3, offset_y=args.offset_mm[1] * 1e-3,
                   softening=args.softening, shear_ratio=args.shear_ratio,
-                  **{k: v for k, v in (("shear_model", args.shear_model), ("bend_form", args.bend_form)) if v})
+                  **{k: v for k, v in (("shear_model", args.shear_model), ("bend_form", args.bend_form),
+                                       ("clamp_order", args.clamp_order)) if v})
     if args.bending_length is not None:
         density = _positive(args.density, "--density") or DEFAULT_DENSITY
         params = ClothParams.from_bending_length(_positive(args.bending_length, "--bending-length"), density, **common)
