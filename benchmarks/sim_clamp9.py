@@ -1,0 +1,118 @@
+"""The balanced second-order clamp (ClothParams.clamp_order = 3) against the default (clamp_order 1), side by side
+on the same strips and seeds, for every goal of issue #3 (docs/simulator.md, "The balanced second-order clamp").
+
+    PYTHONPATH=. python benchmarks/sim_clamp9.py strips OUT.jsonl [FORM ...]    # cantilevers c/h = 2, 3, 5 x 6 f
+    PYTHONPATH=. python benchmarks/sim_clamp9.py refine OUT.jsonl ORDER C H [NSEEDS]   # one refinement chunk
+    PYTHONPATH=. python benchmarks/sim_clamp9.py curve OUT.jsonl ORDER          # DC curve c = 0.8-4 cm, 6 seeds
+    PYTHONPATH=. python benchmarks/sim_clamp9.py single OUT.jsonl               # single-drape time, slowest seeds
+
+Every part appends JSON lines (one per strip / chunk / drape) with the process CPU time, the wall time and the
+load average, so that a long study can run in chunks of a few minutes each. Model: cell shear + angle form (the
+defaults) unless a strip's form says chord.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from sim.params import ClothParams
+
+FRACTIONS = (-0.45, -0.25, -0.05, 0.05, 0.25, 0.45)  # where the clamp line falls between two nodes (in h)
+C_STRIP = 0.012  # m; c/h = 2, 3, 5 at h = 6, 4, 2.4 mm (the session-5/6 strips), free length 2c
+SPACINGS = {2: 0.006, 3: 0.004, 5: 0.0024}
+
+
+def _append(path: str, row: dict) -> None:
+    row = {**row, "load_average": list(os.getloadavg()), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    with open(path, "a") as fh:
+        fh.write(json.dumps(row) + "\n")
+    print(json.dumps({k: v for k, v in row.items() if not isinstance(v, list) or len(v) < 13}), flush=True)
+
+
+def strip_error(p: ClothParams, length: float, h: float, f: float) -> tuple[float, bool]:
+    """Error (%) of the bending length recovered from the tip drop of a 12 mm wide strip clamped at f h."""
+    from sim import elastica
+    from sim.builder import build_strip_model, strip_free_length
+    from sim.solver import solve
+
+    model, init = build_strip_model([p], length, 0.012, h, clamp_line=f * h)
+    res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)
+    g = model.grid
+    pos = res.positions[0].reshape(g.ny, g.nx, 3)
+    tip = pos[:, -1].mean(0) + 0.5 * (pos[:, -1].mean(0) - pos[:, -2].mean(0))
+    c = elastica.bending_length_from_tip(strip_free_length(g, 3) - f * h, -tip[2])
+    return 100.0 * (c / p.bending_length - 1.0), bool(res.converged[0])
+
+
+def strips(out: str, forms=("angle",)) -> None:
+    for form in forms:
+        for ratio, h in SPACINGS.items():
+            for order in (1, 3):
+                for f in FRACTIONS:
+                    p = ClothParams.from_bending_length(C_STRIP, bend_form=form, clamp_order=order)
+                    t0, w0 = time.process_time(), time.perf_counter()
+                    err, ok = strip_error(p, 2 * C_STRIP, h, f)
+                    _append(out, {"part": "strip", "c": C_STRIP, "L": 2 * C_STRIP, "h": h, "c_over_h": ratio,
+                                  "f": f, "form": form, "order": order, "error_percent": err, "converged": ok,
+                                  "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+def refine(out: str, order: int, c: float, h: float, nseeds: int = 12) -> None:
+    from sim.validate import refinement
+
+    t0, w0 = time.process_time(), time.perf_counter()
+    r = refinement((c,), list(range(nseeds)), (h,), {"clamp_order": order})
+    row = r["by_bending_length"][str(c)][str(h)]
+    row.pop("difference_points", None)
+    _append(out, {"part": "refine", "order": order, "c": c, "h": h, "seeds": r["seeds"], **row,
+                  "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+def curve(out: str, order: int) -> None:
+    from sim.validate import dc_curve
+
+    lengths = [0.008, 0.01, 0.012, 0.015, 0.02, 0.025, 0.03, 0.035, 0.04]
+    t0, w0 = time.process_time(), time.perf_counter()
+    r = dc_curve(lengths, list(range(6)), params_kw={"clamp_order": order})
+    _append(out, {"part": "curve", "order": order, **r, "process_cpu_s": time.process_time() - t0,
+                  "wall_s": time.perf_counter() - w0})
+
+
+def single(out: str, reps: int = 2) -> None:
+    """Single-drape CPU time (issue #3 goal B) of the default's slowest seeds (c = 2 cm seeds 9 and 10, 6 mm) and
+    a typical one (c = 1.2 cm seed 0), both clamps interleaved."""
+    from sim.builder import build_drape_model
+    from sim.drape import simulate_drapes
+    from sim import kernels as K
+
+    simulate_drapes([ClothParams.from_bending_length(0.02)], [0], max_steps=400, measure_meshes=False,
+                    raise_on_failure=False)  # warm-up: Warp's kernel load
+    for rep in range(reps):
+        for c, seed in ((0.02, 9), (0.02, 10), (0.012, 0)):
+            for order in (1, 3):
+                p = ClothParams.from_bending_length(c, clamp_order=order)
+                dt = float(build_drape_model([p], [seed])[0].prm[0, K.P_DT])
+                t0, w0 = time.process_time(), time.perf_counter()
+                b = simulate_drapes([p], [seed], measure_meshes=False)
+                _append(out, {"part": "single", "order": order, "c": c, "seed": seed, "rep": rep, "dt": dt,
+                              "steps": b.drapes[0].steps, "converged": b.drapes[0].converged,
+                              "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+if __name__ == "__main__":
+    part, out, *rest = sys.argv[1:]
+    if part == "strips":
+        strips(out, tuple(rest) or ("angle",))
+    elif part == "refine":
+        refine(out, int(rest[0]), float(rest[1]), float(rest[2]), int(rest[3]) if len(rest) > 3 else 12)
+    elif part == "curve":
+        curve(out, int(rest[0]))
+    elif part == "single":
+        single(out)
+    else:
+        raise SystemExit(f"unknown part {part}")
