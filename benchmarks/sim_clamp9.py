@@ -2,7 +2,7 @@
 on the same strips and seeds, for every goal of issue #3 (docs/simulator.md, "The balanced second-order clamp").
 
     PYTHONPATH=. python benchmarks/sim_clamp9.py strips OUT.jsonl [FORM ...]    # cantilevers c/h = 2, 3, 5 x 6 f
-    PYTHONPATH=. python benchmarks/sim_clamp9.py refine OUT.jsonl ORDER C H [NSEEDS]   # one refinement chunk
+    PYTHONPATH=. python benchmarks/sim_clamp9.py refine OUT.jsonl ORDER C H [NSEEDS [FIRST]]  # one refinement chunk
     PYTHONPATH=. python benchmarks/sim_clamp9.py curve OUT.jsonl ORDER          # DC curve c = 0.8-4 cm, 6 seeds
     PYTHONPATH=. python benchmarks/sim_clamp9.py single OUT.jsonl               # single-drape time, slowest seeds
 
@@ -62,11 +62,11 @@ def strips(out: str, forms=("angle",)) -> None:
                                   "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
 
 
-def refine(out: str, order: int, c: float, h: float, nseeds: int = 12) -> None:
+def refine(out: str, order: int, c: float, h: float, nseeds: int = 12, first: int = 0) -> None:
     from sim.validate import refinement
 
     t0, w0 = time.process_time(), time.perf_counter()
-    r = refinement((c,), list(range(nseeds)), (h,), {"clamp_order": order})
+    r = refinement((c,), list(range(first, first + nseeds)), (h,), {"clamp_order": order})
     row = r["by_bending_length"][str(c)][str(h)]
     row.pop("difference_points", None)
     _append(out, {"part": "refine", "order": order, "c": c, "h": h, "seeds": r["seeds"], **row,
@@ -83,9 +83,9 @@ def curve(out: str, order: int) -> None:
                   "wall_s": time.perf_counter() - w0})
 
 
-def single(out: str, reps: int = 2) -> None:
+def single(out: str, reps: int = 2, cases=((0.02, 9), (0.02, 10), (0.012, 0))) -> None:
     """Single-drape CPU time (issue #3 goal B) of the default's slowest seeds (c = 2 cm seeds 9 and 10, 6 mm) and
-    a typical one (c = 1.2 cm seed 0), both clamps interleaved."""
+    a typical one (c = 1.2 cm seed 0), both clamps interleaved; ``cases``: other (c, seed) pairs."""
     from sim.builder import build_drape_model
     from sim.drape import simulate_drapes
     from sim import kernels as K
@@ -93,7 +93,7 @@ def single(out: str, reps: int = 2) -> None:
     simulate_drapes([ClothParams.from_bending_length(0.02)], [0], max_steps=400, measure_meshes=False,
                     raise_on_failure=False)  # warm-up: Warp's kernel load
     for rep in range(reps):
-        for c, seed in ((0.02, 9), (0.02, 10), (0.012, 0)):
+        for c, seed in cases:
             for order in (1, 3):
                 p = ClothParams.from_bending_length(c, clamp_order=order)
                 dt = float(build_drape_model([p], [seed])[0].prm[0, K.P_DT])
@@ -109,10 +109,12 @@ if __name__ == "__main__":
     if part == "strips":
         strips(out, tuple(rest) or ("angle",))
     elif part == "refine":
-        refine(out, int(rest[0]), float(rest[1]), float(rest[2]), int(rest[3]) if len(rest) > 3 else 12)
+        refine(out, int(rest[0]), float(rest[1]), float(rest[2]), int(rest[3]) if len(rest) > 3 else 12,
+               int(rest[4]) if len(rest) > 4 else 0)
     elif part == "curve":
         curve(out, int(rest[0]))
-    elif part == "single":
-        single(out)
+    elif part == "single":  # [C SEED ...]: other cases than the default's slowest seeds
+        pairs = [(float(rest[i]), int(rest[i + 1])) for i in range(0, len(rest), 2)]
+        single(out, cases=tuple(pairs)) if pairs else single(out)
     else:
         raise SystemExit(f"unknown part {part}")

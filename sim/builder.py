@@ -492,13 +492,12 @@ def build_strip_model(params: list[ClothParams], length: float, width: float, sp
 
     ``clamp_line`` (m, within half a spacing of 0): instead of holding whole columns, clamp the strip for
     x < clamp_line with the drape's clamp discretisation (:func:`clamp_arrays` on a circle of 1 km radius,
-    i.e. a straight clamp line across the strip); the free length is then
-    ``strip_free_length(grid, 3) - clamp_line``. Tests the clamp between grid nodes against the elastica."""
+    i.e. a straight clamp line across the strip, with the cloths' ``clamp_order``); the free length is then
+    ``strip_free_length(grid, 3) - clamp_line``. Tests the clamp between grid nodes against the elastica.
+    Without ``clamp_line`` the strip is held on two whole columns with unit hinge weights, whatever the
+    ``clamp_order``: the order is the rule for a clamp line between nodes, and this strip has none."""
     for p in params:
         p.validate()
-        if p.clamp_order != 1 and clamp_line is None:
-            raise _input_error(f"clamp_order {p.clamp_order} needs the strip's clamp_line (the held-columns strip is "
-                               "the order-1 clamp)")
     grid = strip_grid(length, width, spacing, clamped_columns=2 if clamp_line is None else 3)
     if clamp_line is not None:  # no fixed columns: the clamp array holds the nodes
         grid.mask = neighbour_flags(np.ones(grid.ncell, dtype=bool), np.zeros(grid.ncell, dtype=bool),

@@ -84,8 +84,9 @@ class ClothParams:
     # 0.4 h of the clamp and weight the clamp hinge and the first free node's hinge so that a constant-curvature field
     # is an exact discrete equilibrium (docs/simulator.md, "A second-order clamp"); 3, "order 2, balanced": the same
     # two-hinge closure with gamma = 1/16 and the 0.5 h held set, which balances the closure's constant O(h^2) errors
-    # (docs/simulator.md, "The balanced second-order clamp"). builder.clamp_arrays, builder.clamp2_rule
-    clamp_order: int = 1
+    # (docs/simulator.md, "The balanced second-order clamp"; the default since session 8). builder.clamp_arrays,
+    # builder.clamp2_rule
+    clamp_order: int = 3
     friction: float = 0.3  # Coulomb coefficient between fabric and pedestal
     damping: float = 12.0  # 1/s, mass-proportional
     sample_diameter: float = 0.30  # m

@@ -98,7 +98,8 @@ def refinement(lengths, seeds, spacings, params_kw: dict | None = None) -> dict:
 
 def cantilever_table(cases, params_kw: dict | None = None) -> list[dict]:
     """Cantilever strips (c, free length, h[, clamp line as a fraction of h]) against the elastica. With a
-    clamp line the strip is held by the drape's clamp discretisation (builder.clamp_arrays) between nodes.
+    clamp line the strip is held by the drape's clamp discretisation (builder.clamp_arrays, of the params'
+    clamp_order) between nodes; without, on two whole columns (the same for every clamp_order).
     ``params_kw``: further ClothParams settings (e.g. ``{"bend_form": "angle"}``)."""
     from sim import elastica
     from sim.builder import build_strip_model, strip_free_length
@@ -109,8 +110,6 @@ def cantilever_table(cases, params_kw: dict | None = None) -> list[dict]:
         c, length, h = case[:3]
         frac = case[3] if len(case) > 3 else None
         p = ClothParams.from_bending_length(c, **(params_kw or {}))
-        if frac is None and p.clamp_order != 1:
-            frac = -0.5  # the held-columns strip has no clamp_order 2/3 form: their clamp line on a node instead
         model, init = build_strip_model([p], length, 0.012, h, clamp_line=None if frac is None else frac * h)
         res = solve(model, init, max_steps=200000, speed_tol=2e-5)
         g = model.grid

@@ -14,7 +14,8 @@ C, LENGTH, H = 0.012, 0.024, 0.006  # c/h = 2, free length 2c: the case issue #3
 
 
 def _warp_error(clamp_line_fraction):
-    p = ClothParams.from_bending_length(C, shear_model="cell", bend_form="angle")
+    # the order-1 clamp (the default until session 8): its sub-cell hinge weight is what the chain reproduces
+    p = ClothParams.from_bending_length(C, shear_model="cell", bend_form="angle", clamp_order=1)
     frac = clamp_line_fraction
     model, init = build_strip_model([p], LENGTH, 0.012, H, clamp_line=None if frac is None else frac * H)
     res = solve(model, init, max_steps=200000, speed_tol=2e-5, check_every=200)

@@ -1,6 +1,6 @@
 """The second-order clamp (ClothParams.clamp_order = 2; docs/simulator.md, "A second-order clamp"): its weights make
 a constant-curvature field an exact discrete equilibrium, its time-step bound holds, the spread of the cantilever
-error over clamp positions collapses, and order 1 (the default) is unchanged."""
+error over clamp positions collapses, and order 1 (the default until session 8) is unchanged."""
 
 import numpy as np
 import pytest
@@ -93,15 +93,15 @@ def test_row_bounds_match_an_assembled_matrix_and_bound_its_spectrum():
     assert np.abs(kt).sum(axis=1).max() == pytest.approx(rt)
     assert np.linalg.eigvalsh(kx).max() <= rx + 1e-9
     # and the cloth's time step uses them (smaller than the order-1 bound, never larger)
-    p1 = ClothParams.from_bending_length(0.02, clamp_radius=0.07)
+    p1 = ClothParams.from_bending_length(0.02, clamp_radius=0.07, clamp_order=1)
     m1, _ = SB.build_drape_model([p1], [0], spacing=0.012)
     assert model.prm[0, 8] < m1.prm[0, 8]
     assert ry == pytest.approx(rx)  # the clamp circle is symmetric under x <-> y
 
 
-def test_order1_is_the_default_and_unchanged():
-    p = ClothParams.from_bending_length(0.012)
-    assert p.clamp_order == 1
+def test_order1_is_unchanged():
+    # (the default was order 1 until session 8; it is now order 3, tests/test_sim_physics_clamp9.py)
+    p = ClothParams.from_bending_length(0.012, clamp_order=1)
     model, init = SB.build_drape_model([p], [3], spacing=0.008)
     rest = model.rest[0]
     cw = SB.clamp_arrays(model.grid, rest, 0.09)
@@ -114,9 +114,7 @@ def test_bad_clamp_order_is_a_clear_error():
     from scanner_io.errors import InputError
 
     with pytest.raises(InputError, match="clamp order"):
-        ClothParams.from_bending_length(0.012, clamp_order=3).validate()
-    with pytest.raises(InputError, match="clamp_line"):
-        SB.build_strip_model([ClothParams.from_bending_length(0.012, clamp_order=2)], 0.024, 0.012, 0.006)
+        ClothParams.from_bending_length(0.012, clamp_order=4).validate()
 
 
 def test_chain_spread_over_clamp_positions_collapses():

@@ -124,11 +124,13 @@ def test_bad_clamp_order_names_the_choices(bad):
         ClothParams.from_bending_length(0.012, clamp_order=bad).validate()
 
 
-def test_balanced_strip_needs_a_clamp_line():
-    from scanner_io.errors import InputError
-
-    with pytest.raises(InputError, match="clamp_order 3 needs the strip's clamp_line"):
-        SB.build_strip_model([ClothParams.from_bending_length(0.012, clamp_order=3)], 0.024, 0.012, 0.006)
+def test_balanced_is_the_default_and_held_columns_ignore_the_order():
+    assert ClothParams.from_bending_length(0.012).clamp_order == 3 and model_settings()["clamp_order"] == 3
+    # a strip on whole held columns has no clamp line between nodes: the same model for every clamp order
+    models = [SB.build_strip_model([ClothParams.from_bending_length(0.012, clamp_order=o)], 0.024, 0.012, 0.006)[0]
+              for o in CLAMP_ORDERS]
+    for m in models[1:]:
+        assert np.array_equal(m.clamp, models[0].clamp) and np.array_equal(m.prm, models[0].prm)
 
 
 def test_simulate_takes_the_clamp_order(cli):

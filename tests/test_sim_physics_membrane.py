@@ -8,25 +8,25 @@ shortfall of the model rather than a property it has).
 
 The same strips check the bending length's accuracy at c/h = 2, the coarsest ratio the product drapes on its
 search grid: the fit's resolution rule (``sim.fitting.fit.fine_spacing_for``) hands only c < 2 h to a finer grid.
-There the error is the clamp's O(h²) position error, whose sign depends on where the clamp falls between two
-nodes (docs/simulator.md, "The cantilever's coarse-grid stiff error with the angle form: it is the clamp"): with
-the default angle form the strip clamped on whole columns is +3.6 %, the stiff end of a −5.9 … +2.7 % spread over
-clamp positions within one cell. The drape's clamp circle crosses the grid lines at every position, so the test
-asserts the 3 % goal for the mean over clamp positions (−1.56 %), and that the error falls as h² at fixed c
-(c/h = 2 → 4), which fails if the clamp or the bend form regresses to first order."""
+There the error is the clamp's O(h²) error, which depends on where the clamp falls between two nodes, and the
+drape's clamp circle crosses the grid lines at every position. The default clamp (``clamp_order`` 3, the balanced
+second-order clamp; docs/simulator.md, "The balanced second-order clamp") is within 3 % at every position
+(−1.2 … +2.1 %); the order-1 clamp (the default until session 8) spans −5.9 … +2.8 % and fails the same check at
+its capped sliver, which the test shows each run. The error falls as h² at fixed c and clamp position (c/h = 2 →
+4), which fails if the clamp or the bend form regresses to first order."""
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+
 import pytest
 
 from sim.params import ClothParams
 from tests.test_sim_physics import _cantilever_c
 
-# the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): the midpoints of
-# four equal parts of the cell, a uniform quadrature of where a clamp can fall (-0.125 lies in the sliver
-# f in (-1/6, 0) where the clamp hinge's weight h / (h/2 - s) is capped at 6)
-CLAMP_POSITIONS = (-0.375, -0.125, 0.125, 0.375)
+# the clamp line's place between two nodes, in spacings (build_strip_model(clamp_line=f h)): six positions across
+# the cell, both sides of the node clamp (f = -1/2) and of the sliver f in (-1/6, 0) where order 1 caps its weight
+CLAMP_POSITIONS = (-0.45, -0.25, -0.05, 0.05, 0.25, 0.45)
 
 
 def assert_membrane_free_and_accurate(**model):
@@ -39,15 +39,19 @@ def assert_membrane_free_and_accurate(**model):
                                                                  **model), 2 * c, h) for k in (15.0, 480.0))
     # 32x the membrane stiffness: any spurious membrane strain of the bent strip would stiffen it
     assert stiff == pytest.approx(soft, rel=0.005)
-    # the 3 % goal at c/h = 2, averaged over where the clamp falls between nodes (as the drape's circle samples it)
+    # the 3 % goal at c/h = 2 at every place the clamp can fall between nodes, with the default clamp
     p = ClothParams.from_bending_length(c, stretch_stiffness=15.0, shear_stiffness=7.5, **model)
-    errors = [_cantilever_c(p, 2 * c, h, clamp_frac=f) / c - 1 for f in CLAMP_POSITIONS]
-    assert abs(np.mean(errors)) < 0.03, errors
-    # and at fixed c the error falls as h^2: halving h leaves below 0.35 of it (a quarter for O(h^2), a half
-    # for O(h); 0.35 lies between), unless it is already at the strips' noise (0.25 %)
-    coarse = soft / c - 1
-    fine = _cantilever_c(p, 2 * c, h / 2) / c - 1
-    assert abs(fine) < max(0.35 * abs(coarse), 0.0025), (coarse, fine)
+    errors = {f: _cantilever_c(p, 2 * c, h, clamp_frac=f) / c - 1 for f in CLAMP_POSITIONS}
+    assert max(abs(e) for e in errors.values()) < 0.03, errors
+    # the check can fail: the order-1 clamp at its capped sliver (f = -0.05) is 5.8 % soft
+    order1 = dataclasses.replace(p, clamp_order=1)
+    assert abs(_cantilever_c(order1, 2 * c, h, clamp_frac=-0.05) / c - 1) > 0.03
+    # and at fixed c and clamp position the error falls as h^2: halving h leaves below 0.35 of it (a quarter for
+    # O(h^2), a half for O(h); 0.35 lies between), unless it is already at the strips' noise (0.25 %); at the
+    # position where the c/h = 2 error is largest
+    worst = max(errors, key=lambda f: abs(errors[f]))
+    fine = _cantilever_c(p, 2 * c, h / 2, clamp_frac=worst) / c - 1
+    assert abs(fine) < max(0.35 * abs(errors[worst]), 0.0025), (errors[worst], fine)
 
 
 def test_grid_aligned_cantilever_does_not_depend_on_membrane_stiffness():

@@ -126,7 +126,7 @@ def test_shear_model_selects_the_term_and_bad_names_are_refused():
 
 def test_grid_aligned_cantilever_with_cell_shear_does_not_depend_on_membrane_stiffness():
     # the membrane-stiffness independence (rel 0.5 %) and the c/h = 2 accuracy of tests/test_sim_physics_membrane.py
-    # (the clamp-position mean within 3 %, the error O(h^2) at fixed c) with the cell-shear membrane (the default)
+    # (within 3 % at every clamp position, the error O(h^2) at fixed c) with the cell-shear membrane (the default)
     assert_membrane_free_and_accurate(shear_model="cell")
 
 
