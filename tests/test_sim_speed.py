@@ -73,7 +73,10 @@ def test_tail_damping_changes_the_path_not_the_equilibrium():
     from sim.drape import DrapeResult, measure
     from sim.mesh import grid_mesh
 
-    p = ClothParams.from_bending_length(0.02)
+    # clamp_order 1 (the default until session 8): the seeds were chosen on its drapes, where some creep and switch and
+    # seed 2 is kept; with the balanced clamp (order 3) none of the three switches, so both branches are not exercised
+    # (the property under test is the solver's, not the clamp's)
+    p = ClothParams.from_bending_length(0.02, clamp_order=1)
     seeds = [0, 1, 2]
     runs = {}
     for tail in (None, 6.0, "auto"):
