@@ -354,3 +354,221 @@ def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
         x[j] = shift + qj
     if wk > 0.0:
         x[k] = shift + qk
+
+
+@wp.func
+def clamped_shape(x0: wp.vec3, x1: wp.vec3, x2: wp.vec3, rest: wp.mat22, rest_inv: wp.mat22, limit: float,
+                  compression_limit: float):
+    """The edges (q₁, q₂) from corner 0 of the nearest shape of a triangle whose principal stretches are
+    clamped to [1 − ``compression_limit``, 1 + ``limit``], its rotation kept (the projection of
+    ``limit_triangles``, without relaxation); and 1.0 if the triangle violated its bounds (0.0 if not, or if
+    it is collapsed and has no usable frame). For the sixth round's variants; ``limit_triangles`` keeps its
+    own copy of these lines so that the default solver stays bit for bit what it was."""
+    e1 = x1 - x0
+    e2 = x2 - x0
+    f0 = e1 * rest_inv[0, 0] + e2 * rest_inv[1, 0]
+    f1 = e1 * rest_inv[0, 1] + e2 * rest_inv[1, 1]
+    a = wp.dot(f0, f0)
+    b = wp.dot(f0, f1)
+    c = wp.dot(f1, f1)
+    half = 0.5 * (a + c)
+    disc = wp.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    l1 = half + disc
+    l2 = wp.max(half - disc, 0.0)
+    s1 = wp.sqrt(l1)
+    s2 = wp.sqrt(l2)
+    lo = 1.0 - compression_limit
+    hi = 1.0 + limit
+    zero = wp.vec3(0.0, 0.0, 0.0)
+    if (s1 <= hi and s2 >= lo) or s2 < 1.0e-3:
+        return zero, zero, 0.0
+    va = wp.vec2(b, l1 - a)
+    vb = wp.vec2(l1 - c, b)
+    v1 = va
+    if wp.dot(vb, vb) > wp.dot(va, va):
+        v1 = vb
+    n1 = wp.length(v1)
+    if n1 < 1.0e-12:
+        v1 = wp.vec2(1.0, 0.0)
+    else:
+        v1 = v1 / n1
+    v2 = wp.vec2(-v1[1], v1[0])
+    r1 = wp.clamp(s1, lo, hi) / s1
+    r2 = wp.clamp(s2, lo, hi) / s2
+    s00 = r1 * v1[0] * v1[0] + r2 * v2[0] * v2[0]
+    s01 = r1 * v1[0] * v1[1] + r2 * v2[0] * v2[1]
+    s11 = r1 * v1[1] * v1[1] + r2 * v2[1] * v2[1]
+    g0 = f0 * s00 + f1 * s01
+    g1 = f0 * s01 + f1 * s11
+    return g0 * rest[0, 0] + g1 * rest[1, 0], g0 * rest[0, 1] + g1 * rest[1, 1], 1.0
+
+
+@wp.kernel
+def collide_body_normals(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3),
+                         inv_mass: wp.array(dtype=float), offset: float, friction: float, max_dist: float,
+                         touch: float, normal: wp.array(dtype=wp.vec3)):
+    """``collide_body``, and it records the body's outward normal at every free vertex within ``touch``
+    of the contact offset (zero elsewhere): the vertices the contact-aware strain limiter must not push
+    into the body (``limit_triangles_contact``)."""
+    i = wp.tid()
+    normal[i] = wp.vec3(0.0, 0.0, 0.0)
+    if inv_mass[i] == 0.0:
+        return
+    p = x[i]
+    q = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
+    if not q.result:
+        return
+    closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+    delta = p - closest
+    dist = wp.length(delta)
+    n = wp.mesh_eval_face_normal(mesh, q.face)
+    if dist > 1.0e-9:
+        n = delta / dist * q.sign
+    signed = dist * q.sign
+    depth = offset - signed
+    if depth > -touch:
+        normal[i] = n
+    if depth <= 0.0:
+        return
+    p = p + depth * n
+    move = p - x_prev[i]
+    tangential = move - wp.dot(move, n) * n
+    lt = wp.length(tangential)
+    if lt <= friction * depth:
+        p = p - tangential
+    else:
+        p = p - tangential * (friction * depth / lt)
+    x[i] = p
+
+
+@wp.func
+def _normal_weight(o: float, n: wp.vec3, stiff: float):
+    """A corner's 3 × 3 weight in the limiter's translation: its mass o, and ``stiff`` × o more along the
+    body normal n at a contact (n = 0 elsewhere)."""
+    return o * (wp.identity(n=3, dtype=float) + stiff * wp.outer(n, n))
+
+
+@wp.kernel
+def limit_triangles_contact(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
+                            triangles: wp.array2d(dtype=wp.int32), rest: wp.array(dtype=wp.mat22),
+                            rest_inv: wp.array(dtype=wp.mat22), limit: float, compression_limit: float,
+                            offset: int, normal: wp.array(dtype=wp.vec3), normal_stiffness: float,
+                            drop_inward: int):
+    """``limit_triangles`` aware of the body contact: the clamped triangle's translation is the weighted
+    least-squares fit in which a corner touching the body (``normal`` ≠ 0) weighs ``normal_stiffness`` ×
+    its mass more along the body's normal (infinite mass along the normal, tangentially free), so that the
+    projection moves contact corners along the surface instead of into the body, where the next contact
+    projection would push them back out and undo it. ``drop_inward`` = 1 also removes what is left of a
+    contact corner's inward normal move."""
+    t = wp.tid() + offset
+    i = triangles[t, 0]
+    j = triangles[t, 1]
+    k = triangles[t, 2]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    wk = inv_mass[k]
+    if wi + wj + wk == 0.0:
+        return
+    xi = x[i]
+    xj = x[j]
+    xk = x[k]
+    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit)
+    if violated == 0.0:
+        return
+    ni = normal[i]
+    nj = normal[j]
+    nk = normal[k]
+    if wi == 0.0 or wj == 0.0 or wk == 0.0:
+        # a pinned corner stays put: the translation is fixed by it (as in limit_triangles)
+        oi = float(0.0)
+        oj = float(0.0)
+        ok = float(0.0)
+        if wi == 0.0:
+            oi = 1.0
+        if wj == 0.0:
+            oj = 1.0
+        if wk == 0.0:
+            ok = 1.0
+        shift = (oi * xi + oj * (xj - qj) + ok * (xk - qk)) / (oi + oj + ok)
+    else:
+        mi = _normal_weight(1.0 / wi, ni, normal_stiffness)
+        mj = _normal_weight(1.0 / wj, nj, normal_stiffness)
+        mk = _normal_weight(1.0 / wk, nk, normal_stiffness)
+        # relative to corner i: float32 keeps the small moves exact, not the metre-sized positions
+        shift = xi + wp.inverse(mi + mj + mk) * (mj * (xj - qj - xi) + mk * (xk - qk - xi))
+    pi = shift
+    pj = shift + qj
+    pk = shift + qk
+    if drop_inward == 1:
+        pi = pi - wp.min(wp.dot(pi - xi, ni), 0.0) * ni
+        pj = pj - wp.min(wp.dot(pj - xj, nj), 0.0) * nj
+        pk = pk - wp.min(wp.dot(pk - xk, nk), 0.0) * nk
+    if wi > 0.0:
+        x[i] = pi
+    if wj > 0.0:
+        x[j] = pj
+    if wk > 0.0:
+        x[k] = pk
+
+
+@wp.kernel
+def limit_triangles_jacobi(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
+                           triangles: wp.array2d(dtype=wp.int32), rest: wp.array(dtype=wp.mat22),
+                           rest_inv: wp.array(dtype=wp.mat22), limit: float, compression_limit: float,
+                           dx: wp.array(dtype=wp.vec3), count: wp.array(dtype=float)):
+    """``limit_triangles``' projection of every triangle at once (Jacobi): each violating triangle adds the
+    moves that would put it on its bounds to its corners' ``dx`` and counts itself in ``count``;
+    ``apply_average`` then moves each vertex by the mean of its triangles' moves. Where the bounds of
+    neighbouring triangles conflict, the mean shares the residual among them instead of leaving it on
+    the triangles of the colour solved first (Gauss–Seidel's last projection wins)."""
+    t = wp.tid()
+    i = triangles[t, 0]
+    j = triangles[t, 1]
+    k = triangles[t, 2]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    wk = inv_mass[k]
+    if wi + wj + wk == 0.0:
+        return
+    xi = x[i]
+    xj = x[j]
+    xk = x[k]
+    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit)
+    if violated == 0.0:
+        return
+    oi = float(0.0)
+    oj = float(0.0)
+    ok = float(0.0)
+    if wi == 0.0 or wj == 0.0 or wk == 0.0:
+        if wi == 0.0:
+            oi = 1.0
+        if wj == 0.0:
+            oj = 1.0
+        if wk == 0.0:
+            ok = 1.0
+    else:
+        oi = 1.0 / wi
+        oj = 1.0 / wj
+        ok = 1.0 / wk
+    # the shift relative to corner i (float32: small moves stay exact next to metre-sized positions)
+    shift = xi + (oj * (xj - qj - xi) + ok * (xk - qk - xi)) / (oi + oj + ok)
+    if wi > 0.0:
+        wp.atomic_add(dx, i, shift - xi)
+        wp.atomic_add(count, i, 1.0)
+    if wj > 0.0:
+        wp.atomic_add(dx, j, shift + qj - xj)
+        wp.atomic_add(count, j, 1.0)
+    if wk > 0.0:
+        wp.atomic_add(dx, k, shift + qk - xk)
+        wp.atomic_add(count, k, 1.0)
+
+
+@wp.kernel
+def apply_average(x: wp.array(dtype=wp.vec3), dx: wp.array(dtype=wp.vec3), count: wp.array(dtype=float),
+                  relaxation: float):
+    """x += ω · dx / count (the Jacobi limiter's mean move; ω > 1 over-relaxes), then clears dx, count."""
+    i = wp.tid()
+    if count[i] > 0.0:
+        x[i] = x[i] + relaxation * dx[i] / count[i]
+    dx[i] = wp.vec3(0.0, 0.0, 0.0)
+    count[i] = 0.0

@@ -129,7 +129,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            stabilization_passes: int = 0, symmetric_sweeps: bool = False, bending_damping: float = 0.0,
            waistband_stiffness: float | None = None, membrane_multipliers: str = "one",
            initial_positions: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
-           on_stage=None) -> SettleResult:
+           on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -232,10 +232,20 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                   for c in range(model.n_colours)]
     else:
         raise ValueError(f"membrane_multipliers must be 'one' or 'split', got {membrane_multipliers!r}")
-    if strain_limiting not in ("triangles", "edges"):
-        raise ValueError(f"strain_limiting must be 'triangles' or 'edges', got {strain_limiting!r}")
+    if strain_limiting not in ("triangles", "edges", "jacobi"):
+        raise ValueError(f"strain_limiting must be 'triangles', 'edges' or 'jacobi', got {strain_limiting!r}")
     if strain_limit <= 0:
         limits = []
+    elif strain_limiting == "jacobi":
+        tris = wp.array(model.triangles, dtype=wp.int32, device=device)
+        tri_rest = wp.array(model.tri_rest.astype(np.float32), dtype=wp.mat22, device=device)
+        tri_rest_inv = wp.array(model.tri_rest_inv.astype(np.float32), dtype=wp.mat22, device=device)
+        jdx = wp.zeros(n, dtype=wp.vec3, device=device)
+        jcount = wp.zeros(n, dtype=float, device=device)
+        limits = [rec(K.limit_triangles_jacobi, len(model.triangles),
+                      [x, inv_mass, tris, tri_rest, tri_rest_inv, float(strain_limit), float(compression_limit),
+                       jdx, jcount]),
+                  rec(K.apply_average, n, [x, jdx, jcount, float(jacobi_relaxation)])] * int(jacobi_passes)
     elif strain_limiting == "edges":
         limits = [rec(K.limit_edges, int(model.colour_start[c + 1] - model.colour_start[c]),
                       [x, inv_mass, edges, rest, float(strain_limit), float(compression_limit),
@@ -445,7 +455,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             pred.set_param_at_index(6, float(p.damping))
             graph = None
     wp.synchronize_device(device)
-    if strain_limiting == "triangles":  # the bounds are on principal stretches
+    if strain_limiting in ("triangles", "jacobi"):  # the bounds are on principal stretches
         free = (model.inv_mass[model.triangles] > 0).any(axis=1)
         sigma = principal_stretches(snap, model.triangles[free], _corners(model.tri_rest[free]))
         over, under = sigma[:, 0] - 1.0, sigma[:, 1] - 1.0
