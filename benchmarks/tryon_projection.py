@@ -57,6 +57,9 @@ def main() -> None:
     ap.add_argument("--limit-passes", type=int, default=16384, help="passes of the variant 'limit' (cheap)")
     ap.add_argument("--variants", default="limit,limit+freeze,limit+contact,jacobi+contact,aware+contact")
     ap.add_argument("--omega", type=float, default=1.5, help="over-relaxation of the Jacobi limiter")
+    ap.add_argument("--save-projected", help="save each variant's final positions as PREFIX_VARIANT.npy")
+    ap.add_argument("--compression-limit", type=float, default=COMPRESSION_LIMIT,
+                    help="the limiter's compression bound in the projections (the settle's: 0.019)")
     ap.add_argument("--normal-stiffness", type=float, default=1e4, help="the contact-aware limiter's weight")
     args = ap.parse_args()
     import warp as wp
@@ -120,11 +123,11 @@ def main() -> None:
         for p in range(1, passes + 1):
             if variant.startswith("jacobi"):
                 wp.launch(K.limit_triangles_jacobi, dim=len(model.triangles), device=device,
-                          inputs=[x, inv_mass, tris, rest, rest_inv, STRAIN_LIMIT, COMPRESSION_LIMIT, dx, count])
+                          inputs=[x, inv_mass, tris, rest, rest_inv, STRAIN_LIMIT, args.compression_limit, dx, count])
                 wp.launch(K.apply_average, dim=n, inputs=[x, dx, count, float(args.omega)], device=device)
             else:
                 for c in range(model.n_triangle_colours):
-                    common = [x, inv_mass, tris, rest, rest_inv, STRAIN_LIMIT, COMPRESSION_LIMIT, int(starts[c])]
+                    common = [x, inv_mass, tris, rest, rest_inv, STRAIN_LIMIT, args.compression_limit, int(starts[c])]
                     if "aware" in variant:
                         wp.launch(K.limit_triangles_contact, dim=int(starts[c + 1] - starts[c]), device=device,
                                   inputs=common + [normal, float(args.normal_stiffness), int("drop" in variant)])
@@ -147,7 +150,9 @@ def main() -> None:
                              "over_2_percent": int((s > 0.02).sum()),
                              "penetration_mm": round(float(max(0.0, -signed_distance(xs, body).min()) * 1e3), 3),
                              "max_move_mm": round(float(np.linalg.norm(xs - x0, axis=1).max() * 1e3), 2)})
-        print(json.dumps({**head, "variant": variant, "omega": args.omega if variant.startswith("jacobi") else None,
+        if args.save_projected:
+            np.save(f"{args.save_projected}_{variant}.npy", x.numpy().astype(np.float64))
+        print(json.dumps({**head, "variant": variant, "compression_limit": args.compression_limit, "omega": args.omega if variant.startswith("jacobi") else None,
                           "rows": rows, "cpu_seconds": time.process_time() - c1, "load_average": os.getloadavg()}),
               flush=True)
 

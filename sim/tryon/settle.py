@@ -133,7 +133,12 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
-    at 3 cm with every edge within 1.7 % / 3.2 %).
+    at 3 cm with every edge within 1.7 % / 3.2 %), or "jacobi" (sixth round, an option): the triangle bounds
+    projected for all triangles at once and each vertex moved by ``jacobi_relaxation`` × the mean of its
+    triangles' moves (``kernels.limit_triangles_jacobi``, ``apply_average``), ``jacobi_passes`` times per
+    iteration; it spreads a conflict between neighbouring bounds instead of leaving it on the colours solved
+    first (lower max strain on all four benchmark garments, but the circular skirts no longer settle within
+    12000 steps and their p99 grows: docs/tryon.md, "Strain, sixth round").
 
     ``on_check(steps, positions, window_speed)`` is called at every convergence check (diagnostics).
     ``rest_damping`` (1/s) replaces the fabric's damping once the window speed is below
