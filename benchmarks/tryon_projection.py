@@ -46,6 +46,30 @@ from sim.tryon.tryon import run_tryon
 CHECKPOINTS = (1, 4, 16, 64, 256, 1024, 4096, 16384)
 
 
+def restart_from(x0: np.ndarray, r, args) -> list:
+    """Settle from ``x0`` at rest for ``args.restart_steps`` steps (the same model, garment and body);
+    the principal-stretch metrics at 100, 500, 1500, ... steps and how far the garment moved from x0."""
+    from sim.tryon.metrics import tryon_metrics
+    from sim.tryon.settle import settle
+
+    out = []
+
+    def record(steps, positions, speed):
+        if steps in (100, 500, 1500, 4000) or steps == args.restart_steps:
+            m = tryon_metrics(r.garment, r.model, r.body, positions)
+            out.append({"steps": steps, "window_speed_mm_s": speed * 1e3,
+                        **{k: m[k] for k in ("strain_principal_max_percent", "strain_principal_p99_percent",
+                                             "strain_principal_tension_max_percent",
+                                             "strain_principal_compression_max_percent",
+                                             "triangles_over_2_percent", "penetration_max_mm")},
+                        "max_move_mm": float(np.linalg.norm(positions - x0, axis=1).max() * 1e3)})
+
+    settle(r.model, r.garment, r.body, max_steps=args.restart_steps, speed_tol=0.0, relax_passes=0,
+           initial_positions=x0, initial_velocities=np.zeros_like(x0), on_check=record,
+           **json.loads(args.restart_options))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("garment")
@@ -58,6 +82,10 @@ def main() -> None:
     ap.add_argument("--variants", default="limit,limit+freeze,limit+contact,jacobi+contact,aware+contact")
     ap.add_argument("--omega", type=float, default=1.5, help="over-relaxation of the Jacobi limiter")
     ap.add_argument("--save-projected", help="save each variant's final positions as PREFIX_VARIANT.npy")
+    ap.add_argument("--restart-steps", type=int, default=0,
+                    help="then restart the settle from each variant's projected state (zero velocity) for this many "
+                         "steps and report the metrics at 100, 500, ... steps (does the projected state hold?)")
+    ap.add_argument("--restart-options", default="{}", help="JSON of settle options for the restart")
     ap.add_argument("--compression-limit", type=float, default=COMPRESSION_LIMIT,
                     help="the limiter's compression bound in the projections (the settle's: 0.019)")
     ap.add_argument("--normal-stiffness", type=float, default=1e4, help="the contact-aware limiter's weight")
@@ -150,10 +178,14 @@ def main() -> None:
                              "over_2_percent": int((s > 0.02).sum()),
                              "penetration_mm": round(float(max(0.0, -signed_distance(xs, body).min()) * 1e3), 3),
                              "max_move_mm": round(float(np.linalg.norm(xs - x0, axis=1).max() * 1e3), 2)})
+        restart = []
+        if args.restart_steps:
+            restart = restart_from(x.numpy().astype(np.float64), r, args)
         if args.save_projected:
             np.save(f"{args.save_projected}_{variant}.npy", x.numpy().astype(np.float64))
         print(json.dumps({**head, "variant": variant, "compression_limit": args.compression_limit, "omega": args.omega if variant.startswith("jacobi") else None,
-                          "rows": rows, "cpu_seconds": time.process_time() - c1, "load_average": os.getloadavg()}),
+                          "rows": rows, "restart_options": json.loads(args.restart_options) if restart else None,
+                          "restart": restart, "cpu_seconds": time.process_time() - c1, "load_average": os.getloadavg()}),
               flush=True)
 
 
