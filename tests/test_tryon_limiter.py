@@ -127,3 +127,20 @@ def test_contact_aware_limit_moves_a_body_contact_corner_only_along_the_body():
     assert abs(out["contact"][0, 2] - x0[0, 2]) < 1e-6  # under 1 µm along the normal
     assert abs(out["none"][0, 2] - x0[0, 2]) > 3e-5  # the plain translation moves it ~0.1 mm along it
     assert np.linalg.norm(out["contact"][0, :2] - x0[0, :2]) > 1e-5  # but it does move, along the body
+
+
+@pytest.mark.parametrize("options", [{"jacobi_passes": 0}, {"jacobi_relaxation": 2.5}, {"jacobi_relaxation": 0.0}])
+def test_settle_refuses_a_jacobi_limiter_that_cannot_converge(options):
+    """No pass, or an over-relaxation of 2 or more (the averaged moves then overshoot without bound), is a
+    clear error, not a silently unlimited or diverging settle."""
+    from sim.params import ClothParams
+    from sim.tryon.body import make_body
+    from sim.tryon.garment import make_garment
+    from sim.tryon.model import build_model
+    from sim.tryon.settle import settle
+
+    body = make_body(None)
+    garment = make_garment("a-line", body, length=0.2, spacing=0.06)
+    model = build_model(garment, ClothParams.from_bending_length(0.02))
+    with pytest.raises(ValueError, match="Jacobi"):
+        settle(model, garment, body, max_steps=0, strain_limiting="jacobi", **options)

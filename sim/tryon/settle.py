@@ -242,6 +242,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     if strain_limit <= 0:
         limits = []
     elif strain_limiting == "jacobi":
+        if not (int(jacobi_passes) >= 1 and 0.0 < jacobi_relaxation < 2.0):
+            raise ValueError(f"the Jacobi limiter needs jacobi_passes >= 1 and 0 < jacobi_relaxation < 2, got "
+                             f"{jacobi_passes} and {jacobi_relaxation}")
         tris = wp.array(model.triangles, dtype=wp.int32, device=device)
         tri_rest = wp.array(model.tri_rest.astype(np.float32), dtype=wp.mat22, device=device)
         tri_rest_inv = wp.array(model.tri_rest_inv.astype(np.float32), dtype=wp.mat22, device=device)
