@@ -60,7 +60,7 @@ def _gauss_seidel(x, args, start, passes):
 def test_jacobi_limit_brings_a_free_sheet_within_its_bounds(scale):
     """Where the bounds can all be met (a free sheet stretched or compressed by 6 %, a little sheared and
     waved), the averaged moves converge onto them, as the Gauss–Seidel limiter's do -- more slowly (here
-    ~1500 passes at ω = 1.5 against ~200 Gauss–Seidel passes)."""
+    600 passes at ω = 1.5 still leave 1.05 %; Gauss–Seidel needs ~200)."""
     import warp as wp
 
     uv, faces, _ = _sheet()
