@@ -100,12 +100,12 @@ def test_garment_is_sewn_placed_without_strain_and_fits_the_waist(garment):
     band = np.linalg.norm(np.diff(np.vstack([waist, waist[:1]]), axis=0), axis=1).sum()
     assert band == pytest.approx(body.measurements.waist, rel=0.01)
     strain = np.linalg.norm(g.positions[model.edges[:, 0]] - g.positions[model.edges[:, 1]], axis=1) / model.rest_length - 1
-    far = g.tether[model.edges].min(axis=1) > 0.06  # beyond the waistband's fade-in (A-line)
-    assert np.abs(strain[far]).max() < 6e-3  # chords on the cone and the 2 mm waviness: well inside ±1 %
-    if garment == "skirt":  # laid out as cut: every vertex is exactly its pattern distance from its anchor
-        assert np.linalg.norm(g.positions - g.anchor, axis=1) == pytest.approx(g.tether, abs=2.5e-3)
-    else:  # the cone's round waist was moved onto the ellipse: the attachments pull it into shape
-        assert np.all(g.tether >= 0) and np.all(g.tether[g.pinned] == 0)
+    # both are placed isometrically (the A-line drafted to the body needs no waist blend since the seventh
+    # round): only chords and the 2 mm waviness, well inside ±1 %
+    assert np.abs(strain).max() < 6e-3
+    # every vertex is its pattern distance from its anchor on the waist (along the flat band or the ruling)
+    assert np.linalg.norm(g.positions - g.anchor, axis=1) == pytest.approx(g.tether, abs=2.5e-3)
+    assert np.all(g.tether >= 0) and np.all(g.tether[g.pinned] == 0)
     assert model.dt <= model.dt_bending_limit
 
 

@@ -2,11 +2,14 @@
 
 Placement: a circular skirt is drafted around the body's waist ellipse, so it is laid flat, horizontally,
 with its waist edge on the body's waist (the start of a Cusick drape, with the waist as the pedestal).
-An A-line panel is the development of a cone about the body's vertical axis, so it is wrapped onto that
-cone isometrically: pattern point (ρ, φ) goes to body angle θ = θ0 + (φ − φ0)/sin α, radius ρ sin α,
-height z_waist − (ρ − ρ_in) cos α; its waist (a circle of circumference = the waist measurement) is then
-moved onto the body's elliptical waist at equal arc length, the move fading out over ``WAIST_BLEND`` so
-the initial state is smooth. The waistband vertices are pinned on the waist. Any remaining overlap with
+An A-line panel (seventh round) is the development of the constant-slope surface over the body's waist
+ellipse (``patterns.developed_band``), so it is placed on that surface isometrically: pattern point (t, λ)
+(foot on the waist at ellipse parameter t, λ below it along the ruling) goes to E(t) + λ·(sin β·n(t),
+−cos β); its waist is the body's waist ellipse itself, and the slope is the least that keeps every
+section of the surface outside the body's section at the same height by the ease (``a_line_slope``).
+The older cone draft (``draft="cone"``) is wrapped onto its round cone, pattern point (ρ, φ) to body
+angle θ = θ0 + (φ − φ0)/sin α, radius ρ sin α, height z_waist − (ρ − ρ_in) cos α, and its round waist is
+then moved onto the elliptical one at equal arc length, the move fading out over ``WAIST_BLEND``. The waistband vertices are pinned on the waist. Any remaining overlap with
 the body is removed by the solver's contact projection before the first step.
 
 The shift dress is hung from the body's shoulder line: its top row along the crest, the rows below on
@@ -26,9 +29,11 @@ import math
 import numpy as np
 
 from sim.tryon.body import ARMPIT_FRACTION, SHOULDER_FRACTION, SHOULDER_TOP_FRACTION, Body, ellipse_semi_axes
-from sim.tryon.patterns import Pattern, a_line_skirt, circular_skirt, shift_dress
+from sim.tryon.patterns import Pattern, a_line_cone, a_line_skirt, circular_skirt, shift_dress
 
-WAIST_BLEND = 0.05  # m over which the waistband's move onto the waist ellipse fades out
+WAIST_BLEND = 0.05  # m over which the cone A-line's waistband move onto the waist ellipse fades out
+A_LINE_EASE = 0.005  # m: least horizontal clearance of the A-line's sections over the body's (see a_line_slope)
+A_LINE_EASE_DEPTH = 0.03  # m below the waist over which that ease grows from 0 (the waistband lies on the body)
 GARMENTS = ("skirt", "a-line", "dress")
 DRESS_EASE = 0.10  # m: the dress's girth below the arms is the larger of bust and hip plus this
 DRESS_ASPECT = 0.72  # depth/width of the elliptical tube the dress is placed on (the hip's)
@@ -61,17 +66,53 @@ class Garment:
         return len(self.positions)
 
 
-def make_pattern(garment: str, body: Body, length: float, spacing: float) -> Pattern:
+def make_pattern(garment: str, body: Body, length: float, spacing: float, draft: str = "body") -> Pattern:
+    """``draft`` (A-line only): "body" (drafted to the body, the default) or "cone" (the round cone of the
+    sixth round and before, kept for comparison)."""
     m = body.measurements
     if garment == "skirt":
         a, b = body.section(body.waist_z)
         return circular_skirt(a, b, m.waist, length, spacing)
     if garment == "a-line":
-        hip_a, _ = body.section(body.hip_z)
-        return a_line_skirt(m.waist, hip_a, body.waist_z - body.hip_z, length, spacing)
+        if draft == "cone":
+            hip_a, _ = body.section(body.hip_z)
+            return a_line_cone(m.waist, hip_a, body.waist_z - body.hip_z, length, spacing)
+        if draft != "body":
+            raise ValueError(f"unknown A-line draft '{draft}' (have: body, cone)")
+        a, b = body.section(body.waist_z)
+        return a_line_skirt(a, b, m.waist, a_line_slope(body, length), length, spacing)
     if garment == "dress":
         return dress_pattern(body, length, spacing)
     raise ValueError(f"unknown garment '{garment}' (have: {', '.join(GARMENTS)})")
+
+
+def a_line_slope(body: Body, length: float, ease: float = A_LINE_EASE, ease_depth: float = A_LINE_EASE_DEPTH,
+                 n_depths: int = 101) -> float:
+    """sin β of the least-flared constant-slope surface over the waist ellipse that clears the body.
+
+    At depth d below the waist the surface's section is the waist ellipse offset outward by d·tan β (the
+    Minkowski sum with a disk), which contains a point iff the point's distance from the waist ellipse is at
+    most d·tan β. So the surface clears the body's section at that height by e(d) iff d·tan β ≥ Δ(d) + e(d),
+    with Δ(d) the largest distance of a point of the body's section from the waist ellipse (0 where the body
+    is inside it) and e(d) = ``ease``·min(1, d/``ease_depth``); tan β is the largest of (Δ + e)/d over the
+    skirt's length. On the default body it is set 6 cm below the waist, at the sides, where the hip curve
+    is steepest (docs/tryon.md)."""
+    a_w, b_w = body.section(body.waist_z)
+    t = np.linspace(0.0, 0.5 * math.pi, 257)  # one quadrant: the body and the waist are symmetric in x and y
+    waist = np.stack([a_w * np.cos(t), b_w * np.sin(t)], axis=1)
+    angles = np.linspace(0.0, 0.5 * math.pi, 65)
+    tan_b = 0.0
+    for d in np.linspace(0.0, length, n_depths)[1:]:
+        a, b = body.section(body.waist_z - d)
+        pts = np.stack([a * np.cos(angles), b * np.sin(angles)], axis=1)
+        outside = (pts[:, 0] / a_w) ** 2 + (pts[:, 1] / b_w) ** 2 > 1.0
+        if not outside.any():
+            continue
+        gap = np.linalg.norm(pts[outside, None, :] - waist[None, :, :], axis=2).min(axis=1).max()
+        tan_b = max(tan_b, (gap + ease * min(1.0, d / ease_depth)) / d)
+    if tan_b <= 0:
+        raise ValueError("the body is nowhere wider than the waist: an A-line skirt needs a flare")
+    return float(tan_b / math.sqrt(1.0 + tan_b**2))
 
 
 def dress_pattern(body: Body, length: float, spacing: float) -> Pattern:
@@ -170,12 +211,13 @@ def place_dress_panel(piece, body: Body, dims: dict, back: bool) -> np.ndarray:
 
 
 def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spacing: float = 0.02,
-                 seed: int = 0, perturbation: float = 2e-3) -> Garment:
+                 seed: int = 0, perturbation: float = 2e-3, draft: str = "body") -> Garment:
     """Cut, place and sew ``garment`` for ``body``. ``perturbation``: amplitude (m) of a seeded smooth
-    vertical waviness that breaks the symmetry, as a hand-placed garment is never perfect."""
+    vertical waviness that breaks the symmetry, as a hand-placed garment is never perfect. ``draft``: the
+    A-line's pattern ("body" or the older "cone", ``make_pattern``)."""
     if not (0.1 <= length <= 0.95 * body.waist_z):
         raise ValueError(f"garment length {length} m must be between 0.1 m and the waist height")
-    pattern = make_pattern(garment, body, length, spacing)
+    pattern = make_pattern(garment, body, length, spacing, draft=draft)
     sin_a, cos_a = pattern.cone_sin, math.sqrt(max(0.0, 1 - pattern.cone_sin**2))
     r_w = pattern.waist_circumference / (2 * math.pi)
     rng = np.random.default_rng(seed)
@@ -196,6 +238,15 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             nearest = seam[dist.argmin(axis=1)]
             anchors.append(x[nearest])
             depth = dist.min(axis=1)
+        elif pattern.dims.get("draft") == "body":  # the A-line's constant-slope surface: isometric
+            a_w, b_w = pattern.dims["waist_a"], pattern.dims["waist_b"]
+            t = piece.param
+            n_plan = np.stack([b_w * np.cos(t), a_w * np.sin(t)], axis=1)
+            n_plan /= np.linalg.norm(n_plan, axis=1, keepdims=True)
+            foot = np.column_stack([a_w * np.cos(t), b_w * np.sin(t), np.full(len(t), body.waist_z)])
+            x = foot + np.column_stack([(depth * sin_a)[:, None] * n_plan, -depth * cos_a])
+            theta = np.arctan2(x[:, 1], x[:, 0])
+            anchors.append(foot)
         elif piece.rho is None:  # a flat piece drafted around the waist: lay it out as cut
             x = np.column_stack([piece.uv, np.full(len(depth), body.waist_z)])
             theta = np.arctan2(x[:, 1], x[:, 0])
@@ -210,9 +261,10 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             anchors.append(body.waist_point(theta))
         tethers.append(depth)
         wave = sum(np.cos(k * theta + p) for k, p in zip(harmonics, phases)) / 4
-        # along the cone's normal (vertical for the flat skirt; horizontal for the dress's tube), so that to
+        # along the surface's normal (the cone's or the A-line's; vertical for the flat skirt; horizontal for the dress's tube), so that to
         # first order it stretches nothing
-        normal = np.stack([cos_a * np.cos(theta), cos_a * np.sin(theta), np.full_like(theta, sin_a)], axis=1)
+        plan = n_plan if pattern.dims.get("draft") == "body" else np.column_stack([np.cos(theta), np.sin(theta)])
+        normal = np.column_stack([cos_a * plan, np.full_like(theta, sin_a)])
         x += normal * (perturbation * wave * (depth / max(depth.max(), 1e-9)) ** 2)[:, None]
         pos.append(x)
         uv.append(piece.uv)

@@ -10,9 +10,15 @@ and the waist and hem are exact rings of vertices):
   and a curve in space can bound it without stretching only where its own curvature is at least that;
   the waist ellipse at the front and back is flatter (b/a² ≈ 0.66 × 2π/C for an aspect of 0.75). The
   round hole was tried first and left 4–6 % strain just below the waist.)
-* an A-line (flared) skirt panel is the development of half a truncated cone: an annular sector (a
-  trapezoid whose waist and hem are arcs, the way an A-line pattern is drafted); its waist arc has
-  geodesic curvature sin α · 2π/C, below the ellipse's curvature for any A-line.
+* an A-line (flared) skirt panel is drafted to the body (seventh round): the development of half the
+  surface of constant slope over the wearer's waist ellipse (``a_line_skirt``, ``developed_band``). That
+  surface, the waist ellipse moved out along its plan normal by λ sin β while dropping λ cos β, is
+  developable for any convex waist: its flat pattern is the band between a curve of geodesic curvature
+  sin β · κ(t) (κ the waist ellipse's curvature, t its arc length) and the offset of that curve by the
+  skirt's length; the rulings are the pattern's normals (the side seams are two of them). The older draft,
+  half a round truncated cone (an annular sector; ``a_line_cone``), is the special case of a circular
+  waist; on the elliptical body it had to be blended onto the waist and was narrower than the hips at the
+  sides (docs/tryon.md, "A-line drafted to the body").
 
 Coordinates are metres in the pattern plane.
 """
@@ -187,9 +193,72 @@ def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, 
                    length=length)
 
 
-def a_line_skirt(waist: float, hip_half_width: float, hip_drop: float, length: float, spacing: float,
+def developed_band(name: str, a: float, b: float, t0: float, t1: float, slope_sin: float, length: float,
+                   spacing: float) -> Piece:
+    """The flat development of the constant-slope surface over the arc t0 ≤ t ≤ t1 of the ellipse
+    (a cos t, b sin t): the surface X(t, λ) = E(t) + λ·(sin β·n(t), −cos β) (n the ellipse's outward plan
+    normal, λ the slant distance below it, 0 ≤ λ ≤ ``length``, sin β = ``slope_sin``).
+
+    Its metric is dλ² + (1 + λ sin β κ)² ds² (s the arc length of the ellipse, κ its curvature), that of the
+    band between the plane curve C(s) of curvature sin β·κ(s) and its offset curves C + λ·N: so the band is
+    the surface's exact development (sin β = 1: the flat band of ``ellipse_band``; a circle: the annular
+    sector of a cone). Rings are offset curves at λ_k (spacing ≈ h), sampled at equal arc length from t0 to
+    t1 inclusive, so the ring ends lie on the rulings through E(t0) and E(t1) (the "start" and "end"
+    edges, straight in the pattern). ``param`` is the ellipse parameter t of each vertex's foot point,
+    ``depth`` its λ; ``foot_uv`` the foot in the pattern."""
+    if not (0 < b <= a and t0 < t1 and 0 < slope_sin <= 1 and length > 0 and spacing > 0):
+        raise ValueError(f"pattern piece {name}: need semi-axes 0 < b <= a, t0 < t1, 0 < sin β <= 1, "
+                         "a positive length and spacing")
+    t = np.linspace(t0, t1, 4097)
+    speed = np.hypot(a * np.sin(t), b * np.cos(t))  # |dE/dt|
+    kappa = a * b / speed**3
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
+    turn = slope_sin * kappa
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (turn[1:] + turn[:-1]) * np.diff(s))])  # tangent angle of C
+    psi -= 0.5 * psi[-1]  # symmetric about the pattern's v axis
+    curve = np.stack([np.concatenate([[0.0], np.cumsum(0.5 * (np.cos(psi[1:]) + np.cos(psi[:-1])) * np.diff(s))]),
+                      np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(psi[1:]) + np.sin(psi[:-1])) * np.diff(s))])],
+                     axis=1)
+    curve -= 0.5 * (curve[0] + curve[-1])
+    normal = np.stack([np.sin(psi), -np.cos(psi)], axis=1)  # right of a counter-clockwise curve: outward
+    rings, uv, depth, feet = [], [], [], []
+    for lam in np.linspace(0.0, length, max(2, int(round(length / spacing)) + 1)):
+        arc = s + lam * psi  # ∫ (1 + λ sin β κ) ds, the ring's arc length (psi starts at −ψ_total/2)
+        arc = arc - arc[0]
+        n = max(2, int(round(arc[-1] / spacing)) + 1)
+        tk = np.interp(np.linspace(0.0, arc[-1], n), arc, t)
+        rings.append(tk)
+        foot = np.stack([np.interp(tk, t, curve[:, 0]), np.interp(tk, t, curve[:, 1])], axis=1)
+        nk = np.stack([np.interp(tk, t, normal[:, 0]), np.interp(tk, t, normal[:, 1])], axis=1)
+        nk /= np.linalg.norm(nk, axis=1, keepdims=True)
+        uv.append(foot + lam * nk)
+        depth.append(np.full(n, lam))
+        feet.append(foot)
+    piece = _ringed_piece(name, rings, np.vstack(uv), np.concatenate(depth), periodic=False)
+    piece.foot_uv = np.vstack(feet)
+    return piece
+
+
+def a_line_skirt(waist_a: float, waist_b: float, waist: float, slope_sin: float, length: float,
+                 spacing: float) -> Pattern:
+    """An A-line skirt drafted to the body: front and back panels sewn at both sides, each the development
+    of half the constant-slope surface over the waist ellipse (semi-axes ``waist_a`` along x, ``waist_b``
+    along y; perimeter ``waist``) with slope sin β = ``slope_sin`` (``developed_band``). The front panel
+    spans ellipse parameters [0, π] (the wearer's left side, +x, through the front, +y, to the right), the
+    back [π, 2π]; the side seams are the rulings at x = ±``waist_a``. The caller chooses the slope so that
+    the surface clears the body (``sim.tryon.garment.a_line_slope``)."""
+    front = developed_band("front", waist_a, waist_b, 0.0, math.pi, slope_sin, length, spacing)
+    back = dataclasses.replace(front, name="back", param=front.param + math.pi,
+                               edges={k: v.copy() for k, v in front.edges.items()})  # congruent halves
+    seams = [("front", "end", "back", "start"), ("back", "end", "front", "start")]
+    return Pattern("a-line", [front, back], seams, cone_sin=slope_sin, theta0={"front": 0.0, "back": math.pi},
+                   waist_circumference=waist, length=length,
+                   dims={"draft": "body", "waist_a": waist_a, "waist_b": waist_b})
+
+
+def a_line_cone(waist: float, hip_half_width: float, hip_drop: float, length: float, spacing: float,
                  hip_ease: float = 0.015) -> Pattern:
-    """An A-line skirt of front and back panels sewn at both sides.
+    """The sixth round's A-line (kept for comparison): front and back panels sewn at both sides.
 
     The skirt is the truncated cone that has the waist measurement at the waist and clears the widest point
     of the hips (half-width ``hip_half_width``, ``hip_drop`` below the waist) by ``hip_ease``; each panel
