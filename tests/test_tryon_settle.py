@@ -110,5 +110,5 @@ def test_a_line_is_within_2_percent_strain_everywhere():
                   max_steps=2000)
     assert r.metrics["penetration_max_mm"] <= 2.0
     assert r.metrics["strain_max_percent"] < 2.0
-    assert r.metrics["strain_principal_max_percent"] < 2.0  # measured 1.91 %
+    assert r.metrics["strain_principal_max_percent"] < 2.0  # measured 1.91 % (cone), 1.94 % (drafted, 7th round)
     assert np.isfinite(r.positions).all()

@@ -32,7 +32,7 @@ from sim.tryon.body import ARMPIT_FRACTION, SHOULDER_FRACTION, SHOULDER_TOP_FRAC
 from sim.tryon.patterns import Pattern, a_line_cone, a_line_skirt, circular_skirt, shift_dress
 
 WAIST_BLEND = 0.05  # m over which the cone A-line's waistband move onto the waist ellipse fades out
-A_LINE_EASE = 0.005  # m: least horizontal clearance of the A-line's sections over the body's (see a_line_slope)
+A_LINE_EASE = 0.003  # m: least horizontal clearance of the A-line's sections over the body's (see a_line_slope)
 A_LINE_EASE_DEPTH = 0.03  # m below the waist over which that ease grows from 0 (the waistband lies on the body)
 GARMENTS = ("skirt", "a-line", "dress")
 DRESS_EASE = 0.10  # m: the dress's girth below the arms is the larger of bust and hip plus this
