@@ -9,8 +9,9 @@ ellipse (``patterns.developed_band``), so it is placed on that surface isometric
 section of the surface outside the body's section at the same height by the ease (``a_line_slope``).
 The older cone draft (``draft="cone"``) is wrapped onto its round cone, pattern point (ρ, φ) to body
 angle θ = θ0 + (φ − φ0)/sin α, radius ρ sin α, height z_waist − (ρ − ρ_in) cos α, and its round waist is
-then moved onto the elliptical one at equal arc length, the move fading out over ``WAIST_BLEND``. The waistband vertices are pinned on the waist. Any remaining overlap with
-the body is removed by the solver's contact projection before the first step.
+then moved onto the elliptical one at equal arc length, the move fading out over ``WAIST_BLEND``.
+The waistband vertices are pinned on the waist. Any remaining overlap with the body is removed by the
+solver's contact projection before the first step.
 
 The shift dress is hung from the body's shoulder line: its top row along the crest, the rows below on
 pinched half-ellipses above the underarm and on an elliptical tube below it (``place_dress_panel``); that
@@ -95,7 +96,7 @@ def a_line_slope(body: Body, length: float, ease: float = A_LINE_EASE, ease_dept
     most d·tan β. So the surface clears the body's section at that height by e(d) iff d·tan β ≥ Δ(d) + e(d),
     with Δ(d) the largest distance of a point of the body's section from the waist ellipse (0 where the body
     is inside it) and e(d) = ``ease``·min(1, d/``ease_depth``); tan β is the largest of (Δ + e)/d over the
-    skirt's length. On the default body it is set 6 cm below the waist, at the sides, where the hip curve
+    skirt's length. On the default body it is set 6.5 cm below the waist, at the sides, where the hip curve
     is steepest (docs/tryon.md)."""
     a_w, b_w = body.section(body.waist_z)
     t = np.linspace(0.0, 0.5 * math.pi, 257)  # one quadrant: the body and the waist are symmetric in x and y
@@ -261,8 +262,8 @@ def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spaci
             anchors.append(body.waist_point(theta))
         tethers.append(depth)
         wave = sum(np.cos(k * theta + p) for k, p in zip(harmonics, phases)) / 4
-        # along the surface's normal (the cone's or the A-line's; vertical for the flat skirt; horizontal for the dress's tube), so that to
-        # first order it stretches nothing
+        # along the surface's normal (the cone's or the A-line's; vertical for the flat skirt; horizontal for
+        # the dress's tube), so that to first order it stretches nothing
         plan = n_plan if pattern.dims.get("draft") == "body" else np.column_stack([np.cos(theta), np.sin(theta)])
         normal = np.column_stack([cos_a * plan, np.full_like(theta, sin_a)])
         x += normal * (perturbation * wave * (depth / max(depth.max(), 1e-9)) ** 2)[:, None]

@@ -193,6 +193,11 @@ def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, 
                    length=length)
 
 
+def _cumulative(values: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """∫ values dx from x[0] to every x (trapezoids)."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(x))])
+
+
 def developed_band(name: str, a: float, b: float, t0: float, t1: float, slope_sin: float, length: float,
                    spacing: float) -> Piece:
     """The flat development of the constant-slope surface over the arc t0 ≤ t ≤ t1 of the ellipse
@@ -211,19 +216,15 @@ def developed_band(name: str, a: float, b: float, t0: float, t1: float, slope_si
                          "a positive length and spacing")
     t = np.linspace(t0, t1, 4097)
     speed = np.hypot(a * np.sin(t), b * np.cos(t))  # |dE/dt|
-    kappa = a * b / speed**3
-    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
-    turn = slope_sin * kappa
-    psi = np.concatenate([[0.0], np.cumsum(0.5 * (turn[1:] + turn[:-1]) * np.diff(s))])  # tangent angle of C
+    s = _cumulative(speed, t)  # arc length of the waist
+    psi = _cumulative(slope_sin * (a * b / speed**3), s)  # tangent angle of C: its curvature is sin β·κ
     psi -= 0.5 * psi[-1]  # symmetric about the pattern's v axis
-    curve = np.stack([np.concatenate([[0.0], np.cumsum(0.5 * (np.cos(psi[1:]) + np.cos(psi[:-1])) * np.diff(s))]),
-                      np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(psi[1:]) + np.sin(psi[:-1])) * np.diff(s))])],
-                     axis=1)
+    curve = np.stack([_cumulative(np.cos(psi), s), _cumulative(np.sin(psi), s)], axis=1)
     curve -= 0.5 * (curve[0] + curve[-1])
     normal = np.stack([np.sin(psi), -np.cos(psi)], axis=1)  # right of a counter-clockwise curve: outward
     rings, uv, depth, feet = [], [], [], []
     for lam in np.linspace(0.0, length, max(2, int(round(length / spacing)) + 1)):
-        arc = s + lam * psi  # ∫ (1 + λ sin β κ) ds, the ring's arc length (psi starts at −ψ_total/2)
+        arc = s + lam * psi  # the ring's arc length ∫ (1 + λ sin β κ) ds, once its start is subtracted
         arc = arc - arc[0]
         n = max(2, int(round(arc[-1] / spacing)) + 1)
         tk = np.interp(np.linspace(0.0, arc[-1], n), arc, t)
