@@ -32,7 +32,7 @@ def test_the_drafted_a_line_clears_the_body_at_placement_and_the_cone_does_not(b
     # no vertex inside at any depth (the waistband lies on the body: distance 0 to rounding)
     assert sd.min() > -1e-6
     # below the ease's 3 cm ramp the ease is kept along the normal too (the hip's slope makes the normal
-    # clearance a little less than the horizontal 5 mm)
+    # clearance a little less than the horizontal ease)
     assert sd[depth > 0.03].min() > 0.6 * A_LINE_EASE
     # the sixth round's round cone, placed the same way, is inside the body over the hips: what the test
     # would catch if the draft regressed
