@@ -131,19 +131,16 @@ def apply_delta(x: wp.array(dtype=wp.vec3), dx: wp.array(dtype=wp.vec3)):
     x[i] = x[i] + dx[i]
 
 
-@wp.kernel
-def collide_body(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3),
-                 inv_mass: wp.array(dtype=float), offset: float, friction: float, max_dist: float):
-    """Keep every vertex ``offset`` outside the body: signed distance from Warp's mesh query, projection
-    along the surface normal, then Coulomb friction on this step's tangential motion (the body is at rest):
-    sticks while it is below μ times the normal correction, else slides by the excess."""
-    i = wp.tid()
-    if inv_mass[i] == 0.0:
-        return
-    p = x[i]
+@wp.func
+def body_contact(mesh: wp.uint64, p: wp.vec3, p_prev: wp.vec3, offset: float, friction: float, max_dist: float):
+    """A vertex at ``p`` (at ``p_prev`` a step ago) kept ``offset`` outside the body: signed distance from
+    Warp's mesh query, projection along the surface normal, then Coulomb friction on this step's tangential
+    motion (the body is at rest): sticks while it is below μ times the normal correction, else slides by the
+    excess. Returns (the new position, the outward normal, the depth offset − signed distance, 1.0 if the
+    query found the body within ``max_dist`` else 0.0); the position is ``p`` where the depth is not > 0."""
     q = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
     if not q.result:
-        return
+        return p, wp.vec3(0.0, 0.0, 0.0), float(0.0), float(0.0)
     closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
     delta = p - closest
     dist = wp.length(delta)
@@ -153,16 +150,28 @@ def collide_body(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), x_prev: wp.array(d
     signed = dist * q.sign
     depth = offset - signed
     if depth <= 0.0:
-        return
+        return p, n, depth, float(1.0)
     p = p + depth * n
-    move = p - x_prev[i]
+    move = p - p_prev
     tangential = move - wp.dot(move, n) * n
     lt = wp.length(tangential)
     if lt <= friction * depth:
         p = p - tangential
     else:
         p = p - tangential * (friction * depth / lt)
-    x[i] = p
+    return p, n, depth, float(1.0)
+
+
+@wp.kernel
+def collide_body(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3),
+                 inv_mass: wp.array(dtype=float), offset: float, friction: float, max_dist: float):
+    """Keep every free vertex ``offset`` outside the body (``body_contact``)."""
+    i = wp.tid()
+    if inv_mass[i] == 0.0:
+        return
+    p, n, depth, found = body_contact(mesh, x[i], x_prev[i], offset, friction, max_dist)
+    if found > 0.0 and depth > 0.0:
+        x[i] = p
 
 
 @wp.kernel
@@ -254,35 +263,18 @@ def hold(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), vertex: wp
     x[i] = x[i] + w * dl
 
 
-@wp.kernel
-def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
-                    triangles: wp.array2d(dtype=wp.int32), rest: wp.array(dtype=wp.mat22),
-                    rest_inv: wp.array(dtype=wp.mat22), limit: float, compression_limit: float, offset: int,
-                    tension_relaxation: float, compression_relaxation: float):
-    """Continuum strain limiting (Thomaszewski, Pabst and Straßer 2009; Wang, O'Brien and Ramamoorthi 2010)
-    for one colour of triangles (no two share a vertex): the principal stretches σ₁ ≥ σ₂ of the triangle's
-    deformation gradient F = [x₁−x₀, x₂−x₀]·Dm⁻¹ are clamped to [1 − ``compression_limit``, 1 + ``limit``]
-    and the triangle is moved to the nearest placement of the clamped F* = F·V diag(σ*/σ) Vᵀ (its rotation
-    kept; translated so that the mass-weighted centre stays, or a pinned corner stays put). Bounding
-    compression, not only tension, is what makes an unresolved gather buckle out of the surface instead of
-    shrinking in it. Edge limits do not bound a triangle's shear, this does (every edge's strain lies in
-    [σ₂ − 1, σ₁ − 1]). A relaxation ω (tension, compression) moves a violating stretch only that fraction
-    of the way to its bound, σ* = σ + ω (clamp(σ) − σ) (1: onto the bound)."""
-    t = wp.tid() + offset
-    i = triangles[t, 0]
-    j = triangles[t, 1]
-    k = triangles[t, 2]
-    wi = inv_mass[i]
-    wj = inv_mass[j]
-    wk = inv_mass[k]
-    if wi + wj + wk == 0.0:
-        return
-    xi = x[i]
-    e1 = x[j] - xi
-    e2 = x[k] - xi
-    dm = rest_inv[t]
-    f0 = e1 * dm[0, 0] + e2 * dm[1, 0]
-    f1 = e1 * dm[0, 1] + e2 * dm[1, 1]
+@wp.func
+def clamped_shape(x0: wp.vec3, x1: wp.vec3, x2: wp.vec3, rest: wp.mat22, rest_inv: wp.mat22, limit: float,
+                  compression_limit: float, tension_relaxation: float, compression_relaxation: float):
+    """The edges (q₁, q₂) from corner 0 of the nearest shape of a triangle whose principal stretches σ₁ ≥ σ₂
+    are clamped to [1 − ``compression_limit``, 1 + ``limit``], its rotation kept (``limit_triangles``); a
+    violating stretch moves only ω of the way to its bound, σ* = σ + ω (clamp(σ) − σ), with ω the tension or
+    the compression relaxation (1: onto the bound). Also returns 1.0 if the triangle violated its bounds (0.0
+    if not, or if it is collapsed and has no usable frame: its neighbours' limits will reopen it)."""
+    e1 = x1 - x0
+    e2 = x2 - x0
+    f0 = e1 * rest_inv[0, 0] + e2 * rest_inv[1, 0]
+    f1 = e1 * rest_inv[0, 1] + e2 * rest_inv[1, 1]
     a = wp.dot(f0, f0)
     b = wp.dot(f0, f1)
     c = wp.dot(f1, f1)
@@ -294,10 +286,9 @@ def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
     s2 = wp.sqrt(l2)
     lo = 1.0 - compression_limit
     hi = 1.0 + limit
-    if s1 <= hi and s2 >= lo:
-        return
-    if s2 < 1.0e-3:  # a collapsed triangle has no usable frame; its neighbours' limits will reopen it
-        return
+    zero = wp.vec3(0.0, 0.0, 0.0)
+    if (s1 <= hi and s2 >= lo) or s2 < 1.0e-3:
+        return zero, zero, 0.0
     # eigenvector of FᵀF for λ₁: (b, λ₁ − a) or (λ₁ − c, b), whichever is better conditioned
     va = wp.vec2(b, l1 - a)
     vb = wp.vec2(l1 - c, b)
@@ -329,78 +320,64 @@ def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
     s11 = r1 * v1[1] * v1[1] + r2 * v2[1] * v2[1]
     g0 = f0 * s00 + f1 * s01
     g1 = f0 * s01 + f1 * s11
-    d = rest[t]  # Dm: columns are the rest edges u₁ − u₀, u₂ − u₀
-    qj = g0 * d[0, 0] + g1 * d[1, 0]
-    qk = g0 * d[0, 1] + g1 * d[1, 1]
-    # weights: masses, or only the pinned corners if there are any (they must not move)
-    oi = float(0.0)
-    oj = float(0.0)
-    ok = float(0.0)
+    # Dm: columns are the rest edges u₁ − u₀, u₂ − u₀
+    return g0 * rest[0, 0] + g1 * rest[1, 0], g0 * rest[0, 1] + g1 * rest[1, 1], 1.0
+
+
+@wp.func
+def corner_weights(wi: float, wj: float, wk: float):
+    """The weights of a projected triangle's translation: the corners' masses, or only the pinned corners
+    if there are any (they must not move)."""
     if wi == 0.0 or wj == 0.0 or wk == 0.0:
+        oi = float(0.0)
+        oj = float(0.0)
+        ok = float(0.0)
         if wi == 0.0:
             oi = 1.0
         if wj == 0.0:
             oj = 1.0
         if wk == 0.0:
             ok = 1.0
-    else:
-        oi = 1.0 / wi
-        oj = 1.0 / wj
-        ok = 1.0 / wk
-    shift = (oi * xi + oj * (x[j] - qj) + ok * (x[k] - qk)) / (oi + oj + ok)
+        return wp.vec3(oi, oj, ok)
+    return wp.vec3(1.0 / wi, 1.0 / wj, 1.0 / wk)
+
+
+@wp.kernel
+def limit_triangles(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
+                    triangles: wp.array2d(dtype=wp.int32), rest: wp.array(dtype=wp.mat22),
+                    rest_inv: wp.array(dtype=wp.mat22), limit: float, compression_limit: float, offset: int,
+                    tension_relaxation: float, compression_relaxation: float):
+    """Continuum strain limiting (Thomaszewski, Pabst and Straßer 2009; Wang, O'Brien and Ramamoorthi 2010)
+    for one colour of triangles (no two share a vertex): the principal stretches σ₁ ≥ σ₂ of the triangle's
+    deformation gradient F = [x₁−x₀, x₂−x₀]·Dm⁻¹ are clamped to [1 − ``compression_limit``, 1 + ``limit``]
+    and the triangle is moved to the nearest placement of the clamped F* = F·V diag(σ*/σ) Vᵀ (its rotation
+    kept; translated so that the mass-weighted centre stays, or a pinned corner stays put). Bounding
+    compression, not only tension, is what makes an unresolved gather buckle out of the surface instead of
+    shrinking in it. Edge limits do not bound a triangle's shear, this does (every edge's strain lies in
+    [σ₂ − 1, σ₁ − 1]). A relaxation ω (tension, compression) moves a violating stretch only that fraction
+    of the way to its bound, σ* = σ + ω (clamp(σ) − σ) (1: onto the bound)."""
+    t = wp.tid() + offset
+    i = triangles[t, 0]
+    j = triangles[t, 1]
+    k = triangles[t, 2]
+    wi = inv_mass[i]
+    wj = inv_mass[j]
+    wk = inv_mass[k]
+    if wi + wj + wk == 0.0:
+        return
+    xi = x[i]
+    qj, qk, violated = clamped_shape(xi, x[j], x[k], rest[t], rest_inv[t], limit, compression_limit,
+                                     tension_relaxation, compression_relaxation)
+    if violated == 0.0:
+        return
+    o = corner_weights(wi, wj, wk)
+    shift = (o[0] * xi + o[1] * (x[j] - qj) + o[2] * (x[k] - qk)) / (o[0] + o[1] + o[2])
     if wi > 0.0:
         x[i] = shift
     if wj > 0.0:
         x[j] = shift + qj
     if wk > 0.0:
         x[k] = shift + qk
-
-
-@wp.func
-def clamped_shape(x0: wp.vec3, x1: wp.vec3, x2: wp.vec3, rest: wp.mat22, rest_inv: wp.mat22, limit: float,
-                  compression_limit: float):
-    """The edges (q₁, q₂) from corner 0 of the nearest shape of a triangle whose principal stretches are
-    clamped to [1 − ``compression_limit``, 1 + ``limit``], its rotation kept (the projection of
-    ``limit_triangles``, without relaxation); and 1.0 if the triangle violated its bounds (0.0 if not, or if
-    it is collapsed and has no usable frame). For the sixth round's variants; ``limit_triangles`` keeps its
-    own copy of these lines so that the default solver stays bit for bit what it was."""
-    e1 = x1 - x0
-    e2 = x2 - x0
-    f0 = e1 * rest_inv[0, 0] + e2 * rest_inv[1, 0]
-    f1 = e1 * rest_inv[0, 1] + e2 * rest_inv[1, 1]
-    a = wp.dot(f0, f0)
-    b = wp.dot(f0, f1)
-    c = wp.dot(f1, f1)
-    half = 0.5 * (a + c)
-    disc = wp.sqrt(0.25 * (a - c) * (a - c) + b * b)
-    l1 = half + disc
-    l2 = wp.max(half - disc, 0.0)
-    s1 = wp.sqrt(l1)
-    s2 = wp.sqrt(l2)
-    lo = 1.0 - compression_limit
-    hi = 1.0 + limit
-    zero = wp.vec3(0.0, 0.0, 0.0)
-    if (s1 <= hi and s2 >= lo) or s2 < 1.0e-3:
-        return zero, zero, 0.0
-    va = wp.vec2(b, l1 - a)
-    vb = wp.vec2(l1 - c, b)
-    v1 = va
-    if wp.dot(vb, vb) > wp.dot(va, va):
-        v1 = vb
-    n1 = wp.length(v1)
-    if n1 < 1.0e-12:
-        v1 = wp.vec2(1.0, 0.0)
-    else:
-        v1 = v1 / n1
-    v2 = wp.vec2(-v1[1], v1[0])
-    r1 = wp.clamp(s1, lo, hi) / s1
-    r2 = wp.clamp(s2, lo, hi) / s2
-    s00 = r1 * v1[0] * v1[0] + r2 * v2[0] * v2[0]
-    s01 = r1 * v1[0] * v1[1] + r2 * v2[0] * v2[1]
-    s11 = r1 * v1[1] * v1[1] + r2 * v2[1] * v2[1]
-    g0 = f0 * s00 + f1 * s01
-    g1 = f0 * s01 + f1 * s11
-    return g0 * rest[0, 0] + g1 * rest[1, 0], g0 * rest[0, 1] + g1 * rest[1, 1], 1.0
 
 
 @wp.kernel
@@ -414,31 +391,13 @@ def collide_body_normals(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), x_prev: wp
     normal[i] = wp.vec3(0.0, 0.0, 0.0)
     if inv_mass[i] == 0.0:
         return
-    p = x[i]
-    q = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
-    if not q.result:
+    p, n, depth, found = body_contact(mesh, x[i], x_prev[i], offset, friction, max_dist)
+    if found == 0.0:
         return
-    closest = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-    delta = p - closest
-    dist = wp.length(delta)
-    n = wp.mesh_eval_face_normal(mesh, q.face)
-    if dist > 1.0e-9:
-        n = delta / dist * q.sign
-    signed = dist * q.sign
-    depth = offset - signed
     if depth > -touch:
         normal[i] = n
-    if depth <= 0.0:
-        return
-    p = p + depth * n
-    move = p - x_prev[i]
-    tangential = move - wp.dot(move, n) * n
-    lt = wp.length(tangential)
-    if lt <= friction * depth:
-        p = p - tangential
-    else:
-        p = p - tangential * (friction * depth / lt)
-    x[i] = p
+    if depth > 0.0:
+        x[i] = p
 
 
 @wp.func
@@ -472,7 +431,7 @@ def limit_triangles_contact(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype
     xi = x[i]
     xj = x[j]
     xk = x[k]
-    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit)
+    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit, 1.0, 1.0)
     if violated == 0.0:
         return
     ni = normal[i]
@@ -480,16 +439,8 @@ def limit_triangles_contact(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype
     nk = normal[k]
     if wi == 0.0 or wj == 0.0 or wk == 0.0:
         # a pinned corner stays put: the translation is fixed by it (as in limit_triangles)
-        oi = float(0.0)
-        oj = float(0.0)
-        ok = float(0.0)
-        if wi == 0.0:
-            oi = 1.0
-        if wj == 0.0:
-            oj = 1.0
-        if wk == 0.0:
-            ok = 1.0
-        shift = (oi * xi + oj * (xj - qj) + ok * (xk - qk)) / (oi + oj + ok)
+        o = corner_weights(wi, wj, wk)
+        shift = (o[0] * xi + o[1] * (xj - qj) + o[2] * (xk - qk)) / (o[0] + o[1] + o[2])
     else:
         mi = _normal_weight(1.0 / wi, ni, normal_stiffness)
         mj = _normal_weight(1.0 / wj, nj, normal_stiffness)
@@ -533,25 +484,12 @@ def limit_triangles_jacobi(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=
     xi = x[i]
     xj = x[j]
     xk = x[k]
-    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit)
+    qj, qk, violated = clamped_shape(xi, xj, xk, rest[t], rest_inv[t], limit, compression_limit, 1.0, 1.0)
     if violated == 0.0:
         return
-    oi = float(0.0)
-    oj = float(0.0)
-    ok = float(0.0)
-    if wi == 0.0 or wj == 0.0 or wk == 0.0:
-        if wi == 0.0:
-            oi = 1.0
-        if wj == 0.0:
-            oj = 1.0
-        if wk == 0.0:
-            ok = 1.0
-    else:
-        oi = 1.0 / wi
-        oj = 1.0 / wj
-        ok = 1.0 / wk
+    o = corner_weights(wi, wj, wk)
     # the shift relative to corner i (float32: small moves stay exact next to metre-sized positions)
-    shift = xi + (oj * (xj - qj - xi) + ok * (xk - qk - xi)) / (oi + oj + ok)
+    shift = xi + (o[1] * (xj - qj - xi) + o[2] * (xk - qk - xi)) / (o[0] + o[1] + o[2])
     if wi > 0.0:
         wp.atomic_add(dx, i, shift - xi)
         wp.atomic_add(count, i, 1.0)
