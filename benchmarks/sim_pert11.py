@@ -1,0 +1,115 @@
+"""The initial perturbation's amplitude (ClothParams.perturbation, A) against the open drape goals of issues #3
+and #4 (docs/simulator.md, "The initial perturbation (session 9)"). Default model otherwise (cell shear + angle
+form, balanced second-order clamp).
+
+    PYTHONPATH=. python benchmarks/sim_pert11.py refine OUT.jsonl A C H [NSEEDS [FIRST]]  # one refinement chunk
+    PYTHONPATH=. python benchmarks/sim_pert11.py fabric OUT.jsonl A [NAME [H [NSEEDS]]]   # a fitted fabric's drapes
+    PYTHONPATH=. python benchmarks/sim_pert11.py curve OUT.jsonl A                        # DC curve c = 0.8-4 cm
+    PYTHONPATH=. python benchmarks/sim_pert11.py single OUT.jsonl A C SEED [A C SEED ...]  # one-drape CPU, 6 mm
+
+A in metres. Every part appends one JSON line with the process CPU time, the wall time and the load average, so
+that the study runs in chunks of a few minutes each.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from sim.params import ClothParams
+
+RESULTS = "benchmarks/results"
+
+
+def _append(path: str, row: dict) -> None:
+    row = {**row, "load_average": list(os.getloadavg()), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    with open(path, "a") as fh:
+        fh.write(json.dumps(row) + "\n")
+    print(json.dumps({k: v for k, v in row.items() if not isinstance(v, list) or len(v) < 13}), flush=True)
+
+
+def refine(out: str, amp: float, c: float, h: float, nseeds: int = 12, first: int = 0) -> None:
+    from sim.validate import refinement
+
+    t0, w0 = time.process_time(), time.perf_counter()
+    r = refinement((c,), list(range(first, first + nseeds)), (h,), {"perturbation": amp})
+    row = r["by_bending_length"][str(c)][str(h)]
+    row.pop("difference_points", None)
+    _append(out, {"part": "refine", "perturbation": amp, "c": c, "h": h, "seeds": r["seeds"], **row,
+                  "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+def fitted_params(name: str) -> dict:
+    """The fitted model parameters of one fabric (benchmarks/results/fit_cpu_clamp3.json, the current defaults)."""
+    return json.load(open(f"{RESULTS}/fit_cpu_clamp3.json"))["fits"][name]["fit"]["params"]
+
+
+def fabric(out: str, amp: float, name: str = "fabric_03", h: float = 0.004, nseeds: int = 6) -> None:
+    """Drapes of a fitted fabric (its bending length, ratio and axis) at amplitude ``amp``, seeds 0..nseeds-1."""
+    from sim.validate import _run
+
+    fp = fitted_params(name)
+    kw = {"perturbation": amp}
+    if fp.get("bending_ratio") is not None:
+        kw.update(bending_ratio=fp["bending_ratio"], bending_axis_deg=fp.get("bending_axis_deg", 0.0))
+    params = [ClothParams.from_bending_length(fp["bending_length_m"], **kw) for _ in range(nseeds)]
+    t0, w0 = time.process_time(), time.perf_counter()
+    batch, r = _run(params, list(range(nseeds)), h)
+    dcs = [x["dc_percent"] for x in r]
+    _append(out, {"part": "fabric", "fabric": name, "perturbation": amp, "h": h, "params": kw | fp,
+                  "seeds": list(range(nseeds)), "dc": dcs, "nodes": [x["nodes"] for x in r],
+                  "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
+                  "dc_mean": float(np.mean(dcs)), "dc_standard_error": _se(dcs),
+                  "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+def curve(out: str, amp: float) -> None:
+    from sim.validate import dc_curve
+
+    lengths = [0.008, 0.01, 0.012, 0.015, 0.02, 0.025, 0.03, 0.035, 0.04]
+    t0, w0 = time.process_time(), time.perf_counter()
+    r = dc_curve(lengths, list(range(6)), params_kw={"perturbation": amp})
+    _append(out, {"part": "curve", "perturbation": amp, **r, "process_cpu_s": time.process_time() - t0,
+                  "wall_s": time.perf_counter() - w0})
+
+
+def single(out: str, cases, reps: int = 2) -> None:
+    """Single-drape CPU time (issue #3 goal B) at 6 mm of (A, c, seed) cases, interleaved over ``reps``."""
+    from sim.drape import simulate_drapes
+
+    simulate_drapes([ClothParams.from_bending_length(0.02)], [0], max_steps=400, measure_meshes=False,
+                    raise_on_failure=False)  # warm-up: Warp's kernel load
+    for rep in range(reps):
+        for amp, c, seed in cases:
+            p = ClothParams.from_bending_length(c, perturbation=amp)
+            t0, w0 = time.process_time(), time.perf_counter()
+            b = simulate_drapes([p], [seed], measure_meshes=False)
+            _append(out, {"part": "single", "perturbation": amp, "c": c, "seed": seed, "rep": rep,
+                          "steps": b.drapes[0].steps, "converged": b.drapes[0].converged,
+                          "dc": b.drapes[0].dc_percent, "nodes": b.drapes[0].nodes,
+                          "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+
+
+def _se(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
+
+
+if __name__ == "__main__":
+    part, out, *rest = sys.argv[1:]
+    if part == "refine":
+        refine(out, float(rest[0]), float(rest[1]), float(rest[2]), int(rest[3]) if len(rest) > 3 else 12,
+               int(rest[4]) if len(rest) > 4 else 0)
+    elif part == "fabric":
+        fabric(out, float(rest[0]), rest[1] if len(rest) > 1 else "fabric_03",
+               float(rest[2]) if len(rest) > 2 else 0.004, int(rest[3]) if len(rest) > 3 else 6)
+    elif part == "curve":
+        curve(out, float(rest[0]))
+    elif part == "single":  # A C SEED [A C SEED ...]
+        single(out, [(float(rest[i]), float(rest[i + 1]), int(rest[i + 2])) for i in range(0, len(rest), 3)])
+    else:
+        raise SystemExit(f"unknown part {part}")
