@@ -5,6 +5,7 @@ form, balanced second-order clamp).
     PYTHONPATH=. python benchmarks/sim_pert11.py refine OUT.jsonl A C H [NSEEDS [FIRST]]  # one refinement chunk
     PYTHONPATH=. python benchmarks/sim_pert11.py fabric OUT.jsonl A [NAME [H [NSEEDS]]]   # a fitted fabric's drapes
     PYTHONPATH=. python benchmarks/sim_pert11.py curve OUT.jsonl A                        # DC curve c = 0.8-4 cm
+    PYTHONPATH=. python benchmarks/sim_pert11.py rotation OUT.jsonl A                     # 45 deg grid, 4 seeds
     PYTHONPATH=. python benchmarks/sim_pert11.py single OUT.jsonl A C SEED [A C SEED ...]  # one-drape CPU, 6 mm
 
 A in metres. Every part appends one JSON line with the process CPU time, the wall time and the load average, so
@@ -79,7 +80,7 @@ def curve(out: str, amp: float) -> None:
 
 def single(out: str, cases, reps: int = 2) -> None:
     """Single-drape CPU time (issue #3 goal B) at 6 mm of (A, c, seed) cases, interleaved over ``reps``."""
-    from sim.drape import simulate_drapes
+    from sim.drape import measure, simulate_drapes
 
     simulate_drapes([ClothParams.from_bending_length(0.02)], [0], max_steps=400, measure_meshes=False,
                     raise_on_failure=False)  # warm-up: Warp's kernel load
@@ -88,10 +89,25 @@ def single(out: str, cases, reps: int = 2) -> None:
             p = ClothParams.from_bending_length(c, perturbation=amp)
             t0, w0 = time.process_time(), time.perf_counter()
             b = simulate_drapes([p], [seed], measure_meshes=False)
+            cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+            b.drapes[0].metrics = measure(b.drapes[0])  # outside the timing: the drape is what goal B times
             _append(out, {"part": "single", "perturbation": amp, "c": c, "seed": seed, "rep": rep,
                           "steps": b.drapes[0].steps, "converged": b.drapes[0].converged,
                           "dc": b.drapes[0].dc_percent, "nodes": b.drapes[0].nodes,
-                          "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+                          "cpu_s": cpu, "wall_s": wall})
+
+
+def rotation(out: str, amp: float) -> None:
+    """The 45 deg grid rotation check of ``python -m sim.validate --only rotation`` (c = 1.2 / 2 / 3 cm, seeds 0-3)
+    at amplitude ``amp``."""
+    from sim.validate import mean_dc_pair
+
+    kw = {"perturbation": amp}
+    for c in (0.012, 0.02, 0.03):
+        t0, w0 = time.process_time(), time.perf_counter()
+        r = mean_dc_pair(c, [0, 1, 2, 3], dict(kw), {"grid_angle_deg": 45.0, **kw})
+        _append(out, {"part": "rotation", "perturbation": amp, "c": c, **r,
+                      "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
 
 
 def _se(x) -> float:
@@ -109,6 +125,8 @@ if __name__ == "__main__":
                float(rest[2]) if len(rest) > 2 else 0.004, int(rest[3]) if len(rest) > 3 else 6)
     elif part == "curve":
         curve(out, float(rest[0]))
+    elif part == "rotation":
+        rotation(out, float(rest[0]))
     elif part == "single":  # A C SEED [A C SEED ...]
         single(out, [(float(rest[i]), float(rest[i + 1]), int(rest[i + 2])) for i in range(0, len(rest), 3)])
     else:
