@@ -115,6 +115,59 @@ def _se(x) -> float:
     return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
 
 
+def _drapes(rows, amp, c, h) -> dict:
+    """seed -> (dc, nodes, steps) of every refine row at (amp, c, h)."""
+    got = {}
+    for r in rows:
+        if abs(r["perturbation"] - amp) < 1e-9 and abs(r["c"] - c) < 1e-9 and abs(r["h"] - h) < 1e-9:
+            got.update({s: (d, n, st) for s, d, n, st in zip(r["seeds"], r["dc"], r["nodes"], r["steps"])})
+    return got
+
+
+def summary(out: str) -> None:
+    """The tables of docs/simulator.md from the parts' JSON lines. A = 2 mm's 3 and 4 mm drapes are session 8's
+    committed ones (sim_clamp9_refinement.jsonl, order 3 = today's model); its 6 mm drapes at c = 2 cm, rerun here,
+    reproduce them seed for seed."""
+    rows = [json.loads(x) for x in open(f"{RESULTS}/sim_pert11_refinement.jsonl")]
+    rows += [{**r, "perturbation": 0.002} for r in (json.loads(x) for x in open(f"{RESULTS}/sim_clamp9_refinement.jsonl"))
+             if r["order"] == 3 and not (r["c"] == 0.02 and r["h"] == 0.006 and r["seeds"][0] == 0)]
+    table = []
+    for amp in sorted({r["perturbation"] for r in rows}):
+        for c in (0.012, 0.02, 0.03):
+            coarse, fine = _drapes(rows, amp, c, 0.006), _drapes(rows, amp, c, 0.003)
+            for seeds in (range(12), range(24)):
+                if not all(s in coarse and s in fine for s in seeds):
+                    continue
+                a = np.array([coarse[s][0] for s in seeds])
+                b = np.array([fine[s][0] for s in seeds])
+                entry = {"perturbation_m": amp, "bending_length_m": c, "seeds": [seeds.start, seeds.stop - 1]}
+                for name, d, x in (("6mm", coarse, a), ("3mm", fine, b)):
+                    nodes = [d[s][1] for s in seeds]
+                    steps = [d[s][2] for s in seeds]
+                    entry[name] = {"dc_mean": float(x.mean()), "dc_se": _se(x),
+                                   "nodes": {str(n): nodes.count(n) for n in sorted(set(nodes))},
+                                   "steps_total": int(sum(steps)), "steps_max": int(max(steps)),
+                                   "slowest_seed": int(list(seeds)[int(np.argmax(steps))])}
+                entry["change_6_to_3mm"] = [float(b.mean() - a.mean()), _se(b - a)]  # paired: same seeds, same field
+                entry["same_nodes_6_and_3mm"] = sum(coarse[s][1] == fine[s][1] for s in seeds)
+                table.append(entry)
+    fabric = [json.loads(x) for x in open(f"{RESULTS}/sim_pert11_fabric.jsonl")]
+    extra = {}
+    for part in ("curve", "rotation", "single"):
+        path = f"{RESULTS}/sim_pert11_{part}.jsonl"
+        if os.path.exists(path):
+            extra[part] = [json.loads(x) for x in open(path)]
+    for r in extra.get("curve", []):
+        r.pop("drapes", None)
+    json.dump({"what": "ClothParams.perturbation (A) against the refinement, fabric 3, DC-curve and timing goals; "
+                       "benchmarks/sim_pert11.py; docs/simulator.md, 'The initial perturbation (session 9)'",
+               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "machine": "shared 2-core development box (load averages in the jsonl rows)",
+               "refinement": table, "fabric": [{k: r[k] for k in ("fabric", "perturbation", "h", "dc", "nodes", "steps",
+                                                                  "dc_mean", "dc_standard_error", "process_cpu_s")}
+                                                for r in fabric], **extra}, open(out, "w"), indent=1)
+
+
 if __name__ == "__main__":
     part, out, *rest = sys.argv[1:]
     if part == "refine":
@@ -127,6 +180,8 @@ if __name__ == "__main__":
         curve(out, float(rest[0]))
     elif part == "rotation":
         rotation(out, float(rest[0]))
+    elif part == "summary":
+        summary(out)
     elif part == "single":  # A C SEED [A C SEED ...]
         single(out, [(float(rest[i]), float(rest[i + 1]), int(rest[i + 2])) for i in range(0, len(rest), 3)])
     else:
