@@ -3,10 +3,11 @@ and #4 (docs/simulator.md, "The initial perturbation (session 9)"). Default mode
 form, balanced second-order clamp).
 
     PYTHONPATH=. python benchmarks/sim_pert11.py refine OUT.jsonl A C H [NSEEDS [FIRST]]  # one refinement chunk
-    PYTHONPATH=. python benchmarks/sim_pert11.py fabric OUT.jsonl A [NAME [H [NSEEDS]]]   # a fitted fabric's drapes
+    PYTHONPATH=. python benchmarks/sim_pert11.py fabric OUT.jsonl A [NAME [H [NSEEDS [FIRST]]]]  # fitted fabric
     PYTHONPATH=. python benchmarks/sim_pert11.py curve OUT.jsonl A                        # DC curve c = 0.8-4 cm
     PYTHONPATH=. python benchmarks/sim_pert11.py rotation OUT.jsonl A                     # 45 deg grid, 4 seeds
     PYTHONPATH=. python benchmarks/sim_pert11.py single OUT.jsonl A C SEED [A C SEED ...]  # one-drape CPU, 6 mm
+    PYTHONPATH=. python benchmarks/sim_pert11.py summary OUT.json                         # the docs' tables
 
 A in metres. Every part appends one JSON line with the process CPU time, the wall time and the load average, so
 that the study runs in chunks of a few minutes each.
@@ -49,8 +50,8 @@ def fitted_params(name: str) -> dict:
     return json.load(open(f"{RESULTS}/fit_cpu_clamp3.json"))["fits"][name]["fit"]["params"]
 
 
-def fabric(out: str, amp: float, name: str = "fabric_03", h: float = 0.004, nseeds: int = 6) -> None:
-    """Drapes of a fitted fabric (its bending length, ratio and axis) at amplitude ``amp``, seeds 0..nseeds-1."""
+def fabric(out: str, amp: float, name: str = "fabric_03", h: float = 0.004, nseeds: int = 6, first: int = 0) -> None:
+    """Drapes of a fitted fabric (its bending length, ratio and axis) at amplitude ``amp``, seeds first.."""
     from sim.validate import _run
 
     fp = fitted_params(name)
@@ -59,10 +60,11 @@ def fabric(out: str, amp: float, name: str = "fabric_03", h: float = 0.004, nsee
         kw.update(bending_ratio=fp["bending_ratio"], bending_axis_deg=fp.get("bending_axis_deg", 0.0))
     params = [ClothParams.from_bending_length(fp["bending_length_m"], **kw) for _ in range(nseeds)]
     t0, w0 = time.process_time(), time.perf_counter()
-    batch, r = _run(params, list(range(nseeds)), h)
+    seeds = list(range(first, first + nseeds))
+    batch, r = _run(params, seeds, h)
     dcs = [x["dc_percent"] for x in r]
     _append(out, {"part": "fabric", "fabric": name, "perturbation": amp, "h": h, "params": kw | fp,
-                  "seeds": list(range(nseeds)), "dc": dcs, "nodes": [x["nodes"] for x in r],
+                  "seeds": seeds, "dc": dcs, "nodes": [x["nodes"] for x in r],
                   "steps": [x["steps"] for x in r], "converged": [x["converged"] for x in r],
                   "dc_mean": float(np.mean(dcs)), "dc_standard_error": _se(dcs),
                   "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
@@ -152,6 +154,18 @@ def summary(out: str) -> None:
                 entry["same_nodes_6_and_3mm"] = sum(coarse[s][1] == fine[s][1] for s in seeds)
                 table.append(entry)
     fabric = [json.loads(x) for x in open(f"{RESULTS}/sim_pert11_fabric.jsonl")]
+    fabric_table = []
+    for name, amp, h in sorted({(r["fabric"], r["perturbation"], r["h"]) for r in fabric}):
+        sel = [r for r in fabric if (r["fabric"], r["perturbation"], r["h"]) == (name, amp, h)]
+        seeds = [s for r in sel for s in r["seeds"]]
+        dc = np.array([d for r in sel for d in r["dc"]])
+        nodes = [n for r in sel for n in r["nodes"]]
+        steps = [n for r in sel for n in r["steps"]]
+        fabric_table.append({"fabric": name, "perturbation_m": amp, "h": h, "seeds": seeds, "dc": dc.tolist(),
+                             "nodes": nodes, "dc_mean": float(dc.mean()), "dc_se": _se(dc),
+                             "nodes_mean": float(np.mean(nodes)), "nodes_median": float(np.median(nodes)),
+                             "nodes_counts": {str(n): nodes.count(n) for n in sorted(set(nodes))},
+                             "steps_total": int(sum(steps)), "process_cpu_s": sum(r["process_cpu_s"] for r in sel)})
     extra = {}
     for part in ("curve", "rotation", "single"):
         path = f"{RESULTS}/sim_pert11_{part}.jsonl"
@@ -163,9 +177,7 @@ def summary(out: str) -> None:
                        "benchmarks/sim_pert11.py; docs/simulator.md, 'The initial perturbation (session 9)'",
                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                "machine": "shared 2-core development box (load averages in the jsonl rows)",
-               "refinement": table, "fabric": [{k: r[k] for k in ("fabric", "perturbation", "h", "dc", "nodes", "steps",
-                                                                  "dc_mean", "dc_standard_error", "process_cpu_s")}
-                                                for r in fabric], **extra}, open(out, "w"), indent=1)
+               "refinement": table, "fabric": fabric_table, **extra}, open(out, "w"), indent=1)
 
 
 if __name__ == "__main__":
@@ -175,7 +187,8 @@ if __name__ == "__main__":
                int(rest[4]) if len(rest) > 4 else 0)
     elif part == "fabric":
         fabric(out, float(rest[0]), rest[1] if len(rest) > 1 else "fabric_03",
-               float(rest[2]) if len(rest) > 2 else 0.004, int(rest[3]) if len(rest) > 3 else 6)
+               float(rest[2]) if len(rest) > 2 else 0.004, int(rest[3]) if len(rest) > 3 else 6,
+               int(rest[4]) if len(rest) > 4 else 0)
     elif part == "curve":
         curve(out, float(rest[0]))
     elif part == "rotation":
