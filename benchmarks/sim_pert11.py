@@ -173,6 +173,13 @@ def summary(out: str) -> None:
             extra[part] = [json.loads(x) for x in open(path)]
     for r in extra.get("curve", []):
         r.pop("drapes", None)
+        # A = 2 mm: session 8's curve of today's model (sim_clamp9_curve.jsonl, order 3), the same lengths and seeds
+        base = [json.loads(x) for x in open(f"{RESULTS}/sim_clamp9_curve.jsonl")]
+        base = [b for b in base if b["order"] == 3][0]["summary"]
+        r["dc_shift_against_2mm"] = {str(a["bending_length_m"]): a["dc_mean"] - b["dc_mean"]
+                                     for a, b in zip(r["summary"], base)}
+        r["nodes_2mm"] = {str(b["bending_length_m"]): b["nodes"] for b in base}
+        r["dc_mean_2mm"] = {str(b["bending_length_m"]): b["dc_mean"] for b in base}
     json.dump({"what": "ClothParams.perturbation (A) against the refinement, fabric 3, DC-curve and timing goals; "
                        "benchmarks/sim_pert11.py; docs/simulator.md, 'The initial perturbation (session 9)'",
                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
