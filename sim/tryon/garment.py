@@ -67,13 +67,17 @@ class Garment:
         return len(self.positions)
 
 
-def make_pattern(garment: str, body: Body, length: float, spacing: float, draft: str = "body") -> Pattern:
+def make_pattern(garment: str, body: Body, length: float, spacing: float, draft: str = "body",
+                 grading: dict | None = None) -> Pattern:
     """``draft`` (A-line only): "body" (drafted to the body, the default) or "cone" (the round cone of the
-    sixth round and before, kept for comparison)."""
+    sixth round and before, kept for comparison). ``grading`` (circular skirt only): keyword arguments of
+    ``patterns.circular_skirt`` that grade its mesh (``waist_ratio``, ``refine_depth``)."""
     m = body.measurements
+    if grading and garment != "skirt":
+        raise ValueError(f"mesh grading is for the circular skirt only, not '{garment}'")
     if garment == "skirt":
         a, b = body.section(body.waist_z)
-        return circular_skirt(a, b, m.waist, length, spacing)
+        return circular_skirt(a, b, m.waist, length, spacing, **(grading or {}))
     if garment == "a-line":
         if draft == "cone":
             hip_a, _ = body.section(body.hip_z)
@@ -212,13 +216,15 @@ def place_dress_panel(piece, body: Body, dims: dict, back: bool) -> np.ndarray:
 
 
 def make_garment(garment: str, body: Body, length: float = DEFAULT_LENGTH, spacing: float = 0.02,
-                 seed: int = 0, perturbation: float = 2e-3, draft: str = "body") -> Garment:
+                 seed: int = 0, perturbation: float = 2e-3, draft: str = "body",
+                 grading: dict | None = None) -> Garment:
     """Cut, place and sew ``garment`` for ``body``. ``perturbation``: amplitude (m) of a seeded smooth
     vertical waviness that breaks the symmetry, as a hand-placed garment is never perfect. ``draft``: the
-    A-line's pattern ("body" or the older "cone", ``make_pattern``)."""
+    A-line's pattern ("body" or the older "cone", ``make_pattern``); ``grading``: the circular skirt's mesh
+    grading (``make_pattern``)."""
     if not (0.1 <= length <= 0.95 * body.waist_z):
         raise ValueError(f"garment length {length} m must be between 0.1 m and the waist height")
-    pattern = make_pattern(garment, body, length, spacing, draft=draft)
+    pattern = make_pattern(garment, body, length, spacing, draft=draft, grading=grading)
     sin_a, cos_a = pattern.cone_sin, math.sqrt(max(0.0, 1 - pattern.cone_sin**2))
     r_w = pattern.waist_circumference / (2 * math.pi)
     rng = np.random.default_rng(seed)

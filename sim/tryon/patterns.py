@@ -86,12 +86,22 @@ def _ringed_piece(name: str, rings: list, uv: np.ndarray, depth: np.ndarray, per
                  faces=np.asarray(faces, dtype=np.int64), ring=ring, edges=edges, periodic=periodic)
 
 
-def graded_depths(length: float, spacing: float, waist_ratio: float, depth: float):
-    """Ring depths 0 = s_0 < … < s_K = ``length`` whose gaps follow the local spacing
-    h(s) = spacing·(r + (1 − r)·min(s/depth, 1)), r = ``waist_ratio`` (r = 1: uniform). Returns (s, h(s))."""
+def graded_spacing(s: np.ndarray, spacing: float, waist_ratio: float, depth: float,
+                   fine_depth: float = 0.0) -> np.ndarray:
+    """The local mesh spacing at pattern depth s below the waist: ``waist_ratio``·``spacing`` down to
+    ``fine_depth``, then growing linearly to ``spacing`` at ``depth`` and constant below (r = 1: uniform)."""
+    if depth <= fine_depth or waist_ratio == 1.0:
+        return np.where(s < fine_depth, waist_ratio * spacing, spacing) if fine_depth > 0 \
+            else np.full_like(s, spacing)
+    grow = np.clip((s - fine_depth) / (depth - fine_depth), 0.0, 1.0)
+    return spacing * (waist_ratio + (1.0 - waist_ratio) * grow)
+
+
+def graded_depths(length: float, spacing: float, waist_ratio: float, depth: float, fine_depth: float = 0.0):
+    """Ring depths 0 = s_0 < … < s_K = ``length`` whose gaps follow the local spacing h(s) of
+    ``graded_spacing``. Returns (s, h(s))."""
     fine = np.linspace(0.0, length, 2001)
-    h = spacing * (waist_ratio + (1.0 - waist_ratio) * np.minimum(fine / depth, 1.0)) if depth > 0 \
-        else np.full_like(fine, spacing)
+    h = graded_spacing(fine, spacing, waist_ratio, depth, fine_depth)
     u = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (1 / h[1:] + 1 / h[:-1]))])  # ∫ ds / h
     n_rings = max(2, int(round(u[-1])) + 1)
     s = np.interp(np.linspace(0.0, u[-1], n_rings), u, fine)
@@ -99,24 +109,46 @@ def graded_depths(length: float, spacing: float, waist_ratio: float, depth: floa
 
 
 def ellipse_band(name: str, a: float, b: float, length: float, spacing: float, waist_ratio: float = 1.0,
-                 refine_depth: float = 0.0) -> Piece:
+                 refine_depth: float = 0.0, fine_depth: float = 0.0, rulings: bool = False) -> Piece:
     """The closed band between the ellipse (semi-axes a along u, b along v) and its outward offset at
     distance ``length``: rings are offset curves at depths s_k, each sampled at equal arc length and
     parametrised by the ellipse parameter t of the foot point (monotone along every ring of a convex curve).
     With ``waist_ratio`` < 1 the mesh is finer near the waist (spacing ``waist_ratio``·``spacing`` there,
-    growing linearly to ``spacing`` at ``refine_depth``): see ``circular_skirt``."""
-    if not (0 < b <= a and length > 0 and spacing > 0 and 0 < waist_ratio <= 1):
+    from ``fine_depth`` and growing linearly to ``spacing`` at ``refine_depth``): see ``circular_skirt``.
+
+    ``rulings``: instead of offsetting alternate rings by half a spacing, consecutive rings share their
+    points' foot parameters t, so the mesh has straight edges along the band's rulings (the ellipse's
+    normals, along which a circular skirt's folds run) and along the rings, quads split by one diagonal;
+    a new family of rulings starts (one zipped transition row) wherever the old one's spacing on a ring
+    exceeds √``RULING_STRETCH``·h, at spacing h/√``RULING_STRETCH``."""
+    if not (0 < b <= a and length > 0 and spacing > 0 and 0 < waist_ratio <= 1 and 0 <= fine_depth):
         raise ValueError(f"pattern piece {name}: need semi-axes 0 < b <= a, a positive length and spacing")
     fine = np.linspace(0.0, 2 * math.pi, 4097)
     foot = np.stack([a * np.cos(fine), b * np.sin(fine)], axis=1)
     normal = np.stack([b * np.cos(fine), a * np.sin(fine)], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     rings, uv, depth, feet = [], [], [], []
-    for k, (s, h) in enumerate(zip(*graded_depths(length, spacing, waist_ratio, refine_depth))):
+    t = None
+    for k, (s, h) in enumerate(zip(*graded_depths(length, spacing, waist_ratio, refine_depth, fine_depth))):
         curve = foot + s * normal
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
-        n = max(6, int(round(arc[-1] / h)))
-        target = (np.arange(n) + 0.5 * (k % 2)) * arc[-1] / n  # alternate rings offset by half a spacing
+        if rulings and t is not None:
+            # keep the previous ring's rulings (straight normals in the pattern) while their spacing on this
+            # ring stays within RULING_STRETCH of h; then start a new family at equal arc length
+            gaps = np.diff(np.concatenate([np.interp(t, fine, arc), [arc[-1]]]))
+            gaps[-1] += np.interp(t[0], fine, arc)
+            if gaps.max() <= math.sqrt(RULING_STRETCH) * h:
+                t = t.copy()
+                rings.append(t)
+                uv.append(np.stack([np.interp(t, fine, curve[:, 0]), np.interp(t, fine, curve[:, 1])], axis=1))
+                depth.append(np.full(len(t), s))
+                feet.append(np.stack([a * np.cos(t), b * np.sin(t)], axis=1))
+                continue
+        # a new family of rulings starts √RULING_STRETCH × closer than h, so its spacing stays within
+        # h/√RULING_STRETCH … h·√RULING_STRETCH (about h on average) until the next one
+        n = max(6, int(round(arc[-1] / h * (math.sqrt(RULING_STRETCH) if rulings else 1.0))))
+        offset = 0.0 if rulings else 0.5 * (k % 2)  # the offset mesh: alternate rings offset by half a spacing
+        target = (np.arange(n) + offset) * arc[-1] / n
         t = np.interp(target, arc, fine)
         rings.append(t)
         uv.append(np.stack([np.interp(t, fine, curve[:, 0]), np.interp(t, fine, curve[:, 1])], axis=1))
@@ -125,6 +157,9 @@ def ellipse_band(name: str, a: float, b: float, length: float, spacing: float, w
     piece = _ringed_piece(name, rings, np.vstack(uv), np.concatenate(depth), periodic=True)
     piece.foot_uv = np.vstack(feet)
     return piece
+
+
+RULING_STRETCH = 1.5  # a ruling-aligned band's spacing along a ring varies by up to this factor (see ellipse_band)
 
 
 def _zip_rings(pa: np.ndarray, pb: np.ndarray, oa: int, ob: int, periodic: bool) -> list:
@@ -177,10 +212,13 @@ class Pattern:
 
 WAIST_RATIO = 1.0  # circular skirt: mesh spacing at the waist relative to the nominal one (1: uniform; see docs)
 REFINE_DEPTH = 0.12  # m below the waist over which it grows back to the nominal spacing
+FINE_DEPTH = 0.0  # m below the waist down to which it stays at the waist's spacing before growing
+RULINGS = False  # circular skirt: mesh edges along the band's rulings (ellipse_band)
 
 
 def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, spacing: float,
-                   waist_ratio: float = WAIST_RATIO, refine_depth: float = REFINE_DEPTH) -> Pattern:
+                   waist_ratio: float = WAIST_RATIO, refine_depth: float = REFINE_DEPTH,
+                   fine_depth: float = FINE_DEPTH, rulings: bool = RULINGS) -> Pattern:
     """A full-circle skirt drafted to the body: one flat band around the waist ellipse (semi-axes
     ``waist_a``, ``waist_b``, perimeter ``waist``), ``length`` wide.
 
@@ -188,7 +226,8 @@ def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, 
     longer than the body's girth under it (a ring s below the waist is C + 2πs long), so the skirt gathers
     into folds right under the waistband. Tried at 0.5 over 12 cm (3 cm mesh): the largest compression
     stayed the same (3.1 %) and the stiff skirt had not settled after 8000 steps, so it is off by default."""
-    piece = ellipse_band("skirt", waist_a, waist_b, length, spacing, waist_ratio, refine_depth)
+    piece = ellipse_band("skirt", waist_a, waist_b, length, spacing, waist_ratio, refine_depth, fine_depth,
+                         rulings)
     return Pattern("skirt", [piece], [], cone_sin=1.0, theta0={"skirt": 0.0}, waist_circumference=waist,
                    length=length)
 

@@ -55,10 +55,12 @@ class TryonResult:
 def run_tryon(params: ClothParams, garment: str = "skirt", body: BodyMeasurements | None = None,
               length: float = DEFAULT_LENGTH, spacing: float = DEFAULT_SPACING, seed: int = 0,
               device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
-              membrane_stiffness: float = DEFAULT_MEMBRANE, progress: bool = False, **settle_options) -> TryonResult:
+              membrane_stiffness: float = DEFAULT_MEMBRANE, progress: bool = False, grading: dict | None = None,
+              **settle_options) -> TryonResult:
+    """``grading``: the circular skirt's mesh grading (``garment.make_pattern``); the rest go to ``settle``."""
     t0 = time.perf_counter()
     the_body = make_body(body)
-    the_garment = make_garment(garment, the_body, length=length, spacing=spacing, seed=seed)
+    the_garment = make_garment(garment, the_body, length=length, spacing=spacing, seed=seed, grading=grading)
     model = build_model(the_garment, params, membrane_stiffness=membrane_stiffness)
     result = settle(model, the_garment, the_body, device=device, max_steps=max_steps, progress=progress,
                     **settle_options)
