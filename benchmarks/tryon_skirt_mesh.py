@@ -8,7 +8,8 @@ line: mesh size, steps, settled?, CPU seconds, the principal-stretch metrics, wh
 e.g. ``python benchmarks/tryon_skirt_mesh.py 0.035 0.015`` (uniform 1.5 cm) or
 ``python benchmarks/tryon_skirt_mesh.py 0.008 0.02 '{"waist_ratio": 0.5, "refine_depth": 0.15}'``.
 ``--save FILE.npz`` keeps the settled positions (for later analysis); ``--clamp-depth D`` (a diagnostic)
-also holds the skirt flat within D of the waist.
+also holds the skirt flat within D of the waist; ``--dt S`` sets the time step (give ``max_steps`` in the
+settle options for the same simulated time).
 """
 
 from __future__ import annotations
@@ -55,10 +56,11 @@ def over_2_by_depth(r) -> dict:
             "p99_yoke_percent": float(np.percentile(strain[yoke], 99) * 100)}
 
 
-def clamped_tryon(params, spacing, grading, clamp_depth, opts):
-    """``run_tryon`` with the skirt held flat within ``clamp_depth`` of the waist (a diagnostic: it removes
-    the waist's demand that a band leaving a pinned planar curve of its own geodesic curvature be horizontal
-    there, and shows what the yoke's strain is without it)."""
+def custom_tryon(params, spacing, grading, clamp_depth, dt, opts):
+    """``run_tryon`` with, as diagnostics, the skirt held flat within ``clamp_depth`` of the waist (it
+    removes the waist's demand that a band leaving a pinned planar curve of its own geodesic curvature be
+    horizontal there, and shows what the yoke's strain is without it) and/or the time step ``dt`` (s)
+    instead of the model's."""
     from sim.tryon.body import make_body
     from sim.tryon.garment import make_garment
     from sim.tryon.metrics import tryon_metrics
@@ -68,8 +70,9 @@ def clamped_tryon(params, spacing, grading, clamp_depth, opts):
 
     body = make_body(None)
     garment = make_garment("skirt", body, spacing=spacing, grading=grading)
-    garment.pinned |= garment.tether <= clamp_depth + 1e-9
-    model = build_model(garment, params)
+    if clamp_depth > 0:
+        garment.pinned |= garment.tether <= clamp_depth + 1e-9
+    model = build_model(garment, params, dt=dt or None)
     result = settle(model, garment, body, **opts)
     metrics = tryon_metrics(garment, model, body, result.positions)
     return TryonResult(body=body, garment=garment, model=model, result=result, metrics=metrics, seconds=0.0)
@@ -82,6 +85,7 @@ def main() -> None:
     ap.add_argument("grading", nargs="?", default="{}")
     ap.add_argument("options", nargs="?", default="{}")
     ap.add_argument("--save")
+    ap.add_argument("--dt", type=float, default=0.0, help="diagnostic: time step (s) instead of the model's")
     ap.add_argument("--clamp-depth", type=float, default=0.0,
                     help="diagnostic: also pin every vertex within this pattern depth (m) of the waist where it "
                          "was laid, flat and horizontal (a Cusick pedestal ring instead of a pinned waist line)")
@@ -89,8 +93,8 @@ def main() -> None:
     grading, opts = json.loads(args.grading), json.loads(args.options)
     c0, w0 = time.process_time(), time.perf_counter()
     params = ClothParams.from_bending_length(args.bending_length)
-    if args.clamp_depth > 0:
-        r = clamped_tryon(params, args.spacing, grading or None, args.clamp_depth, opts)
+    if args.clamp_depth > 0 or args.dt:
+        r = custom_tryon(params, args.spacing, grading or None, args.clamp_depth, args.dt, opts)
     else:
         r = run_tryon(params, garment="skirt", spacing=args.spacing, grading=grading or None, **opts)
     m = r.metrics

@@ -225,7 +225,12 @@ def circular_skirt(waist_a: float, waist_b: float, waist: float, length: float, 
     ``waist_ratio`` < 1 makes the mesh finer just below the waist, where each ring of the band is much
     longer than the body's girth under it (a ring s below the waist is C + 2πs long), so the skirt gathers
     into folds right under the waistband. Tried at 0.5 over 12 cm (3 cm mesh): the largest compression
-    stayed the same (3.1 %) and the stiff skirt had not settled after 8000 steps, so it is off by default."""
+    stayed the same (3.1 %) and the stiff skirt had not settled after 8000 steps, so it is off by default.
+    ``fine_depth`` keeps the fine spacing down to that depth before it grows; ``rulings`` aligns the mesh with
+    the band's rulings (``ellipse_band``). Eighth round (docs/tryon.md, "Circular skirts' strain, eighth
+    round"): at 2 cm, 1 cm down to 10 cm below the waist makes the limiter's bounds satisfiable near the
+    settled yoke, but the default settle's residual grows with the finer rows (max 5.6–6.8 % against
+    3.9–6.6 %), so both stay off by default."""
     piece = ellipse_band("skirt", waist_a, waist_b, length, spacing, waist_ratio, refine_depth, fine_depth,
                          rulings)
     return Pattern("skirt", [piece], [], cone_sin=1.0, theta0={"skirt": 0.0}, waist_circumference=waist,
