@@ -1,0 +1,228 @@
+"""Why finer grids drape more nodes (issue #3's refinement goal; docs/simulator.md, "Node-count selection under
+refinement (session 9)"). Default model (cell shear + angle form, balanced clamp), c = 2 cm unless said.
+
+    PYTHONPATH=. python benchmarks/sim_modes11.py trace OUT.jsonl H SEED [SEED ...]   # drape from flat, traced
+    PYTHONPATH=. python benchmarks/sim_modes11.py relax OUT.jsonl SRC_H SEED DST_H [VARIANT [STEPS]]
+    PYTHONPATH=. python benchmarks/sim_modes11.py summary OUT.json
+
+``trace``: the default drape (as simulate_drapes / sim.validate.refinement run it: check_every 200, the refinement's
+step budget), with the node count and DC measured (scanner_io.measure, the same code as every drape) on the
+intermediate mesh every TRACE_EVERY steps; the final positions are kept in CACHE for ``relax``.
+``relax``: a converged drape of grid SRC_H (from CACHE, or draped here first) carried onto grid DST_H (the
+rest-to-deformed map interpolated in material coordinates; the target's held nodes flat in the clamp) and relaxed
+there from rest with the default solver, on past the default stop to STEPS (default 30000 at 6 mm, scaled by 6 mm / h)
+with a 10x tighter speed tolerance, so that a slow mode change after the default stop shows up. The default solver's
+path is a prefix of this run (the tolerance only decides when a cloth freezes), and the step where the default test
+(2 mm/s at two consecutive checks) would have stopped is recorded with the DC and nodes there. VARIANT changes the
+target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4).
+
+Every part appends JSON lines with the process CPU time, the wall time and the load average.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from sim.params import ClothParams
+
+RESULTS = "benchmarks/results"
+CACHE = os.environ.get("MODES11_CACHE", "/tmp/modes11")
+C_DEFAULT = 0.02
+TRACE_EVERY = 400  # steps between measured snapshots (at 6 mm; scaled by 6 mm / h so snapshots are the same sim time)
+VARIANTS = {"default": {}, "chord": {"bend_form": "chord"},
+            "soft": {"stretch_stiffness": 15.0, "shear_stiffness": 7.5},
+            "stiff": {"stretch_stiffness": 240.0, "shear_stiffness": 120.0}}
+
+
+def _append(path: str, row: dict) -> None:
+    row = {**row, "load_average": list(os.getloadavg()), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    with open(path, "a") as fh:
+        fh.write(json.dumps(row) + "\n")
+    short = {k: v for k, v in row.items() if k != "trace"}
+    print(json.dumps(short), flush=True)
+
+
+def _measure(grid, positions: np.ndarray, p: ClothParams) -> tuple[float | None, int | None]:
+    """DC (%) and node count of one cloth's current positions, through the drape measurement code."""
+    from scanner_io.measure import measure_mesh
+    from sim.drape import sample_meta
+    from sim.mesh import to_trimesh
+
+    try:
+        m = measure_mesh(to_trimesh(grid, positions, 0.5 * p.sample_diameter), sample_meta(p), check=False)
+        return float(m["dc_percent"]), int(m["nodes"])
+    except Exception:  # an early, nearly flat mesh may have no levels: say so in the trace, go on
+        return None, None
+
+
+class Tracer:
+    """solve()'s callback: every ``every`` steps, per cloth: window speed, DC and node count of the current mesh;
+    and where the default convergence test (DEFAULT_SPEED_TOL at two consecutive checks) would have stopped."""
+
+    def __init__(self, every: int, default_tol: float):
+        self.every, self.tol = every, default_tol
+        self.rows: dict[int, list] = {}
+        self.quiet: dict[int, int] = {}
+        self.default_stop: dict[int, dict] = {}
+
+    def __call__(self, prog):
+        for b in range(prog.model.n_cloths):
+            if prog.converged[b] or prog.failed[b]:
+                continue
+            speed = float(prog.speed[b])
+            self.quiet[b] = self.quiet.get(b, 0) + 1 if speed < self.tol else 0
+            stop_here = self.quiet[b] >= 2 and b not in self.default_stop
+            if prog.steps % self.every == 0 or stop_here:
+                pos = prog.positions(b)
+                dc, nodes = _measure(prog.model.grid, pos, prog.model.params[b])
+                row = [prog.steps, speed, dc, nodes, float(pos[prog.model.grid.active, 2].min())]
+                if prog.steps % self.every == 0:
+                    self.rows.setdefault(b, []).append(row)
+                if stop_here:
+                    self.default_stop[b] = {"steps": prog.steps, "dc": dc, "nodes": nodes}
+        return True
+
+
+def _cache_path(h: float, seed: int, c: float = C_DEFAULT) -> str:
+    return f"{CACHE}/drape_c{c * 1e3:g}mm_h{h * 1e3:g}mm_seed{seed}.npz"
+
+
+def _budget(h: float) -> int:
+    from sim.drape import DEFAULT_MAX_STEPS
+    from sim.builder import DEFAULT_SPACING
+
+    return int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h))  # sim.validate.refinement's budget
+
+
+def trace(out: str, h: float, seeds: list[int], c: float = C_DEFAULT) -> None:
+    """Default drapes from flat at spacing ``h``, traced (question 2); final positions cached for relax."""
+    from sim.builder import build_drape_model
+    from sim.drape import DEFAULT_SPEED_TOL
+    from sim.solver import solve
+
+    params = [ClothParams.from_bending_length(c) for _ in seeds]
+    model, init = build_drape_model(params, seeds, spacing=h)
+    every = int(round(TRACE_EVERY * 0.006 / h / 200)) * 200
+    tr = Tracer(every, DEFAULT_SPEED_TOL)
+    t0, w0 = time.process_time(), time.perf_counter()
+    res = solve(model, init, max_steps=_budget(h), check_every=200, speed_tol=DEFAULT_SPEED_TOL, callback=tr)
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+    os.makedirs(CACHE, exist_ok=True)
+    for b, seed in enumerate(seeds):
+        np.savez(_cache_path(h, seed, c), positions=res.positions[b], h=h, seed=seed, c=c)
+        dc, nodes = _measure(model.grid, res.positions[b], params[b])
+        _append(out, {"part": "trace", "c": c, "h": h, "seed": seed, "steps": int(res.steps[b]),
+                      "converged": bool(res.converged[b]), "dc": dc, "nodes": nodes, "dt_s": float(model.dt()[b]),
+                      "trace_columns": ["steps", "window_speed_m_s", "dc_percent", "nodes", "z_min_m"],
+                      "trace": tr.rows.get(b, []), "batch_seeds": seeds,
+                      "batch_process_cpu_s": cpu, "batch_wall_s": wall})
+
+
+def transfer(src_grid, src_rest: np.ndarray, src_pos: np.ndarray, dst_grid, dst_rest: np.ndarray,
+             dst_held: np.ndarray) -> np.ndarray:
+    """The source drape's rest-to-deformed map carried onto another grid of the same disc: the displacement
+    d(u, v) = x - X interpolated (cubic on the source's regular grid; outside the sample filled from the nearest
+    sample node, so that the target's rim nodes, which may lie beyond the source's outermost ring, extrapolate
+    flat) at the target's material points. Where the target's nodes coincide with source nodes (6 mm nodes are
+    every other 3 mm node) this is exact injection. The target's held nodes are put back flat in the clamp."""
+    from scipy.interpolate import RegularGridInterpolator
+    from scipy.ndimage import distance_transform_edt
+
+    ny, nx = src_grid.ny, src_grid.nx
+    disp = (src_pos - src_rest).reshape(ny, nx, 3)
+    act = src_grid.active.reshape(ny, nx)
+    _, (jj, ii) = distance_transform_edt(~act, return_indices=True)
+    disp = disp[jj, ii]  # nearest sample node's displacement everywhere outside the sample
+    u = (np.arange(nx) - src_grid.icx) * src_grid.h
+    v = (np.arange(ny) - src_grid.icy) * src_grid.h
+    interp = RegularGridInterpolator((v, u), disp, method="cubic", bounds_error=False, fill_value=None)
+    uv = dst_grid.material_coords()
+    d = interp(np.stack([uv[:, 1], uv[:, 0]], axis=1))
+    d[dst_held] = 0.0
+    d[~dst_grid.active] = 0.0
+    return dst_rest + d
+
+
+def source_drape(h: float, seed: int, c: float = C_DEFAULT, out: str | None = None) -> np.ndarray:
+    path = _cache_path(h, seed, c)
+    if not os.path.exists(path):
+        trace(out or f"{RESULTS}/sim_modes11_trace.jsonl", h, [seed], c)
+    return np.load(path)["positions"]
+
+
+def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "default", steps: int | None = None,
+          c: float = C_DEFAULT) -> None:
+    """Question 1 (and 3 with a variant): does grid dst_h hold the node count of a converged src_h drape?"""
+    from sim.builder import build_drape_model
+    from sim.drape import DEFAULT_SPEED_TOL
+    from sim.solver import solve
+
+    if variant not in VARIANTS:
+        raise SystemExit(f"error: variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+    src_pos = source_drape(src_h, seed, c)
+    p_src = ClothParams.from_bending_length(c)
+    src_model, _ = build_drape_model([p_src], [seed], spacing=src_h)
+    src_dc, src_nodes = _measure(src_model.grid, src_pos, p_src)
+    p = ClothParams.from_bending_length(c, **VARIANTS[variant])
+    model, _ = build_drape_model([p], [seed], spacing=dst_h)
+    held = model.clamp[:, 2] > 0.5
+    init = transfer(src_model.grid, src_model.rest[0], src_pos, model.grid, model.rest[0], held)
+    start_dc, start_nodes = _measure(model.grid, init, p)
+    steps = steps or int(round(30000 * 0.006 / dst_h))
+    every = int(round(TRACE_EVERY * 0.006 / dst_h / 200)) * 200
+    tr = Tracer(every, DEFAULT_SPEED_TOL)
+    t0, w0 = time.process_time(), time.perf_counter()
+    res = solve(model, init.reshape(-1, 3), max_steps=steps, check_every=200, speed_tol=0.1 * DEFAULT_SPEED_TOL,
+                callback=tr)
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+    dc, nodes = _measure(model.grid, res.positions[0], p)
+    _append(out, {"part": "relax", "c": c, "variant": variant, "params": VARIANTS[variant], "src_h": src_h,
+                  "dst_h": dst_h, "seed": seed, "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
+                  "start_nodes": start_nodes, "default_stop": tr.default_stop.get(0), "steps": int(res.steps[0]),
+                  "converged_tight": bool(res.converged[0]), "final_speed_m_s": float(res.speed[0]),
+                  "dc": dc, "nodes": nodes, "dt_s": float(model.dt()[0]),
+                  "trace_columns": ["steps", "window_speed_m_s", "dc_percent", "nodes", "z_min_m"],
+                  "trace": tr.rows.get(0, []), "process_cpu_s": cpu, "wall_s": wall})
+
+
+def summary(out: str) -> None:
+    rows = []
+    for part in ("trace", "relax"):
+        path = f"{RESULTS}/sim_modes11_{part}.jsonl"
+        if os.path.exists(path):
+            rows += [json.loads(x) for x in open(path)]
+    table = {"trace": [], "relax": []}
+    for r in rows:
+        tr = r.get("trace", [])
+        counts = [(s, n) for s, _, _, n, _ in tr]
+        first = {}
+        for s, n in counts:  # the node-count history as runs: [[from_step, nodes], ...]
+            if not first or list(first.values())[-1] != n:
+                first[s] = n
+        entry = {k: r[k] for k in r if k not in ("trace", "trace_columns", "load_average")}
+        entry["node_history"] = [[s, n] for s, n in first.items()]
+        table[r["part"]].append(entry)
+    json.dump({"what": "node-count selection under refinement (issue #3); benchmarks/sim_modes11.py; "
+                       "docs/simulator.md, 'Node-count selection under refinement (session 9)'",
+               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "machine": "shared 2-core development box (load averages in the jsonl rows)", **table},
+              open(out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    part, out, *rest = sys.argv[1:]
+    if part == "trace":
+        trace(out, float(rest[0]), [int(s) for s in rest[1:]])
+    elif part == "relax":
+        relax(out, float(rest[0]), int(rest[1]), float(rest[2]), rest[3] if len(rest) > 3 else "default",
+              int(rest[4]) if len(rest) > 4 else None)
+    elif part == "summary":
+        summary(out)
+    else:
+        raise SystemExit(f"error: unknown part {part!r}")
