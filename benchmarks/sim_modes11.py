@@ -1,8 +1,8 @@
 """Why finer grids drape more nodes (issue #3's refinement goal; docs/simulator.md, "Node-count selection under
 refinement (session 9)"). Default model (cell shear + angle form, balanced clamp), c = 2 cm unless said.
 
-    PYTHONPATH=. python benchmarks/sim_modes11.py trace OUT.jsonl H SEED [SEED ...]   # drape from flat, traced
-    PYTHONPATH=. python benchmarks/sim_modes11.py relax OUT.jsonl SRC_H SEED DST_H [VARIANT [STEPS]]
+    PYTHONPATH=. python benchmarks/sim_modes11.py trace OUT.jsonl H [VARIANT] SEED [SEED ...]  # from flat, traced
+    PYTHONPATH=. python benchmarks/sim_modes11.py relax OUT.jsonl SRC_H SEED DST_H [VARIANT [STEPS [KICK]]]
     PYTHONPATH=. python benchmarks/sim_modes11.py summary OUT.json
 
 ``trace``: the default drape (as simulate_drapes / sim.validate.refinement run it: check_every 200, the refinement's
@@ -100,25 +100,34 @@ def _budget(h: float) -> int:
     return int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h))  # sim.validate.refinement's budget
 
 
-def trace(out: str, h: float, seeds: list[int], c: float = C_DEFAULT) -> None:
-    """Default drapes from flat at spacing ``h``, traced (question 2); final positions cached for relax."""
+def trace(out: str, h: float, seeds: list[int], c: float = C_DEFAULT, variant: str = "default") -> None:
+    """Default drapes from flat at spacing ``h``, traced (question 2); final positions cached for relax.
+    ``variant``: a model change of VARIANTS, or ``halfdt`` (the default model at half its automatic time step, twice
+    the step budget): the integrator's share in the selection."""
     from sim.builder import build_drape_model
     from sim.drape import DEFAULT_SPEED_TOL
     from sim.solver import solve
 
-    params = [ClothParams.from_bending_length(c) for _ in seeds]
+    kw = {} if variant == "halfdt" else VARIANTS[variant]
+    params = [ClothParams.from_bending_length(c, **kw) for _ in seeds]
     model, init = build_drape_model(params, seeds, spacing=h)
-    every = int(round(TRACE_EVERY * 0.006 / h / 200)) * 200
+    scale = 1
+    if variant == "halfdt":
+        scale = 2
+        model, init = build_drape_model(params, seeds, spacing=h, dt=0.5 * float(model.dt()[0]))
+    every = scale * int(round(TRACE_EVERY * 0.006 / h / 200)) * 200
     tr = Tracer(every, DEFAULT_SPEED_TOL)
     t0, w0 = time.process_time(), time.perf_counter()
-    res = solve(model, init, max_steps=_budget(h), check_every=200, speed_tol=DEFAULT_SPEED_TOL, callback=tr)
+    res = solve(model, init, max_steps=scale * _budget(h), check_every=200, speed_tol=DEFAULT_SPEED_TOL, callback=tr)
     cpu, wall = time.process_time() - t0, time.perf_counter() - w0
     os.makedirs(CACHE, exist_ok=True)
     for b, seed in enumerate(seeds):
-        np.savez(_cache_path(h, seed, c), positions=res.positions[b], h=h, seed=seed, c=c)
+        if variant == "default":
+            np.savez(_cache_path(h, seed, c), positions=res.positions[b], h=h, seed=seed, c=c)
         dc, nodes = _measure(model.grid, res.positions[b], params[b])
-        _append(out, {"part": "trace", "c": c, "h": h, "seed": seed, "steps": int(res.steps[b]),
-                      "converged": bool(res.converged[b]), "dc": dc, "nodes": nodes, "dt_s": float(model.dt()[b]),
+        _append(out, {"part": "trace", "variant": variant, "params": kw, "c": c, "h": h, "seed": seed,
+                      "steps": int(res.steps[b]), "converged": bool(res.converged[b]), "dc": dc, "nodes": nodes,
+                      "dt_s": float(model.dt()[b]),
                       "trace_columns": ["steps", "window_speed_m_s", "dc_percent", "nodes", "z_min_m"],
                       "trace": tr.rows.get(b, []), "batch_seeds": seeds,
                       "batch_process_cpu_s": cpu, "batch_wall_s": wall})
@@ -157,8 +166,11 @@ def source_drape(h: float, seed: int, c: float = C_DEFAULT, out: str | None = No
 
 
 def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "default", steps: int | None = None,
-          c: float = C_DEFAULT) -> None:
-    """Question 1 (and 3 with a variant): does grid dst_h hold the node count of a converged src_h drape?"""
+          kick: float = 0.0, c: float = C_DEFAULT) -> None:
+    """Question 1 (and 3 with a variant): does grid dst_h hold the node count of a converged src_h drape?
+    ``steps`` given: run exactly that many steps (no early stop), to see a slow escape from an unstable rest shape.
+    ``kick`` (m): add the seed's symmetry-breaking field (builder.perturbation, peak ``kick`` at the free edge) to the
+    carried shape, a disturbance of the size the drape starts with, to test that the rest shape is stable to it."""
     from sim.builder import build_drape_model
     from sim.drape import DEFAULT_SPEED_TOL
     from sim.solver import solve
@@ -173,17 +185,22 @@ def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "defau
     model, _ = build_drape_model([p], [seed], spacing=dst_h)
     held = model.clamp[:, 2] > 0.5
     init = transfer(src_model.grid, src_model.rest[0], src_pos, model.grid, model.rest[0], held)
+    if kick > 0:
+        from sim.builder import perturbation
+
+        init[:, 2] += np.where(held, 0.0, perturbation(model.rest[0], dataclasses.replace(p, perturbation=kick), seed))
     start_dc, start_nodes = _measure(model.grid, init, p)
+    tol = 0.1 * DEFAULT_SPEED_TOL if steps is None else 0.0  # 0: never quiet, run all the steps
     steps = steps or int(round(30000 * 0.006 / dst_h))
     every = int(round(TRACE_EVERY * 0.006 / dst_h / 200)) * 200
     tr = Tracer(every, DEFAULT_SPEED_TOL)
     t0, w0 = time.process_time(), time.perf_counter()
-    res = solve(model, init.reshape(-1, 3), max_steps=steps, check_every=200, speed_tol=0.1 * DEFAULT_SPEED_TOL,
+    res = solve(model, init.reshape(-1, 3), max_steps=steps, check_every=200, speed_tol=tol,
                 callback=tr)
     cpu, wall = time.process_time() - t0, time.perf_counter() - w0
     dc, nodes = _measure(model.grid, res.positions[0], p)
     _append(out, {"part": "relax", "c": c, "variant": variant, "params": VARIANTS[variant], "src_h": src_h,
-                  "dst_h": dst_h, "seed": seed, "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
+                  "dst_h": dst_h, "kick_m": kick, "speed_tol": tol, "seed": seed, "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
                   "start_nodes": start_nodes, "default_stop": tr.default_stop.get(0), "steps": int(res.steps[0]),
                   "converged_tight": bool(res.converged[0]), "final_speed_m_s": float(res.speed[0]),
                   "dc": dc, "nodes": nodes, "dt_s": float(model.dt()[0]),
@@ -217,11 +234,13 @@ def summary(out: str) -> None:
 
 if __name__ == "__main__":
     part, out, *rest = sys.argv[1:]
-    if part == "trace":
-        trace(out, float(rest[0]), [int(s) for s in rest[1:]])
+    if part == "trace":  # trace OUT H [VARIANT] SEED ...
+        named = rest[1] in VARIANTS or rest[1] == "halfdt"
+        trace(out, float(rest[0]), [int(s) for s in rest[2 if named else 1:]],
+              variant=rest[1] if named else "default")
     elif part == "relax":
         relax(out, float(rest[0]), int(rest[1]), float(rest[2]), rest[3] if len(rest) > 3 else "default",
-              int(rest[4]) if len(rest) > 4 else None)
+              (int(rest[4]) or None) if len(rest) > 4 else None, float(rest[5]) if len(rest) > 5 else 0.0)
     elif part == "summary":
         summary(out)
     else:
