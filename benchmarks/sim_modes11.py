@@ -14,7 +14,8 @@ there from rest with the default solver, on past the default stop to STEPS (defa
 with a 10x tighter speed tolerance, so that a slow mode change after the default stop shows up. The default solver's
 path is a prefix of this run (the tolerance only decides when a cloth freezes), and the step where the default test
 (2 mm/s at two consecutive checks) would have stopped is recorded with the DC and nodes there. VARIANT changes the
-target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4).
+target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4; ``damp40``:
+damping 40 1/s instead of 12, an overdamped drop).
 
 Every part appends JSON lines with the process CPU time, the wall time and the load average.
 """
@@ -37,7 +38,8 @@ C_DEFAULT = 0.02
 TRACE_EVERY = 400  # steps between measured snapshots (at 6 mm; scaled by 6 mm / h so snapshots are the same sim time)
 VARIANTS = {"default": {}, "chord": {"bend_form": "chord"},
             "soft": {"stretch_stiffness": 15.0, "shear_stiffness": 7.5},
-            "stiff": {"stretch_stiffness": 240.0, "shear_stiffness": 120.0}}
+            "stiff": {"stretch_stiffness": 240.0, "shear_stiffness": 120.0},
+            "damp40": {"damping": 40.0}}  # an overdamped drop: no overshoot and rebound
 
 
 def _append(path: str, row: dict) -> None:
@@ -169,8 +171,9 @@ def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "defau
           kick: float = 0.0, c: float = C_DEFAULT) -> None:
     """Question 1 (and 3 with a variant): does grid dst_h hold the node count of a converged src_h drape?
     ``steps`` given: run exactly that many steps (no early stop), to see a slow escape from an unstable rest shape.
-    ``kick`` (m): add the seed's symmetry-breaking field (builder.perturbation, peak ``kick`` at the free edge) to the
-    carried shape, a disturbance of the size the drape starts with, to test that the rest shape is stable to it."""
+    ``kick`` (m): displace the carried shape horizontally along the radius by the seed's symmetry-breaking field
+    (builder.perturbation: harmonics 2-12, peak ``kick`` at the free edge), to test that the rest shape is stable to
+    a disturbance of a few mm that changes the fold pattern."""
     from sim.builder import build_drape_model
     from sim.drape import DEFAULT_SPEED_TOL
     from sim.solver import solve
@@ -185,10 +188,12 @@ def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "defau
     model, _ = build_drape_model([p], [seed], spacing=dst_h)
     held = model.clamp[:, 2] > 0.5
     init = transfer(src_model.grid, src_model.rest[0], src_pos, model.grid, model.rest[0], held)
-    if kick > 0:
+    if kick > 0:  # horizontal and radial: normal to the hanging skirt, so it moves the folds (a z kick barely does)
         from sim.builder import perturbation
 
-        init[:, 2] += np.where(held, 0.0, perturbation(model.rest[0], dataclasses.replace(p, perturbation=kick), seed))
+        field = np.where(held, 0.0, perturbation(model.rest[0], dataclasses.replace(p, perturbation=kick), seed))
+        xy = init[:, :2]
+        init[:, :2] += field[:, None] * xy / np.maximum(np.linalg.norm(xy, axis=1, keepdims=True), 1e-9)
     start_dc, start_nodes = _measure(model.grid, init, p)
     tol = 0.1 * DEFAULT_SPEED_TOL if steps is None else 0.0  # 0: never quiet, run all the steps
     steps = steps or int(round(30000 * 0.006 / dst_h))
@@ -200,7 +205,7 @@ def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "defau
     cpu, wall = time.process_time() - t0, time.perf_counter() - w0
     dc, nodes = _measure(model.grid, res.positions[0], p)
     _append(out, {"part": "relax", "c": c, "variant": variant, "params": VARIANTS[variant], "src_h": src_h,
-                  "dst_h": dst_h, "kick_m": kick, "speed_tol": tol, "seed": seed, "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
+                  "dst_h": dst_h, "kick_m": kick, "kick_dir": "radial", "speed_tol": tol, "seed": seed, "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
                   "start_nodes": start_nodes, "default_stop": tr.default_stop.get(0), "steps": int(res.steps[0]),
                   "converged_tight": bool(res.converged[0]), "final_speed_m_s": float(res.speed[0]),
                   "dc": dc, "nodes": nodes, "dt_s": float(model.dt()[0]),
