@@ -14,7 +14,8 @@ there from rest with the default solver, on past the default stop to STEPS (defa
 with a 10x tighter speed tolerance, so that a slow mode change after the default stop shows up. The default solver's
 path is a prefix of this run (the tolerance only decides when a cloth freezes), and the step where the default test
 (2 mm/s at two consecutive checks) would have stopped is recorded with the DC and nodes there. VARIANT changes the
-target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4; ``damp40``:
+target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4; ``shear10``: shear
+stiffness / 3 (stretch kept); ``damp40``:
 damping 40 1/s instead of 12, an overdamped drop).
 
 Every part appends JSON lines with the process CPU time, the wall time and the load average.
@@ -39,6 +40,7 @@ TRACE_EVERY = 400  # steps between measured snapshots (at 6 mm; scaled by 6 mm /
 VARIANTS = {"default": {}, "chord": {"bend_form": "chord"},
             "soft": {"stretch_stiffness": 15.0, "shear_stiffness": 7.5},
             "stiff": {"stretch_stiffness": 240.0, "shear_stiffness": 120.0},
+            "shear10": {"shear_ratio": 1.0 / 3.0},  # shear 10 N/m: the membrane term that locks on coarse grids
             "damp40": {"damping": 40.0}}  # an overdamped drop: no overshoot and rebound
 
 
@@ -213,28 +215,43 @@ def relax(out: str, src_h: float, seed: int, dst_h: float, variant: str = "defau
                   "trace": tr.rows.get(0, []), "process_cpu_s": cpu, "wall_s": wall})
 
 
+def _count_at(row: dict, t: float) -> int | None:
+    """The traced node count at simulated time ``t`` (s): the snapshot nearest to it."""
+    tr = [x for x in row.get("trace", []) if x[3] is not None]
+    if not tr:
+        return None
+    k = int(np.argmin([abs(x[0] * row["dt_s"] - t) for x in tr]))
+    return tr[k][3]
+
+
 def summary(out: str) -> None:
-    rows = []
-    for part in ("trace", "relax"):
-        path = f"{RESULTS}/sim_modes11_{part}.jsonl"
-        if os.path.exists(path):
-            rows += [json.loads(x) for x in open(path)]
-    table = {"trace": [], "relax": []}
-    for r in rows:
-        tr = r.get("trace", [])
-        counts = [(s, n) for s, _, _, n, _ in tr]
-        first = {}
-        for s, n in counts:  # the node-count history as runs: [[from_step, nodes], ...]
-            if not first or list(first.values())[-1] != n:
-                first[s] = n
-        entry = {k: r[k] for k in r if k not in ("trace", "trace_columns", "load_average")}
-        entry["node_history"] = [[s, n] for s, n in first.items()]
-        table[r["part"]].append(entry)
-    json.dump({"what": "node-count selection under refinement (issue #3); benchmarks/sim_modes11.py; "
+    """The docs' tables: per (variant, grid) the final node counts and DC of the traced drapes and their node counts
+    at fixed simulated times; the relax runs with their start, default-stop and final node counts."""
+    traces = [json.loads(x) for x in open(f"{RESULTS}/sim_modes11_trace.jsonl")]
+    relaxes = [json.loads(x) for x in open(f"{RESULTS}/sim_modes11_relax.jsonl")]
+    times = (0.1, 0.2, 0.3, 0.4, 0.6, 0.8, 1.2, 2.0)
+    groups = {}
+    for r in traces:
+        groups.setdefault((r.get("variant", "default"), r["h"]), {})[r["seed"]] = r
+    trace_table = []
+    for (variant, h), by_seed in sorted(groups.items()):
+        seeds = sorted(by_seed)
+        nodes = [by_seed[s]["nodes"] for s in seeds]
+        dcs = [by_seed[s]["dc"] for s in seeds]
+        trace_table.append({
+            "variant": variant, "h": h, "seeds": seeds, "nodes": nodes, "dc": dcs, "dc_mean": float(np.mean(dcs)),
+            "nodes_counts": {str(n): nodes.count(n) for n in sorted(set(nodes))},
+            "steps": [by_seed[s]["steps"] for s in seeds], "converged": [by_seed[s]["converged"] for s in seeds],
+            "nodes_at_sim_time_s": {str(t): [_count_at(by_seed[s], t) for s in seeds] for t in times}})
+    relax_table = [{k: r.get(k) for k in ("variant", "params", "seed", "src_h", "dst_h", "kick_m", "kick_dir",
+                                          "src_nodes", "src_dc", "start_nodes", "default_stop", "nodes", "dc",
+                                          "steps", "converged_tight", "final_speed_m_s", "process_cpu_s")}
+                   for r in relaxes]
+    json.dump({"what": "node-count selection under refinement (issue #3), c = 2 cm; benchmarks/sim_modes11.py; "
                        "docs/simulator.md, 'Node-count selection under refinement (session 9)'",
                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-               "machine": "shared 2-core development box (load averages in the jsonl rows)", **table},
-              open(out, "w"), indent=1)
+               "machine": "shared 2-core development box (load averages in the jsonl rows)",
+               "trace": trace_table, "relax": relax_table}, open(out, "w"), indent=1)
 
 
 if __name__ == "__main__":
