@@ -143,7 +143,9 @@ def transfer(src_grid, src_rest: np.ndarray, src_pos: np.ndarray, dst_grid, dst_
     d(u, v) = x - X interpolated (cubic on the source's regular grid; outside the sample filled from the nearest
     sample node, so that the target's rim nodes, which may lie beyond the source's outermost ring, extrapolate
     flat) at the target's material points. Where the target's nodes coincide with source nodes (6 mm nodes are
-    every other 3 mm node) this is exact injection. The target's held nodes are put back flat in the clamp."""
+    every other 3 mm node) this is injection (to < 1 um: the cubic spline is a global fit); on a finer target the outer
+    ring (within ~2 coarse cells of the rim) is only roughly extrapolated (mm), which the relax then removes. The
+    target's held nodes are put back flat in the clamp."""
     from scipy.interpolate import RegularGridInterpolator
     from scipy.ndimage import distance_transform_edt
 
