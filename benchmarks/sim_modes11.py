@@ -15,7 +15,8 @@ with a 10x tighter speed tolerance, so that a slow mode change after the default
 path is a prefix of this run (the tolerance only decides when a cloth freezes), and the step where the default test
 (2 mm/s at two consecutive checks) would have stopped is recorded with the DC and nodes there. VARIANT changes the
 target model (``default``, ``chord``: bend_form chord; ``soft``: membrane (stretch and shear) / 4; ``stiff``: x 4; ``shear10``: shear
-stiffness / 3 (stretch kept); ``springs``: the diagonal-spring membrane; ``damp40``:
+stiffness / 3 (stretch kept); ``springs``: the diagonal-spring membrane; ``clamp1``: clamp order 1;
+``damp40``:
 damping 40 1/s instead of 12, an overdamped drop).
 
 Every part appends JSON lines with the process CPU time, the wall time and the load average.
@@ -42,6 +43,7 @@ VARIANTS = {"default": {}, "chord": {"bend_form": "chord"},
             "stiff": {"stretch_stiffness": 240.0, "shear_stiffness": 120.0},
             "shear10": {"shear_ratio": 1.0 / 3.0},  # shear 10 N/m: the membrane term that locks on coarse grids
             "springs": {"shear_model": "springs"},  # the diagonal-spring membrane (the default until session 7)
+            "clamp1": {"clamp_order": 1},  # the sub-cell clamp hinge (the default until session 8)
             "damp40": {"damping": 40.0}}  # an overdamped drop: no overshoot and rebound
 
 
