@@ -71,7 +71,8 @@ def make_pattern(garment: str, body: Body, length: float, spacing: float, draft:
                  grading: dict | None = None) -> Pattern:
     """``draft`` (A-line only): "body" (drafted to the body, the default) or "cone" (the round cone of the
     sixth round and before, kept for comparison). ``grading`` (circular skirt only): keyword arguments of
-    ``patterns.circular_skirt`` that grade its mesh (``waist_ratio``, ``refine_depth``)."""
+    ``patterns.circular_skirt`` that grade or align its mesh (``waist_ratio``, ``refine_depth``,
+    ``fine_depth``, ``rulings``)."""
     m = body.measurements
     if grading and garment != "skirt":
         raise ValueError(f"mesh grading is for the circular skirt only, not '{garment}'")
