@@ -15,24 +15,17 @@ defaults) unless a strip's form says chord.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 
 import numpy as np
 
 from sim.params import ClothParams
+from study_log import append_row as _append, timed_dc_curve, timed_refinement
 
 FRACTIONS = (-0.45, -0.25, -0.05, 0.05, 0.25, 0.45)  # where the clamp line falls between two nodes (in h)
 C_STRIP = 0.012  # m; c/h = 2, 3, 5 at h = 6, 4, 2.4 mm (the session-5/6 strips), free length 2c
 SPACINGS = {2: 0.006, 3: 0.004, 5: 0.0024}
-
-
-def _append(path: str, row: dict) -> None:
-    row = {**row, "load_average": list(os.getloadavg()), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    with open(path, "a") as fh:
-        fh.write(json.dumps(row) + "\n")
-    print(json.dumps({k: v for k, v in row.items() if not isinstance(v, list) or len(v) < 13}), flush=True)
 
 
 def strip_error(p: ClothParams, length: float, h: float, f: float) -> tuple[float, bool]:
@@ -64,24 +57,12 @@ def strips(out: str, forms=("angle",)) -> None:
 
 
 def refine(out: str, order: int, c: float, h: float, nseeds: int = 12, first: int = 0) -> None:
-    from sim.validate import refinement
-
-    t0, w0 = time.process_time(), time.perf_counter()
-    r = refinement((c,), list(range(first, first + nseeds)), (h,), {"clamp_order": order})
-    row = r["by_bending_length"][str(c)][str(h)]
-    row.pop("difference_points", None)
-    _append(out, {"part": "refine", "order": order, "c": c, "h": h, "seeds": r["seeds"], **row,
-                  "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+    _append(out, {"part": "refine", "order": order, "c": c, "h": h,
+                  **timed_refinement(c, h, range(first, first + nseeds), {"clamp_order": order})})
 
 
 def curve(out: str, order: int) -> None:
-    from sim.validate import dc_curve
-
-    lengths = [0.008, 0.01, 0.012, 0.015, 0.02, 0.025, 0.03, 0.035, 0.04]
-    t0, w0 = time.process_time(), time.perf_counter()
-    r = dc_curve(lengths, list(range(6)), params_kw={"clamp_order": order})
-    _append(out, {"part": "curve", "order": order, **r, "process_cpu_s": time.process_time() - t0,
-                  "wall_s": time.perf_counter() - w0})
+    _append(out, {"part": "curve", "order": order, **timed_dc_curve({"clamp_order": order})})
 
 
 def single(out: str, reps: int = 2, cases=((0.02, 9), (0.02, 10), (0.012, 0))) -> None:

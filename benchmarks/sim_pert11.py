@@ -23,26 +23,14 @@ import time
 import numpy as np
 
 from sim.params import ClothParams
+from study_log import append_row as _append, timed_dc_curve, timed_refinement
 
 RESULTS = "benchmarks/results"
 
 
-def _append(path: str, row: dict) -> None:
-    row = {**row, "load_average": list(os.getloadavg()), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    with open(path, "a") as fh:
-        fh.write(json.dumps(row) + "\n")
-    print(json.dumps({k: v for k, v in row.items() if not isinstance(v, list) or len(v) < 13}), flush=True)
-
-
 def refine(out: str, amp: float, c: float, h: float, nseeds: int = 12, first: int = 0) -> None:
-    from sim.validate import refinement
-
-    t0, w0 = time.process_time(), time.perf_counter()
-    r = refinement((c,), list(range(first, first + nseeds)), (h,), {"perturbation": amp})
-    row = r["by_bending_length"][str(c)][str(h)]
-    row.pop("difference_points", None)
-    _append(out, {"part": "refine", "perturbation": amp, "c": c, "h": h, "seeds": r["seeds"], **row,
-                  "process_cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0})
+    _append(out, {"part": "refine", "perturbation": amp, "c": c, "h": h,
+                  **timed_refinement(c, h, range(first, first + nseeds), {"perturbation": amp})})
 
 
 def fitted_params(name: str) -> dict:
@@ -71,13 +59,7 @@ def fabric(out: str, amp: float, name: str = "fabric_03", h: float = 0.004, nsee
 
 
 def curve(out: str, amp: float) -> None:
-    from sim.validate import dc_curve
-
-    lengths = [0.008, 0.01, 0.012, 0.015, 0.02, 0.025, 0.03, 0.035, 0.04]
-    t0, w0 = time.process_time(), time.perf_counter()
-    r = dc_curve(lengths, list(range(6)), params_kw={"perturbation": amp})
-    _append(out, {"part": "curve", "perturbation": amp, **r, "process_cpu_s": time.process_time() - t0,
-                  "wall_s": time.perf_counter() - w0})
+    _append(out, {"part": "curve", "perturbation": amp, **timed_dc_curve({"perturbation": amp})})
 
 
 def single(out: str, cases, reps: int = 2) -> None:
