@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 
-from sim.builder import DEFAULT_SPACING, build_drape_model
+from sim import solver
+from sim.batch import solve_drapes
+from sim.builder import DEFAULT_SPACING
 from sim.mesh import grid_mesh
 from sim.params import ClothParams
-from sim import solver
-from sim.solver import solve
 
 DEFAULT_MAX_STEPS = 40000
 DEFAULT_SPEED_TOL = solver.DEFAULT_SPEED_TOL  # m/s, window-averaged (sim/solver.py)
@@ -85,12 +85,15 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
                     device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS, speed_tol: float = DEFAULT_SPEED_TOL,
                     check_every: int = 200, dt: float | None = None, measure_meshes: bool = True,
                     progress: bool = False, raise_on_failure: bool = True, batch_size: int | None = None,
-                    callback=None) -> BatchResult:
+                    callback=None, threads: int | None = None) -> BatchResult:
     """Drape every parameter set (with its seed) to static equilibrium, in batches of up to ``batch_size``
     cloths per launch (default: all). Failed drapes carry ``failure`` and no metrics unless
     ``raise_on_failure`` (the default), which raises :class:`sim.solver.InstabilityError` instead.
     ``callback``: handed to :func:`sim.solver.solve` for every batch (its ``SolveProgress.model`` is that
-    batch's model); returning False raises :class:`sim.solver.SolveCancelled` out of this call."""
+    batch's model, and ``SolveProgress.cloth_ids`` its cloths' indices in the batch where the CPU batch is spread
+    over threads); returning False raises :class:`sim.solver.SolveCancelled` out of this call. ``threads``: how
+    many CPU threads a batch is spread over (:func:`sim.batch.cpu_threads`; each drape's result does not depend
+    on it)."""
     params = list(params)
     seeds = list(range(len(params))) if seeds is None else list(seeds)
     if len(seeds) != len(params):
@@ -101,15 +104,15 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
     n_particles = 0
     for start in range(0, len(params), batch_size):
         ps, ss = params[start:start + batch_size], seeds[start:start + batch_size]
-        model, init = build_drape_model(ps, ss, spacing=spacing, device=device, dt=dt)
-        n_particles = model.grid.n_active
-        res = solve(model, init, max_steps=max_steps, check_every=check_every, speed_tol=speed_tol,
-                    progress=progress, raise_on_failure=raise_on_failure, callback=callback)
+        grid, res = solve_drapes(ps, ss, spacing, device=device, dt=dt, threads=threads, callback=callback,
+                                 progress=progress, raise_on_failure=raise_on_failure, max_steps=max_steps,
+                                 check_every=check_every, speed_tol=speed_tol)
+        n_particles = grid.n_active
         seconds += res.seconds
         cpu_s += res.cpu_seconds
         compile_s += res.compile_seconds
         for b, (p, seed) in enumerate(zip(ps, ss)):
-            v, f = grid_mesh(model.grid, res.positions[b], 0.5 * p.sample_diameter)
+            v, f = grid_mesh(grid, res.positions[b], 0.5 * p.sample_diameter)
             drapes.append(DrapeResult(params=p, seed=seed, vertices=v, faces=f, converged=bool(res.converged[b]),
                                       steps=int(res.steps[b]), sim_time_s=float(res.sim_time[b]),
                                       speed=float(res.speed[b]), residual=float(res.residual[b]),

@@ -85,6 +85,10 @@ class SolveProgress:
     converged: np.ndarray  # (B,) bool: converged (and frozen) by this check
     failed: np.ndarray  # (B,) bool: diverged (and frozen) by this check
     state: State = dataclasses.field(repr=False)  # the solver's current state (read it, do not write it)
+    # where sim.batch.solve_drapes spread the caller's batch over threads (else None): (B,) these cloths' indices in
+    # it, and its size
+    cloth_ids: np.ndarray | None = None
+    batch_cloths: int | None = None
 
     def positions(self, cloth: int | None = None) -> np.ndarray:
         """A copy of the current node positions, (B, ncell, 3) float64, or (ncell, 3) of one ``cloth``."""
@@ -108,7 +112,7 @@ class SolveResult:
     residual: np.ndarray  # (B,) max |net force| / (m g) at the last check
     strain: np.ndarray  # (B,) max stretch-spring strain at the last check
     seconds: float  # wall time of the stepping (excludes compile)
-    cpu_seconds: float  # CPU time of this process during the stepping (on a shared machine: the load-free cost)
+    cpu_seconds: float  # CPU time of the solving thread during the stepping (on a shared machine: the load-free cost)
     compile_seconds: float  # Warp module compile (or kernel-cache load) time
     sim_time: np.ndarray  # (B,) simulated seconds
     damping: np.ndarray | None = None  # (B,) damping (1/s) each cloth ended with (differs where tail_damping switched it)
@@ -302,7 +306,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     failure: list = [None] * B
     last = np.zeros((B, K.NSTAT))
     t0 = time.perf_counter()
-    c0 = time.process_time()
+    c0 = time.thread_time()  # this thread's: sim.batch runs several solves at once
     done = 0
     next_report = t0 + 2.0
     while done < max_steps:
@@ -390,7 +394,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             break
     positions = a.positions().reshape(B, g.ncell, 3)
     seconds = time.perf_counter() - t0
-    cpu_seconds = time.process_time() - c0
+    cpu_seconds = time.thread_time() - c0
     if raise_on_failure:
         bad = [f for f in failure if f]
         if bad:

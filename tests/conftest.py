@@ -69,7 +69,8 @@ def pytest_configure(config: pytest.Config) -> None:
     # (a worker is told by its workerinput, not by PYTEST_XDIST_WORKER: a pytest started inside a worker,
     # as tests/test_scheduling.py does, inherits that variable but is a controller of its own)
     if config.getoption("tx", None) and not hasattr(config, "workerinput"):
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        # (and the simulator's CPU batches, which sim.batch would otherwise spread over every core in each worker)
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "WORKBENCH_THREADS"):
             os.environ.setdefault(var, "1")
 
 

@@ -57,15 +57,16 @@ def rows_from_arrays(arrays: dict, plan: dict) -> list[tuple]:
     return rows
 
 
-def simulate_and_measure(tasks: list[dict], plan: dict, device: str = "cpu") -> list[tuple]:
-    """One Dask task: simulate a batch of plan tasks in one launch and measure them."""
+def simulate_and_measure(tasks: list[dict], plan: dict, device: str = "cpu", threads: int | None = None) -> list[tuple]:
+    """One Dask task: simulate a batch of plan tasks in one launch (on ``threads`` CPU threads; None: the worker
+    machine's default, :func:`sim.batch.cpu_threads`) and measure them."""
     import contextlib
 
     from sim.fitting.gpu_batch import simulate_tasks
 
     # Warp logs to stdout; on a worker that is the client's stdout, where the JSON result may go
     with contextlib.redirect_stdout(sys.stderr):
-        arrays = simulate_tasks(tasks, float(plan["spacing_m"]), device, plan.get("max_steps"))
+        arrays = simulate_tasks(tasks, float(plan["spacing_m"]), device, plan.get("max_steps"), threads=threads)
         return rows_from_arrays(arrays, plan)
 
 
@@ -105,6 +106,7 @@ def build_database(plan: dict, out: str | Path, scheduler: str | None = None, wo
     db = _open_db(out, plan, append)
     t0 = time.perf_counter()
     cluster = None
+    threads = None  # a real cluster's workers use their own machines' cores
     try:
         if scheduler:
             try:
@@ -112,11 +114,15 @@ def build_database(plan: dict, out: str | Path, scheduler: str | None = None, wo
             except OSError as exc:
                 raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         else:
-            # processes, one thread each: Warp's CPU backend is single-threaded and holds the GIL while stepping
+            # processes, one Dask thread each; each process spreads its batches over its share of this machine's cores
+            # (sim.batch), so that W workers do not start W x cores stepping threads
+            from sim.batch import cpu_threads
+
+            threads = max(1, cpu_threads() // workers)
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
         batches = [tasks[i:i + batch_size] for i in range(0, len(tasks), batch_size)]
-        futures = [client.submit(simulate_and_measure, b, plan, device, pure=False) for b in batches]
+        futures = [client.submit(simulate_and_measure, b, plan, device, threads, pure=False) for b in batches]
         done = stored = unconverged = 0
         for future in as_completed(futures):
             rows = future.result()

@@ -627,8 +627,12 @@ def _timing(clock: _Clock, evaluators: Sequence[Evaluator]) -> dict:
     for s in stages.values():
         s["solve_cpu_s_per_drape"] = s["solve_cpu_s"] / s["drapes"] if s["drapes"] else None
         s["solve_cpu_ms_per_cloth_kstep"] = 1e6 * s["solve_cpu_s"] / s["solver_steps"] if s["solver_steps"] else None
+    from sim.batch import cpu_threads
+
     return {"cpu_s": time.process_time() - clock.cpu0, "wall_s": time.perf_counter() - clock.wall0,
-            "definition": ("process CPU (time.process_time) and wall seconds inside fit_captures; phases: start "
+            "solver_threads": cpu_threads(),
+            "definition": ("process CPU (time.process_time, every thread's) and wall seconds inside fit_captures; "
+                           "solver_threads: the CPU threads a launch's batch is spread over (sim.batch); phases: start "
                            "(warp axis and database start), launches (solve, measuring the simulated meshes, "
                            "scoring), quality (incl. the repeatability floor), uncertainty (bootstrap); per stage "
                            "the launches' sums; the CLI's loading of the captures and the database is outside"),

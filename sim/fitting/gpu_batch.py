@@ -23,8 +23,9 @@ import numpy as np
 
 
 def simulate_tasks(tasks: list[dict], spacing: float, device: str = "cpu", max_steps: int | None = None,
-                   batch_size: int | None = None, progress: bool = False) -> dict:
-    """Run plan tasks to equilibrium (many cloths per Warp launch) and return the npz arrays."""
+                   batch_size: int | None = None, progress: bool = False, threads: int | None = None) -> dict:
+    """Run plan tasks to equilibrium (many cloths per Warp launch; on the CPU over ``threads`` threads,
+    :func:`sim.batch.cpu_threads`) and return the npz arrays."""
     from sim.drape import DEFAULT_MAX_STEPS, simulate_drapes
     from sim.params import ClothParams, model_settings
 
@@ -32,7 +33,7 @@ def simulate_tasks(tasks: list[dict], spacing: float, device: str = "cpu", max_s
     t0 = time.perf_counter()
     batch = simulate_drapes(params, [int(t["seed"]) for t in tasks], spacing=spacing, device=device,
                             max_steps=max_steps or DEFAULT_MAX_STEPS, measure_meshes=False, progress=progress,
-                            raise_on_failure=False, batch_size=batch_size)
+                            raise_on_failure=False, batch_size=batch_size, threads=threads)
     seconds = time.perf_counter() - t0
     vertices = np.stack([d.vertices for d in batch.drapes]).astype(np.float32)
     return {"ids": np.array([int(t["id"]) for t in tasks], dtype=np.int64),

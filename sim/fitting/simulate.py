@@ -33,39 +33,28 @@ class CandidateDrape:
 
 def drape_candidates(params: Sequence, seeds: Sequence[int], spacing: float, device: str = "cpu",
                      max_steps: int | None = None, warm_from: Sequence[np.ndarray | None] | None = None,
-                     callback=None) -> tuple[list[CandidateDrape], float]:
-    """Drape every parameter set (with its seed) to equilibrium in ONE launch. ``warm_from[i]``: the
-    (ncell, 3) grid positions of an earlier drape on the same grid to start cloth i from (None: the flat,
-    seeded sample, as :func:`sim.drape.simulate_drapes`). Returns (drapes, wall seconds of the solve)."""
+                     callback=None, threads: int | None = None) -> tuple[list[CandidateDrape], float]:
+    """Drape every parameter set (with its seed) to equilibrium in ONE batch (one launch per step; on the CPU
+    spread over ``threads`` threads, :func:`sim.batch.solve_drapes`). ``warm_from[i]``: the (ncell, 3) grid
+    positions of an earlier drape on the same grid to start cloth i from (None: the flat, seeded sample, as
+    :func:`sim.drape.simulate_drapes`). Returns (drapes, wall seconds of the solve)."""
     import warp as wp
 
-    from sim.builder import build_drape_model
+    from sim.batch import solve_drapes
     from sim.drape import DEFAULT_MAX_STEPS, DEFAULT_SPEED_TOL
     from sim.mesh import grid_mesh
-    from sim.solver import solve
 
     params, seeds = list(params), list(seeds)
-    warm_from = list(warm_from) if warm_from is not None else [None] * len(params)
-    if not (len(params) == len(seeds) == len(warm_from)):
-        raise ValueError("one seed and one warm start (or None) per parameter set")
-    model, init = build_drape_model(params, seeds, spacing=spacing, device=device)
-    ncell = model.grid.ncell
-    init = init.reshape(len(params), ncell, 3)
-    for b, start in enumerate(warm_from):
-        if start is not None:
-            start = np.asarray(start, dtype=init.dtype)
-            if start.shape != (ncell, 3):
-                raise ValueError(f"warm start {b} has shape {start.shape}, the grid needs ({ncell}, 3)")
-            init[b] = start
     kernel = "fast" if not wp.get_device(device).is_cuda else None
     t0 = time.perf_counter()
-    res = solve(model, init.reshape(-1, 3), max_steps=max_steps or DEFAULT_MAX_STEPS, check_every=200,
-                speed_tol=DEFAULT_SPEED_TOL, raise_on_failure=False, callback=callback, kernel=kernel)
+    grid, res = solve_drapes(params, seeds, spacing, device=device, warm_from=warm_from, threads=threads,
+                             callback=callback, raise_on_failure=False, max_steps=max_steps or DEFAULT_MAX_STEPS,
+                             check_every=200, speed_tol=DEFAULT_SPEED_TOL, kernel=kernel)
     seconds = time.perf_counter() - t0
     out = []
     for b, (p, seed) in enumerate(zip(params, seeds)):
-        v, f = grid_mesh(model.grid, res.positions[b], 0.5 * p.sample_diameter)
+        v, f = grid_mesh(grid, res.positions[b], 0.5 * p.sample_diameter)
         out.append(CandidateDrape(seed=seed, vertices=v, faces=f, positions=res.positions[b].copy(),
                                   converged=bool(res.converged[b]), failure=res.failure[b], steps=int(res.steps[b]),
-                                  warm=warm_from[b] is not None))
+                                  warm=warm_from is not None and warm_from[b] is not None))
     return out, seconds

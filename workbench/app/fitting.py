@@ -53,7 +53,9 @@ def _fit_worker(q, argv: list[str], every_s: float) -> dict:
         if progress.model is not batches["model"]:
             batches["model"], batches["n"] = progress.model, batches["n"] + 1
         p = progress.model.params[b]
-        return (f"fit batch {batches['n']}, cloth {b + 1} of {progress.model.n_cloths}: "
+        threaded = progress.cloth_ids is not None  # the batch spread over threads (sim.batch): name it by its own order
+        cloth, of = (int(progress.cloth_ids[b]), progress.batch_cloths) if threaded else (b, progress.model.n_cloths)
+        return (f"fit batch {batches['n']}, cloth {cloth + 1} of {of}: "
                 f"c = {p.bending_length * 1000:.1f} mm, ratio {p.bending_ratio:.2f}, step {progress.steps}")
 
     def send(payload: dict) -> None:

@@ -44,7 +44,13 @@ class LiveCloth:
         if self.stop is not None and self.stop():
             return False
         model = progress.model
-        b = min(self.cloth, model.n_cloths - 1)
+        if progress.cloth_ids is not None:  # the batch is spread over threads (sim.batch): is the shown cloth here?
+            here = np.flatnonzero(progress.cloth_ids == self.cloth)
+            if here.size == 0:
+                return True
+            b = int(here[0])
+        else:
+            b = min(self.cloth, model.n_cloths - 1)
         frozen = bool(progress.converged[b] or progress.failed[b])
         if frozen and self._frozen_sent is model:
             return True  # it no longer moves and the view has its final state: nothing to resend
