@@ -170,6 +170,29 @@ def _equilibrium_batch(device, B, spacing):
     return out
 
 
+def _threaded_batch(B, spacing):
+    """The CPU equilibrium batch on one thread and spread over every core (sim.batch), side by side; each cloth's
+    result must be the same bit for bit."""
+    from sim.batch import cpu_threads, solve_drapes
+
+    lengths = np.geomspace(0.008, 0.04, B)
+    params, seeds = [_params(c) for c in lengths], list(range(B))
+    runs = {}
+    for threads in sorted({1, cpu_threads()}):
+        t0, c0 = time.perf_counter(), time.process_time()
+        _, res = solve_drapes(params, seeds, spacing, threads=threads, check_every=200)
+        runs[threads] = (time.perf_counter() - t0, time.process_time() - c0, res)
+    one = runs[1][2]
+    out = {"batch": B, "runs": [{"threads": t, "wall_seconds": w, "cpu_seconds": c} for t, (w, c, _) in runs.items()],
+           "identical": all(np.array_equal(one.positions, r.positions) and np.array_equal(one.steps, r.steps)
+                            for _, _, r in runs.values())}
+    most = max(runs)
+    out["wall_speedup"] = runs[1][0] / runs[most][0]
+    _log(f"threaded batch {B}: {runs[1][0]:.2f} s on 1 thread, {runs[most][0]:.2f} s on {most} "
+         f"({out['wall_speedup']:.2f}x), identical {out['identical']}")
+    return out
+
+
 def _consistency(spacing):
     from sim.builder import build_drape_model
     from sim.mesh import grid_mesh
@@ -258,6 +281,8 @@ def run(args) -> dict:
     result["throughput"] = _throughput(device, batches, steps, spacing)
     result["equilibrium_batch"] = _equilibrium_batch(device, (100 if quick else 1000) if dev.is_cuda else (2 if quick else 8),
                                                      spacing)
+    if not dev.is_cuda:
+        result["threaded_batch"] = _threaded_batch(4 if quick else 8, spacing)
     best = max(r["vertex_steps_per_s"] for r in result["throughput"])
     last = result["throughput"][-1]
     inactive_per_particle = (last["grid_nodes_per_drape"] - last["particles_per_drape"]) / last["particles_per_drape"]
