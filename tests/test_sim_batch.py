@@ -108,3 +108,18 @@ def test_callback_sees_every_cloth_on_several_threads_and_can_cancel():
     with pytest.raises(SolveCancelled):
         solve_drapes(params, seeds, COARSE, threads=2, callback=stop, max_steps=4000, check_every=200)
     assert max(calls) == 200  # every group stopped at its first check
+
+
+def test_live_view_follows_its_one_cloth_across_threads():
+    from sim.mesh import grid_mesh
+    from workbench.app.simulation import LiveCloth
+
+    params, seeds = _mixed_batch()
+    sent = []
+    live = LiveCloth(sent.append, every_s=0.0, cloth=3)  # cloth 3 sits in the second of two groups
+    grid, res = solve_drapes(params, seeds, COARSE, threads=2, callback=live, max_steps=3000, check_every=200)
+    final = [s for s in sent if s["settled"]]
+    assert len(final) == 1 and len(sent) > 2
+    v, _ = grid_mesh(grid, res.positions[3], 0.5 * params[3].sample_diameter)
+    assert np.array_equal(final[0]["vertices"], v)
+    assert final[0]["step"] <= res.steps.max()
