@@ -510,3 +510,93 @@ def apply_average(x: wp.array(dtype=wp.vec3), dx: wp.array(dtype=wp.vec3), count
         x[i] = x[i] + relaxation * dx[i] / count[i]
     dx[i] = wp.vec3(0.0, 0.0, 0.0)
     count[i] = 0.0
+
+
+@wp.kernel
+def chebyshev_reset(x: wp.array(dtype=wp.vec3), older: wp.array(dtype=wp.vec3), old: wp.array(dtype=wp.vec3),
+                    state: wp.array(dtype=float)):
+    """The start of a step's constraint iterations for ``chebyshev_blend``: both previous iterates are the
+    step's first one, the iteration count 0 and ω = 1."""
+    i = wp.tid()
+    older[i] = x[i]
+    old[i] = x[i]
+    if i == 0:
+        state[0] = 0.0
+        state[1] = 1.0
+
+
+@wp.kernel
+def chebyshev_omega(state: wp.array(dtype=float), rho: float, start: float):
+    """The next iteration's weight of the Chebyshev semi-iterative method (Wang 2015), one thread: ω = 1 for
+    the first ``start`` − 1 iterations, then 2/(2 − ρ²), then 4/(4 − ρ² ω) (it tends to 2/(1 + √(1 − ρ²)));
+    ``state`` is (iterations done, ω). On the device, so that the schedule also runs inside a captured
+    graph and a ``capture_while`` loop."""
+    k = state[0] + 1.0
+    state[0] = k
+    omega = float(1.0)
+    if k == start:
+        omega = 2.0 / (2.0 - rho * rho)
+    elif k > start:
+        omega = 4.0 / (4.0 - rho * rho * state[1])
+    state[1] = omega
+
+
+@wp.kernel
+def chebyshev_blend(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), older: wp.array(dtype=wp.vec3),
+                    old: wp.array(dtype=wp.vec3), state: wp.array(dtype=float)):
+    """Chebyshev acceleration of one constraint iteration (Wang 2015): with x̂ the iteration's result from
+    qₖ, q_{k+1} = ω (x̂ − q_{k−1}) + q_{k−1}; then (q_{k−1}, qₖ) ← (qₖ, q_{k+1}). Held vertices stay."""
+    i = wp.tid()
+    new = x[i]
+    if inv_mass[i] > 0.0:
+        q = older[i]
+        new = state[1] * (new - q) + q
+    older[i] = old[i]
+    old[i] = new
+    x[i] = new
+
+
+@wp.kernel
+def bound_violation(x: wp.array(dtype=wp.vec3), triangles: wp.array2d(dtype=wp.int32),
+                    rest_inv: wp.array(dtype=wp.mat22), inv_mass: wp.array(dtype=float), limit: float,
+                    compression_limit: float, tolerance: float, flag: wp.array(dtype=wp.int32)):
+    """Sets ``flag[0]`` to 1 if any triangle with a free corner has a principal stretch more than
+    ``tolerance`` outside [1 − ``compression_limit``, 1 + ``limit``] (the residual ``settle`` reports as
+    ``bound_residual``, tested on the device for the residual-controlled iterations)."""
+    t = wp.tid()
+    i = triangles[t, 0]
+    j = triangles[t, 1]
+    k = triangles[t, 2]
+    if inv_mass[i] + inv_mass[j] + inv_mass[k] == 0.0:
+        return
+    e1 = x[j] - x[i]
+    e2 = x[k] - x[i]
+    m = rest_inv[t]
+    f0 = e1 * m[0, 0] + e2 * m[1, 0]
+    f1 = e1 * m[0, 1] + e2 * m[1, 1]
+    a = wp.dot(f0, f0)
+    b = wp.dot(f0, f1)
+    c = wp.dot(f1, f1)
+    half = 0.5 * (a + c)
+    disc = wp.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    s1 = wp.sqrt(half + disc)
+    s2 = wp.sqrt(wp.max(half - disc, 0.0))
+    if s2 < 1.0e-3:
+        return  # collapsed: the limiter skips it too (its neighbours reopen it)
+    if s1 > 1.0 + limit + tolerance or s2 < 1.0 - compression_limit - tolerance:
+        flag[0] = 1
+
+
+@wp.kernel
+def residual_gate(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), total: wp.array(dtype=wp.int32),
+                  cap: int, run: wp.array(dtype=wp.int32)):
+    """One thread: ``run[0]`` = 1 (do one more constraint iteration) while the bounds are violated
+    (``flag[0]``) and fewer than ``cap`` extra iterations were done this step (``count[0]``, cleared by the
+    caller at each step); clears the flag and counts (``total[0]``: all extra iterations)."""
+    more = 0
+    if flag[0] != 0 and count[0] < cap:
+        more = 1
+        count[0] = count[0] + 1
+        total[0] = total[0] + 1
+    run[0] = more
+    flag[0] = 0

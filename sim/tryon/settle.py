@@ -91,6 +91,7 @@ class SettleResult:
     final_phase_step: int = -1
     velocities: np.ndarray | None = None  # (n, 3) float64 at the end (a restart's ``initial_velocities``)
     bending_damping: float = 0.0  # the Rayleigh β (s) used, after the stability cap (0: none)
+    extra_iterations: int = 0  # the residual-controlled iterations done in all (``residual_tolerance``)
 
 
 def load_kernels(device: str) -> float:
@@ -129,7 +130,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            stabilization_passes: int = 0, symmetric_sweeps: bool = False, bending_damping: float = 0.0,
            waistband_stiffness: float | None = None, membrane_multipliers: str = "one",
            initial_positions: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
-           on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1) -> SettleResult:
+           on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1,
+           chebyshev_rho: float = 0.0, chebyshev_start: int = 2, residual_tolerance: float | None = None,
+           max_extra_iterations: int = 16) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -167,7 +170,17 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     ``initial_positions`` and ``initial_velocities`` restart a settle from a saved state (the result's
     ``positions`` and ``velocities``; the self-contact's rest neighbourhoods stay the garment's
     placement). ``on_stage(name, positions)`` is called after every stage of every step (diagnostics:
-    which stage moves which vertex, ``benchmarks/tryon_yoke.py``; slow, and no CUDA graph)."""
+    which stage moves which vertex, ``benchmarks/tryon_yoke.py``; slow, and no CUDA graph).
+
+    Ninth round (docs/tryon.md, "Strain, ninth round"), both off by default: ``chebyshev_rho`` = ρ in (0, 1)
+    accelerates each step's constraint iterations by the Chebyshev semi-iterative method (Wang 2015): from
+    iteration ``chebyshev_start`` on, each iterate is q_{k+1} = ω_{k+1} (x̂ − q_{k−1}) + q_{k−1} with x̂ the
+    plain iteration's result and ω from ρ (``kernels.chebyshev_omega``), and after the last one a
+    frictionless body projection (the extrapolation may cross the body). ``residual_tolerance`` (strain, e.g.
+    0.001): after the ``iterations``, more iterations follow while some triangle's principal stretch is more
+    than that outside its bounds, at most ``max_extra_iterations`` per step (tested on the device,
+    ``kernels.bound_violation``, and looped by ``wp.capture_while``, so that it also runs inside a CUDA
+    graph); the result's ``extra_iterations`` counts them."""
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -286,6 +299,33 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     # inside the sweeps: contact as one more constraint (frictionless), so membrane and body agree
     push_out = rec(K.collide_body, n, [body_mesh.id, x, x_prev, inv_mass, float(contact_offset), 0.0, max_dist])
     velocity = rec(K.update_velocity, n, [x, x_prev, v, inv_mass, float(dt)])
+    cheb = None
+    if chebyshev_rho:
+        if not (0.0 < chebyshev_rho < 1.0 and int(chebyshev_start) >= 1):
+            raise ValueError(f"Chebyshev acceleration needs 0 < chebyshev_rho < 1 and chebyshev_start >= 1, got "
+                             f"{chebyshev_rho} and {chebyshev_start}")
+        older = wp.zeros(n, dtype=wp.vec3, device=device)
+        old = wp.zeros(n, dtype=wp.vec3, device=device)
+        cheb_state = wp.zeros(2, dtype=float, device=device)
+        cheb = (rec(K.chebyshev_reset, n, [x, older, old, cheb_state]),
+                rec(K.chebyshev_omega, 1, [cheb_state, float(chebyshev_rho), float(chebyshev_start)]),
+                rec(K.chebyshev_blend, n, [x, inv_mass, older, old, cheb_state]))
+    gate = None
+    if residual_tolerance is not None:
+        if not (residual_tolerance >= 0 and int(max_extra_iterations) >= 1 and strain_limit > 0):
+            raise ValueError(f"residual-controlled iterations need residual_tolerance >= 0, max_extra_iterations "
+                             f">= 1 and a strain limit, got {residual_tolerance}, {max_extra_iterations}, "
+                             f"{strain_limit}")
+        free = (model.inv_mass[model.triangles] > 0).any(axis=1)  # a triangle of pinned corners is held
+        violated = wp.zeros(1, dtype=wp.int32, device=device)
+        extra_count = wp.zeros(1, dtype=wp.int32, device=device)
+        extra_total = wp.zeros(1, dtype=wp.int32, device=device)
+        run_more = wp.zeros(1, dtype=wp.int32, device=device)
+        gate = (rec(K.bound_violation, int(free.sum()),
+                    [x, wp.array(model.triangles[free], dtype=wp.int32, device=device),
+                     wp.array(model.tri_rest_inv[free].astype(np.float32), dtype=wp.mat22, device=device),
+                     inv_mass, float(strain_limit), float(compression_limit), float(residual_tolerance), violated]),
+                rec(K.residual_gate, 1, [violated, extra_count, extra_total, int(max_extra_iterations), run_more]))
 
     # the placement may overlap the body at the hips: project out before the first step (no velocity)
     wp.launch(K.collide_body, dim=n, inputs=[body_mesh.id, x, x_prev, inv_mass, float(contact_offset), 0.0, 0.5],
@@ -326,6 +366,37 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     t0 = time.perf_counter()
     c0 = time.process_time()
     next_report = t0 + 2.0
+    def iteration(it: int, stage) -> None:
+        """One constraint iteration: membrane, (waistband), attachments, body projection, strain limit."""
+        backward = symmetric_sweeps and it % 2 == 1
+        for sweep in (sweeps[::-1] if backward else sweeps):
+            sweep.launch()
+        stage("membrane", x)
+        if holds is not None:
+            holds.launch()
+            stage("waistband", x)
+        if limits_last:
+            tethers.launch()
+            stage("tethers", x)
+            push_out.launch()
+            stage("body_contact", x)
+        for sweep in (limits[::-1] if backward else limits):
+            sweep.launch()
+        stage("strain_limit", x)
+        if not limits_last:
+            tethers.launch()
+            stage("tethers", x)
+            push_out.launch()
+            stage("body_contact", x)
+        if cheb is not None:
+            cheb[1].launch()
+            cheb[2].launch()
+
+    def extra_iteration(stage) -> None:
+        iteration(0, stage)
+        gate[0].launch()
+        gate[1].launch()
+
     def advance(first: int, count: int) -> None:
         """``count`` steps starting at step number ``first`` (which fixes the self-contact phase)."""
         stage = on_stage if on_stage is not None else (lambda name, positions: None)
@@ -352,27 +423,18 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 lam_c.zero_()
             if holds is not None:
                 hold_lam.zero_()
+            if cheb is not None:
+                cheb[0].launch()
             for it in range(iters):
-                backward = symmetric_sweeps and it % 2 == 1
-                for sweep in (sweeps[::-1] if backward else sweeps):
-                    sweep.launch()
-                stage("membrane", x)
-                if holds is not None:
-                    holds.launch()
-                    stage("waistband", x)
-                if limits_last:
-                    tethers.launch()
-                    stage("tethers", x)
-                    push_out.launch()
-                    stage("body_contact", x)
-                for sweep in (limits[::-1] if backward else limits):
-                    sweep.launch()
-                stage("strain_limit", x)
-                if not limits_last:
-                    tethers.launch()
-                    stage("tethers", x)
-                    push_out.launch()
-                    stage("body_contact", x)
+                iteration(it, stage)
+            if gate is not None:  # more iterations while a bound is violated beyond the tolerance (capped)
+                extra_count.zero_()
+                gate[0].launch()
+                gate[1].launch()
+                wp.capture_while(run_more, extra_iteration, stage=stage)
+            if cheb is not None:  # the last extrapolation may have crossed the body
+                push_out.launch()
+                stage("body_contact", x)
             for _ in range(extra_limit_passes):
                 for sweep in limits:
                     sweep.launch()
@@ -474,6 +536,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         if strain_limit > 0 else float("nan")
     return SettleResult(bound_residual=residual, rest_phase_step=rest_step, final_phase_step=final_step,
                         velocities=v.numpy().astype(np.float64), bending_damping=beta,
+                        extra_iterations=int(extra_total.numpy()[0]) if gate is not None else 0,
                         positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
