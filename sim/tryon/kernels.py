@@ -559,10 +559,12 @@ def chebyshev_blend(x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float),
 @wp.kernel
 def bound_violation(x: wp.array(dtype=wp.vec3), triangles: wp.array2d(dtype=wp.int32),
                     rest_inv: wp.array(dtype=wp.mat22), inv_mass: wp.array(dtype=float), limit: float,
-                    compression_limit: float, tolerance: float, flag: wp.array(dtype=wp.int32)):
+                    compression_limit: float, tolerance: float, compression_tolerance: float,
+                    flag: wp.array(dtype=wp.int32)):
     """Sets ``flag[0]`` to 1 if any triangle with a free corner has a principal stretch more than
-    ``tolerance`` outside [1 − ``compression_limit``, 1 + ``limit``] (the residual ``settle`` reports as
-    ``bound_residual``, tested on the device for the residual-controlled iterations)."""
+    ``tolerance`` above 1 + ``limit`` or more than ``compression_tolerance`` below 1 − ``compression_limit``
+    (the residual ``settle`` reports as ``bound_residual``, tested on the device for the residual-controlled
+    iterations)."""
     t = wp.tid()
     i = triangles[t, 0]
     j = triangles[t, 1]
@@ -583,7 +585,7 @@ def bound_violation(x: wp.array(dtype=wp.vec3), triangles: wp.array2d(dtype=wp.i
     s2 = wp.sqrt(wp.max(half - disc, 0.0))
     if s2 < 1.0e-3:
         return  # collapsed: the limiter skips it too (its neighbours reopen it)
-    if s1 > 1.0 + limit + tolerance or s2 < 1.0 - compression_limit - tolerance:
+    if s1 > 1.0 + limit + tolerance or s2 < 1.0 - compression_limit - compression_tolerance:
         flag[0] = 1
 
 

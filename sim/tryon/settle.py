@@ -132,7 +132,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            initial_positions: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
            on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1,
            chebyshev_rho: float = 0.0, chebyshev_start: int = 2, residual_tolerance: float | None = None,
-           max_extra_iterations: int = 16) -> SettleResult:
+           residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -178,7 +178,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     plain iteration's result and ω from ρ (``kernels.chebyshev_omega``), and after the last one a
     frictionless body projection (the extrapolation may cross the body). ``residual_tolerance`` (strain, e.g.
     0.001): after the ``iterations``, more iterations follow while some triangle's principal stretch is more
-    than that outside its bounds, at most ``max_extra_iterations`` per step (tested on the device,
+    than that outside its bounds (``residual_compression_tolerance``, if given, below the compression bound:
+    a large one tests tension only), at most ``max_extra_iterations`` per step (tested on the device,
     ``kernels.bound_violation``, and looped by ``wp.capture_while``, so that it also runs inside a CUDA
     graph); the result's ``extra_iterations`` counts them."""
     import warp as wp
@@ -324,7 +325,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         gate = (rec(K.bound_violation, int(free.sum()),
                     [x, wp.array(model.triangles[free], dtype=wp.int32, device=device),
                      wp.array(model.tri_rest_inv[free].astype(np.float32), dtype=wp.mat22, device=device),
-                     inv_mass, float(strain_limit), float(compression_limit), float(residual_tolerance), violated]),
+                     inv_mass, float(strain_limit), float(compression_limit), float(residual_tolerance),
+                     float(residual_tolerance if residual_compression_tolerance is None
+                           else residual_compression_tolerance), violated]),
                 rec(K.residual_gate, 1, [violated, extra_count, extra_total, int(max_extra_iterations), run_more]))
 
     # the placement may overlap the body at the hips: project out before the first step (no velocity)
@@ -388,12 +391,17 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             stage("tethers", x)
             push_out.launch()
             stage("body_contact", x)
-        if cheb is not None:
+        if cheb is not None and not (symmetric_sweeps and it % 2 == 0):
+            # with symmetric sweeps only after each backward one: a forward-backward pair is symmetric
+            # Gauss–Seidel, whose iteration has real eigenvalues, the case Chebyshev's weights are made for
             cheb[1].launch()
             cheb[2].launch()
 
     def extra_iteration(stage) -> None:
+        """One residual-controlled iteration (with ``symmetric_sweeps``, a forward and a backward one)."""
         iteration(0, stage)
+        if symmetric_sweeps:
+            iteration(1, stage)
         gate[0].launch()
         gate[1].launch()
 
