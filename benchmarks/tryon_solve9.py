@@ -66,7 +66,10 @@ def main() -> None:
            "strain_bound_residual_percent": r.bound_residual * 100,
            "hem_circumference_mm": m["hem_circumference_mm"], "hem_nodes": m["hem_nodes"],
            "penetration_max_mm": m["penetration_max_mm"], "vertices_inside_body": m["vertices_inside_body"],
-           "where": m["strain_over_2_percent_where"], "load_average": os.getloadavg()}
+           "where": m["strain_over_2_percent_where"],
+           # the window speed (mm/s) and max |edge strain| (%) every 1000 steps: does it settle, creep or ring?
+           "history": [(s, v * 1e3, e * 100) for s, v, e in r.history if s % 1000 == 0],
+           "load_average": os.getloadavg()}
     if args.save:
         np.savez_compressed(args.save, positions=r.positions, velocities=r.velocities)
     print(json.dumps(out), flush=True)

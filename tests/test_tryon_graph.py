@@ -15,8 +15,11 @@ from sim.tryon.settle import settle
 
 
 @pytest.mark.parametrize("phases", [{}, {"rest_damping": 4.0, "rest_phase_speed": 10.0, "final_iterations": 8,
-                                         "final_phase_speed": 10.0}],
-                         ids=["fall", "rest and final phases from the first check"])
+                                         "final_phase_speed": 10.0},
+                                    {"chebyshev_rho": 0.95, "iterations": 8,
+                                     "residual_tolerance": 0.001, "max_extra_iterations": 4}],
+                         ids=["fall", "rest and final phases from the first check",
+                              "Chebyshev and residual-controlled iterations (a capture_while loop)"])
 def test_graph_replay_matches_direct_stepping(monkeypatch, phases):
     """With ``phases`` forced at the first check, the second block is recaptured with the rest damping and
     the final phase's iterations: the recaptured graph must replay those, as the direct path steps them."""
@@ -31,8 +34,10 @@ def test_graph_replay_matches_direct_stepping(monkeypatch, phases):
     # 250 steps: two captured blocks of 100 and a direct tail of 50 (the odd block is not captured)
     runs = [settle(model, garment, body, max_steps=250, check_every=100, use_graph=g, speed_tol=0.0, **phases)
             for g in (False, True)]
-    if phases:
+    if "rest_damping" in phases:
         assert runs[1].rest_phase_step == runs[1].final_phase_step == 100
+    if "residual_tolerance" in phases:  # the loop ran, in both paths alike
+        assert runs[0].extra_iterations == runs[1].extra_iterations > 0
     assert runs[0].steps == runs[1].steps == 250
     assert len(replays) == 2  # the graph run really replayed a captured graph, twice
     moved = np.linalg.norm(runs[0].positions - garment.positions, axis=1).max()

@@ -131,7 +131,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            waistband_stiffness: float | None = None, membrane_multipliers: str = "one",
            initial_positions: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
            on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1,
-           chebyshev_rho: float = 0.0, chebyshev_start: int = 2, residual_tolerance: float | None = None,
+           chebyshev_rho: float = 0.0, chebyshev_start: int = 2, chebyshev_plain_tail: int = 0,
+           residual_tolerance: float | None = None,
            residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
@@ -175,7 +176,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     Ninth round (docs/tryon.md, "Strain, ninth round"), both off by default: ``chebyshev_rho`` = ρ in (0, 1)
     accelerates each step's constraint iterations by the Chebyshev semi-iterative method (Wang 2015): from
     iteration ``chebyshev_start`` on, each iterate is q_{k+1} = ω_{k+1} (x̂ − q_{k−1}) + q_{k−1} with x̂ the
-    plain iteration's result and ω from ρ (``kernels.chebyshev_omega``), and after the last one a
+    plain iteration's result and ω from ρ (``kernels.chebyshev_omega``; with ``symmetric_sweeps``, once per
+    forward-backward pair), except in the last ``chebyshev_plain_tail`` iterations, and after the last one a
     frictionless body projection (the extrapolation may cross the body). ``residual_tolerance`` (strain, e.g.
     0.001): after the ``iterations``, more iterations follow while some triangle's principal stretch is more
     than that outside its bounds (``residual_compression_tolerance``, if given, below the compression bound:
@@ -391,7 +393,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             stage("tethers", x)
             push_out.launch()
             stage("body_contact", x)
-        if cheb is not None and not (symmetric_sweeps and it % 2 == 0):
+        if cheb is not None and not (symmetric_sweeps and it % 2 == 0) and it < iters - chebyshev_plain_tail:
             # with symmetric sweeps only after each backward one: a forward-backward pair is symmetric
             # Gauss–Seidel, whose iteration has real eigenvalues, the case Chebyshev's weights are made for
             cheb[1].launch()
