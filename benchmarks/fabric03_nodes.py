@@ -9,6 +9,11 @@ appends one JSON line (nodes, DC, steps, converged, process CPU, load average):
     python benchmarks/fabric03_nodes.py refine OUT.jsonl            # 4 / 3 / 2 mm grids at the fitted c
     python benchmarks/fabric03_nodes.py membrane OUT.jsonl 4,16 1.0,1.2,1.4  # in-plane stiffness / 4, / 16 at c x f
     python benchmarks/fabric03_nodes.py damping OUT.jsonl 1,3,6,40 1.0       # the drop's damping (1/s) at c x f
+    python benchmarks/fabric03_nodes.py contact OUT.jsonl                    # do folds touch? (4 mm, seeds 0-5)
+
+``contact`` reports, per seed, the closest 3D distance between two nodes that lie more than 4 grid spacings apart in
+the flat sample: the model has no self-contact, so folds that touch would show as such pairs within a fabric's
+thickness.
 """
 
 from __future__ import annotations
@@ -40,9 +45,38 @@ def drape_row(out: str, params, spacing: float, **fields) -> dict:
     return row
 
 
+def contact_row(out: str, spacing: float = 0.004) -> dict:
+    from scipy.spatial import cKDTree
+
+    from sim.batch import solve_drapes
+    from sim.builder import build_drape_model
+    from sim.params import ClothParams
+
+    p = ClothParams.from_bending_length(C_FIT)
+    model, _ = build_drape_model([p], [0], spacing=spacing)
+    active = model.grid.active
+    rest = model.rest[0][active, :2]
+    _, res = solve_drapes([p] * len(SEEDS), SEEDS, spacing, threads=1)
+    closest = []
+    for k in range(len(SEEDS)):
+        x = res.positions[k][active]
+        pairs = cKDTree(x).query_pairs(5 * spacing, output_type="ndarray")
+        far = pairs[np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1) > 4 * spacing]
+        closest.append(float(np.linalg.norm(x[far[:, 0]] - x[far[:, 1]], axis=1).min()) if len(far) else None)
+    row = {"factor": "contact", "c_m": C_FIT, "h_m": spacing, "seeds": SEEDS, "converged": res.converged.tolist(),
+           "closest_distant_pair_m": closest, "searched_within_m": 5 * spacing, "load": os.getloadavg()}
+    with open(out, "a") as fh:
+        fh.write(json.dumps(row) + "\n")
+    print(json.dumps(row), flush=True)
+    return row
+
+
 def main(argv: list[str]) -> int:
     from sim.params import ClothParams
 
+    if len(argv) == 2 and argv[0] == "contact":
+        contact_row(argv[1])
+        return 0
     if len(argv) < 2 or argv[0] not in ("refine", "membrane", "damping"):
         print(__doc__)
         return 2
