@@ -8,8 +8,9 @@ releases the interpreter lock for the call, so the groups' kernels run in parall
 bit-identical to the one-launch solve (tests/test_sim_batch.py).
 
 The number of threads: ``threads`` if given, else the ``WORKBENCH_THREADS`` environment variable, else the cores
-this process may run on. Processes that already share the cores (the test suite's workers, ``workbench db build
---workers``) set ``WORKBENCH_THREADS=1``. CUDA batches are always one launch.
+this process may run on. Processes that already share the cores use fewer: the test suite's xdist workers set
+``WORKBENCH_THREADS=1``, and ``workbench db build --workers W`` gives each of its W worker processes cores / W threads.
+CUDA batches are always one launch.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
+from scanner_io.errors import InputError
+
 THREADS_ENV = "WORKBENCH_THREADS"
 
 
@@ -35,11 +38,12 @@ def cpu_threads(threads: int | None = None) -> int:
             try:
                 threads = int(text)
             except ValueError:
-                raise ValueError(f"{THREADS_ENV} must be a whole number of threads, got {text!r}") from None
+                raise InputError(f"{THREADS_ENV} must be a whole number of threads, got {text!r}") from None
         else:
             threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if threads < 1:
-        raise ValueError(f"the number of threads must be at least 1, got {threads}")
+        raise InputError(f"the number of threads must be at least 1, got {threads}"
+                         f"{f' ({THREADS_ENV})' if os.environ.get(THREADS_ENV, '').strip() else ''}")
     return int(threads)
 
 

@@ -8,6 +8,7 @@ import threading
 import numpy as np
 import pytest
 
+from scanner_io.errors import InputError
 from sim import kernels as K
 from sim.batch import THREADS_ENV, cpu_threads, interleaved_groups, solve_drapes
 from sim.builder import build_drape_model
@@ -36,12 +37,24 @@ def test_thread_count_from_argument_environment_and_cores(monkeypatch):
     assert cpu_threads() == 3
     assert cpu_threads(1) == 1  # the argument wins
     monkeypatch.setenv(THREADS_ENV, "many")
-    with pytest.raises(ValueError, match=THREADS_ENV):
+    with pytest.raises(InputError, match=THREADS_ENV):
         cpu_threads()
     monkeypatch.delenv(THREADS_ENV)
     assert cpu_threads() >= 1
-    with pytest.raises(ValueError, match="at least 1"):
+    with pytest.raises(InputError, match="at least 1"):
         cpu_threads(0)
+
+
+def test_a_bad_thread_count_is_one_line_from_the_command_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, WORKBENCH_THREADS="0")
+    r = subprocess.run([sys.executable, "-m", "workbench", "simulate", "--bending-length", "0.02", "--spacing", "0.012",
+                        "--json", str(tmp_path / "out.json")], capture_output=True, text=True, env=env)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("error:") and "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("threads", [2, 3])
