@@ -309,3 +309,27 @@ def test_the_base_misfit_test_reads_the_mean_radius_only():
     caps = captures_with(base.base(LN_C[1])[0][None] + shape[None] + rng.normal(0, 0.3e-3, (6, L)), rng)
     # (a cause may absorb part of the shape here, the per-level weights being uneven: only the test is asked)
     assert profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)[0]["misfit_test"]["significant"]
+
+
+def test_a_cause_that_explains_an_established_misfit_is_named():
+    """Once the base-misfit test has shown a repeatable profile misfit, the profile cause that explains it
+    better held out than a free per-level offset is named, even where its own signature test falls short of
+    the Bonferroni-split alpha (the premise, asserted: shear 0.4 at c ~ 26 mm, 0.6 mm scatter, this seed; the
+    old rule said `unexplained`). An orthogonal misfit stays `unexplained` (the test above)."""
+    from sim.discovery.select import attribute_misfit
+
+    cur = curves()
+    rng = np.random.default_rng(900)
+    caps = sample(rng, cur, LN_C[1] + rng.uniform(-0.1, 0.1), "bias_shear_softness", 0.6, sd=0.6e-3)
+    null, cands = profile_candidates(caps, cur, folds(6), MIN_GAIN, ALPHA / 2)
+    shear = next(c for c in cands if c["cause"] == "bias_shear_softness")
+    mt = null["misfit_test"]
+    assert mt["significant"] and not shear["significant"] and shear["signature_p"] < ALPHA  # the premise
+    assert attribute_misfit(mt, cands) is shear
+    v = _select_verdict(caps, cur)
+    assert v["cause"] == "bias_shear_softness" and v["attributed_to_misfit"] and v["base_misfit"]
+    assert v["params"]["shear_ratio"] == pytest.approx(0.4, abs=0.15)
+    # the free offset explaining more than the cause leaves it unexplained; a neutral fit is never named
+    assert attribute_misfit({**mt, "gain_penalised": shear["gain_penalised"] + 0.01}, cands) is None
+    neutral = {**shear, "params": {"shear_ratio": 1.0}}
+    assert attribute_misfit(mt, [neutral]) is None

@@ -328,6 +328,28 @@ def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.nda
     return out
 
 
+def attribute_misfit(misfit_test: dict, candidates: Sequence[dict]) -> dict | None:
+    """The profile cause that explains a significant base misfit, or None (the verdict is then `unexplained`).
+
+    Once :func:`sim.discovery.profile.base_misfit_test` has shown that the base model misses the profile
+    repeatably (at the profile family's per-test alpha), which cause it is, is a choice between models of an
+    established effect, made on held-out error: a one-parameter catalogue cause is preferred to the free
+    per-level offset (L parameters) when its penalised held-out gain is at least the offset's and at least
+    MIN_GAIN, its fit lies inside the simulated references (``nameable``) and its magnitude is not neutral.
+    Its own signature test, a second detection of the same effect at the Bonferroni-split alpha, is not
+    asked again (seed-2033 cases 13 and 18: shear gains 0.99 and 0.97 against the offset's 0.88 and 0.90, p
+    0.0105 and 0.0104 against 0.005, were `unexplained`)."""
+    from sim.discovery.catalogue import CAUSES
+
+    def explains(x: dict) -> bool:
+        neutral = CAUSES[x["cause"]].neutral()
+        return (x.get("method", "").startswith("profile") and x.get("nameable", True)
+                and x["gain_penalised"] >= max(MIN_GAIN, misfit_test["gain_penalised"])
+                and any(x["params"][k] != v for k, v in neutral.items()))
+
+    return max((x for x in candidates if explains(x)), key=lambda x: x["gain_penalised"], default=None)
+
+
 def select(captures: Sequence[dict], models: Sequence[Model], placements: np.ndarray | None = None,
            groups: Sequence | None = None, profile: Callable | None = None,
            placement_c2: np.ndarray | None = None) -> Selection:
@@ -446,6 +468,15 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
     elif repeatable["significant"]:
         verdict = {"cause": "unexplained", "params": {}, "gain": rep_gain,
                    "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}
+    elif profile_null is not None and profile_null.get("misfit_test", {}).get("significant") and (
+            attributed := attribute_misfit(profile_null["misfit_test"], candidates)) is not None:
+        verdict = {"cause": attributed["cause"], "params": attributed["params"], "params_se": attributed["params_se"],
+                   "gain": attributed["gain"], "base_misfit": True, "attributed_to_misfit": True,
+                   "also_significant": [x["cause"] for x in significant if x is not attributed],
+                   "note": f"the base model misses the mean radius per level repeatably (p "
+                           f"{profile_null['misfit_test']['p_value']:.1g}); {attributed['cause']} explains that "
+                           f"misfit better held out (penalised gain {attributed['gain_penalised']:.2f}) than a free "
+                           f"per-level offset ({profile_null['misfit_test']['gain_penalised']:.2f})"}
     elif profile_null is not None and profile_null.get("misfit_test", {}).get("significant"):
         # `none` says the base model is within the noise; a significant, repeatable misfit of the mean radius
         # that no cause fits is a model gap (real fabric 06), not nothing (profile.base_misfit_test)
@@ -470,6 +501,9 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                                   "order": "a profile cause is named only when no locked cause is significant"}
         rule["none_needs"] = ("the base model within the noise: no significant held-out misfit of the mean radius "
                               "per level (profile.base_misfit_test, gain >= min_gain and p < the profile family's "
-                              "per-test alpha); else `unexplained`")
+                              "per-test alpha); else `unexplained`, unless a profile cause explains that misfit")
+        rule["misfit_attribution"] = ("with a significant base misfit and no other cause named, the nameable profile "
+                                      "cause whose penalised held-out gain is largest and at least the free per-level "
+                                      "offset's (and min_gain) is named (select.attribute_misfit)")
     return Selection(baseline, candidates, verdict, repeatable, rule,
                      material=c_material if placements is not None else c)
