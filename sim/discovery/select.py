@@ -47,6 +47,11 @@ ALPHA = 0.01
 # often bimodal (discrete node arrangements), where it helps little, and it cost a soft 1.30 anisotropy
 # (docs/discovery.md "The anisotropy test's null", ninth session)
 SHAPED_SIGNATURE_TEST = False
+# anisotropy needs its units' mean projection at least this many times the isotropic twins' rms projection (the
+# lattice's own node-arrangement modes; isotropic_mode_ratio). 1 is the modes' bound, 1.5 adds the 6-twin rms's
+# ~30 % sampling error; set with the seed-2035 none false alarms (ratios 0.78-1.36) and weak true cases (1.66-1.71)
+# in view (benchmarks/results/discover_aniso_twins_null.jsonl). 0: off.
+ISO_MODE_FLOOR = 1.5
 
 
 def locked_coefficients(captures: Sequence[dict]) -> np.ndarray:
@@ -328,6 +333,23 @@ def correct_for_placement(c: np.ndarray, w: np.ndarray, offset: Model) -> np.nda
     return out
 
 
+def isotropic_mode_ratio(units: np.ndarray, twin_c2: np.ndarray, c: np.ndarray, model: Model, full: dict,
+                         fold_sets: list[np.ndarray]) -> float:
+    """|mean of the units' projections| over the rms of the isotropic twins' projections on the same response.
+
+    An isotropic drape on the square lattice locks its nodes in one of a few arrangements, each with a small
+    2nd harmonic of amplitude A along one line (docs/discovery.md, "How often a `none` case gets a cause"); six
+    captures that all lock the same way have a mean projection of about A, which the F test takes for a
+    material-locked c_2. The twins (isotropic drapes of the base model at each unit's measured placement, their
+    own seeds) show the same arrangements, so their rms projection estimates A: under that null the ratio is at
+    most about 1, with the 6-twin rms's sampling error (~30 %) on top."""
+    twins = np.zeros_like(c)
+    twins[:, :, 1] = twin_c2
+    t = group_means(np.array([model.project(cj, full) for cj in twins]), fold_sets)
+    rms_t = float(np.sqrt(np.mean(np.abs(t) ** 2)))
+    return float(abs(np.mean(units)) / rms_t) if rms_t > 0 else math.inf
+
+
 def attribute_misfit(misfit_test: dict, candidates: Sequence[dict]) -> dict | None:
     """The profile cause that explains a significant base misfit, or None (the verdict is then `unexplained`).
 
@@ -423,6 +445,10 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
         else:
             rbar, p_lock, p_iso, kappa = 0.0, 1.0, 1.0, 0.0
         significant = bool(gain_pen >= MIN_GAIN and p_lock < bonferroni)
+        mode_ratio = None
+        if model.project and model.name == "bending_anisotropy" and placement_c2 is not None and ISO_MODE_FLOOR:
+            mode_ratio = isotropic_mode_ratio(units, placement_c2, cm, model, full, fold_sets)
+            significant = significant and mode_ratio >= ISO_MODE_FLOOR
         params = {k: float(v) for k, v in full.items() if isinstance(v, float)}
         unc = {}
         for k in params:
@@ -436,7 +462,7 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                                               "the projections' own shape" if SHAPED_SIGNATURE_TEST else
                                               "F test of a non-zero mean projection (isotropic scatter)"),
                            "signature_p_isotropic": p_iso, "signature_noncircularity": kappa,
-                           "share_of_repeatable": share, "significant": significant,
+                           "share_of_repeatable": share, "isotropic_mode_ratio": mode_ratio, "significant": significant,
                            "n_params": model.n_params, "_full": full})
     significant = [x for x in candidates if x["significant"]]
     # rank on one observable: how much of the held-out locked-harmonic error (mm^2) each cause removes (the
