@@ -139,3 +139,29 @@ def test_an_offsets_own_second_harmonic_read_off_twins_is_not_taken_for_anisotro
     with_twins = select(caps, models(), placements, placement_c2=twins_c2)
     assert with_twins.verdict["cause"] == "off_centre"
     assert not next(c for c in with_twins.candidates if c["cause"] == "bending_anisotropy")["significant"]
+
+
+def test_captures_locked_the_same_way_as_isotropic_twins_are_not_anisotropy():
+    """The lattice's own node arrangements give an isotropic drape a 2nd harmonic of ±A along one line; six
+    captures that all lock the same way (here: +A, with a little noise) pass the F test, but their mean is no
+    larger than the isotropic twins' own ±A, so anisotropy is not named. The same captures against twins whose
+    modes are a third as large are an anisotropy of that size, and named."""
+    from sim.discovery.select import ISO_MODE_FLOOR
+
+    rng = np.random.default_rng(31)
+    m = 6
+    model = anisotropy_model(T_REF, P2)
+    mode = model.predict({"v": math.log(1.3) * np.exp(-2j * math.radians(10.0))})  # (L, 2): the +A arrangement
+    c12 = noisy(rng, m, mode, sd=0.1e-3)
+    signs = np.array([1, -1, 1, -1, -1, 1])
+    twins_big = signs[:, None] * mode[None, :, 1] + (rng.normal(size=(m, len(Z))) * 0.1e-3)
+    placements = (rng.normal(size=m) + 1j * rng.normal(size=m)) * 0.3e-3
+    caps = captures_from(c12)
+    sel = select(caps, models(), placements=placements, placement_c2=twins_big)
+    aniso = next(c for c in sel.candidates if c["cause"] == "bending_anisotropy")
+    assert aniso["signature_p"] < 0.005 and aniso["gain_penalised"] >= 0.05  # the F test alone would name it
+    assert aniso["isotropic_mode_ratio"] < ISO_MODE_FLOOR and not aniso["significant"]
+    assert sel.verdict["cause"] != "bending_anisotropy"
+    sel = select(caps, models(), placements=placements, placement_c2=twins_big / 3.0)
+    aniso = next(c for c in sel.candidates if c["cause"] == "bending_anisotropy")
+    assert aniso["isotropic_mode_ratio"] >= ISO_MODE_FLOOR and sel.verdict["cause"] == "bending_anisotropy"
