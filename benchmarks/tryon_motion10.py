@@ -9,10 +9,17 @@ positions every ``--every`` steps and prints one JSON line that says where the m
   the largest tension / smallest compression stretch of their triangles against the bounds (is the limiter
   active there?), and their motion's net drift against its oscillation (creep or cycle) and dominant
   period (FFT of the recorded track);
-* the same for the garment as a whole: the kinetic-energy proxy (sum of squared window displacements).
+* the same for the garment as a whole: the kinetic-energy proxy (sum of squared window displacements);
+* with ``--every 1``, the step-to-step motion: the speed of each step's displacement (mean, max), the mean
+  of the vertices' saved speeds, and the share of the velocity's power at periods below 4 steps (a
+  step-to-step flip reads ~0.8, a smooth motion ~0, white noise 0.5).
+
+``--quasi-static`` (a diagnostic) stops the cloth after every step (kinetic damping that zeroes the velocities
+at every step, by replacing ``kernels.kinetic_peak``): what moves then is moved by the step's position map
+alone, not by inertia.
 
     PYTHONPATH=. python benchmarks/tryon_motion10.py GARMENT BENDING_LENGTH_M 'SETTLE_OPTIONS_JSON'
-        --restart STATE.npz [--steps 2000] [--every 10] [--frames OUT.npz] [--label TEXT]
+        --restart STATE.npz [--steps 2000] [--every 10] [--frames OUT.npz] [--quasi-static] [--label TEXT]
 
 Results: benchmarks/results/tryon_round10_motion.jsonl.
 """
@@ -59,6 +66,18 @@ def dominant_period(track: np.ndarray, every: int) -> tuple[float, float]:
         return float("nan"), 0.0
     b = int(np.argmax(power))
     return float(k * every / b), float(power[b] / power.sum())
+
+
+def step_motion(frames: np.ndarray, every: int) -> dict:
+    """The frame-to-frame motion of the second half of ``frames`` (per step with ``every`` = 1): speeds in mm/s
+    and the share of the displacement's power at periods below 4 frames."""
+    half = frames[len(frames) // 2:].astype(np.float64)
+    d = np.diff(half, axis=0)
+    speed = np.linalg.norm(d, axis=2) / (every * 1e-3) * 1e3
+    power = (np.abs(np.fft.rfft(d, axis=0)) ** 2).sum(axis=(1, 2))
+    return {"frame_speed_mean_mm_s": float(speed.mean()), "frame_speed_max_mm_s": float(speed.max()),
+            "frame_speed_p99_vertex_mean_mm_s": float(np.percentile(speed.mean(axis=0), 99)),
+            "short_period_power_share": float(power[len(power) // 2:].sum() / power.sum())}
 
 
 def describe(garment, body, frames: np.ndarray, every: int, top: int = 8) -> dict:
@@ -113,7 +132,23 @@ def describe(garment, body, frames: np.ndarray, every: int, top: int = 8) -> dic
         "all_vertices_in_contact": int(in_contact.sum()), "all_vertices_limiter_active": int(active.sum()),
         "energy_period_steps": e_period, "energy_period_power_share": e_share,
         "fastest": vertices,
+        **step_motion(frames, every),
     }
+
+
+def stop_every_step() -> None:
+    """``--quasi-static``: kinetic damping's peak test replaced by one that stops the cloth at every step."""
+    import warp as wp
+
+    from sim.tryon import kernels as K
+
+    @wp.kernel
+    def every_step(state: wp.array(dtype=float)):
+        state[2] = 1.0
+        state[3] = state[3] + 1.0
+        state[0] = 0.0
+
+    K.kinetic_peak = every_step
 
 
 def main() -> None:
@@ -125,11 +160,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--frames")
+    ap.add_argument("--quasi-static", action="store_true")
     ap.add_argument("--label", default="")
     args = ap.parse_args()
     if WINDOW_STEPS % args.every:
         raise SystemExit(f"--every must divide {WINDOW_STEPS}")
     opts = json.loads(args.options)
+    if args.quasi_static:
+        stop_every_step()
+        opts = {**opts, "kinetic_damping": True, "kinetic_damping_speed": float("inf")}
     c0 = time.process_time()
     body = make_body(None)
     garment = make_garment(args.garment, body, spacing=0.02)
@@ -141,7 +180,8 @@ def main() -> None:
                on_check=lambda s, p, v: frames.append(p.astype(np.float32)), **opts)
     frames = np.stack(frames)
     out = {"label": args.label, "garment": args.garment, "bending_length_mm": args.bending_length * 1e3,
-           "options": opts, "restart": args.restart, "steps": args.steps, "every": args.every,
+           "options": opts, "quasi_static": args.quasi_static, "restart": args.restart, "steps": args.steps,
+           "every": args.every, "mean_speed_at_end_mm_s": float(np.linalg.norm(r.velocities, axis=1).mean() * 1e3),
            "extra_iterations_per_step": r.extra_iterations / max(r.steps, 1),
            **describe(garment, body, frames, args.every),
            "cpu_seconds": time.process_time() - c0, "load_average": os.getloadavg()}

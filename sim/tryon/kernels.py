@@ -602,3 +602,35 @@ def residual_gate(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32
         total[0] = total[0] + 1
     run[0] = more
     flag[0] = 0
+
+
+@wp.kernel
+def kinetic_energy(v: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=float), state: wp.array(dtype=float)):
+    """Adds twice the kinetic energy of the free vertices, Σ m|v|², into ``state[0]`` (``kinetic_peak``)."""
+    i = wp.tid()
+    if inv_mass[i] > 0.0:
+        wp.atomic_add(state, 0, wp.dot(v[i], v[i]) / inv_mass[i])
+
+
+@wp.kernel
+def kinetic_peak(state: wp.array(dtype=float)):
+    """One thread of kinetic damping (dynamic relaxation): ``state`` is (this step's 2·KE, the last step's,
+    zero now?, zeroings so far). The energy fell since the last step, so it peaked: ask ``zero_velocities`` to
+    stop every vertex (the last step's energy is then 0, so the next peak is a new one). Clears ``state[0]``."""
+    now = state[0]
+    if now < state[1]:
+        state[2] = 1.0
+        state[1] = 0.0
+        state[3] = state[3] + 1.0
+    else:
+        state[2] = 0.0
+        state[1] = now
+    state[0] = 0.0
+
+
+@wp.kernel
+def zero_velocities(v: wp.array(dtype=wp.vec3), state: wp.array(dtype=float)):
+    """Kinetic damping: every velocity 0 where ``kinetic_peak`` saw the energy peak (``state[2]``)."""
+    i = wp.tid()
+    if state[2] > 0.0:
+        v[i] = wp.vec3(0.0, 0.0, 0.0)

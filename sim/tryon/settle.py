@@ -92,6 +92,10 @@ class SettleResult:
     velocities: np.ndarray | None = None  # (n, 3) float64 at the end (a restart's ``initial_velocities``)
     bending_damping: float = 0.0  # the Rayleigh β (s) used, after the stability cap (0: none)
     extra_iterations: int = 0  # the residual-controlled iterations done in all (``residual_tolerance``)
+    # kinetic damping (``kinetic_damping``): the step at which it began (-1: never) and how often it stopped
+    # every vertex
+    kinetic_step: int = -1
+    kinetic_zeroings: int = 0
 
 
 def load_kernels(device: str) -> float:
@@ -133,7 +137,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1,
            chebyshev_rho: float = 0.0, chebyshev_start: int = 2, chebyshev_plain_tail: int = 0,
            residual_tolerance: float | None = None,
-           residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16) -> SettleResult:
+           residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16,
+           kinetic_damping: bool = False, kinetic_damping_speed: float = REST_PHASE_SPEED) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -183,7 +188,14 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     than that outside its bounds (``residual_compression_tolerance``, if given, below the compression bound:
     a large one tests tension only), at most ``max_extra_iterations`` per step (tested on the device,
     ``kernels.bound_violation``, and looped by ``wp.capture_while``, so that it also runs inside a CUDA
-    graph); the result's ``extra_iterations`` counts them."""
+    graph); the result's ``extra_iterations`` counts them.
+
+    Tenth round (docs/tryon.md, "Settling, tenth round"), off by default: ``kinetic_damping`` (dynamic
+    relaxation, Cundall / Day): once the window speed is below ``kinetic_damping_speed``, every step sums the
+    kinetic energy and, when it fell since the last step (it peaked), sets every velocity to 0. The static
+    equilibria are those of the undamped step (at one, v = 0 anyway); what it removes is motion, here the
+    step-to-step flip of the Chebyshev-accelerated solve (its over-correction turns into velocity). The
+    result's ``kinetic_step`` and ``kinetic_zeroings`` say when it began and how often it stopped the cloth."""
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -313,6 +325,13 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         cheb = (rec(K.chebyshev_reset, n, [x, older, old, cheb_state]),
                 rec(K.chebyshev_omega, 1, [cheb_state, float(chebyshev_rho), float(chebyshev_start)]),
                 rec(K.chebyshev_blend, n, [x, inv_mass, older, old, cheb_state]))
+    kinetic = None
+    if kinetic_damping:
+        kinetic_state = wp.zeros(4, dtype=float, device=device)
+        kinetic = (rec(K.kinetic_energy, n, [v, inv_mass, kinetic_state]), rec(K.kinetic_peak, 1, [kinetic_state]),
+                   rec(K.zero_velocities, n, [v, kinetic_state]))
+    kinetic_on = False
+    kinetic_step = -1
     gate = None
     if residual_tolerance is not None:
         if not (residual_tolerance >= 0 and int(max_extra_iterations) >= 1 and strain_limit > 0):
@@ -449,6 +468,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 for sweep in limits:
                     sweep.launch()
             velocity.launch()
+            if kinetic_on:  # dynamic relaxation: stop the cloth when its kinetic energy has peaked
+                for launch in kinetic:
+                    launch.launch()
             for _ in range(stabilization_passes):
                 for sweep in limits:
                     sweep.launch()
@@ -525,6 +547,10 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             rest_step = steps
             pred.set_param_at_index(6, float(rest_damping))
             graph = None  # recapture with the new parameter
+        if kinetic is not None and not kinetic_on and speed < kinetic_damping_speed:
+            kinetic_on = True
+            kinetic_step = steps
+            graph = None  # recapture with the kinetic-damping launches
         if not in_final and speed < final_phase_speed:
             # nearly at rest: the fabric's damping again, and the constraints (contact and attachments
             # included) iterated ``final_iterations`` times per step, to damp what the rest phase left moving
@@ -547,6 +573,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     return SettleResult(bound_residual=residual, rest_phase_step=rest_step, final_phase_step=final_step,
                         velocities=v.numpy().astype(np.float64), bending_damping=beta,
                         extra_iterations=int(extra_total.numpy()[0]) if gate is not None else 0,
+                        kinetic_step=kinetic_step,
+                        kinetic_zeroings=int(kinetic_state.numpy()[3]) if kinetic is not None else 0,
                         positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
