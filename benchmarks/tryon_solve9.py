@@ -60,6 +60,8 @@ def main() -> None:
            "vertices": int(garment.n_vertices), "steps": r.steps, "converged": r.converged,
            "final_speed_mm_s": r.speed * 1e3, "extra_iterations": r.extra_iterations,
            "extra_iterations_per_step": r.extra_iterations / max(r.steps, 1),
+           # kinetic damping (tenth round): the step it began at (-1: never) and how often it stopped the cloth
+           "kinetic_step": r.kinetic_step, "kinetic_zeroings": r.kinetic_zeroings,
            "settle_cpu_seconds": r.cpu_seconds, "settle_wall_seconds": r.seconds,
            "cpu_seconds": time.process_time() - c0, "wall_seconds": time.perf_counter() - w0,
            **{k: v for k, v in m.items() if k.startswith(("strain_principal", "triangles"))},
