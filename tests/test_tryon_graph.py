@@ -17,9 +17,14 @@ from sim.tryon.settle import settle
 @pytest.mark.parametrize("phases", [{}, {"rest_damping": 4.0, "rest_phase_speed": 10.0, "final_iterations": 8,
                                          "final_phase_speed": 10.0},
                                     {"chebyshev_rho": 0.95, "iterations": 8,
-                                     "residual_tolerance": 0.001, "max_extra_iterations": 4}],
+                                     "residual_tolerance": 0.001, "max_extra_iterations": 4},
+                                    {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True,
+                                     "membrane_multipliers": "split", "residual_tolerance": 0.0,
+                                     "max_extra_iterations": 4, "kinetic_damping": True,
+                                     "kinetic_damping_speed": 10.0}],
                          ids=["fall", "rest and final phases from the first check",
-                              "Chebyshev and residual-controlled iterations (a capture_while loop)"])
+                              "Chebyshev and residual-controlled iterations (a capture_while loop)",
+                              "the tenth round's settle: split multipliers, kinetic damping from the first check"])
 def test_graph_replay_matches_direct_stepping(monkeypatch, phases):
     """With ``phases`` forced at the first check, the second block is recaptured with the rest damping and
     the final phase's iterations: the recaptured graph must replay those, as the direct path steps them."""
@@ -36,6 +41,8 @@ def test_graph_replay_matches_direct_stepping(monkeypatch, phases):
             for g in (False, True)]
     if "rest_damping" in phases:
         assert runs[1].rest_phase_step == runs[1].final_phase_step == 100
+    if "kinetic_damping" in phases:  # recaptured with the kinetic damping's launches, which stopped the cloth
+        assert runs[1].kinetic_step == 100 and runs[0].kinetic_zeroings == runs[1].kinetic_zeroings > 0
     if "residual_tolerance" in phases:  # the loop ran, in both paths alike
         assert runs[0].extra_iterations == runs[1].extra_iterations > 0
     assert runs[0].steps == runs[1].steps == 250
