@@ -65,6 +65,15 @@ THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 # ``final_iterations`` times per step; with a final phase, convergence is tested in it only.
 REST_PHASE_SPEED = 0.1  # m/s
 FINAL_PHASE_SPEED = 0.03  # m/s
+# The tenth round's settle (docs/tryon.md, "Settling, tenth round"; not the default): the ninth round's
+# SSOR-Chebyshev solve with its tension gate, over split membrane multipliers (the one-multiplier membrane flips
+# from step to step under 8 symmetric sweeps), self-contact at every step (every second step drives a
+# step-to-step flip in the circular skirt's folds) and kinetic damping below 10 mm/s (a clean 18 Hz oscillation
+# of the stiff dress near the neckline). ``settle(model, garment, body, **TENTH_ROUND_SOLVE)``.
+TENTH_ROUND_SOLVE = {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True, "residual_tolerance": 0.005,
+                     "residual_compression_tolerance": 1.0, "max_extra_iterations": 4,
+                     "membrane_multipliers": "split", "self_contact_every": 1, "kinetic_damping": True,
+                     "kinetic_damping_speed": 0.01}
 
 _LOADED: set = set()
 
