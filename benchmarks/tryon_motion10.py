@@ -32,6 +32,7 @@ import os
 import time
 
 import numpy as np
+import warp as wp
 
 from sim.params import ClothParams
 from sim.tryon.body import make_body
@@ -136,19 +137,19 @@ def describe(garment, body, frames: np.ndarray, every: int, top: int = 8) -> dic
     }
 
 
+@wp.kernel
+def stop_at_every_step(state: wp.array(dtype=float)):
+    """``kernels.kinetic_peak`` for ``--quasi-static``: stop the cloth at every step, whatever its energy."""
+    state[2] = 1.0
+    state[3] = state[3] + 1.0
+    state[0] = 0.0
+
+
 def stop_every_step() -> None:
     """``--quasi-static``: kinetic damping's peak test replaced by one that stops the cloth at every step."""
-    import warp as wp
-
     from sim.tryon import kernels as K
 
-    @wp.kernel
-    def every_step(state: wp.array(dtype=float)):
-        state[2] = 1.0
-        state[3] = state[3] + 1.0
-        state[0] = 0.0
-
-    K.kinetic_peak = every_step
+    K.kinetic_peak = stop_at_every_step
 
 
 def main() -> None:
