@@ -128,8 +128,8 @@ def describe(garment, body, frames: np.ndarray, every: int, top: int = 8) -> dic
         "fast_vertices_in_contact": int((fast & in_contact).sum()),
         "fast_vertices_on_hem": int((fast & hem).sum()),
         "fast_vertices_limiter_active": int((fast & active).sum()),
-        "fast_vertices_tether_m_quartiles": [float(q) for q in np.percentile(garment.tether[fast], [0, 25, 50, 75, 100])]
-        if fast.any() else [],
+        "fast_vertices_tether_m_quartiles":
+            [float(q) for q in np.percentile(garment.tether[fast], [0, 25, 50, 75, 100])] if fast.any() else [],
         "all_vertices_in_contact": int(in_contact.sum()), "all_vertices_limiter_active": int(active.sum()),
         "energy_period_steps": e_period, "energy_period_power_share": e_share,
         "fastest": vertices,
