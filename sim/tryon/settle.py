@@ -65,6 +65,7 @@ THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 # ``final_iterations`` times per step; with a final phase, convergence is tested in it only.
 REST_PHASE_SPEED = 0.1  # m/s
 FINAL_PHASE_SPEED = 0.03  # m/s
+KINETIC_DAMPING_SPEED = 0.01  # m/s: kinetic damping (tenth round) starts after the fall (40-600 mm/s), on the creep
 # The tenth round's settle (docs/tryon.md, "Settling, tenth round"; not the default): the ninth round's
 # SSOR-Chebyshev solve with its tension gate, over split membrane multipliers (the one-multiplier membrane flips
 # from step to step under 8 symmetric sweeps), self-contact at every step (every second step drives a
@@ -73,7 +74,7 @@ FINAL_PHASE_SPEED = 0.03  # m/s
 TENTH_ROUND_SOLVE = {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True, "residual_tolerance": 0.005,
                      "residual_compression_tolerance": 1.0, "max_extra_iterations": 4,
                      "membrane_multipliers": "split", "self_contact_every": 1, "kinetic_damping": True,
-                     "kinetic_damping_speed": 0.01}
+                     "kinetic_damping_speed": KINETIC_DAMPING_SPEED}
 
 _LOADED: set = set()
 
@@ -147,7 +148,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            chebyshev_rho: float = 0.0, chebyshev_start: int = 2, chebyshev_plain_tail: int = 0,
            residual_tolerance: float | None = None,
            residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16,
-           kinetic_damping: bool = False, kinetic_damping_speed: float = REST_PHASE_SPEED) -> SettleResult:
+           kinetic_damping: bool = False, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -203,7 +204,10 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     relaxation, Cundall / Day): once the window speed is below ``kinetic_damping_speed``, every step sums the
     kinetic energy and, when it fell since the last step (it peaked), sets every velocity to 0. The static
     equilibria are those of the undamped step (at one, v = 0 anyway); what it removes is motion, here the
-    step-to-step flip of the Chebyshev-accelerated solve (its over-correction turns into velocity). The
+    stiff dress's 18 Hz neckline oscillation under the Chebyshev solve (not the step-to-step flips of the
+    one-multiplier membrane or of self-contact every second step: those are in the step's position map, and
+    stopping the cloth leaves them). It weakens the speed test (a cloth stopped every k steps moves ≈ 50·k·dt²·a
+    per window under an unbalanced acceleration a), so its states are checked without it in the docs. The
     result's ``kinetic_step`` and ``kinetic_zeroings`` say when it began and how often it stopped the cloth."""
     import warp as wp
 
