@@ -40,7 +40,7 @@ def short_period_share(a_line, options, steps=1000, record=60) -> float:
 
 def test_split_multipliers_remove_the_chebyshev_solves_step_to_step_flip(a_line):
     """Measured on this mesh after 1000 steps: 0.76 with one multiplier, 0.003 with split ones."""
-    one = short_period_share(a_line, CHEBYSHEV)
+    one = short_period_share(a_line, {**CHEBYSHEV, "membrane_multipliers": "one"})
     split = short_period_share(a_line, {**CHEBYSHEV, "membrane_multipliers": "split"})
     assert one > 0.5  # the premise: the one-multiplier membrane flips under the accelerated solve
     assert split < 0.2
