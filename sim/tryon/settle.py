@@ -71,8 +71,9 @@ KINETIC_DAMPING_SPEED = 0.01  # m/s: kinetic damping (tenth round) starts after 
 # from step to step under 8 symmetric sweeps), self-contact at every step (every second step drives a
 # step-to-step flip in the circular skirt's folds) and kinetic damping below 10 mm/s (a clean 18 Hz oscillation
 # of the stiff dress near the neckline). ``settle(model, garment, body, **TENTH_ROUND_SOLVE)``.
-# The settling fixes alone (on the default 4 sweeps: every benchmark case settles, the drape is kept) and with
-# the ninth round's solve (four of the six cases under 2 %, but the circular skirts' fabrics merge):
+# The settling fixes alone (on the default 4 sweeps: every benchmark case settles, the drape is kept, the soft
+# A-line under 2 %; proposed as the default) and with the ninth round's solve (four of the six cases under 2 %,
+# but the circular skirts' fabrics merge):
 TENTH_ROUND_SETTLING = {"membrane_multipliers": "split", "self_contact_every": 1, "kinetic_damping": True,
                         "kinetic_damping_speed": KINETIC_DAMPING_SPEED}
 TENTH_ROUND_SOLVE = {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True, "residual_tolerance": 0.005,
