@@ -16,7 +16,7 @@ from sim.tryon.settle import settle
 
 @pytest.mark.parametrize("phases", [{}, {"rest_damping": 4.0, "rest_phase_speed": 10.0, "final_iterations": 8,
                                          "final_phase_speed": 10.0},
-                                    {"chebyshev_rho": 0.95, "iterations": 8,
+                                    {"chebyshev_rho": 0.95, "iterations": 8, "membrane_multipliers": "one",
                                      "residual_tolerance": 0.001, "max_extra_iterations": 4},
                                     {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True,
                                      "membrane_multipliers": "split", "residual_tolerance": 0.0,

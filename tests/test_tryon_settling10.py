@@ -67,9 +67,9 @@ def test_kinetic_peak_zeroes_only_when_the_energy_fell():
     assert state.numpy()[3] == 1.0
 
 
-def test_kinetic_damping_starts_below_its_speed_and_is_off_by_default(a_line):
+def test_kinetic_damping_starts_below_its_speed_and_can_be_switched_off(a_line):
     body, garment, model = a_line
-    plain = settle(model, garment, body, max_steps=300, speed_tol=0.0)
+    plain = settle(model, garment, body, max_steps=300, speed_tol=0.0, kinetic_damping=False)
     assert plain.kinetic_step == -1 and plain.kinetic_zeroings == 0
     never = settle(model, garment, body, max_steps=300, speed_tol=0.0, kinetic_damping=True,
                    kinetic_damping_speed=0.0)  # no window is slower than 0: it never starts
@@ -83,3 +83,14 @@ def test_kinetic_damping_starts_below_its_speed_and_is_off_by_default(a_line):
     start = garment.positions
     assert np.linalg.norm(damped.positions - start, axis=1).max() < np.linalg.norm(plain.positions - start,
                                                                                        axis=1).max()
+
+
+def test_the_default_settle_is_the_tenth_rounds_settling():
+    """Since session 11 the default settle is TENTH_ROUND_SETTLING (split multipliers, self-contact every step,
+    kinetic damping below 10 mm/s): docs/tryon.md says what it was measured to change."""
+    import inspect
+
+    from sim.tryon.settle import TENTH_ROUND_SETTLING
+
+    defaults = inspect.signature(settle).parameters
+    assert {k: defaults[k].default for k in TENTH_ROUND_SETTLING} == TENTH_ROUND_SETTLING

@@ -66,13 +66,13 @@ THICKNESS = 4.0e-3  # m: self-contact distance between cloth vertices
 REST_PHASE_SPEED = 0.1  # m/s
 FINAL_PHASE_SPEED = 0.03  # m/s
 KINETIC_DAMPING_SPEED = 0.01  # m/s: kinetic damping (tenth round) starts after the fall (40-600 mm/s), on the creep
-# The tenth round's settle (docs/tryon.md, "Settling, tenth round"; not the default): the ninth round's
+# The tenth round's settle (docs/tryon.md, "Settling, tenth round"): the ninth round's
 # SSOR-Chebyshev solve with its tension gate, over split membrane multipliers (the one-multiplier membrane flips
 # from step to step under 8 symmetric sweeps), self-contact at every step (every second step drives a
 # step-to-step flip in the circular skirt's folds) and kinetic damping below 10 mm/s (a clean 18 Hz oscillation
 # of the stiff dress near the neckline). ``settle(model, garment, body, **TENTH_ROUND_SOLVE)``.
 # The settling fixes alone (on the default 4 sweeps: every benchmark case settles, the drape is kept, the soft
-# A-line under 2 %; proposed as the default) and with the ninth round's solve (four of the six cases under 2 %,
+# A-line under 2 %; the default of ``settle`` since session 11) and with the ninth round's solve (four of the six cases under 2 %,
 # but the circular skirts' fabrics merge):
 TENTH_ROUND_SETTLING = {"membrane_multipliers": "split", "self_contact_every": 1, "kinetic_damping": True,
                         "kinetic_damping_speed": KINETIC_DAMPING_SPEED}
@@ -135,7 +135,7 @@ def _corners(dm: np.ndarray) -> np.ndarray:
 
 def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
            iterations: int = 4, check_every: int = 100, speed_tol: float = 1e-3, self_contact: bool = True,
-           self_contact_every: int = 2, strain_limit: float = STRAIN_LIMIT,
+           self_contact_every: int = 1, strain_limit: float = STRAIN_LIMIT,
            compression_limit: float = COMPRESSION_LIMIT, compression_softening: float = COMPRESSION_SOFTENING, thickness: float = THICKNESS, contact_offset: float = CONTACT_OFFSET,
            progress: bool = False, use_graph: bool | None = None,
            strain_limiting: str = "triangles", limits_last: bool = True,
@@ -145,13 +145,13 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            final_phase_speed: float = FINAL_PHASE_SPEED, contact_relaxation: float = 1.0,
            limit_relaxation: float = 1.0, compression_relaxation: float | None = None,
            stabilization_passes: int = 0, symmetric_sweeps: bool = False, bending_damping: float = 0.0,
-           waistband_stiffness: float | None = None, membrane_multipliers: str = "one",
+           waistband_stiffness: float | None = None, membrane_multipliers: str = "split",
            initial_positions: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
            on_stage=None, jacobi_relaxation: float = 1.0, jacobi_passes: int = 1,
            chebyshev_rho: float = 0.0, chebyshev_start: int = 2, chebyshev_plain_tail: int = 0,
            residual_tolerance: float | None = None,
            residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16,
-           kinetic_damping: bool = False, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED) -> SettleResult:
+           kinetic_damping: bool = True, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -203,7 +203,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     ``kernels.bound_violation``, and looped by ``wp.capture_while``, so that it also runs inside a CUDA
     graph); the result's ``extra_iterations`` counts them.
 
-    Tenth round (docs/tryon.md, "Settling, tenth round"), off by default: ``kinetic_damping`` (dynamic
+    Tenth round (docs/tryon.md, "Settling, tenth round"); the default since session 11, with split
+    ``membrane_multipliers`` and ``self_contact_every=1`` (TENTH_ROUND_SETTLING): ``kinetic_damping`` (dynamic
     relaxation, Cundall / Day): once the window speed is below ``kinetic_damping_speed``, every step sums the
     kinetic energy and, when it fell since the last step (it peaked), sets every velocity to 0. The static
     equilibria are those of the undamped step (at one, v = 0 anyway); what it removes is motion, here the
