@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from scanner_io.errors import InputError
+from sim.discovery.catalogue import CAUSES
 from sim.discovery.repeatability import isotropic_mean_test, rayleigh_test, shaped_mean_test
 from sim.discovery.residuals import harmonic_stack
 
@@ -350,6 +351,12 @@ def isotropic_mode_ratio(units: np.ndarray, twin_c2: np.ndarray, c: np.ndarray, 
     return float(abs(np.mean(units)) / rms_t) if rms_t > 0 else math.inf
 
 
+def named_verdict(named: dict, significant: Sequence[dict]) -> dict:
+    """The verdict that names candidate ``named``, with the other significant candidates beside it."""
+    return {"cause": named["cause"], "params": named["params"], "params_se": named["params_se"],
+            "gain": named["gain"], "also_significant": [x["cause"] for x in significant if x is not named]}
+
+
 def attribute_misfit(misfit_test: dict, candidates: Sequence[dict]) -> dict | None:
     """The profile cause that explains a significant base misfit, or None (the verdict is then `unexplained`).
 
@@ -361,8 +368,6 @@ def attribute_misfit(misfit_test: dict, candidates: Sequence[dict]) -> dict | No
     Its own signature test, a second detection of the same effect at the Bonferroni-split alpha, is not
     asked again (seed-2033 cases 13 and 18: shear gains 0.99 and 0.97 against the offset's 0.88 and 0.90, p
     0.0105 and 0.0104 against 0.005, were `unexplained`)."""
-    from sim.discovery.catalogue import CAUSES
-
     def explains(x: dict) -> bool:
         neutral = CAUSES[x["cause"]].neutral()
         return (x.get("method", "").startswith("profile") and x.get("nameable", True)
@@ -484,8 +489,7 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                   "p_value": rep_p,
                   "significant": bool(rep_pen >= MIN_GAIN and _any_locked(group_means(c, fold_sets)))}
     if best is not None:
-        verdict = {"cause": best["cause"], "params": best["params"], "params_se": best["params_se"],
-                   "gain": best["gain"], "also_significant": [x["cause"] for x in significant if x is not best]}
+        verdict = named_verdict(best, significant)
     elif profile is not None and unnameable:
         verdict = {"cause": "unexplained", "params": {}, "gain": 0.0, "profile_significant": unnameable,
                    "note": "the drape's profile differs significantly from the base model's, but the profile "
@@ -496,9 +500,7 @@ def select(captures: Sequence[dict], models: Sequence[Model], placements: np.nda
                    "note": "the 1st/2nd harmonics repeat across captures, but no cause of the catalogue predicts them"}
     elif profile_null is not None and profile_null.get("misfit_test", {}).get("significant") and (
             attributed := attribute_misfit(profile_null["misfit_test"], candidates)) is not None:
-        verdict = {"cause": attributed["cause"], "params": attributed["params"], "params_se": attributed["params_se"],
-                   "gain": attributed["gain"], "base_misfit": True, "attributed_to_misfit": True,
-                   "also_significant": [x["cause"] for x in significant if x is not attributed],
+        verdict = {**named_verdict(attributed, significant), "base_misfit": True, "attributed_to_misfit": True,
                    "note": f"the base model misses the mean radius per level repeatably (p "
                            f"{profile_null['misfit_test']['p_value']:.1g}); {attributed['cause']} explains that "
                            f"misfit better held out (penalised gain {attributed['gain_penalised']:.2f}) than a free "

@@ -347,8 +347,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         kinetic_state = wp.zeros(4, dtype=float, device=device)
         kinetic = (rec(K.kinetic_energy, n, [v, inv_mass, kinetic_state]), rec(K.kinetic_peak, 1, [kinetic_state]),
                    rec(K.zero_velocities, n, [v, kinetic_state]))
-    kinetic_on = False
-    kinetic_step = -1
+    kinetic_step = -1  # the step at which kinetic damping began; -1 while it is off
     gate = None
     if residual_tolerance is not None:
         if not (residual_tolerance >= 0 and int(max_extra_iterations) >= 1 and strain_limit > 0):
@@ -485,7 +484,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                 for sweep in limits:
                     sweep.launch()
             velocity.launch()
-            if kinetic_on:  # dynamic relaxation: stop the cloth when its kinetic energy has peaked
+            if kinetic_step >= 0:  # dynamic relaxation: stop the cloth when its kinetic energy has peaked
                 for launch in kinetic:
                     launch.launch()
             for _ in range(stabilization_passes):
@@ -564,8 +563,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
             rest_step = steps
             pred.set_param_at_index(6, float(rest_damping))
             graph = None  # recapture with the new parameter
-        if kinetic is not None and not kinetic_on and speed < kinetic_damping_speed:
-            kinetic_on = True
+        if kinetic is not None and kinetic_step < 0 and speed < kinetic_damping_speed:
             kinetic_step = steps
             graph = None  # recapture with the kinetic-damping launches
         if not in_final and speed < final_phase_speed:
