@@ -1,5 +1,6 @@
 """Settle one garment of the benchmark's case (2 cm, 0.5 m, default body, seed 0) with settle options and
-print one JSON line: steps, phases, CPU seconds, the principal-stretch metrics and where the triangles
+print one JSON line (the options go on top of the garment's own settle, ``GARMENT_SETTLE``; the line's
+``settle_options`` is all of them): steps, phases, CPU seconds, the principal-stretch metrics and where the triangles
 beyond 2 % are, hem, penetration, load average (docs/tryon.md, "Settling, fifth round" and "Strain, fifth
 round"; their results: benchmarks/results/tryon_round5_garments.jsonl).
 
@@ -24,7 +25,7 @@ def main(argv: list[str]) -> None:
     r = run_tryon(ClothParams.from_bending_length(c), garment=garment, **opts)
     m = r.metrics
     print(json.dumps({
-        "garment": garment, "bending_length_mm": c * 1e3, "options": opts, "steps": r.result.steps,
+        "garment": garment, "bending_length_mm": c * 1e3, "options": opts, "settle_options": r.settle_options, "steps": r.result.steps,
         "converged": r.result.converged, "final_speed_mm_s": r.result.speed * 1e3,
         "rest_phase_step": r.result.rest_phase_step, "final_phase_step": r.result.final_phase_step,
         "settle_cpu_seconds": r.result.cpu_seconds, "cpu_seconds": time.process_time() - c0,

@@ -87,8 +87,8 @@ def test_the_stiffer_fabric_stands_out_wider(two_fabrics):
 def test_dress_hangs_from_the_shoulders(dress):
     """The shift dress, held by its shoulder seams (no pinned waist), settles around the body: the hem hangs
     at its length below the waist, level, the dress's girth stays what was cut (max(bust, hip) + 10 cm, it
-    hangs straight: no flare), and it is barely strained (measured at 6 cm: max 1.92 %, 99 % 1.90 %; at 5 cm
-    max 2.49 %, 99 % 1.95 %)."""
+    hangs straight: no flare), and it is strained less than the issue's 2 % (its own settle, the SSOR-Chebyshev
+    solve, measured at 6 cm: max 1.93 %, 99 % 1.90 %; the plain settle 1.92 / 1.90 %)."""
     r, m = dress, dress.metrics
     assert r.result.converged, f"not settled after {r.result.steps} steps (speed {r.result.speed:.2g} m/s)"
     hem_z = r.positions[r.garment.hem, 2]
@@ -97,7 +97,7 @@ def test_dress_hangs_from_the_shoulders(dress):
     assert hem_z.max() - hem_z.min() < 0.05
     girth = max(r.body.measurements.bust, r.body.measurements.hip) + 0.10
     assert m["hem_circumference_mm"] / 1e3 == pytest.approx(girth, rel=0.05)
-    assert m["strain_principal_max_percent"] < 3.0 and m["strain_principal_p99_percent"] < 2.0
+    assert m["strain_principal_max_percent"] < 2.0 and m["strain_principal_p99_percent"] < 2.0
     # it did fall onto the body: the fabric below the bust is in contact somewhere on the back or front
     from sim.tryon.metrics import signed_distance
 

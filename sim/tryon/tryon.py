@@ -15,7 +15,13 @@ from sim.tryon.body import Body, BodyMeasurements, make_body
 from sim.tryon.garment import DEFAULT_LENGTH, DEFAULT_SPACING, Garment, make_garment
 from sim.tryon.metrics import tryon_metrics
 from sim.tryon.model import DEFAULT_MEMBRANE, TryonModel, build_model
-from sim.tryon.settle import DEFAULT_MAX_STEPS, SettleResult, settle
+from sim.tryon.settle import DEFAULT_MAX_STEPS, TENTH_ROUND_SOLVE, SettleResult, settle
+
+# The settle each garment gets unless told otherwise (docs/tryon.md, "Settling, tenth round", and "A settle per
+# garment"): the A-line and the dress take the ninth round's SSOR-Chebyshev solve with its tension gate, which puts
+# both fabrics under 2 % strain and keeps their order; the circular skirt keeps settle's own default (4 plain
+# sweeps), because under the better-met bounds its 2 cm mesh locks and flares and the two fabrics' hems merge.
+GARMENT_SETTLE = {"skirt": {}, "a-line": TENTH_ROUND_SOLVE, "dress": TENTH_ROUND_SOLVE}
 
 GARMENT_COLOUR = (235, 120, 40, 255)
 BODY_COLOUR = (200, 190, 180, 255)
@@ -29,6 +35,7 @@ class TryonResult:
     result: SettleResult
     metrics: dict
     seconds: float
+    settle_options: dict = dataclasses.field(default_factory=dict)  # what ``settle`` was given besides its defaults
 
     @property
     def positions(self) -> np.ndarray:
@@ -48,6 +55,7 @@ class TryonResult:
             "bending_length_mm": float(p.bending_length * 1e3), "bending_rigidity_Nm": float(p.bending_rigidity),
             "areal_density_kg_m2": float(p.areal_density),
             "membrane_stiffness_N_m": float(self.model.membrane_stiffness),
+            "settle_options": dict(self.settle_options),
             "metrics": self.metrics,
         }
 
@@ -56,17 +64,18 @@ def run_tryon(params: ClothParams, garment: str = "skirt", body: BodyMeasurement
               length: float = DEFAULT_LENGTH, spacing: float = DEFAULT_SPACING, seed: int = 0,
               device: str = "cpu", max_steps: int = DEFAULT_MAX_STEPS,
               membrane_stiffness: float = DEFAULT_MEMBRANE, progress: bool = False, grading: dict | None = None,
-              **settle_options) -> TryonResult:
-    """``grading``: the circular skirt's mesh grading (``garment.make_pattern``); the rest go to ``settle``."""
+              garment_settle: bool = True, **settle_options) -> TryonResult:
+    """``grading``: the circular skirt's mesh grading (``garment.make_pattern``); the rest go to ``settle``, on top
+    of the garment's own settle (``GARMENT_SETTLE``; ``garment_settle=False``: settle's plain defaults)."""
     t0 = time.perf_counter()
     the_body = make_body(body)
     the_garment = make_garment(garment, the_body, length=length, spacing=spacing, seed=seed, grading=grading)
     model = build_model(the_garment, params, membrane_stiffness=membrane_stiffness)
-    result = settle(model, the_garment, the_body, device=device, max_steps=max_steps, progress=progress,
-                    **settle_options)
+    options = {**(GARMENT_SETTLE.get(garment, {}) if garment_settle else {}), **settle_options}
+    result = settle(model, the_garment, the_body, device=device, max_steps=max_steps, progress=progress, **options)
     metrics = tryon_metrics(the_garment, model, the_body, result.positions, device=device)
     return TryonResult(body=the_body, garment=the_garment, model=model, result=result, metrics=metrics,
-                       seconds=time.perf_counter() - t0)
+                       seconds=time.perf_counter() - t0, settle_options=options)
 
 
 def scene_meshes(result: TryonResult, offset=(0.0, 0.0, 0.0)):

@@ -1,7 +1,8 @@
 """``workbench bench tryon [--device cuda] [--quick] --json OUT``: time to settle a skirt on the mannequin.
 
 For each case (the full-circle skirt with a soft and a stiff fabric, c = 8 mm and 35 mm, the A-line
-skirt and the shift dress at c = 20 mm; default 2 cm mesh, knee length, default body) it reports the steps and the wall and
+skirt and the shift dress with c = 8 mm and 20 mm; default 2 cm mesh, knee length, default body, each garment's
+own settle, ``sim.tryon.tryon.GARMENT_SETTLE``) it reports the steps and the wall and
 process-CPU seconds to equilibrium (compile excluded, reported apart) and the fit metrics: penetration,
 strain, hem circumference and nodes. The load average is recorded, since this CPU is shared.
 
@@ -15,7 +16,7 @@ import os
 import sys
 import time
 
-CASES = (("skirt", 0.008), ("skirt", 0.035), ("a-line", 0.020), ("dress", 0.020))
+CASES = (("skirt", 0.008), ("skirt", 0.035), ("a-line", 0.020), ("dress", 0.020), ("a-line", 0.008), ("dress", 0.008))
 
 
 def _log(msg):
@@ -58,8 +59,21 @@ def run(args) -> dict:
     result["two_fabrics"] = {"bending_length_mm": [8.0, 35.0],
                              "hem_circumference_mm": [soft["hem_circumference_mm"], stiff["hem_circumference_mm"]],
                              "hem_nodes": [soft["hem_nodes"], stiff["hem_nodes"]]}
+    result["two_fabrics_by_garment"] = two_fabrics_by_garment(result["cases"])
     result["load_average_at_end"] = os.getloadavg()
     return result
+
+
+def two_fabrics_by_garment(cases: list) -> dict:
+    """Per garment, its fabrics from soft to stiff: bending lengths, hems, nodes, and the stiff hem over the soft."""
+    out = {}
+    for name in dict.fromkeys(c["garment"] for c in cases):
+        mine = sorted((c for c in cases if c["garment"] == name), key=lambda c: c["bending_length_mm"])
+        hems = [c["metrics"]["hem_circumference_mm"] for c in mine]
+        out[name] = {"bending_length_mm": [c["bending_length_mm"] for c in mine], "hem_circumference_mm": hems,
+                     "hem_nodes": [c["metrics"]["hem_nodes"] for c in mine],
+                     "stiff_over_soft_hem": hems[-1] / hems[0] if len(mine) > 1 else None}
+    return out
 
 
 def main(argv=None) -> int:
