@@ -11,7 +11,7 @@ Sets:
 * true anisotropy cases of committed tables (mode ratio only).
 
 Rules (each a function of the units' projections z and the twins' t, or of the ratio alone):
-* ``fixed F``: ratio >= F;
+* ``fixed F``: ratio >= F (0: the floor off);
 * ``se K``: ratio >= 1 + K * (relative standard error of the twins' rms, delta method on |t|^2): the floor scales with
   the twins' own sampling error instead of assuming the ~30 % of a 6-twin rms;
 * ``max``: |mean z| >= max |t_j| (the units' mean exceeds every isotropic twin's projection).
@@ -46,7 +46,7 @@ def se_rel(t: np.ndarray) -> float:
 
 def rules() -> dict:
     """name -> (needs projections, rule(ratio, z, t) -> passes)."""
-    out = {f"fixed {f:.2f}": (False, (lambda f: lambda r, z, t: r >= f)(f)) for f in (1.0, 1.2, 1.3, 1.4, 1.5)}
+    out = {f"fixed {f:.2f}": (False, (lambda f: lambda r, z, t: r >= f)(f)) for f in (0.0, 1.0, 1.2, 1.3, 1.4, 1.5)}
     for k in (1.5, 2.0, 2.5, 3.0):
         out[f"se {k:.1f}"] = (True, (lambda k: lambda r, z, t: r >= 1.0 + k * se_rel(t))(k))
     out["max"] = (True, lambda r, z, t: abs(z.mean()) >= np.abs(t).max())
@@ -73,7 +73,7 @@ def null_cases() -> list[dict]:
             rec = recorded.get((seed, row["case"]))
             z = _c(rec["z"]) if rec else None
             t = _c(rec["t"]) if rec else None
-            ratio = a["isotropic_mode_ratio"] if a["isotropic_mode_ratio"] is not None else (
+            ratio = a["isotropic_mode_ratio"] if a.get("isotropic_mode_ratio") is not None else (
                 abs(z.mean()) / math.sqrt(np.mean(np.abs(t) ** 2)))
             out.append({"set": f"none {seed}", "case": row["case"], "c_mm": 1000 * row["truth"]["bending_length_m"],
                         "p": a["signature_p"], "ratio": ratio, "z": z, "t": t})
@@ -101,7 +101,7 @@ def table_cases(paths: list[str]) -> list[dict]:
             out.append({"set": f"table {d['meta']['seed']}", "case": r["case"],
                         "c_mm": 1000 * r["truth"]["bending_length_m"], "ratio_true": r["truth"]["params"]["ratio"],
                         "p": a["signature_p"], "passes_f_and_gain": passes_f_and_gain(a),
-                        "ratio": a["isotropic_mode_ratio"], "verdict": r["verdict"]})
+                        "ratio": a.get("isotropic_mode_ratio"), "verdict": r["verdict"]})
     return out
 
 
