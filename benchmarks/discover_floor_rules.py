@@ -14,7 +14,8 @@ Rules (each a function of the units' projections z and the twins' t, or of the r
 * ``fixed F``: ratio >= F (0: the floor off);
 * ``se K``: ratio >= 1 + K * (relative standard error of the twins' rms, delta method on |t|^2): the floor scales with
   the twins' own sampling error instead of assuming the ~30 % of a 6-twin rms;
-* ``max``: |mean z| >= max |t_j| (the units' mean exceeds every isotropic twin's projection).
+* ``max``: |mean z| >= max |t_j| (the units' mean exceeds every isotropic twin's projection);
+* ``1.50 unless p<0.001``: the floor waived below an F-test p that no none case has reached (empirical).
 
     PYTHONPATH=. python benchmarks/discover_floor_rules.py OUT.json DEV.json [TABLE.json ...]
 """
@@ -45,11 +46,14 @@ def se_rel(t: np.ndarray) -> float:
 
 
 def rules() -> dict:
-    """name -> (needs projections, rule(ratio, z, t) -> passes)."""
-    out = {f"fixed {f:.2f}": (False, (lambda f: lambda r, z, t: r >= f)(f)) for f in (0.0, 1.0, 1.2, 1.3, 1.4, 1.5)}
+    """name -> (needs projections, rule(ratio, z, t, F-test p) -> passes)."""
+    out = {f"fixed {f:.2f}": (False, (lambda f: lambda r, z, t, p: r >= f)(f)) for f in (0.0, 1.0, 1.2, 1.3, 1.4, 1.5)}
     for k in (1.5, 2.0, 2.5, 3.0):
-        out[f"se {k:.1f}"] = (True, (lambda k: lambda r, z, t: r >= 1.0 + k * se_rel(t))(k))
-    out["max"] = (True, lambda r, z, t: abs(z.mean()) >= np.abs(t).max())
+        out[f"se {k:.1f}"] = (True, (lambda k: lambda r, z, t, p: r >= 1.0 + k * se_rel(t))(k))
+    out["max"] = (True, lambda r, z, t, p: abs(z.mean()) >= np.abs(t).max())
+    # empirical, not principled: the 1.5 floor waived where the F test's p lies below every none case's seen so far
+    # (120 none cases of seeds 2035-2037: smallest p 0.0017); a same-way-locking null can in principle reach any p
+    out["1.50 unless p<0.001"] = (False, lambda r, z, t, p: r >= 1.5 or p < 0.001)
     return out
 
 
@@ -114,7 +118,7 @@ def evaluate(nulls, devs, tables) -> dict:
             if needs_zt and x.get("t") is None:
                 # a floor >= 1 rejects every case below 1; otherwise the rule cannot be read off this case
                 return False if x["ratio"] < 1.0 else None
-            return bool(rule(x["ratio"], x.get("z"), x.get("t")))
+            return bool(rule(x["ratio"], x.get("z"), x.get("t"), x["p"]))
 
         null_named = [judge(x) for x in nulls]
         dev_named = [x["passes_f_and_gain"] and judge(x) for x in devs]
