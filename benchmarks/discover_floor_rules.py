@@ -15,6 +15,8 @@ Rules (each a function of the units' projections z and the twins' t, or of the r
 * ``se K``: ratio >= 1 + K * (relative standard error of the twins' rms, delta method on |t|^2): the floor scales with
   the twins' own sampling error instead of assuming the ~30 % of a 6-twin rms;
 * ``max``: |mean z| >= max |t_j| (the units' mean exceeds every isotropic twin's projection);
+* ``two-sample K``: |mean z - mean t| >= K * its standard error (sqrt(var z / n + var t / m)): the captures against
+  their twins as two samples, so that a lattice mode both lean towards cancels (lead, session 12);
 * ``1.50 unless p<0.001``: the floor waived below an F-test p that no none case has reached (empirical).
 
     PYTHONPATH=. python benchmarks/discover_floor_rules.py OUT.json DEV.json [TABLE.json ...]
@@ -45,12 +47,20 @@ def se_rel(t: np.ndarray) -> float:
     return float(a2.std(ddof=1) / (2 * a2.mean() * math.sqrt(len(a2))))
 
 
+def two_sample(z: np.ndarray, t: np.ndarray) -> float:
+    """|mean z - mean t| over its standard error, the complex variances taken about each sample's mean."""
+    var = lambda x: float(np.sum(np.abs(x - x.mean()) ** 2) / (len(x) - 1))  # noqa: E731
+    return float(abs(z.mean() - t.mean()) / math.sqrt(var(z) / len(z) + var(t) / len(t)))
+
+
 def rules() -> dict:
     """name -> (needs projections, rule(ratio, z, t, F-test p) -> passes)."""
     out = {f"fixed {f:.2f}": (False, (lambda f: lambda r, z, t, p: r >= f)(f)) for f in (0.0, 1.0, 1.2, 1.3, 1.4, 1.5)}
     for k in (1.5, 2.0, 2.5, 3.0):
         out[f"se {k:.1f}"] = (True, (lambda k: lambda r, z, t, p: r >= 1.0 + k * se_rel(t))(k))
     out["max"] = (True, lambda r, z, t, p: abs(z.mean()) >= np.abs(t).max())
+    for k in (2.0, 2.5, 3.0, 3.3):
+        out[f"two-sample {k:.1f}"] = (True, (lambda k: lambda r, z, t, p: two_sample(z, t) >= k)(k))
     # empirical, not principled: the 1.5 floor waived where the F test's p lies below every none case's seen so far
     # (120 none cases of seeds 2035-2037: smallest p 0.0017); a same-way-locking null can in principle reach any p
     out["1.50 unless p<0.001"] = (False, lambda r, z, t, p: r >= 1.5 or p < 0.001)
