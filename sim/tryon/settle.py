@@ -109,6 +109,8 @@ class SettleResult:
     # every vertex
     kinetic_step: int = -1
     kinetic_zeroings: int = 0
+    # ``polish`` (eleventh round): the step at which the second stage began (-1: no second stage)
+    polish_step: int = -1
 
 
 def load_kernels(device: str) -> float:
@@ -151,7 +153,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            chebyshev_rho: float = 0.0, chebyshev_start: int = 2, chebyshev_plain_tail: int = 0,
            residual_tolerance: float | None = None,
            residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16,
-           kinetic_damping: bool = True, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED) -> SettleResult:
+           kinetic_damping: bool = True, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED,
+           polish: dict | None = None) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -212,7 +215,19 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     one-multiplier membrane or of self-contact every second step: those are in the step's position map, and
     stopping the cloth leaves them). It weakens the speed test (a cloth stopped every k steps moves ≈ 50·k·dt²·a
     per window under an unbalanced acceleration a), so its states are checked without it in the docs. The
-    result's ``kinetic_step`` and ``kinetic_zeroings`` say when it began and how often it stopped the cloth."""
+    result's ``kinetic_step`` and ``kinetic_zeroings`` say when it began and how often it stopped the cloth.
+
+    Eleventh round (docs/tryon.md, "Circular skirts, eleventh round"), off by default: ``polish`` (a dict of
+    settle options, e.g. ``TENTH_ROUND_SOLVE``) settles in two stages: this call's options first, then, from
+    its final positions and velocities, a second settle with ``polish``'s options over settle's defaults (the
+    call's ``POLISH_SHARED`` arguments carried over, no relaxation passes; ``max_steps`` in ``polish`` bounds
+    the second stage alone). The circular skirt's fall under ``TENTH_ROUND_SOLVE`` from the flat placement
+    ends in a flared state with fewer folds; from the default settle's state the same solve keeps the folds
+    and comes to rest there. The result's steps, times and history are both stages' together (``polish_step``:
+    where the second began), its state and ``converged`` the second stage's."""
+    if polish is not None:
+        options = {k: v for k, v in locals().items() if k not in ("model", "garment", "body", "polish")}
+        return _settle_then_polish(model, garment, body, polish, options)
     import warp as wp
 
     compile_s = load_kernels(device)
@@ -593,3 +608,31 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
                         positions=snap, steps=steps, converged=converged, speed=speed,
                         seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                         compile_seconds=compile_s, sim_time=steps * dt, dt=dt, history=history, device=device)
+
+
+# the arguments a ``polish`` stage takes from its call (the run's device, budget, test and bounds); the rest of
+# the second stage's options are ``polish``'s over settle's defaults
+POLISH_SHARED = ("device", "max_steps", "check_every", "speed_tol", "progress", "use_graph", "strain_limit",
+                 "compression_limit", "thickness", "contact_offset")
+
+
+def _settle_then_polish(model: TryonModel, garment: Garment, body: Body, polish: dict, options: dict) -> SettleResult:
+    """``settle(..., polish=...)``: settle with ``options``, then again from that state with ``polish``'s options;
+    one result for both stages (docstring of ``settle``)."""
+    if "polish" in polish or "initial_positions" in polish or "initial_velocities" in polish:
+        raise ValueError("a polish stage starts from the first stage's state and has no polish stage of its own")
+    first = settle(model, garment, body, **options)
+    second = settle(model, garment, body, **{**{k: options[k] for k in POLISH_SHARED}, "relax_passes": 0, **polish,
+                                            "initial_positions": first.positions,
+                                            "initial_velocities": first.velocities})
+    offset = first.steps
+    return dataclasses.replace(
+        second, steps=first.steps + second.steps, seconds=first.seconds + second.seconds,
+        cpu_seconds=first.cpu_seconds + second.cpu_seconds,
+        compile_seconds=first.compile_seconds + second.compile_seconds, sim_time=first.sim_time + second.sim_time,
+        history=first.history + [(s + offset, v, e) for s, v, e in second.history],
+        extra_iterations=first.extra_iterations + second.extra_iterations,
+        kinetic_step=second.kinetic_step + offset if second.kinetic_step >= 0 else -1,
+        rest_phase_step=second.rest_phase_step + offset if second.rest_phase_step >= 0 else -1,
+        final_phase_step=second.final_phase_step + offset if second.final_phase_step >= 0 else -1,
+        kinetic_zeroings=first.kinetic_zeroings + second.kinetic_zeroings, polish_step=offset)
