@@ -22,7 +22,10 @@ from sim.tryon.settle import TENTH_ROUND_SETTLING, TENTH_ROUND_SOLVE
 
 GRADED = {"waist_ratio": 0.5, "fine_depth": 0.10, "refine_depth": 0.20}  # eighth round: 1 cm to 10 cm, 2 cm from 20 cm
 MESHES = {"graded": (0.02, GRADED), "uniform15": (0.015, {}), "uniform20": (0.02, {})}
-SOLVES = {"solve": TENTH_ROUND_SOLVE, "default": TENTH_ROUND_SETTLING}
+# "polish": TENTH_ROUND_SOLVE started from the "default" case's saved state (SAVE_DIR/MESH-default-FABRIC.npz), the
+# second stage of ``settle(..., polish=TENTH_ROUND_SOLVE)``; "twostage" (coarse case only): both stages in one settle
+SOLVES = {"solve": TENTH_ROUND_SOLVE, "default": TENTH_ROUND_SETTLING, "polish": TENTH_ROUND_SOLVE,
+          "twostage": {**TENTH_ROUND_SETTLING, "polish": TENTH_ROUND_SOLVE}}
 FABRICS = {"soft": 0.008, "stiff": 0.035}
 CASES = {f"{mesh}-{solve}-{fabric}": (mesh, solve, fabric) for mesh in MESHES for solve in SOLVES for fabric in FABRICS}
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "tryon_round11_skirt.jsonl")
@@ -37,6 +40,8 @@ def run_case(name: str, save_dir: str | None, extra: dict | None = None) -> dict
            str(spacing), json.dumps(grading), json.dumps(options)]
     if save_dir:
         cmd += ["--save", os.path.join(save_dir, f"{name}.npz")]
+    if solve == "polish":
+        cmd += ["--initial", os.path.join(save_dir, f"{mesh}-default-{fabric}.npz")]
     line = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
     return {"label": name, **json.loads(line)}
 

@@ -7,7 +7,9 @@ line: mesh size, steps, settled?, CPU seconds, the principal-stretch metrics, wh
 ``python benchmarks/tryon_skirt_mesh.py BENDING_LENGTH_M SPACING_M ['GRADING_JSON' ['SETTLE_OPTIONS_JSON']]``,
 e.g. ``python benchmarks/tryon_skirt_mesh.py 0.035 0.015`` (uniform 1.5 cm) or
 ``python benchmarks/tryon_skirt_mesh.py 0.008 0.02 '{"waist_ratio": 0.5, "refine_depth": 0.15}'``.
-``--save FILE.npz`` keeps the settled positions (for later analysis); ``--clamp-depth D`` (a diagnostic)
+``--save FILE.npz`` keeps the settled positions (for later analysis); ``--initial FILE.npz`` starts the settle
+from such a state (its velocities too, no relaxation passes: a second stage, as ``settle(..., polish=)``
+runs it); ``--clamp-depth D`` (a diagnostic)
 also holds the skirt flat within D of the waist; ``--dt S`` sets the time step (give ``max_steps`` in the
 settle options for the same simulated time).
 """
@@ -85,23 +87,28 @@ def main() -> None:
     ap.add_argument("grading", nargs="?", default="{}")
     ap.add_argument("options", nargs="?", default="{}")
     ap.add_argument("--save")
+    ap.add_argument("--initial", help="start from this saved state (positions and velocities)")
     ap.add_argument("--dt", type=float, default=0.0, help="diagnostic: time step (s) instead of the model's")
     ap.add_argument("--clamp-depth", type=float, default=0.0,
                     help="diagnostic: also pin every vertex within this pattern depth (m) of the waist where it "
                          "was laid, flat and horizontal (a Cusick pedestal ring instead of a pinned waist line)")
     args = ap.parse_args()
     grading, opts = json.loads(args.grading), json.loads(args.options)
+    run_opts = dict(opts)
+    if args.initial:
+        state = np.load(args.initial)
+        run_opts.update(initial_positions=state["positions"], initial_velocities=state["velocities"], relax_passes=0)
     c0, w0 = time.process_time(), time.perf_counter()
     params = ClothParams.from_bending_length(args.bending_length)
     if args.clamp_depth > 0 or args.dt:
-        r = custom_tryon(params, args.spacing, grading or None, args.clamp_depth, args.dt, opts)
+        r = custom_tryon(params, args.spacing, grading or None, args.clamp_depth, args.dt, run_opts)
     else:
-        r = run_tryon(params, garment="skirt", spacing=args.spacing, grading=grading or None, **opts)
+        r = run_tryon(params, garment="skirt", spacing=args.spacing, grading=grading or None, **run_opts)
     m = r.metrics
     edges = np.linalg.norm(r.garment.corner_uv[:, [1, 2, 0]] - r.garment.corner_uv, axis=2)
     out = {
         "bending_length_mm": args.bending_length * 1e3, "spacing_m": args.spacing, "grading": grading,
-        "options": opts, "vertices": int(r.garment.n_vertices), "faces": int(len(r.garment.faces)),
+        "options": opts, "initial": args.initial, "vertices": int(r.garment.n_vertices), "faces": int(len(r.garment.faces)),
         "pattern_edge_mm": [float(edges.min() * 1e3), float(np.median(edges) * 1e3), float(edges.max() * 1e3)],
         "dt_ms": r.result.dt * 1e3, "steps": r.result.steps, "converged": r.result.converged,
         "final_speed_mm_s": r.result.speed * 1e3, "settle_cpu_seconds": r.result.cpu_seconds,
