@@ -75,12 +75,15 @@ def run_coarse(mesh: str, solve: str, extra: dict | None = None) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("cases", nargs="*", choices=sorted(CASES))
+    ap.add_argument("cases", nargs="*", help=f"any of {', '.join(sorted(CASES))}")
     ap.add_argument("--coarse", nargs=2, metavar=("MESH", "SOLVE"))
     ap.add_argument("--save-dir")
     ap.add_argument("--options", default="{}", help="settle options that override the case's (JSON)")
     ap.add_argument("--tag", default="", help="appended to each row's label (a variant of the cases)")
     args = ap.parse_args()
+    unknown = [name for name in args.cases if name not in CASES]
+    if unknown or not (args.cases or args.coarse):
+        ap.error(f"unknown cases {unknown}" if unknown else "give cases or --coarse")
     rows = (run_coarse(*args.coarse, json.loads(args.options)) if args.coarse else
             (run_case(name, args.save_dir, json.loads(args.options)) for name in args.cases))
     for row in rows:
