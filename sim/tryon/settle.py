@@ -78,6 +78,11 @@ TENTH_ROUND_SETTLING = {"membrane_multipliers": "split", "self_contact_every": 1
                         "kinetic_damping_speed": KINETIC_DAMPING_SPEED}
 TENTH_ROUND_SOLVE = {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps": True, "residual_tolerance": 0.005,
                      "residual_compression_tolerance": 1.0, "max_extra_iterations": 4, **TENTH_ROUND_SETTLING}
+# The eleventh round's two-stage settle (docs/tryon.md, "Circular skirts, eleventh round"): the default settle, then
+# TENTH_ROUND_SOLVE from its state. On the 2 cm circular skirts it keeps the default's folds and the fabrics' hem
+# difference (+25 %) where TENTH_ROUND_SOLVE from the flat placement flares the soft skirt (+2 %), and lowers the
+# max strain (2.55 / 2.26 % against 4.10 / 3.94 %); neither is under 2 %. ``settle(..., **ELEVENTH_ROUND_TWO_STAGE)``.
+ELEVENTH_ROUND_TWO_STAGE = {**TENTH_ROUND_SETTLING, "polish": TENTH_ROUND_SOLVE}
 
 _LOADED: set = set()
 
