@@ -81,7 +81,8 @@ TENTH_ROUND_SOLVE = {"chebyshev_rho": 0.95, "iterations": 8, "symmetric_sweeps":
 # The eleventh round's two-stage settle (docs/tryon.md, "Circular skirts, eleventh round"): the default settle, then
 # TENTH_ROUND_SOLVE from its state. On the 2 cm circular skirts it keeps the default's folds and the fabrics' hem
 # difference (+25 %) where TENTH_ROUND_SOLVE from the flat placement flares the soft skirt (+2 %), and lowers the
-# max strain (2.55 / 2.26 % against 4.10 / 3.94 %); neither is under 2 %. ``settle(..., **ELEVENTH_ROUND_TWO_STAGE)``.
+# max strain (2.55 / 2.26 % against 4.10 / 3.94 %; the tests' 3 cm case: stiff/soft 1.042); neither is under 2 %.
+# ``settle(..., **ELEVENTH_ROUND_TWO_STAGE)``.
 ELEVENTH_ROUND_TWO_STAGE = {**TENTH_ROUND_SETTLING, "polish": TENTH_ROUND_SOLVE}
 
 _LOADED: set = set()
