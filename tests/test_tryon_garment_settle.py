@@ -1,6 +1,7 @@
 """Each garment's own settle (``sim.tryon.tryon.GARMENT_SETTLE``, docs/tryon.md "A settle per garment"): the
 A-line and the dress take the SSOR-Chebyshev solve with its tension gate, the circular skirt settle's plain
-defaults; a caller's options go on top, and ``garment_settle=False`` gives the plain defaults for any garment."""
+defaults and then that solve from the settled state (two stages); a caller's options go on top, and
+``garment_settle=False`` gives the plain defaults for any garment."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim.params import ClothParams
-from sim.tryon.settle import TENTH_ROUND_SOLVE
+from sim.tryon.settle import ELEVENTH_ROUND_TWO_STAGE, TENTH_ROUND_SOLVE
 from sim.tryon.tryon import GARMENT_SETTLE, run_tryon
 
 COARSE = dict(spacing=0.08, length=0.3, max_steps=30)
@@ -22,7 +23,7 @@ def test_every_garment_has_its_settle():
     from sim.tryon.garment import GARMENTS
 
     assert set(GARMENT_SETTLE) == set(GARMENTS)
-    assert GARMENT_SETTLE["skirt"] == {}
+    assert GARMENT_SETTLE["skirt"] == ELEVENTH_ROUND_TWO_STAGE
     assert GARMENT_SETTLE["a-line"] == GARMENT_SETTLE["dress"] == TENTH_ROUND_SOLVE
 
 
@@ -42,4 +43,6 @@ def test_the_garments_settle_is_the_one_that_runs(garment):
 def test_a_callers_options_go_on_top():
     r = short_run("a-line", iterations=4, chebyshev_rho=0.0)
     assert r.settle_options == {**TENTH_ROUND_SOLVE, "iterations": 4, "chebyshev_rho": 0.0}
-    assert short_run("skirt").settle_options == {}
+    skirt = short_run("skirt")
+    assert skirt.settle_options == ELEVENTH_ROUND_TWO_STAGE
+    assert skirt.result.polish_step > 0  # the second stage ran

@@ -15,13 +15,14 @@ from sim.tryon.body import Body, BodyMeasurements, make_body
 from sim.tryon.garment import DEFAULT_LENGTH, DEFAULT_SPACING, Garment, make_garment
 from sim.tryon.metrics import tryon_metrics
 from sim.tryon.model import DEFAULT_MEMBRANE, TryonModel, build_model
-from sim.tryon.settle import DEFAULT_MAX_STEPS, TENTH_ROUND_SOLVE, SettleResult, settle
+from sim.tryon.settle import DEFAULT_MAX_STEPS, ELEVENTH_ROUND_TWO_STAGE, TENTH_ROUND_SOLVE, SettleResult, settle
 
-# The settle each garment gets unless told otherwise (docs/tryon.md, "Settling, tenth round", and "A settle per
-# garment"): the A-line and the dress take the ninth round's SSOR-Chebyshev solve with its tension gate, which puts
-# both fabrics under 2 % strain and keeps their order; the circular skirt keeps settle's own default (4 plain
-# sweeps), because under the better-met bounds its 2 cm mesh locks and flares and the two fabrics' hems merge.
-GARMENT_SETTLE = {"skirt": {}, "a-line": TENTH_ROUND_SOLVE, "dress": TENTH_ROUND_SOLVE}
+# The settle each garment gets unless told otherwise (docs/tryon.md, "A settle per garment"): the A-line and the
+# dress take the ninth round's SSOR-Chebyshev solve with its tension gate, which puts both fabrics under 2 % strain
+# and keeps their order. The circular skirt falls with settle's own default (4 plain sweeps: falling under the
+# better-met bounds, its 2 cm mesh cannot form the soft fabric's folds, flares, and the two fabrics' hems merge)
+# and is then polished from that state by the same solve, which keeps its folds (eleventh round).
+GARMENT_SETTLE = {"skirt": ELEVENTH_ROUND_TWO_STAGE, "a-line": TENTH_ROUND_SOLVE, "dress": TENTH_ROUND_SOLVE}
 
 GARMENT_COLOUR = (235, 120, 40, 255)
 BODY_COLOUR = (200, 190, 180, 255)
