@@ -34,7 +34,8 @@ def add_parser(sub):
     p.add_argument("--spacing", type=float, default=DEFAULT_SPACING, metavar="M", help="garment mesh spacing")
     p.add_argument("--membrane-stiffness", type=float, default=DEFAULT_MEMBRANE, metavar="N/M",
                    help="in-plane stiffness E·t (not measured by a drape test; default %(default)s N/m)")
-    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="step budget of each settle stage (the circular skirt settles in two; default 12000)")
     p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking placement waviness")
     return p
