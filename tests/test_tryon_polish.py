@@ -45,3 +45,12 @@ def test_polish_off_is_one_stage_and_a_nested_polish_is_refused(skirt):
     assert settle(model, garment, body, max_steps=100, speed_tol=0.0).polish_step == -1
     with pytest.raises(ValueError):
         settle(model, garment, body, max_steps=100, polish={"polish": {}})
+
+
+def test_the_second_stage_goes_on_counting_in_its_progress_lines(skirt, capsys):
+    body, garment, model = skirt
+    settle(model, garment, body, max_steps=200, speed_tol=0.0, progress=True, polish=POLISH)
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("tryon: ")]
+    steps = [int(line.split()[1]) for line in lines]
+    assert steps == sorted(steps) and steps[-1] > 200  # never backwards, past the first stage's 200
+    assert "(second stage)" in lines[-1] and "(second stage)" not in lines[0]

@@ -160,7 +160,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
            residual_tolerance: float | None = None,
            residual_compression_tolerance: float | None = None, max_extra_iterations: int = 16,
            kinetic_damping: bool = True, kinetic_damping_speed: float = KINETIC_DAMPING_SPEED,
-           polish: dict | None = None) -> SettleResult:
+           polish: dict | None = None, report_step_offset: int = 0) -> SettleResult:
     """``strain_limiting``: "triangles" (the default) bounds each triangle's principal stretches
     (``kernels.limit_triangles``), "edges" only each edge's length (``kernels.limit_edges``, the second
     round's limiter, which leaves shear unbounded: triangles reached 3.7 % tension and 4.8 % compression
@@ -230,7 +230,8 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     the second stage alone). The circular skirt's fall under ``TENTH_ROUND_SOLVE`` from the flat placement
     ends in a flared state with fewer folds; from the default settle's state the same solve keeps the folds
     and comes to rest there. The result's steps, times and history are both stages' together (``polish_step``:
-    where the second began), its state and ``converged`` the second stage's."""
+    where the second began), its state and ``converged`` the second stage's. ``report_step_offset`` is added to
+    the step count of the ``progress`` lines (the second stage goes on counting from the first's steps)."""
     if polish is not None:
         options = {k: v for k, v in locals().items() if k not in ("model", "garment", "body", "polish")}
         return _settle_then_polish(model, garment, body, polish, options)
@@ -426,7 +427,7 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
     steps = 0
     t0 = time.perf_counter()
     c0 = time.process_time()
-    next_report = t0 + 2.0
+    next_report = t0  # the first check reports at once, then every 2 s
     def iteration(it: int, stage) -> None:
         """One constraint iteration: membrane, (waistband), attachments, body projection, strain limit."""
         backward = symmetric_sweeps and it % 2 == 1
@@ -575,7 +576,9 @@ def settle(model: TryonModel, garment: Garment, body: Body, device: str = "cpu",
         quiet = quiet + 1 if (speed < speed_tol and in_final) else 0
         if progress and time.perf_counter() > next_report:
             next_report = time.perf_counter() + 2.0
-            sys.stderr.write(f"tryon: {steps} steps, window speed {speed:.2e} m/s, max strain {history[-1][2]:.4f}\n")
+            stage = " (second stage)" if report_step_offset else ""
+            sys.stderr.write(f"tryon: {steps + report_step_offset} steps{stage}, window speed {speed:.2e} m/s, "
+                             f"max strain {history[-1][2]:.4f}\n")
         if quiet >= 2:
             converged = True
             break
@@ -630,7 +633,8 @@ def _settle_then_polish(model: TryonModel, garment: Garment, body: Body, polish:
     first = settle(model, garment, body, **options)
     second = settle(model, garment, body, **{**{k: options[k] for k in POLISH_SHARED}, "relax_passes": 0, **polish,
                                             "initial_positions": first.positions,
-                                            "initial_velocities": first.velocities})
+                                            "initial_velocities": first.velocities,
+                                            "report_step_offset": first.steps})
     offset = first.steps
     return dataclasses.replace(
         second, steps=first.steps + second.steps, seconds=first.seconds + second.seconds,

@@ -120,17 +120,18 @@ def run_tryon_pair(cloths: list, ctx, garment: str = DEFAULT_GARMENT, spacing: f
     if int(max_steps) < 2:
         raise InputError("Try on needs at least 2 steps")
     n = len(cloths)
-    state = {"fabric": 0}
+    state = {"fabric": 0, "within": 0.0}
 
     def on_message(kind, payload):
         if kind != "line":
             return
         m = re.match(r"tryon: fabric (\d+) of", payload)
         if m:
-            state["fabric"] = int(m.group(1)) - 1
+            state["fabric"], state["within"] = int(m.group(1)) - 1, 0.0
         steps = re.match(r"tryon: (\d+) steps", payload)
-        within = min(int(steps.group(1)) / max(int(max_steps), 1), 1.0) if steps else 0.0
-        ctx.progress(0.05 + 0.9 * (state["fabric"] + within) / n, payload.removeprefix("tryon: "))
+        if steps:  # never backwards: a garment settled in two stages counts past its per-stage budget
+            state["within"] = max(state["within"], min(int(steps.group(1)) / max(int(max_steps), 1), 1.0))
+        ctx.progress(0.05 + 0.9 * (state["fabric"] + state["within"]) / n, payload.removeprefix("tryon: "))
 
     ctx.progress(0.02, f"settling {n} garments ({garment}, {spacing * 100:.0f} cm mesh, {int(max_steps)} steps)")
     return run_in_worker(_tryon_worker, (list(cloths), garment, float(spacing), float(length), int(max_steps),
