@@ -1,0 +1,239 @@
+"""Is the c = 2 cm refinement shift membrane locking at fold scale? (docs/simulator.md, "Is the c = 2 cm shift
+membrane locking? (session 13)"; docs/status.md issue 3.)
+
+    PYTHONPATH=. python benchmarks/sim_lock15.py drape OUT.jsonl SCALE H SEED [SEED ...]  # one JSON line per drape
+    PYTHONPATH=. python benchmarks/sim_lock15.py summary OUT.jsonl [OUT.json]              # the docs' table
+
+Design (fixed before any drape of this study was run). c = 2 cm, seeds 0-11, grids 6 and 3 mm, the default model
+(cell shear + angle form + clamp order 3) with the in-plane stiffness scaled: stretch_stiffness and shear_stiffness
+both x SCALE, SCALE = 0.25, 1, 4 (60 / 30 N/m at x 1; their ratio kept; everything else default). Each drape is
+its own solve (one cloth, one thread), from flat with the seed's perturbation, check every 200 steps, the default
+speed tolerance, and the step budget of sim.validate.refinement (40000 x 6 mm / h) times max(1, dt_default / dt):
+a stiffer membrane has a smaller stable time step, so it gets at least the default simulated-time budget (a
+converged drape stops at the convergence test, so the budget only matters for one that would be cut). Per drape:
+DC, nodes, steps, converged, the process CPU seconds of the solve, and for the mechanism the node count and DC at
+0.1 / 0.2 / 0.3 / 0.4 / 0.6 / 0.8 s of the drop (the first convergence check at or after each time), and the
+largest / 99th-percentile cell shear angle and axial edge strain over the moving cells of the final drape.
+
+Decision rule (fixed before the results). D_k = the paired mean over seeds 0-11 of DC(3 mm) - DC(6 mm) at stiffness
+x k, SE_k = sd / sqrt(12) of the paired differences. Membrane locking at fold scale predicts D_4 > D_1 > D_0.25
+(a stiffer membrane locks more on the coarse grid). Verdict:
+  * "locking drives the shift" if D_4 - D_0.25 > 2 sqrt(SE_4^2 + SE_0.25^2) and D_0.25 < D_1 < D_4;
+  * "not locking" if |D_4 - D_0.25| < 2 sqrt(SE_4^2 + SE_0.25^2) and D_0.25 stays above 0.5 points (the shift
+    survives a 4x softer membrane) -- or if D_4 - D_0.25 is significantly negative;
+  * otherwise inconclusive (say which way it leans).
+The mean node-count change 6 -> 3 mm per stiffness is reported beside D_k, because the stiffness moves the mode
+landscape itself (session 9: all 8 nodes at x 0.25, 8-9 at x 4 on 6 mm), so a change of D_k with k can also come
+from a different set of modes; the node shift is the quantity the refinement issue is about.
+
+The x 1 rows are rerun here (not taken from sim_clamp9_refinement.jsonl): same model, same per-drape protocol as the
+other stiffnesses; they are compared seed for seed with session 8's rows (a reproduction check).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+from sim.params import ClothParams
+from study_log import append_row
+
+C = 0.02  # m, the bending length where the refinement goal fails
+STRETCH, SHEAR = 60.0, 30.0  # N/m, ClothParams' defaults (x 1)
+SNAPSHOT_TIMES = (0.1, 0.2, 0.3, 0.4, 0.6, 0.8)  # s of the drop (docs/simulator.md, session 9's table 2)
+
+
+def lock_params(scale: float) -> ClothParams:
+    """The default drape at c = 2 cm with stretch and shear stiffness both x ``scale``."""
+    return ClothParams.from_bending_length(C, stretch_stiffness=STRETCH * scale, shear_stiffness=SHEAR * scale)
+
+
+def step_budget(p: ClothParams, h: float) -> int:
+    """sim.validate.refinement's budget at spacing ``h``, stretched by dt_default / dt where the membrane is stiffer
+    (never shortened): at least the default model's simulated time."""
+    from sim.builder import DEFAULT_SPACING, stable_dt
+    from sim.drape import DEFAULT_MAX_STEPS
+
+    ratio = stable_dt(ClothParams.from_bending_length(C), h) / stable_dt(p, h)
+    return int(round(DEFAULT_MAX_STEPS * DEFAULT_SPACING / h * max(1.0, ratio)))
+
+
+def axial_strain(grid, positions: np.ndarray, moving: np.ndarray) -> tuple[float, float, float]:
+    """Largest stretch, largest compression and 99th-percentile |strain| of the grid's axial edges (rest length h)
+    that have a moving end. The clamp holds the rest flat, so only the moving edges can lock."""
+    nx, ny, h = grid.nx, grid.ny, grid.h
+    x = np.asarray(positions, dtype=np.float64).reshape(ny, nx, 3)
+    a, m = grid.active.reshape(ny, nx), moving.reshape(ny, nx)
+    strains = []
+    for d0, d1, sa, sb in (
+            (x[:, 1:], x[:, :-1], (slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+            (x[1:, :], x[:-1, :], (slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        keep = a[sa] & a[sb] & (m[sa] | m[sb])
+        strains.append(np.linalg.norm(d0 - d1, axis=-1)[keep] / h - 1.0)
+    s = np.concatenate(strains)
+    return float(s.max()), float(s.min()), float(np.percentile(np.abs(s), 99))
+
+
+def _measure_positions(grid, positions: np.ndarray, p: ClothParams) -> tuple[float | None, int | None]:
+    """DC (%) and nodes of one cloth's current positions through the drape's measurement code (None, None where an
+    early, nearly flat mesh cannot be measured)."""
+    from scanner_io.measure import measure_mesh
+    from sim.drape import sample_meta
+    from sim.mesh import to_trimesh
+
+    try:
+        m = measure_mesh(to_trimesh(grid, positions, 0.5 * p.sample_diameter), sample_meta(p), check=False)
+        return float(m["dc_percent"]), int(m["nodes"])
+    except Exception:
+        return None, None
+
+
+class Snapshots:
+    """solve()'s callback: DC and node count of the one cloth at the first check at or after each SNAPSHOT_TIMES."""
+
+    def __init__(self, p: ClothParams, dt: float):
+        self.p, self.dt, self.left = p, dt, list(SNAPSHOT_TIMES)
+        self.rows: list[list] = []
+
+    def __call__(self, prog):
+        t = prog.steps * self.dt
+        if self.left and t >= self.left[0] - 1e-12 and not (prog.converged[0] or prog.failed[0]):
+            while self.left and t >= self.left[0] - 1e-12:
+                self.left.pop(0)
+            dc, nodes = _measure_positions(prog.model.grid, prog.positions(0), self.p)
+            self.rows.append([round(t, 4), prog.steps, dc, nodes])
+        return True
+
+
+def drape(out: str, scale: float, h: float, seed: int) -> dict:
+    """One drape of the design (its own solve, one thread), appended to ``out`` as one JSON line."""
+    from sim.builder import build_drape_model
+    from sim.drape import DEFAULT_SPEED_TOL, DrapeResult, measure
+    from sim.mesh import grid_mesh
+    from sim.solver import solve
+    from sim.validate import max_cell_shear_deg
+
+    p = lock_params(scale)
+    budget = step_budget(p, h)
+    model, init = build_drape_model([p], [seed], spacing=h)
+    dt = float(model.dt()[0])
+    snaps = Snapshots(p, dt)
+    t0, w0 = time.process_time(), time.perf_counter()
+    res = solve(model, init, max_steps=budget, check_every=200, speed_tol=DEFAULT_SPEED_TOL, raise_on_failure=False,
+                callback=snaps)
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0  # the snapshots' measurements included
+    v, f = grid_mesh(model.grid, res.positions[0], 0.5 * p.sample_diameter)
+    d = DrapeResult(params=p, seed=seed, vertices=v, faces=f, converged=bool(res.converged[0]),
+                    steps=int(res.steps[0]), sim_time_s=float(res.sim_time[0]), speed=float(res.speed[0]),
+                    residual=float(res.residual[0]), strain=float(res.strain[0]), failure=res.failure[0])
+    row = {"part": "drape", "c": C, "scale": scale, "stretch_stiffness": p.stretch_stiffness,
+           "shear_stiffness": p.shear_stiffness, "h": h, "seed": seed, "dt_s": dt, "max_steps": budget,
+           "steps": d.steps, "converged": d.converged, "failure": d.failure, "sim_time_s": d.sim_time_s}
+    if d.failure is None:
+        d.metrics = measure(d)
+        moving = model.moving_nodes()[0]
+        shear_max, shear_p99 = max_cell_shear_deg(model.grid, res.positions[0], moving)
+        stretch_max, compress_max, strain_p99 = axial_strain(model.grid, res.positions[0], moving)
+        row.update(dc=d.dc_percent, nodes=d.nodes, max_cell_shear_deg=shear_max, p99_cell_shear_deg=shear_p99,
+                   max_axial_stretch=stretch_max, max_axial_compression=compress_max, p99_abs_axial_strain=strain_p99)
+    row.update(snapshot_columns=["t_s", "steps", "dc_percent", "nodes"], snapshots=snaps.rows,
+               process_cpu_s=cpu, wall_s=wall, threads=1)
+    append_row(out, row, echo=lambda r: {k: v for k, v in r.items() if k not in ("snapshots", "snapshot_columns")})
+    return row
+
+
+def _se(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+
+
+def _hist(values) -> dict:
+    values = list(values)
+    return {str(v): values.count(v) for v in sorted(set(values))}
+
+
+def table(rows: list[dict], seeds=range(12)) -> list[dict]:
+    """Per stiffness: mean DC at 6 and 3 mm, the paired change with its SE, the node histograms and changes. The
+    last row of a (scale, h, seed) wins (a rerun replaces an interrupted one)."""
+    by = {(r["scale"], round(r["h"], 6), r["seed"]): r for r in rows if r.get("part") == "drape"}
+    out = []
+    for scale in sorted({k[0] for k in by}):
+        coarse = [by.get((scale, 0.006, s)) for s in seeds]
+        fine = [by.get((scale, 0.003, s)) for s in seeds]
+        pairs = [(a, b) for a, b in zip(coarse, fine) if a and b and a.get("dc") is not None and b.get("dc") is not None]
+        entry = {"scale": scale, "stretch_stiffness": STRETCH * scale, "shear_stiffness": SHEAR * scale,
+                 "seeds_paired": [a["seed"] for a, _ in pairs]}
+        for name, col in (("6mm", coarse), ("3mm", fine)):
+            got = [r for r in col if r and r.get("dc") is not None]
+            if got:
+                entry[name] = {"n": len(got), "dc_mean": float(np.mean([r["dc"] for r in got])),
+                               "dc_se": _se([r["dc"] for r in got]), "nodes": _hist(r["nodes"] for r in got),
+                               "nodes_mean": float(np.mean([r["nodes"] for r in got])),
+                               "unconverged": [r["seed"] for r in got if not r["converged"]],
+                               "steps_mean": float(np.mean([r["steps"] for r in got])),
+                               "cpu_s": float(sum(r["process_cpu_s"] for r in got)),
+                               "max_cell_shear_deg_median": float(np.median([r["max_cell_shear_deg"] for r in got])),
+                               "max_axial_compression_median": float(np.median([r["max_axial_compression"] for r in got])),
+                               "max_axial_stretch_median": float(np.median([r["max_axial_stretch"] for r in got]))}
+        if pairs:
+            dd = np.array([b["dc"] - a["dc"] for a, b in pairs])
+            dn = np.array([b["nodes"] - a["nodes"] for a, b in pairs])
+            entry["change_6_to_3mm"] = [float(dd.mean()), _se(dd)]
+            entry["node_change_6_to_3mm"] = [float(dn.mean()), _se(dn)]
+            entry["same_nodes"] = int((dn == 0).sum())
+        out.append(entry)
+    return out
+
+
+def verdict(tab: list[dict]) -> str:
+    """The docstring's decision rule on the x 0.25 / 1 / 4 rows (each with all 12 seeds paired)."""
+    d = {e["scale"]: e.get("change_6_to_3mm") for e in tab if len(e.get("seeds_paired", [])) == 12}
+    if not all(k in d and d[k] for k in (0.25, 1.0, 4.0)):
+        return "incomplete: not every stiffness has all 12 seeds at both grids"
+    (d0, s0), (d1, _), (d4, s4) = d[0.25], d[1.0], d[4.0]
+    gap, se = d4 - d0, float(np.hypot(s0, s4))
+    if gap > 2 * se and d0 < d1 < d4:
+        return f"locking drives the shift: D_4 - D_0.25 = {gap:+.2f} +- {se:.2f}, ordered"
+    if abs(gap) < 2 * se and d0 > 0.5:
+        return f"not locking: D_4 - D_0.25 = {gap:+.2f} +- {se:.2f} (flat), D_0.25 = {d0:+.2f}"
+    if gap < -2 * se:
+        return f"not locking (opposite sign): D_4 - D_0.25 = {gap:+.2f} +- {se:.2f}"
+    return f"inconclusive: D_4 - D_0.25 = {gap:+.2f} +- {se:.2f}, D_0.25 = {d0:+.2f}, D_1 = {d1:+.2f}, D_4 = {d4:+.2f}"
+
+
+def summary(path: str, out: str | None = None) -> None:
+    """Print the table (and write it to ``out`` as JSON)."""
+    rows = [json.loads(x) for x in open(path)]
+    tab = table(rows)
+    print("| stretch / shear (N/m) | DC 6 mm | DC 3 mm | 6 -> 3 mm (paired) | nodes 6 mm | nodes 3 mm | "
+          "node change | same nodes |")
+    print("|---|---|---|---|---|---|---|---|")
+    for e in tab:
+        a, b = e.get("6mm", {}), e.get("3mm", {})
+        ch, nc = e.get("change_6_to_3mm", [float("nan")] * 2), e.get("node_change_6_to_3mm", [float("nan")] * 2)
+        hist = lambda x: " ".join(f"{k}:{v}" for k, v in x.get("nodes", {}).items())  # noqa: E731
+        print(f"| {e['stretch_stiffness']:g} / {e['shear_stiffness']:g} | {a.get('dc_mean', float('nan')):.2f} "
+              f"({a.get('n', 0)}) | {b.get('dc_mean', float('nan')):.2f} ({b.get('n', 0)}) | {ch[0]:+.2f} +- {ch[1]:.2f} "
+              f"| {hist(a)} | {hist(b)} | {nc[0]:+.2f} +- {nc[1]:.2f} | {e.get('same_nodes', '-')}/"
+              f"{len(e['seeds_paired'])} |")
+    v = verdict(tab)
+    print(v)
+    if out:
+        json.dump({"what": "c = 2 cm, 6 -> 3 mm, in-plane stiffness x 0.25 / 1 / 4 (benchmarks/sim_lock15.py; "
+                           "docs/simulator.md, 'Is the c = 2 cm shift membrane locking? (session 13)')",
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, "table": tab, "verdict": v},
+                  open(out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    part, path, *rest = sys.argv[1:]
+    if part == "drape":
+        for s in rest[2:]:
+            drape(path, float(rest[0]), float(rest[1]), int(s))
+    elif part == "summary":
+        summary(path, rest[0] if rest else None)
+    else:
+        raise SystemExit(f"unknown part {part}")
