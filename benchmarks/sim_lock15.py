@@ -12,7 +12,8 @@ speed tolerance, and the step budget of sim.validate.refinement (40000 x 6 mm / 
 a stiffer membrane has a smaller stable time step, so it gets at least the default simulated-time budget (a
 converged drape stops at the convergence test, so the budget only matters for one that would be cut). Per drape:
 DC, nodes, steps, converged, the process CPU seconds of the solve, and for the mechanism the node count and DC at
-0.1 / 0.2 / 0.3 / 0.4 / 0.6 / 0.8 s of the drop (the first convergence check at or after each time), and the
+0.1 / 0.2 / 0.3 / 0.4 / 0.6 / 0.8 s of the drop (at the convergence check nearest each time: within half a check
+interval, 200 steps, i.e. +-0.025 s at 6 mm and +-0.011 s at 3 mm), and the
 largest / 99th-percentile cell shear angle and axial edge strain over the moving cells of the final drape.
 
 Decision rule (fixed before the results). D_k = the paired mean over seeds 0-11 of DC(3 mm) - DC(6 mm) at stiffness
@@ -92,16 +93,18 @@ def _measure_positions(grid, positions: np.ndarray, p: ClothParams) -> tuple[flo
 
 
 class Snapshots:
-    """solve()'s callback: DC and node count of the one cloth at the first check at or after each SNAPSHOT_TIMES."""
+    """solve()'s callback: DC and node count of the one cloth at the check nearest each SNAPSHOT_TIMES (the first
+    check past the time less half a check interval; checks every ``check_every`` steps)."""
 
-    def __init__(self, p: ClothParams, dt: float):
+    def __init__(self, p: ClothParams, dt: float, check_every: int = 200):
         self.p, self.dt, self.left = p, dt, list(SNAPSHOT_TIMES)
+        self.slack = 0.5 * check_every * dt
         self.rows: list[list] = []
 
     def __call__(self, prog):
         t = prog.steps * self.dt
-        if self.left and t >= self.left[0] - 1e-12 and not (prog.converged[0] or prog.failed[0]):
-            while self.left and t >= self.left[0] - 1e-12:
+        if self.left and t >= self.left[0] - self.slack and not (prog.converged[0] or prog.failed[0]):
+            while self.left and t >= self.left[0] - self.slack:
                 self.left.pop(0)
             dc, nodes = _measure_positions(prog.model.grid, prog.positions(0), self.p)
             self.rows.append([round(t, 4), prog.steps, dc, nodes])
