@@ -2,6 +2,7 @@
 membrane locking? (session 13)"; docs/status.md issue 3.)
 
     PYTHONPATH=. python benchmarks/sim_lock15.py drape OUT.jsonl SCALE H SEED [SEED ...]  # one JSON line per drape
+    PYTHONPATH=. python benchmarks/sim_lock15.py rings OUT.jsonl SCALE H SEED [SEED ...]  # fold counts per ring
     PYTHONPATH=. python benchmarks/sim_lock15.py summary OUT.jsonl [OUT.json]              # the docs' table
 
 Design (fixed before any drape of this study was run). c = 2 cm, seeds 0-11, grids 6 and 3 mm, the default model
@@ -26,6 +27,11 @@ x k, SE_k = sd / sqrt(12) of the paired differences. Membrane locking at fold sc
 The mean node-count change 6 -> 3 mm per stiffness is reported beside D_k, because the stiffness moves the mode
 landscape itself (session 9: all 8 nodes at x 0.25, 8-9 at x 4 on 6 mm), so a change of D_k with k can also come
 from a different set of modes; the node shift is the quantity the refinement issue is about.
+
+``rings`` (added after the main run, for the brief's other lead, the fold roots at the clamp circle): the same drape
+traced every ~0.05 s of the drop (RING_TIMES), counting the folds on material rings just outside the clamp
+(9.5 / 10.5 cm, the clamp at 9 cm), half way (12 cm) and near the hem (14 cm: the bilinear stencil stays inside the 15 cm disc) with :func:`ring_folds`, beside the
+measured node count: whether the coarse grid loses folds at their roots first, or at the hem.
 
 The x 1 rows are rerun here (not taken from sim_clamp9_refinement.jsonl): same model, same per-drape protocol as the
 other stiffnesses; they are compared seed for seed with session 8's rows (a reproduction check).
@@ -90,6 +96,81 @@ def _measure_positions(grid, positions: np.ndarray, p: ClothParams) -> tuple[flo
         return float(m["dc_percent"]), int(m["nodes"])
     except Exception:
         return None, None
+
+
+RING_RADII = (0.095, 0.105, 0.12, 0.14)  # m, material radius: 5 / 15 mm outside the clamp, mid overhang, near the hem
+RING_TIMES = tuple(round(0.05 * k, 2) for k in range(1, 17)) + (1.0, 1.2)  # s of the drop
+
+
+def ring_folds(grid, positions: np.ndarray, radius: float, samples: int = 720, max_harmonic: int = 24,
+               hysteresis: float = 0.1) -> dict:
+    """Folds on the material ring of ``radius``: the height z(theta) of the deformed ring (bilinear in the grid's
+    material coordinates), its harmonics 1-``max_harmonic`` kept (the grid cannot carry shorter waves at 6 mm, and
+    this drops the interpolation's cell-scale ripple), and the number of its ridges: cycles from below -eps to
+    above +eps of the mean, eps = ``hysteresis`` x the peak-to-peak height (a Schmitt trigger: a small wiggle on
+    a ridge, such as the grid's own pattern where the ring passes the clamp's staircase, is not a fold). Also the
+    strongest harmonic and the peak-to-peak height (m)."""
+    x = np.asarray(positions, dtype=np.float64).reshape(grid.ny, grid.nx, 3)
+    theta = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    fi = radius * np.cos(theta) / grid.h + grid.icx
+    fj = radius * np.sin(theta) / grid.h + grid.icy
+    i0, j0 = np.floor(fi).astype(int), np.floor(fj).astype(int)
+    a, b = fi - i0, fj - j0
+    z = ((1 - a) * (1 - b) * x[j0, i0, 2] + a * (1 - b) * x[j0, i0 + 1, 2] + (1 - a) * b * x[j0 + 1, i0, 2]
+         + a * b * x[j0 + 1, i0 + 1, 2])
+    spec = np.fft.rfft(z - z.mean())
+    spec[max_harmonic + 1:] = 0.0
+    zs = np.fft.irfft(spec, samples)
+    eps = hysteresis * (zs.max() - zs.min())
+    state = np.where(zs > eps, 1, np.where(zs < -eps, -1, 0))
+    state = state[state != 0]  # the ring's sequence of highs and lows; a ridge is a low followed by a high
+    ridges = int(np.sum((state == 1) & (np.roll(state, 1) == -1))) if len(state) else 0
+    return {"folds": ridges, "strongest_harmonic": int(np.argmax(np.abs(spec[1:])) + 1),
+            "peak_to_peak_m": float(zs.max() - zs.min())}
+
+
+class RingTrace:
+    """solve()'s callback: at the check nearest each RING_TIMES, the measured DC and nodes and :func:`ring_folds` on
+    every RING_RADII."""
+
+    def __init__(self, p: ClothParams, dt: float, check_every: int = 200):
+        self.p, self.dt, self.left = p, dt, list(RING_TIMES)
+        self.slack = 0.5 * check_every * dt
+        self.rows: list[dict] = []
+
+    def __call__(self, prog):
+        t = prog.steps * self.dt
+        if self.left and t >= self.left[0] - self.slack and not (prog.converged[0] or prog.failed[0]):
+            while self.left and t >= self.left[0] - self.slack:
+                self.left.pop(0)
+            pos = prog.positions(0)
+            dc, nodes = _measure_positions(prog.model.grid, pos, self.p)
+            self.rows.append({"t_s": round(t, 4), "steps": prog.steps, "dc": dc, "nodes": nodes,
+                              "rings": {f"{r * 100:g}cm": ring_folds(prog.model.grid, pos, r) for r in RING_RADII}})
+        return True
+
+
+def rings(out: str, scale: float, h: float, seed: int) -> dict:
+    """One drape of the design traced with :class:`RingTrace` (the final drape's rings too), one JSON line."""
+    from sim.builder import build_drape_model
+    from sim.drape import DEFAULT_SPEED_TOL
+    from sim.solver import solve
+
+    p = lock_params(scale)
+    model, init = build_drape_model([p], [seed], spacing=h)
+    dt = float(model.dt()[0])
+    tr = RingTrace(p, dt)
+    t0, w0 = time.process_time(), time.perf_counter()
+    res = solve(model, init, max_steps=step_budget(p, h), check_every=200, speed_tol=DEFAULT_SPEED_TOL,
+                raise_on_failure=False, callback=tr)
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+    dc, nodes = _measure_positions(model.grid, res.positions[0], p)
+    final = {f"{r * 100:g}cm": ring_folds(model.grid, res.positions[0], r) for r in RING_RADII}
+    row = {"part": "rings", "c": C, "scale": scale, "h": h, "seed": seed, "steps": int(res.steps[0]),
+           "converged": bool(res.converged[0]), "dc": dc, "nodes": nodes, "final_rings": final, "trace": tr.rows,
+           "process_cpu_s": cpu, "wall_s": wall, "threads": 1}
+    append_row(out, row, echo=lambda r: {k: v for k, v in r.items() if k != "trace"})
+    return row
 
 
 class Snapshots:
@@ -236,6 +317,9 @@ if __name__ == "__main__":
     if part == "drape":
         for s in rest[2:]:
             drape(path, float(rest[0]), float(rest[1]), int(s))
+    elif part == "rings":
+        for s in rest[2:]:
+            rings(path, float(rest[0]), float(rest[1]), int(s))
     elif part == "summary":
         summary(path, rest[0] if rest else None)
     else:
