@@ -4,6 +4,7 @@ membrane locking? (session 13)"; docs/status.md issue 3.)
     PYTHONPATH=. python benchmarks/sim_lock15.py drape OUT.jsonl SCALE H SEED [SEED ...]  # one JSON line per drape
     PYTHONPATH=. python benchmarks/sim_lock15.py rings OUT.jsonl SCALE H SEED [SEED ...]  # fold counts per ring
     PYTHONPATH=. python benchmarks/sim_lock15.py summary OUT.jsonl [OUT.json]              # the docs' table
+    PYTHONPATH=. python benchmarks/sim_lock15.py rings_summary RINGS.jsonl [OUT.json]      # fold counts per ring
 
 Design (fixed before any drape of this study was run). c = 2 cm, seeds 0-11, grids 6 and 3 mm, the default model
 (cell shear + angle form + clamp order 3) with the in-plane stiffness scaled: stretch_stiffness and shear_stiffness
@@ -312,6 +313,61 @@ def summary(path: str, out: str | None = None) -> None:
                   open(out, "w"), indent=1)
 
 
+def _ring_snapshot(row: dict, t: float | None) -> dict | None:
+    """The counts of one ``rings`` row at time ``t`` (None: final): the final drape's once it has converged, else
+    the trace's snapshot within half a check interval of ``t``, else None (a soft membrane's large time step at
+    6 mm puts its checks 0.09 s apart, coarser than RING_TIMES)."""
+    final = {"nodes": row["nodes"], "rings": row["final_rings"]}
+    if t is None or not row["trace"]:
+        return final
+    dt = row["trace"][0]["t_s"] / row["trace"][0]["steps"]
+    if t > row["steps"] * dt:
+        return final
+    near = [x for x in row["trace"] if abs(x["t_s"] - t) <= 100 * dt + 1e-6]
+    return near[0] if near else None
+
+
+def rings_table(rows: list[dict]) -> list[dict]:
+    """Per (stiffness, grid) and RING_TIMES: the mean over seeds of the fold count on each ring and of the measured
+    nodes (over the seeds with a snapshot then), and the mean of (ring count - hem ring count) on the rings outside the clamp (negative: fewer folds at
+    the root than at the hem). A drape that has converged keeps its final counts."""
+    out = []
+    hem = f"{RING_RADII[-1] * 100:g}cm"
+    for key in sorted({(r["scale"], r["h"]) for r in rows if r.get("part") == "rings"}):
+        sel = sorted((r for r in rows if r.get("part") == "rings" and (r["scale"], r["h"]) == key),
+                     key=lambda r: r["seed"])
+        for t in RING_TIMES + (None,):
+            counts = {}
+            for r in sel:
+                snap = _ring_snapshot(r, t)
+                if snap is None:
+                    continue
+                counts.setdefault("nodes", []).append(snap["nodes"] if snap["nodes"] is not None else np.nan)
+                for ring, v in snap["rings"].items():
+                    counts.setdefault(ring, []).append(v["folds"])
+                    counts.setdefault(f"{ring}-hem", []).append(v["folds"] - snap["rings"][hem]["folds"])
+            if not counts:
+                continue
+            out.append({"scale": key[0], "h": key[1], "t_s": t, "n": len(counts["nodes"]),
+                        **{k: float(np.nanmean(v)) for k, v in counts.items()},
+                        "per_seed": {k: v for k, v in counts.items() if not k.endswith("-hem")}})
+    return out
+
+
+def rings_summary(path: str, out: str | None = None) -> None:
+    """Print the ring table (and write it to ``out`` as JSON)."""
+    tab = rings_table([json.loads(x) for x in open(path)])
+    rings = [f"{r * 100:g}cm" for r in RING_RADII]
+    print("| stiffness | h | t (s) | " + " | ".join(rings) + " | nodes | " + " | ".join(f"{r} - hem" for r in rings[:2]) + " |")
+    for e in tab:
+        t = "final" if e["t_s"] is None else f"{e['t_s']:.2f}"
+        print(f"| x {e['scale']:g} | {e['h'] * 1e3:g} | {t} | " + " | ".join(f"{e[r]:.2f}" for r in rings)
+              + f" | {e['nodes']:.2f} | " + " | ".join(f"{e[r + '-hem']:+.2f}" for r in rings[:2]) + " |")
+    if out:
+        json.dump({"what": "fold counts on material rings over the drop (benchmarks/sim_lock15.py rings)",
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, "table": tab}, open(out, "w"), indent=1)
+
+
 if __name__ == "__main__":
     part, path, *rest = sys.argv[1:]
     if part == "drape":
@@ -320,6 +376,8 @@ if __name__ == "__main__":
     elif part == "rings":
         for s in rest[2:]:
             rings(path, float(rest[0]), float(rest[1]), int(s))
+    elif part == "rings_summary":
+        rings_summary(path, rest[0] if rest else None)
     elif part == "summary":
         summary(path, rest[0] if rest else None)
     else:
