@@ -257,6 +257,9 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
                 entry[name] = {"n": len(got), "dc_mean": float(np.mean([r["dc"] for r in got])),
                                "dc_se": _se([r["dc"] for r in got]), "nodes": _hist(r["nodes"] for r in got),
                                "nodes_mean": float(np.mean([r["nodes"] for r in got])),
+                               # the DC within each node count: the shift's within-mode part, apart from selection
+                               "dc_by_nodes": {str(n): float(np.mean([r["dc"] for r in got if r["nodes"] == n]))
+                                               for n in sorted({r["nodes"] for r in got})},
                                "unconverged": [r["seed"] for r in got if not r["converged"]],
                                "steps_mean": float(np.mean([r["steps"] for r in got])),
                                "cpu_s": float(sum(r["process_cpu_s"] for r in got)),
@@ -273,11 +276,11 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
     return out
 
 
-def verdict(tab: list[dict]) -> str:
-    """The docstring's decision rule on the x 0.25 / 1 / 4 rows (each with all 12 seeds paired)."""
-    d = {e["scale"]: e.get("change_6_to_3mm") for e in tab if len(e.get("seeds_paired", [])) == 12}
+def verdict(tab: list[dict], n_seeds: int = 12) -> str:
+    """The docstring's decision rule on the x 0.25 / 1 / 4 rows (each with all ``n_seeds`` seeds paired)."""
+    d = {e["scale"]: e.get("change_6_to_3mm") for e in tab if len(e.get("seeds_paired", [])) == n_seeds}
     if not all(k in d and d[k] for k in (0.25, 1.0, 4.0)):
-        return "incomplete: not every stiffness has all 12 seeds at both grids"
+        return f"incomplete: not every stiffness has all {n_seeds} seeds at both grids"
     (d0, s0), (d1, _), (d4, s4) = d[0.25], d[1.0], d[4.0]
     gap, se = d4 - d0, float(np.hypot(s0, s4))
     if gap > 2 * se and d0 < d1 < d4:
@@ -289,10 +292,36 @@ def verdict(tab: list[dict]) -> str:
     return f"inconclusive: D_4 - D_0.25 = {gap:+.2f} +- {se:.2f}, D_0.25 = {d0:+.2f}, D_1 = {d1:+.2f}, D_4 = {d4:+.2f}"
 
 
+def log_slope(tab: list[dict], key: str = "change_6_to_3mm") -> tuple[float, float]:
+    """Weighted least-squares slope (and its SE) of the paired change against log2(stiffness scale): the change per
+    doubling of the membrane stiffness. Locking predicts a clearly positive slope."""
+    x = np.log2([e["scale"] for e in tab])
+    y = np.array([e[key][0] for e in tab])
+    w = 1.0 / np.array([e[key][1] for e in tab]) ** 2
+    xm = np.sum(w * x) / np.sum(w)
+    sxx = np.sum(w * (x - xm) ** 2)
+    return float(np.sum(w * (x - xm) * y) / sxx), float(1.0 / np.sqrt(sxx))
+
+
 def summary(path: str, out: str | None = None) -> None:
-    """Print the table (and write it to ``out`` as JSON)."""
+    """Print the table of seeds 0-11 (the decision rule's) and, where every stiffness has them, of seeds 0-23 (and
+    write both to ``out`` as JSON)."""
     rows = [json.loads(x) for x in open(path)]
-    tab = table(rows)
+    result = {}
+    for n in (12, 24):
+        tab = table(rows, range(n))
+        if n == 24 and not all(len(e.get("seeds_paired", [])) == 24 for e in tab):
+            continue
+        print(f"seeds 0-{n - 1}:")
+        result[f"seeds_0_{n - 1}"] = _print_table(tab, n)
+    if out:
+        json.dump({"what": "c = 2 cm, 6 -> 3 mm, in-plane stiffness x 0.25 / 1 / 4 (benchmarks/sim_lock15.py; "
+                           "docs/simulator.md, 'Is the c = 2 cm shift membrane locking? (session 13)')",
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, **result}, open(out, "w"), indent=1)
+
+
+def _print_table(tab: list[dict], n_seeds: int) -> dict:
+    """Print one table with its verdict and slopes; return them."""
     print("| stretch / shear (N/m) | DC 6 mm | DC 3 mm | 6 -> 3 mm (paired) | nodes 6 mm | nodes 3 mm | "
           "node change | same nodes |")
     print("|---|---|---|---|---|---|---|---|")
@@ -304,13 +333,14 @@ def summary(path: str, out: str | None = None) -> None:
               f"({a.get('n', 0)}) | {b.get('dc_mean', float('nan')):.2f} ({b.get('n', 0)}) | {ch[0]:+.2f} +- {ch[1]:.2f} "
               f"| {hist(a)} | {hist(b)} | {nc[0]:+.2f} +- {nc[1]:.2f} | {e.get('same_nodes', '-')}/"
               f"{len(e['seeds_paired'])} |")
-    v = verdict(tab)
+    v = verdict(tab, n_seeds)
     print(v)
-    if out:
-        json.dump({"what": "c = 2 cm, 6 -> 3 mm, in-plane stiffness x 0.25 / 1 / 4 (benchmarks/sim_lock15.py; "
-                           "docs/simulator.md, 'Is the c = 2 cm shift membrane locking? (session 13)')",
-                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, "table": tab, "verdict": v},
-                  open(out, "w"), indent=1)
+    slopes = {}
+    if all("change_6_to_3mm" in e for e in tab) and len(tab) > 2:
+        slopes = {"dc_change_per_doubling": log_slope(tab), "node_change_per_doubling": log_slope(tab, "node_change_6_to_3mm")}
+        print("per doubling of the stiffness: DC change {:+.2f} +- {:.2f} points, node change {:+.2f} +- {:.2f}".format(
+            *slopes["dc_change_per_doubling"], *slopes["node_change_per_doubling"]))
+    return {"table": tab, "verdict": v, **slopes}
 
 
 def _ring_snapshot(row: dict, t: float | None) -> dict | None:

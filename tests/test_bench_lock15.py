@@ -79,3 +79,20 @@ def test_table_pairs_seeds_and_the_last_row_wins(lock15):
     assert e["node_change_6_to_3mm"] == pytest.approx([0.5, 0.5]) and e["same_nodes"] == 1
     assert e["6mm"]["n"] == 3 and e["3mm"]["nodes"] == {"8": 1, "9": 1}
     assert lock15.verdict([e]).startswith("incomplete")
+
+
+def test_log_slope_reads_the_change_per_doubling(lock15):
+    tab = [{"scale": k, "change_6_to_3mm": [1.0 + 0.5 * np.log2(k), 0.3]} for k in (0.25, 1.0, 4.0)]
+    slope, se = lock15.log_slope(tab)
+    assert slope == pytest.approx(0.5) and se == pytest.approx(0.3 / np.sqrt(8.0))
+
+
+def test_ring_snapshot_takes_the_nearest_check_or_the_converged_drape(lock15):
+    dt = 1e-4  # checks every 200 steps = 0.02 s
+    trace = [{"t_s": 200 * k * dt, "steps": 200 * k, "nodes": k, "rings": {}} for k in range(1, 6)]
+    row = {"nodes": 9, "final_rings": {"14cm": {"folds": 9}}, "steps": 1000, "trace": trace}
+    assert lock15._ring_snapshot(row, 0.061)["nodes"] == 3  # the check at 0.06 s
+    assert lock15._ring_snapshot(row, 0.2)["nodes"] == 9  # converged at 0.1 s: the final drape
+    assert lock15._ring_snapshot(row, None)["nodes"] == 9
+    gappy = {**row, "trace": trace[:1] + trace[4:]}
+    assert lock15._ring_snapshot(gappy, 0.05) is None  # no check within half an interval
