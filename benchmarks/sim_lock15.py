@@ -240,6 +240,24 @@ def _hist(values) -> dict:
     return {str(v): values.count(v) for v in sorted(set(values))}
 
 
+def _nodes_over_the_drop(rows: list[dict]) -> dict:
+    """Mean measured node count over ``rows`` at each SNAPSHOT_TIMES (each snapshot stands for the time it was taken
+    for; a drape converged before a time counts with its final nodes; a snapshot of an unmeasurable, still nearly flat
+    mesh is left out), with the number of drapes."""
+    out = {}
+    for target in SNAPSHOT_TIMES:
+        got = []
+        for r in rows:
+            snaps = [x for x in r["snapshots"] if min(SNAPSHOT_TIMES, key=lambda t: abs(t - x[0])) == target]
+            if snaps:
+                if snaps[0][3] is not None:
+                    got.append(snaps[0][3])
+            elif target > r["sim_time_s"]:
+                got.append(r["nodes"])
+        out[f"{target:g}"] = [float(np.mean(got)) if got else None, len(got)]
+    return out
+
+
 def table(rows: list[dict], seeds=range(12)) -> list[dict]:
     """Per stiffness: mean DC at 6 and 3 mm, the paired change with its SE, the node histograms and changes. The
     last row of a (scale, h, seed) wins (a rerun replaces an interrupted one)."""
@@ -261,6 +279,7 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
                                "dc_by_nodes": {str(n): float(np.mean([r["dc"] for r in got if r["nodes"] == n]))
                                                for n in sorted({r["nodes"] for r in got})},
                                "unconverged": [r["seed"] for r in got if not r["converged"]],
+                               "nodes_over_the_drop": _nodes_over_the_drop(got),
                                "steps_mean": float(np.mean([r["steps"] for r in got])),
                                "cpu_s": float(sum(r["process_cpu_s"] for r in got)),
                                "max_cell_shear_deg_median": float(np.median([r["max_cell_shear_deg"] for r in got])),
