@@ -3,6 +3,7 @@ membrane locking? (session 13)"; docs/status.md issue 3.)
 
     PYTHONPATH=. python benchmarks/sim_lock15.py drape OUT.jsonl SCALE H SEED [SEED ...]  # one JSON line per drape
     PYTHONPATH=. python benchmarks/sim_lock15.py rings OUT.jsonl SCALE H SEED [SEED ...]  # fold counts per ring
+    PYTHONPATH=. python benchmarks/sim_lock15.py carry OUT.jsonl SCALE SEED [SEED ...]     # 3 mm drape relaxed on 6 mm
     PYTHONPATH=. python benchmarks/sim_lock15.py summary OUT.jsonl [OUT.json]              # the docs' table
     PYTHONPATH=. python benchmarks/sim_lock15.py rings_summary RINGS.jsonl [OUT.json]      # fold counts per ring
 
@@ -33,6 +34,11 @@ from a different set of modes; the node shift is the quantity the refinement iss
 traced every ~0.05 s of the drop (RING_TIMES), counting the folds on material rings just outside the clamp
 (9.5 / 10.5 cm, the clamp at 9 cm), half way (12 cm) and near the hem (14 cm: the bilinear stencil stays inside the 15 cm disc) with :func:`ring_folds`, beside the
 measured node count: whether the coarse grid loses folds at their roots first, or at the hem.
+
+``carry`` (added after the main run): session 9's static-or-dynamic test (benchmarks/sim_modes11.py relax) at another
+membrane stiffness: the 3 mm drape of SEED at stiffness x SCALE carried onto 6 mm (sim_modes11.transfer) and relaxed
+there with the same stiffness, on past the default stop to a 10x tighter tolerance (30000 steps): does the coarse
+grid hold the fine grid's node count (the mode exists on both grids, the selection is dynamic) or not (static)?
 
 The x 1 rows are rerun here (not taken from sim_clamp9_refinement.jsonl): same model, same per-drape protocol as the
 other stiffnesses; they are compared seed for seed with session 8's rows (a reproduction check).
@@ -170,6 +176,37 @@ def rings(out: str, scale: float, h: float, seed: int) -> dict:
     row = {"part": "rings", "c": C, "scale": scale, "h": h, "seed": seed, "steps": int(res.steps[0]),
            "converged": bool(res.converged[0]), "dc": dc, "nodes": nodes, "final_rings": final, "trace": tr.rows,
            "process_cpu_s": cpu, "wall_s": wall, "threads": 1}
+    append_row(out, row, echo=lambda r: {k: v for k, v in r.items() if k != "trace"})
+    return row
+
+
+def carry(out: str, scale: float, seed: int, src_h: float = 0.003, dst_h: float = 0.006) -> dict:
+    """The ``carry`` part of the module docstring, one JSON line."""
+    from sim.builder import build_drape_model
+    from sim.drape import DEFAULT_SPEED_TOL
+    from sim.solver import solve
+    from sim_modes11 import Tracer, transfer
+
+    p = lock_params(scale)
+    t0 = time.process_time()
+    src_model, src_init = build_drape_model([p], [seed], spacing=src_h)
+    src = solve(src_model, src_init, max_steps=step_budget(p, src_h), check_every=200, speed_tol=DEFAULT_SPEED_TOL)
+    src_dc, src_nodes = _measure_positions(src_model.grid, src.positions[0], p)
+    model, _ = build_drape_model([p], [seed], spacing=dst_h)
+    init = transfer(src_model.grid, src_model.rest[0], src.positions[0], model.grid, model.rest[0],
+                    model.clamp[:, 2] > 0.5)
+    start_dc, start_nodes = _measure_positions(model.grid, init, p)
+    tr = Tracer(int(round(400 * 0.006 / dst_h / 200)) * 200, DEFAULT_SPEED_TOL)
+    steps = int(round(30000 * 0.006 / dst_h))
+    res = solve(model, init, max_steps=steps, check_every=200, speed_tol=0.1 * DEFAULT_SPEED_TOL, callback=tr)
+    dc, nodes = _measure_positions(model.grid, res.positions[0], p)
+    row = {"part": "carry", "c": C, "scale": scale, "seed": seed, "src_h": src_h, "dst_h": dst_h,
+           "src_steps": int(src.steps[0]), "src_dc": src_dc, "src_nodes": src_nodes, "start_dc": start_dc,
+           "start_nodes": start_nodes, "default_stop": tr.default_stop.get(0), "steps": int(res.steps[0]),
+           "converged_tight": bool(res.converged[0]), "final_speed_m_s": float(res.speed[0]), "dc": dc,
+           "nodes": nodes, "dt_s": float(model.dt()[0]), "trace_columns": ["steps", "window_speed_m_s", "dc_percent",
+                                                                           "nodes", "z_min_m"],
+           "trace": tr.rows.get(0, []), "process_cpu_s": time.process_time() - t0, "threads": 1}
     append_row(out, row, echo=lambda r: {k: v for k, v in r.items() if k != "trace"})
     return row
 
@@ -425,6 +462,9 @@ if __name__ == "__main__":
     elif part == "rings":
         for s in rest[2:]:
             rings(path, float(rest[0]), float(rest[1]), int(s))
+    elif part == "carry":
+        for s in rest[1:]:
+            carry(path, float(rest[0]), int(s))
     elif part == "rings_summary":
         rings_summary(path, rest[0] if rest else None)
     elif part == "summary":
