@@ -69,7 +69,7 @@ def test_table_pairs_seeds_and_the_last_row_wins(lock15):
     def row(scale, h, seed, dc, nodes):
         return {"part": "drape", "scale": scale, "h": h, "seed": seed, "dc": dc, "nodes": nodes, "converged": True,
                 "steps": 1, "process_cpu_s": 1.0, "max_cell_shear_deg": 1.0, "max_axial_compression": -0.01,
-                "max_axial_stretch": 0.01}
+                "max_axial_stretch": 0.01, "sim_time_s": 0.5, "snapshots": [[0.098, 400, 50.0, 12], [0.3, 1200, 55.0, None]]}
 
     rows = [row(1.0, 0.006, 0, 60.0, 8), row(1.0, 0.003, 0, 99.0, 9), row(1.0, 0.003, 0, 62.0, 9),
             row(1.0, 0.006, 1, 61.0, 8), row(1.0, 0.003, 1, 61.0, 8), row(1.0, 0.006, 2, 70.0, 9)]
@@ -79,6 +79,11 @@ def test_table_pairs_seeds_and_the_last_row_wins(lock15):
     assert e["node_change_6_to_3mm"] == pytest.approx([0.5, 0.5]) and e["same_nodes"] == 1
     assert e["6mm"]["n"] == 3 and e["3mm"]["nodes"] == {"8": 1, "9": 1}
     assert lock15.verdict([e]).startswith("incomplete")
+    drop = e["6mm"]["nodes_over_the_drop"]
+    assert drop["0.1"] == [12.0, 3]  # the snapshot taken for 0.1 s
+    assert drop["0.2"] == [None, 0]  # none taken, not yet converged: left out
+    assert drop["0.3"] == [None, 0]  # an unmeasurable mesh: left out
+    assert drop["0.6"] == [pytest.approx(25 / 3), 3]  # converged at 0.5 s: the final counts 8, 8, 9
 
 
 def test_log_slope_reads_the_change_per_doubling(lock15):
