@@ -32,7 +32,8 @@ from a different set of modes; the node shift is the quantity the refinement iss
 
 ``rings`` (added after the main run, for the brief's other lead, the fold roots at the clamp circle): the same drape
 traced every ~0.05 s of the drop (RING_TIMES), counting the folds on material rings just outside the clamp
-(9.5 / 10.5 cm, the clamp at 9 cm), half way (12 cm) and near the hem (14 cm: the bilinear stencil stays inside the 15 cm disc) with :func:`ring_folds`, beside the
+(9.5 / 10.5 cm, the clamp at 9 cm), half way (12 cm) and near the hem (14 cm: the bilinear stencil stays inside the
+15 cm disc) with :func:`ring_folds`, beside the
 measured node count: whether the coarse grid loses folds at their roots first, or at the hem.
 
 ``carry`` (added after the main run): session 9's static-or-dynamic test (benchmarks/sim_modes11.py relax) at another
@@ -303,7 +304,8 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
     for scale in sorted({k[0] for k in by}):
         coarse = [by.get((scale, 0.006, s)) for s in seeds]
         fine = [by.get((scale, 0.003, s)) for s in seeds]
-        pairs = [(a, b) for a, b in zip(coarse, fine) if a and b and a.get("dc") is not None and b.get("dc") is not None]
+        pairs = [(a, b) for a, b in zip(coarse, fine)
+                 if a and b and a.get("dc") is not None and b.get("dc") is not None]
         entry = {"scale": scale, "stretch_stiffness": STRETCH * scale, "shear_stiffness": SHEAR * scale,
                  "seeds_paired": [a["seed"] for a, _ in pairs]}
         for name, col in (("6mm", coarse), ("3mm", fine)):
@@ -320,7 +322,8 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
                                "steps_mean": float(np.mean([r["steps"] for r in got])),
                                "cpu_s": float(sum(r["process_cpu_s"] for r in got)),
                                "max_cell_shear_deg_median": float(np.median([r["max_cell_shear_deg"] for r in got])),
-                               "max_axial_compression_median": float(np.median([r["max_axial_compression"] for r in got])),
+                               "max_axial_compression_median": float(np.median([r["max_axial_compression"]
+                                                                                for r in got])),
                                "max_axial_stretch_median": float(np.median([r["max_axial_stretch"] for r in got]))}
         if pairs:
             dd = np.array([b["dc"] - a["dc"] for a, b in pairs])
@@ -386,14 +389,16 @@ def _print_table(tab: list[dict], n_seeds: int) -> dict:
         ch, nc = e.get("change_6_to_3mm", [float("nan")] * 2), e.get("node_change_6_to_3mm", [float("nan")] * 2)
         hist = lambda x: " ".join(f"{k}:{v}" for k, v in x.get("nodes", {}).items())  # noqa: E731
         print(f"| {e['stretch_stiffness']:g} / {e['shear_stiffness']:g} | {a.get('dc_mean', float('nan')):.2f} "
-              f"({a.get('n', 0)}) | {b.get('dc_mean', float('nan')):.2f} ({b.get('n', 0)}) | {ch[0]:+.2f} +- {ch[1]:.2f} "
+              f"({a.get('n', 0)}) | {b.get('dc_mean', float('nan')):.2f} ({b.get('n', 0)}) | "
+              f"{ch[0]:+.2f} +- {ch[1]:.2f} "
               f"| {hist(a)} | {hist(b)} | {nc[0]:+.2f} +- {nc[1]:.2f} | {e.get('same_nodes', '-')}/"
               f"{len(e['seeds_paired'])} |")
     v = verdict(tab, n_seeds)
     print(v)
     slopes = {}
     if all("change_6_to_3mm" in e for e in tab) and len(tab) > 2:
-        slopes = {"dc_change_per_doubling": log_slope(tab), "node_change_per_doubling": log_slope(tab, "node_change_6_to_3mm")}
+        slopes = {"dc_change_per_doubling": log_slope(tab),
+                  "node_change_per_doubling": log_slope(tab, "node_change_6_to_3mm")}
         print("per doubling of the stiffness: DC change {:+.2f} +- {:.2f} points, node change {:+.2f} +- {:.2f}".format(
             *slopes["dc_change_per_doubling"], *slopes["node_change_per_doubling"]))
     return {"table": tab, "verdict": v, **slopes}
@@ -415,8 +420,8 @@ def _ring_snapshot(row: dict, t: float | None) -> dict | None:
 
 def rings_table(rows: list[dict]) -> list[dict]:
     """Per (stiffness, grid) and RING_TIMES: the mean over seeds of the fold count on each ring and of the measured
-    nodes (over the seeds with a snapshot then), and the mean of (ring count - hem ring count) on the rings outside the clamp (negative: fewer folds at
-    the root than at the hem). A drape that has converged keeps its final counts."""
+    nodes (over the seeds with a snapshot then), and the mean of (ring count - hem ring count) on the rings outside
+    the clamp (negative: fewer folds at the root than at the hem). A drape that has converged keeps its final counts."""
     out = []
     hem = f"{RING_RADII[-1] * 100:g}cm"
     for key in sorted({(r["scale"], r["h"]) for r in rows if r.get("part") == "rings"}):
@@ -444,14 +449,16 @@ def rings_summary(path: str, out: str | None = None) -> None:
     """Print the ring table (and write it to ``out`` as JSON)."""
     tab = rings_table([json.loads(x) for x in open(path)])
     rings = [f"{r * 100:g}cm" for r in RING_RADII]
-    print("| stiffness | h | t (s) | " + " | ".join(rings) + " | nodes | " + " | ".join(f"{r} - hem" for r in rings[:2]) + " |")
+    print("| stiffness | h | t (s) | " + " | ".join(rings) + " | nodes | "
+          + " | ".join(f"{r} - hem" for r in rings[:2]) + " |")
     for e in tab:
         t = "final" if e["t_s"] is None else f"{e['t_s']:.2f}"
         print(f"| x {e['scale']:g} | {e['h'] * 1e3:g} | {t} | " + " | ".join(f"{e[r]:.2f}" for r in rings)
               + f" | {e['nodes']:.2f} | " + " | ".join(f"{e[r + '-hem']:+.2f}" for r in rings[:2]) + " |")
     if out:
         json.dump({"what": "fold counts on material rings over the drop (benchmarks/sim_lock15.py rings)",
-                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, "table": tab}, open(out, "w"), indent=1)
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "rows": path, "table": tab},
+                  open(out, "w"), indent=1)
 
 
 if __name__ == "__main__":

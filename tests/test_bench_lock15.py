@@ -46,7 +46,8 @@ def test_axial_strain_of_a_stretched_and_a_compressed_grid(lock15, model):
 @pytest.mark.parametrize("m", [7, 9, 11, 14])
 def test_ring_folds_counts_the_waves_of_a_fold_field(lock15, model, m):
     """z = -A cos(m phi) ramped outside the clamp: m folds on every ring, harmonic m the strongest; a 6 mm
-    cell-scale ripple (harmonic 40, beyond the counter's band) and the ring passing the clamp's staircase do not add folds."""
+    cell-scale ripple (harmonic 40, beyond the counter's band) and the ring passing the clamp's staircase do not add
+    folds."""
     x = model.rest[0].copy()
     r, phi = np.hypot(x[:, 0], x[:, 1]), np.arctan2(x[:, 1], x[:, 0])
     ramp = np.clip(r - 0.09, 0.0, None) / 0.06
@@ -69,7 +70,8 @@ def test_table_pairs_seeds_and_the_last_row_wins(lock15):
     def row(scale, h, seed, dc, nodes):
         return {"part": "drape", "scale": scale, "h": h, "seed": seed, "dc": dc, "nodes": nodes, "converged": True,
                 "steps": 1, "process_cpu_s": 1.0, "max_cell_shear_deg": 1.0, "max_axial_compression": -0.01,
-                "max_axial_stretch": 0.01, "sim_time_s": 0.5, "snapshots": [[0.098, 400, 50.0, 12], [0.3, 1200, 55.0, None]]}
+                "max_axial_stretch": 0.01, "sim_time_s": 0.5,
+                "snapshots": [[0.098, 400, 50.0, 12], [0.3, 1200, 55.0, None]]}
 
     rows = [row(1.0, 0.006, 0, 60.0, 8), row(1.0, 0.003, 0, 99.0, 9), row(1.0, 0.003, 0, 62.0, 9),
             row(1.0, 0.006, 1, 61.0, 8), row(1.0, 0.003, 1, 61.0, 8), row(1.0, 0.006, 2, 70.0, 9)]
