@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -218,6 +219,12 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
     # captures the hanging part (z < -5 mm) stays outside 0.0897 m of the axis (pedestal radius 0.09 m);
     # a mesh off the axis by d puts hanging cloth at about R_pedestal - d.
     hanging = used[used[:, 2] < z_plane - 0.005]
+    if not len(hanging):
+        # a flat sheet (or one sagging a few mm) is not a drape: measure refused it, but fit added its hem
+        # curtain and fitted it (DC 100 %) as if it were one
+        raise InputError(f"{name}: no cloth hangs more than 5 mm below the pedestal top (lowest point "
+                         f"z = {1000 * float(used[:, 2].min()):.1f} mm); a drape hangs down from the pedestal "
+                         f"(pedestal frame: top at z = 0, z up)")
     if len(hanging):
         r_hang = np.hypot(hanging[:, 0], hanging[:, 1])
         if float(r_hang.min()) < meta.pedestal_radius_m - AXIS_TOLERANCE_M:
@@ -273,6 +280,10 @@ def mesh_from_arrays(vertices, faces) -> trimesh.Trimesh:
 def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool = True) -> SampleSet:
     """Read the shared ``fabric_NN.npz`` format (all captures of one fabric; see ../shared/data/README.md)."""
     path = Path(path)
+    if path.is_file() and not zipfile.is_zipfile(path):
+        # else numpy tries it as a pickle and advises loading it "unsafely" with allow_pickle=True
+        raise InputError(f"{path} is not an npz file (an npz is a zip archive of arrays; this one is truncated or "
+                         f"another kind of file)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in ("vertices", "faces", "v_start", "f_start", "names")}

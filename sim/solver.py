@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 
@@ -129,6 +130,37 @@ def quiet_warp() -> None:
         wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.19
     else:
         wp.config.quiet = True
+    _init_without_cuda_notice(wp)
+
+
+# printed by Warp's C library straight to file descriptor 2 by every start on a machine without an NVIDIA driver
+_NO_CUDA_NOTICE = b"Could not find or load the NVIDIA CUDA driver"
+
+
+def _init_without_cuda_notice(wp) -> None:
+    """``wp.init()`` with Warp's no-CUDA-driver line dropped from stderr (the rest passes through).
+
+    The line came with every command on a CPU machine, so a bad input's ``error: ...`` was two lines, not the
+    one line of DESIGN §5, and a ``--device cpu`` run does not need it; ``--device cuda`` without a GPU still
+    says so in its own error. ``wp.init()`` is a no-op once Warp is up, so this costs nothing after the first call.
+    """
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        kept = [line for line in captured.read().splitlines(keepends=True) if _NO_CUDA_NOTICE not in line]
+    if kept:
+        sys.stderr.write(b"".join(kept).decode(errors="replace"))
+        sys.stderr.flush()
 
 
 def load_kernels(device: str) -> float:

@@ -8,6 +8,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 from scanner_io.atomic import json_default
@@ -62,25 +63,70 @@ def json_text(result) -> str:
     return json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=json_default))), indent=2)
 
 
+def check_output_file(out: str | None, flag: str = "--json") -> None:
+    """Refuse, before any work, an output file that could not be written: an existing folder, a folder that
+    does not exist, or one that takes no new file (read-only, no permission). A fit or a discovery takes
+    a minute; finding this only when the result is written threw that minute away. ``-`` (stdout) and
+    ``None`` (not asked for) pass."""
+    if out is None or out == "-":
+        return
+    path = Path(out)
+    if path.is_dir():
+        raise InputError(f"{flag} {out} is a folder; give a file name")
+    folder = path.parent
+    if not folder.is_dir():
+        raise InputError(f"cannot write {out}: folder {folder} does not exist")
+    try:  # a probe file, not os.access: as root, access() says yes to folders that refuse every write
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None
+
+
+def check_output_folder(folder: str | None, flag: str) -> None:
+    """Refuse, before any work, an output folder that could not be made or would take no new file: the
+    nearest part of its path that exists must be a folder that takes a file. Nothing is created here."""
+    if folder is None:
+        return
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{flag} {folder} is a file, not a folder")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"cannot make {flag} folder {folder}: {existing} is a file")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"cannot write {flag} folder {folder}: {exc.strerror or exc}") from None
+
+
 def write_json(result, out: str) -> None:
-    """Write ``result`` to ``out`` (``-`` is stdout) atomically: a reader never sees half a file."""
+    """Write ``result`` to ``out`` (``-`` is stdout) atomically: a reader never sees half a file, and a
+    failed write leaves no temporary file behind."""
+    from scanner_io.atomic import atomic_write_text
+
     text = json_text(result)
     if out == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()
         return
-    path = Path(out)
-    if path.parent and not path.parent.exists():
-        raise InputError(f"cannot write {out}: folder {path.parent} does not exist")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text + "\n")
-    os.replace(tmp, path)
+    check_output_file(out)
+    try:
+        atomic_write_text(Path(out), text + "\n")
+    except OSError as exc:
+        raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_output_file(getattr(args, "json", None))  # before the work, not after it
         result = args._run(args)
         out = getattr(args, "json", None)
         if out is not None and result is not None:

@@ -82,6 +82,23 @@ class StoredDrape:
     levels: list[dict]
 
 
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def _check_sqlite_header(path: Path) -> None:
+    """InputError unless ``path`` starts like an SQLite file. SQLite takes an empty file for an empty
+    database and the schema statements below then wrote into it: ``fit --db`` or ``db info`` given an empty
+    file of the user's turned it into a database."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(len(SQLITE_HEADER))
+    except OSError as exc:
+        raise InputError(f"cannot read expert database {path}: {exc.strerror or exc}") from None
+    if head != SQLITE_HEADER:
+        what = "an empty file" if not head else "not an SQLite file"
+        raise InputError(f"{path} is not an expert database ({what}); build one with 'workbench db build'")
+
+
 class ExpertDatabase:
     """A SQLite file of stored simulations. Use as a context manager, or call :meth:`close`."""
 
@@ -89,6 +106,8 @@ class ExpertDatabase:
         self.path = Path(path)
         if not create and not self.path.is_file():
             raise InputError(f"expert database {self.path} does not exist; build it with 'workbench db build'")
+        if not create:
+            _check_sqlite_header(self.path)
         try:
             # a generous lock timeout, and the schema statements committed at once: an uncommitted INSERT kept
             # a write lock on the file for as long as the connection lived, so a second `workbench fit`

@@ -57,6 +57,8 @@ class BodyMeasurements:
             key = key.strip()
             if not sep or key not in {f.name for f in dataclasses.fields(cls)}:
                 raise BodyError(f"body measurement '{item}': use height=M,bust=M,waist=M,hip=M (metres)")
+            if key in values:
+                raise BodyError(f"body measurement '{key}' is given twice")
             try:
                 values[key] = float(value)
             except ValueError:

@@ -62,6 +62,8 @@ def write_suite_json(suite: str, result: dict, path: str) -> None:
 def run(args):
     from scanner_io.errors import InputError
 
+    if args.device != "cpu" and not args.device.startswith("cuda"):
+        raise InputError(f"--device {args.device}: use cpu or cuda")
     available = _available()
     suites = available if args.suite == "all" else [args.suite]
     if args.suite != "all" and args.suite not in available:

@@ -103,6 +103,8 @@ def _run(args):
                          "or measure JSON)")
     if args.seeds < 1:
         raise InputError("--seeds must be at least 1")
+    if args.max_captures < 0:
+        raise InputError(f"--max-captures must be 0 (all) or more, got {args.max_captures}")
     if not (0.004 <= args.spacing <= 0.02):
         raise InputError(f"--spacing {args.spacing} m is outside 0.004-0.02 m")
     if args.bending_length is not None and not (math.isfinite(args.bending_length) and 0.003 <= args.bending_length <= 0.1):
@@ -111,6 +113,9 @@ def _run(args):
         report = Path(args.report)
         if report.exists() and not report.is_dir():
             raise InputError(f"--report {report} exists and is not a folder")
+        from workbench.cli import check_output_folder
+
+        check_output_folder(args.report, "--report")
     c, source = args.bending_length, "--bending-length" if args.bending_length else None
     if args.base_fit:
         c, source = _base_from_fit(Path(args.base_fit)), f"workbench fit ({args.base_fit})"

@@ -139,6 +139,17 @@ def _run(args, solve_callback=None, on_evaluation=None):
     density = _positive(args.density, "--density") or _density_known(path)
     if not (math.isfinite(args.shadow_weight) and args.shadow_weight >= 0):
         raise InputError(f"--shadow-weight must be a number >= 0, got {args.shadow_weight}")
+    if not (math.isfinite(args.mean_weight) and args.mean_weight >= 0):
+        raise InputError(f"--mean-weight must be a number >= 0, got {args.mean_weight}")
+    if args.axis_deg is not None and not math.isfinite(args.axis_deg):
+        raise InputError(f"--axis-deg must be a finite angle in degrees, got {args.axis_deg}")
+    if args.max_simulations < 1:
+        raise InputError(f"--max-simulations must be at least 1, got {args.max_simulations}")
+    if args.max_captures < 0:
+        raise InputError(f"--max-captures must be 0 (all) or more, got {args.max_captures}")
+    from workbench.cli import check_output_file
+
+    check_output_file(args.export, "--export")
     if not (math.isfinite(args.refine_below) and args.refine_below >= 0):
         raise InputError(f"--refine-below must be a number >= 0, got {args.refine_below}")
     if args.fine_spacing is not None and not (math.isfinite(args.fine_spacing) and 0.002 <= args.fine_spacing <= 0.02):

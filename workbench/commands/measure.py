@@ -7,6 +7,7 @@ meta.json), a shared ``fabric_NN.npz`` or a processed scan folder. The JSON has 
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from pathlib import Path
@@ -48,8 +49,12 @@ def run(args):
     if args.order is not None and not 0 <= args.order <= 60:
         raise InputError(f"--order must be between 0 and 60, got {args.order}")
     smoothing = DEFAULT_SMOOTHING if args.smoothing is None else args.smoothing
-    if smoothing < 0:
-        raise InputError(f"--smoothing must be >= 0, got {smoothing}")
+    if not (math.isfinite(smoothing) and smoothing >= 0):
+        raise InputError(f"--smoothing must be a finite number >= 0, got {smoothing}")
+    from workbench.cli import check_output_file, check_output_folder
+
+    check_output_file(args.surface, "--surface")
+    check_output_folder(args.report, "--report")
     sample_set = load_sample_set(args.input)
     if args.surface and len(sample_set) != 1:
         raise InputError(f"--surface needs a single-capture INPUT ({args.input} has {len(sample_set)}); "

@@ -16,6 +16,7 @@ disconnect, camera): the finished levels are kept and ``--resume`` continues the
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -118,8 +119,12 @@ def run(args):
     elif args.port:
         raise InputError("--port is only used with --rig serial")
     specs = cam_mod.parse_camera_specs(args.camera or "virtual")
-    if args.scale <= 0 or args.scale > 1:
+    if not 0 < args.scale <= 1:  # written so that NaN fails too
         raise InputError(f"--scale must be in (0, 1], got {args.scale}")
+    for flag, value in (("--exposure", args.exposure), ("--density", args.density), ("--timeout", args.timeout)):
+        # 0 used to pass as "not given", and a negative or NaN density went into scan.json and the catalogue
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{flag} must be a positive number, got {value}")
     levels_z = _levels_z(args.levels_z)
     if args.levels is not None and levels_z is not None:
         raise InputError("give --levels or --levels-z, not both")
@@ -127,6 +132,9 @@ def run(args):
         raise InputError("give --level-plan hem or --levels-z, not both (explicit heights are a fixed plan)")
 
     runner_mod.check_out_folder(out, args.resume)     # before anything slow (mesh, cameras, frame)
+    from workbench.cli import check_output_folder
+
+    check_output_folder(str(out), "--out")
     previous = sf.read_scan_json(out) if args.resume else None
     if previous is not None and args.level_plan and args.level_plan != previous.get("level_plan", "rig"):
         raise InputError(f"--resume: the scan in {out} uses the {previous.get('level_plan', 'rig')} level plan; "

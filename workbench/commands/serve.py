@@ -53,6 +53,8 @@ def run(args):
     from workbench.app.server import serve  # noqa: PLC0415 - viser is only imported for this command
     from workbench.controller import Controller  # noqa: PLC0415
 
+    if not 0 < args.scale <= 1:  # as workbench scan: 0 or NaN served a workbench whose every scan failed
+        raise InputError(f"--scale must be in (0, 1], got {args.scale}")
     if args.rig == "serial" and not args.frame_port:
         raise InputError("--rig serial needs --frame-port PATH_OR_URL (the frame's serial port)")
     data = args.data or ([ASSETS] if ASSETS.is_dir() else [])

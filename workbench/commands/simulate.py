@@ -62,6 +62,9 @@ def run(args):
     from sim.params import DEFAULT_DENSITY, ClothParams
     from sim.solver import InstabilityError
 
+    for flag, value in (("--sample-diameter", args.sample_diameter), ("--pedestal-diameter", args.pedestal_diameter)):
+        if math.isfinite(value) and value > 2.0:  # else the grid check reports "more than 16 million nodes"
+            raise InputError(f"{flag} {value:g} m: give diameters in metres (a Cusick sample is 0.30 m)")
     common = dict(bending_ratio=_positive(args.anisotropy, "--anisotropy"), bending_axis_deg=args.axis_deg,
                   sample_diameter=_positive(args.sample_diameter, "--sample-diameter"),
                   pedestal_diameter=_positive(args.pedestal_diameter, "--pedestal-diameter"),
@@ -80,6 +83,12 @@ def run(args):
     params.validate()
     if args.out and not args.out.lower().endswith((".obj", ".ply", ".stl", ".glb")):
         raise InputError(f"--out {args.out}: use a .obj, .ply, .stl or .glb file name")
+    from workbench.cli import check_output_file
+
+    check_output_file(args.out, "--out")  # before the simulation, not after it
+    if args.max_steps is not None and args.max_steps < 1:
+        # 0 used to mean the default budget (``or``) and a negative budget ran no step at all
+        raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
     device = args.device
     if device.startswith("cuda"):
         import warp as wp
@@ -118,4 +127,7 @@ def _write_mesh(mesh, out: str) -> None:
     path = Path(out)
     if not path.parent.exists():
         raise InputError(f"cannot write {out}: folder {path.parent} does not exist")
-    atomic_write(path, lambda tmp: mesh.export(str(tmp), file_type=path.suffix[1:].lower()))
+    try:
+        atomic_write(path, lambda tmp: mesh.export(str(tmp), file_type=path.suffix[1:].lower()))
+    except OSError as exc:
+        raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None

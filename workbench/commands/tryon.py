@@ -60,8 +60,9 @@ def run(args):
     out = Path(args.out)
     if out.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"--out {args.out}: use a .glb, .ply, .obj or .stl file name")
-    if not out.parent.exists():
-        raise InputError(f"cannot write {args.out}: folder {out.parent} does not exist")
+    from workbench.cli import check_output_file
+
+    check_output_file(args.out, "--out")  # a missing or read-only folder, or a folder named like a file
     params = load_cloth_params(args.params)
     try:
         body = BodyMeasurements.parse(args.body)

@@ -1,0 +1,146 @@
+"""Bad inputs found by the session-13 audit of the command line (docs/audit_session13.md).
+
+DESIGN §5: bad input exits 2 with ONE ``error: ...`` line on stderr and no traceback, and nothing half-written
+is left behind. Each test here failed before its fix (exit 1 "internal failure", exit 0 on a nonsense number,
+a user's file rewritten, or a second stderr line). Outputs that cannot be written are refused before the work.
+Most run ``workbench.cli.main`` in-process (fast); the stderr-line tests run a real subprocess, because
+Warp's no-CUDA notice is written by its C library straight to file descriptor 2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from tests.conftest import REPO, run_cli
+from workbench.cli import main
+
+DEMO = str(REPO / "assets" / "demo_drape.ply")
+
+
+def _refused(capsys, argv: list[str]) -> str:
+    """Run the CLI in-process; assert exit 2 and a single ``error:`` line on stderr; return that line."""
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2, err
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture
+def folder_json(tmp_path):
+    """An existing folder named like a JSON file."""
+    path = tmp_path / "result.json"
+    path.mkdir()
+    return path
+
+
+def test_json_into_a_folder_is_refused_and_leaves_no_temporary(capsys, folder_json):
+    line = _refused(capsys, ["measure", DEMO, "--json", str(folder_json)])
+    assert "is a folder" in line
+    assert [p.name for p in folder_json.parent.iterdir()] == ["result.json"]  # no .result.json.tmpNNN beside it
+
+
+def test_json_under_a_file_is_refused(capsys, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    line = _refused(capsys, ["measure", DEMO, "--json", str(afile / "out.json")])
+    assert "cannot write" in line
+
+
+def test_unwritable_outputs_are_refused_before_the_fit(capsys, folder_json):
+    # refused before the captures are measured: no "fit: measured" progress line, one error line
+    for argv in (["fit", DEMO, "--json", str(folder_json)],
+                 ["fit", DEMO, "--json", "-", "--export", str(folder_json)]):
+        assert "is a folder" in _refused(capsys, argv)
+
+
+def test_unwritable_mesh_outputs_are_refused_before_the_simulation(capsys, folder_json, tmp_path):
+    mesh_dir = tmp_path / "drape.ply"
+    mesh_dir.mkdir()
+    assert "is a folder" in _refused(capsys, ["simulate", "--bending-length", "0.03", "--out", str(mesh_dir),
+                                              "--json", "-"])
+    fit_export = tmp_path / "params.json"
+    fit_export.write_text("{}")
+    assert "is a folder" in _refused(capsys, ["tryon", "--params", str(fit_export), "--out", str(mesh_dir)])
+    assert "is a folder" in _refused(capsys, ["measure", DEMO, "--surface", str(mesh_dir), "--json", "-"])
+
+
+def test_report_under_a_file_is_refused(capsys, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert "is a file" in _refused(capsys, ["measure", DEMO, "--report", str(afile / "rep"), "--json", "-"])
+    assert "is a file" in _refused(capsys, ["scan", "--out", str(afile / "scan"), "--levels", "2"])
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "--bending-length", "0.03", "--max-steps", "0", "--json", "-"], "--max-steps"),
+    (["simulate", "--bending-length", "0.03", "--max-steps", "-5", "--json", "-"], "--max-steps"),
+    (["simulate", "--bending-length", "0.03", "--sample-diameter", "300", "--pedestal-diameter", "180",
+      "--json", "-"], "metres"),
+    (["measure", DEMO, "--smoothing", "nan", "--json", "-"], "--smoothing"),
+    (["measure", DEMO, "--smoothing", "inf", "--json", "-"], "--smoothing"),
+    (["fit", DEMO, "--mean-weight", "-1", "--json", "-"], "--mean-weight"),
+    (["fit", DEMO, "--mean-weight", "nan", "--json", "-"], "--mean-weight"),
+    (["fit", DEMO, "--axis-deg", "nan", "--json", "-"], "--axis-deg"),
+    (["fit", DEMO, "--max-simulations", "0", "--json", "-"], "--max-simulations"),
+    (["fit", DEMO, "--max-captures", "-1", "--json", "-"], "--max-captures"),
+    (["discover", DEMO, "--max-captures", "-1", "--json", "-"], "--max-captures"),
+    (["scan", "--out", "never-made", "--scale", "nan"], "--scale"),
+    (["scan", "--out", "never-made", "--exposure", "0"], "--exposure"),
+    (["scan", "--out", "never-made", "--density", "0"], "--density"),
+    (["scan", "--out", "never-made", "--density", "nan"], "--density"),
+    (["scan", "--out", "never-made", "--timeout", "-1"], "--timeout"),
+    (["serve", "--scale", "0", "--port", "18765"], "--scale"),
+    (["bench", "sim", "--quick", "--device", "gpu", "--json", "-"], "--device"),
+    (["tryon", "--params", "none.json", "--out", "t.glb", "--body", "bust=0.9,bust=1.0"], "twice"),
+])
+def test_bad_numbers_are_refused(capsys, tmp_path, monkeypatch, argv, words):
+    monkeypatch.chdir(tmp_path)  # relative outputs (never-made, t.glb) land in the test's folder
+    if argv[0] == "tryon":
+        (tmp_path / "none.json").write_text('{"bending_rigidity": 3e-5, "areal_density": 0.2}')
+    assert words in _refused(capsys, argv)
+    assert not (tmp_path / "never-made").exists()
+
+
+def test_an_empty_file_is_not_taken_for_an_expert_database(capsys, tmp_path):
+    empty = tmp_path / "empty.sqlite"
+    empty.write_bytes(b"")
+    assert "empty file" in _refused(capsys, ["db", "info", str(empty)])
+    assert "empty file" in _refused(capsys, ["fit", DEMO, "--db", str(empty), "--json", "-"])
+    assert empty.read_bytes() == b""  # SQLite used to write its schema into it
+
+
+def _flat_disc(path):
+    disc = trimesh.creation.cylinder(radius=0.15, height=1e-3, sections=96)
+    top = disc.faces[np.all(disc.vertices[disc.faces][:, :, 2] > 0, axis=1)]
+    flat = trimesh.Trimesh(disc.vertices, top, process=True)
+    flat.remove_unreferenced_vertices()
+    flat.vertices[:, 2] = 0.0
+    flat.export(path)
+    return str(path)
+
+
+def test_a_flat_sheet_is_not_fitted(capsys, tmp_path):
+    flat = _flat_disc(tmp_path / "flat.ply")
+    for command in ("measure", "fit", "discover"):
+        assert "no cloth hangs" in _refused(capsys, [command, flat, "--json", "-"])
+
+
+def test_an_error_after_warp_started_is_one_line():
+    # simulate starts Warp first: on a machine without an NVIDIA driver, its C library's no-CUDA notice
+    # was a second stderr line before every error (and on a GPU machine there is no notice to drop)
+    proc = run_cli("simulate", "--bending-length", "0.03", "--max-steps", "0", "--json", "-", timeout=120)
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: --max-steps"), proc.stderr
+
+
+def test_a_file_that_is_no_npz_gets_no_advice_to_unpickle_it(capsys, tmp_path):
+    fake = tmp_path / "fabric_99.npz"
+    fake.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))  # a picture renamed .npz
+    line = _refused(capsys, ["measure", str(fake), "--json", "-"])
+    assert "is not an npz file" in line and "pickle" not in line
