@@ -1,7 +1,8 @@
 """Session-13 audit of ``workbench serve`` (docs/audit_session13.md): start it on a free port in the background,
 check that it answers HTTP, then stop it with SIGINT (and a second start with SIGTERM) and record how it went:
 exit code, seconds to exit, stderr's last lines, whether the port is free again and whether a child process
-outlived it.
+outlived it. Then Ctrl-C a small ``workbench scan`` mid-way and resume it. (Started from Python, not with a
+shell's ``&``: a non-interactive shell starts background jobs with SIGINT ignored, so Ctrl-C never arrives.)
 
     PYTHONPATH=$PWD python benchmarks/audit_serve13.py --out benchmarks/results/audit_session13_serve.json
 """
@@ -81,14 +82,43 @@ def one_run(sig: signal.Signals, work: Path, timeout: float = 90) -> dict:
             "load_avg": os.getloadavg()[0]}
 
 
+def scan_interrupt(work: Path, after_s: float = 9.0) -> dict:
+    """Ctrl-C (SIGINT) a small virtual-rig scan mid-way, then ``--resume`` it: exit codes, the last stderr
+    lines, the scan.json status between, and whether the resumed scan finishes processed."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "WORKBENCH_CATALOGUE": str(work / "catalogue.sqlite")}
+    out = work / "scan_int"
+    argv = [sys.executable, "-m", "workbench", "scan", "--out", str(out), "--levels", "6", "--scale", "0.25"]
+    proc = subprocess.Popen(["nice", "-n", "5", *argv], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(after_s)
+    t_sig = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    exit_s = time.perf_counter() - t_sig
+    record = json.loads((out / "scan.json").read_text()) if (out / "scan.json").is_file() else {}
+    levels = [lv.get("status") for lv in record.get("levels", [])]
+    resumed = subprocess.run(["nice", "-n", "5", *argv[:6], "--resume", "--json", "-"], env=env,
+                             capture_output=True, text=True, timeout=300)
+    try:
+        status = json.loads(resumed.stdout).get("status")
+    except ValueError:
+        status = None
+    return {"interrupt_rc": proc.returncode, "exit_s_after_signal": round(exit_s, 2),
+            "interrupt_traceback": "Traceback" in err, "interrupt_stderr_tail": err.splitlines()[-3:],
+            "status_after_interrupt": record.get("status"), "levels_after_interrupt": levels,
+            "resume_rc": resumed.returncode, "resume_status": status,
+            "resume_stderr_tail": resumed.stderr.splitlines()[-2:], "load_avg": os.getloadavg()[0]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "audit_session13_serve.json"))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="audit_serve13_") as tmp:
         runs = [one_run(signal.SIGINT, Path(tmp)), one_run(signal.SIGTERM, Path(tmp))]
-    Path(args.out).write_text(json.dumps({"runs": runs}, indent=2) + "\n")
-    print(json.dumps(runs, indent=2))
+        scan = scan_interrupt(Path(tmp))
+    Path(args.out).write_text(json.dumps({"serve": runs, "scan_interrupt": scan}, indent=2) + "\n")
+    print(json.dumps({"serve": runs, "scan_interrupt": scan}, indent=2))
 
 
 if __name__ == "__main__":

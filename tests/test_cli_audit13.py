@@ -144,3 +144,13 @@ def test_a_file_that_is_no_npz_gets_no_advice_to_unpickle_it(capsys, tmp_path):
     fake.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))  # a picture renamed .npz
     line = _refused(capsys, ["measure", str(fake), "--json", "-"])
     assert "is not an npz file" in line and "pickle" not in line
+
+
+def test_tryon_says_when_it_stopped_unsettled(capsys, tmp_path):
+    params = tmp_path / "params.json"
+    params.write_text('{"bending_rigidity": 3e-5, "areal_density": 0.2}')
+    out = tmp_path / "t.glb"
+    assert main(["tryon", "--params", str(params), "--out", str(out), "--max-steps", "20"]) == 0
+    err = capsys.readouterr().err
+    assert "not settled within 20 steps" in err  # the JSON's "converged": false was its only trace
+    assert out.is_file()

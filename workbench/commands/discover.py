@@ -88,7 +88,10 @@ def _base_from_fit(path: Path) -> float:
 def run(args):
     import contextlib
 
+    from sim.solver import quiet_warp
+
     with contextlib.redirect_stdout(sys.stderr):  # Warp logs to stdout, where '--json -' writes
+        quiet_warp()  # else its start-up banner (5 lines) and no-CUDA notice opened every discovery's stderr
         return _run(args)
 
 

@@ -119,7 +119,10 @@ def run(args, solve_callback=None, on_evaluation=None):
     import contextlib
 
     # Warp logs to stdout, where '--json -' writes the result: send the logs to stderr
+    from sim.solver import quiet_warp
+
     with contextlib.redirect_stdout(sys.stderr):
+        quiet_warp()  # Warp's start-up banner and no-CUDA notice, before anything starts it
         return _run(args, solve_callback, on_evaluation)
 
 

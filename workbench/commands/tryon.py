@@ -7,6 +7,7 @@ writes the settled garment and the body (GLB: two meshes; PLY/OBJ/STL: one mesh,
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from scanner_io.errors import InputError
@@ -91,6 +92,11 @@ def run(args):
         raise InputError(str(exc)) from None
     write_scene(result, str(out))
     summary = result.summary()
+    if not summary.get("converged", True):
+        # exit 0 (the garment was written), but say so: the JSON's "converged": false alone was easy to miss
+        sys.stderr.write(f"tryon: warning: not settled within {max_steps} steps per stage (final speed "
+                         f"{summary.get('final_speed_m_s', float('nan')):.2g} m/s); {out} is not an equilibrium, "
+                         f"raise --max-steps\n")
     summary["out"] = str(out)
     summary["params_file"] = str(args.params)
     return summary if args.json is not None else None
