@@ -39,6 +39,8 @@ def make_fixtures(work: Path, scan: Path | None) -> dict:
 
     fx = work / "fixtures"
     fx.mkdir(parents=True, exist_ok=True)
+    for made in ("no_dir", "no_dir_scan"):  # folders that must not exist (an earlier run's scan made one)
+        shutil.rmtree(work / made, ignore_errors=True)
     f = {}
     f["png"] = fx / "picture.png"
     cv2.imwrite(str(f["png"]), np.zeros((8, 8), np.uint8))
@@ -408,7 +410,7 @@ def bad_cases(f: dict, work: Path) -> list[tuple]:
     c.append(("scan/out-readonly", ["scan", "--out", str(Path(f["ro"]) / "s"), "--levels", "2", "--scale", "0.1"]))
     c.append(("scan/out-is-file", ["scan", "--out", f["png"], "--levels", "2", "--scale", "0.1"]))
     c.append(("scan/out-existing-scan", ["scan", "--out", str(work / "scan"), "--levels", "2", "--scale", "0.1"]))
-    c.append(("scan/out-missing-parent", ["scan", "--out", str(work / "no_dir" / "deeper" / "s"), "--levels", "2",
+    c.append(("scan/out-missing-parent", ["scan", "--out", str(work / "no_dir_scan" / "deeper" / "s"), "--levels", "2",
                                           "--scale", "0.1", "--no-process"]))
     for key in ("png", "empty_ply", "trunc_ply", "off_pedestal", "nan_mesh"):
         c.append((f"scan/drape-mesh-{key}", ["scan", "--out", str(work / f"s_{key}"), "--drape-mesh", f[key],

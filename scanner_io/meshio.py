@@ -165,6 +165,7 @@ def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = Tr
         loaded.merge_vertices(merge_tex=True, merge_norm=True)
     if check:
         check_drape_mesh(loaded, meta or SampleMeta(), name=str(path))
+        check_drape_hangs(loaded, name=str(path))
     return loaded
 
 
@@ -219,12 +220,6 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
     # captures the hanging part (z < -5 mm) stays outside 0.0897 m of the axis (pedestal radius 0.09 m);
     # a mesh off the axis by d puts hanging cloth at about R_pedestal - d.
     hanging = used[used[:, 2] < z_plane - 0.005]
-    if not len(hanging):
-        # a flat sheet (or one sagging a few mm) is not a drape: measure refused it, but fit added its hem
-        # curtain and fitted it (DC 100 %) as if it were one
-        raise InputError(f"{name}: no cloth hangs more than 5 mm below the pedestal top (lowest point "
-                         f"z = {1000 * float(used[:, 2].min()):.1f} mm); a drape hangs down from the pedestal "
-                         f"(pedestal frame: top at z = 0, z up)")
     if len(hanging):
         r_hang = np.hypot(hanging[:, 0], hanging[:, 1])
         if float(r_hang.min()) < meta.pedestal_radius_m - AXIS_TOLERANCE_M:
@@ -234,6 +229,24 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
                              f"(x = y = 0): its pedestal centre looks like ({1000 * cx:.1f}, {1000 * cy:.1f}) mm; "
                              f"translate the mesh by ({-cx:.4f}, {-cy:.4f}, 0) m")
     _check_topology(f, len(v), name)
+
+
+HANG_MIN_M = 0.005  # a measured drape hangs centimetres; a file whose cloth hangs less is not a drape
+
+
+def check_drape_hangs(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
+    """Raise ``InputError`` if no cloth of a measured drape (a file) hangs 5 mm below the pedestal top.
+
+    A flat sheet (or one sagging a few mm) is not a drape: ``measure`` refused it, but ``fit`` added its hem
+    curtain and fitted it (DC 100 %) as if it were one. Only files are checked (load_mesh, load_npz_set):
+    a simulated drape early in its settle, or on a short step budget, hangs less and is still measured.
+    """
+    v = np.asarray(mesh.vertices, dtype=float)
+    used = v[np.unique(np.asarray(mesh.faces))] if len(mesh.faces) else v
+    if len(used) and float(used[:, 2].min()) > -HANG_MIN_M:
+        raise InputError(f"{name}: no cloth hangs more than {1000 * HANG_MIN_M:.0f} mm below the pedestal top "
+                         f"(lowest point z = {1000 * float(used[:, 2].min()):.1f} mm); a drape hangs down from the "
+                         f"pedestal (pedestal frame: top at z = 0, z up)")
 
 
 def _inner_circle_centre(points: np.ndarray, bins: int = 72) -> tuple[float, float]:
@@ -302,6 +315,7 @@ def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool =
         name = str(names[k])
         if check:
             check_drape_mesh(mesh, meta, name=f"{path.name}:{name}")
+            check_drape_hangs(mesh, name=f"{path.name}:{name}")
         captures.append(Capture(name=name, mesh=mesh))
     return SampleSet(captures=captures, meta=meta, source=str(path))
 

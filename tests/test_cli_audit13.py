@@ -154,3 +154,9 @@ def test_tryon_says_when_it_stopped_unsettled(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "not settled within 20 steps" in err  # the JSON's "converged": false was its only trace
     assert out.is_file()
+
+
+def test_a_simulated_drape_on_a_short_budget_is_still_measured(capsys):
+    # the flat-sheet rule is for files only: after 50 steps the simulated sheet has sagged about 1 mm
+    assert main(["simulate", "--bending-length", "0.03", "--max-steps", "50", "--json", "-"]) == 0
+    assert '"dc_percent"' in capsys.readouterr().out
