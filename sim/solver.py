@@ -35,6 +35,7 @@ import dataclasses
 import math
 import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -135,6 +136,8 @@ def quiet_warp() -> None:
 
 # printed by Warp's C library straight to file descriptor 2 by every start on a machine without an NVIDIA driver
 _NO_CUDA_NOTICE = b"Could not find or load the NVIDIA CUDA driver"
+_WARP_START_LOCK = threading.Lock()
+_WARP_STARTED = False
 
 
 def _init_without_cuda_notice(wp) -> None:
@@ -142,8 +145,18 @@ def _init_without_cuda_notice(wp) -> None:
 
     The line came with every command on a CPU machine, so a bad input's ``error: ...`` was two lines, not the
     one line of DESIGN §5, and a ``--device cpu`` run does not need it; ``--device cuda`` without a GPU still
-    says so in its own error. ``wp.init()`` is a no-op once Warp is up, so this costs nothing after the first call.
+    says so in its own error. Done once per process, under a lock: fd 2 is process-wide, and two threads (the
+    GUI's jobs) swapping it in turn could leave it pointing at a deleted temporary file.
     """
+    global _WARP_STARTED
+    with _WARP_START_LOCK:
+        if not _WARP_STARTED:
+            _init_with_stderr_filtered(wp)
+            _WARP_STARTED = True
+
+
+def _init_with_stderr_filtered(wp) -> None:
+    """``wp.init()`` with fd 2 caught in a temporary file, then passed on without the no-CUDA line."""
     import tempfile
 
     sys.stderr.flush()

@@ -160,3 +160,9 @@ def test_a_simulated_drape_on_a_short_budget_is_still_measured(capsys):
     # the flat-sheet rule is for files only: after 50 steps the simulated sheet has sagged about 1 mm
     assert main(["simulate", "--bending-length", "0.03", "--max-steps", "50", "--json", "-"]) == 0
     assert '"dc_percent"' in capsys.readouterr().out
+
+
+def test_db_info_takes_seed_as_every_command_does(capsys):
+    # DESIGN §3: every command takes --seed; 'db info --seed 0' was "unrecognized arguments"
+    assert main(["db", "info", "--seed", "0", "--json", "-"]) == 0
+    assert '"drapes"' in capsys.readouterr().out

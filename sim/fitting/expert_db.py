@@ -96,7 +96,7 @@ def _check_sqlite_header(path: Path) -> None:
         raise InputError(f"cannot read expert database {path}: {exc.strerror or exc}") from None
     if head != SQLITE_HEADER:
         what = "an empty file" if not head else "not an SQLite file"
-        raise InputError(f"{path} is not an expert database ({what}); build one with 'workbench db build'")
+        raise InputError(f"{path} is not a readable expert database ({what}); build one with 'workbench db build'")
 
 
 class ExpertDatabase:

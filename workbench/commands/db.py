@@ -36,6 +36,8 @@ def add_parser(sub):
     i = dsub.add_parser("info", help="summarise a database")
     i.add_argument("database", nargs="?", help="database file (default: the shipped assets/expert_db.sqlite)")
     i.add_argument("--json", metavar="OUT", default="-", help="write the summary JSON here (default stdout)")
+    i.add_argument("--seed", type=int, default=0, help="random seed (a summary is deterministic; kept for the "
+                                                         "contract: every command takes --seed, DESIGN §3)")
     pl = dsub.add_parser("plan", help="write a database plan JSON (for a GPU box: python -m sim.fitting.gpu_batch)")
     pl.add_argument("--out", required=True, help="plan JSON to write")
     _plan_args(pl)
@@ -46,6 +48,8 @@ def add_parser(sub):
     g.add_argument("--out", required=True, help="database file to write")
     g.add_argument("--append", action="store_true", help="add to an existing database")
     g.add_argument("--json", metavar="OUT", help="write the summary JSON here")
+    g.add_argument("--seed", type=int, default=0, help="random seed (measuring is deterministic; kept for the "
+                                                         "contract)")
     return p
 
 
