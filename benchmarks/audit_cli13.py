@@ -243,6 +243,9 @@ def good_case(name: str, argv: list[str], files: tuple = (), timeout: float = 60
     elif data is not None:
         rec["result"] = {k: data.get(k) for k in ("dc_percent", "nodes", "converged", "steps", "seconds", "model",
                                                   "quality", "simulations", "verdict", "params") if k in data}
+        quality = rec["result"].get("quality")
+        if isinstance(quality, dict):  # keep the result file small: no per-angle example, no floor table
+            rec["result"]["quality"] = {k: v for k, v in quality.items() if k not in ("sections_example", "rms_floor")}
     return rec
 
 
