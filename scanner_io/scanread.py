@@ -40,8 +40,10 @@ def load_scan_folder(path: str | Path, meta: SampleMeta | None = None) -> Sample
         meta = SampleMeta.from_dict(sample, f"{path / sf.SCAN_JSON} sample")
     npz = path / sf.SECTIONS_NPZ
     if not npz.is_file():
-        raise InputError(f"{path}: scan folder without {sf.SECTIONS_NPZ}; process the scan first "
-                         f"(workbench scan ... finishes by processing it)")
+        # the runner's own status says which: captured (--no-process) or interrupted; --resume does both
+        status = record.get("status") if isinstance(record, dict) else None
+        raise InputError(f"{path}: scan folder without {sf.SECTIONS_NPZ} (status {status}); process it with "
+                         f"'workbench scan --out {path} --resume'")
     try:
         with np.load(npz, allow_pickle=False) as data:
             if "profile_r" in data.files:

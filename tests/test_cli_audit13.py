@@ -166,3 +166,11 @@ def test_db_info_takes_seed_as_every_command_does(capsys):
     # DESIGN §3: every command takes --seed; 'db info --seed 0' was "unrecognized arguments"
     assert main(["db", "info", "--seed", "0", "--json", "-"]) == 0
     assert '"drapes"' in capsys.readouterr().out
+
+
+def test_an_unprocessed_scan_says_how_to_process_it(capsys, tmp_path):
+    scan = tmp_path / "scan"
+    scan.mkdir()
+    (scan / "scan.json").write_text('{"status": "captured", "levels": []}')  # a --no-process scan's record
+    line = _refused(capsys, ["measure", str(scan), "--json", "-"])
+    assert f"workbench scan --out {scan} --resume" in line  # was "workbench scan ... finishes by processing it"
