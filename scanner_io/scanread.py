@@ -42,8 +42,8 @@ def load_scan_folder(path: str | Path, meta: SampleMeta | None = None) -> Sample
     if not npz.is_file():
         # the runner's own status says which: captured (--no-process) or interrupted; --resume does both
         status = record.get("status") if isinstance(record, dict) else None
-        raise InputError(f"{path}: scan folder without {sf.SECTIONS_NPZ} (status {status}); process it with "
-                         f"'workbench scan --out {path} --resume'")
+        raise InputError(f"{path}: scan folder without {sf.SECTIONS_NPZ} (status {status}); process the scan "
+                         f"first: 'workbench scan --out {path} --resume'")
     try:
         with np.load(npz, allow_pickle=False) as data:
             if "profile_r" in data.files:
