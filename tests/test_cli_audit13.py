@@ -174,3 +174,38 @@ def test_an_unprocessed_scan_says_how_to_process_it(capsys, tmp_path):
     (scan / "scan.json").write_text('{"status": "captured", "levels": []}')  # a --no-process scan's record
     line = _refused(capsys, ["measure", str(scan), "--json", "-"])
     assert f"workbench scan --out {scan} --resume" in line  # was "workbench scan ... finishes by processing it"
+
+
+def _scan_folder_of(mesh_path, folder, levels_z):
+    """A processed scan folder (scan.json + sections.npz as tests/test_measure.py writes one) of a mesh."""
+    import json
+
+    from scanner_io.meshio import load_mesh
+    from scanner_io.sections import slice_levels
+
+    folder.mkdir()
+    secs = slice_levels(load_mesh(mesh_path), levels_z, curtain=True)  # as the scan pipeline: with the hem curtain
+    arrays = {"z_m": np.array(levels_z), "coverage": np.array([s.coverage for s in secs])}
+    for k, s in enumerate(secs):
+        arrays[f"L{k:02d}_xy"] = s.xy
+    np.savez(folder / "sections.npz", **arrays)
+    (folder / "scan.json").write_text(json.dumps({"status": "processed", "sample": {"name": "demo scan"}}))
+    return folder
+
+
+def test_fit_and_discover_take_a_scan_folder(tmp_path):
+    # DESIGN §4: a scan folder is a valid INPUT wherever a sample set is; fit and discover refused it
+    # ("has sections but no mesh"). Its surface is measured at the fit levels, which are not the scan's.
+    from scanner_io.meshio import load_mesh
+    from sim.fitting.capture import FIT_LEVELS_Z_M, measure_at_levels
+    from workbench.commands import discover, fit
+
+    scan = _scan_folder_of(DEMO, tmp_path / "scan", [-0.003, -0.014, -0.025, -0.035, -0.046, -0.057])
+    (captured,), _ = fit.load_captures(scan, FIT_LEVELS_Z_M, progress=False)
+    truth = measure_at_levels(load_mesh(DEMO), None, FIT_LEVELS_Z_M, check=False)
+    assert [lv["z_m"] for lv in captured["levels"]] == [lv["z_m"] for lv in truth["levels"]]
+    for got, want in zip(captured["levels"], truth["levels"]):
+        assert abs(got["a"][0] - want["a"][0]) / 2 < 0.0005  # mean radius per fit level within 0.5 mm (0.18 seen)
+    assert captured["nodes"] == truth["nodes"]
+    (placed,), _ = discover.load_captures(scan, 0)
+    assert len(placed["levels"]) == len(FIT_LEVELS_Z_M)

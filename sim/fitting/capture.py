@@ -49,6 +49,16 @@ def measure_at_levels(mesh, meta, levels_z_m: Sequence[float] = FIT_LEVELS_Z_M, 
                        for z, s in zip(levels, analysis.series)]}
 
 
+def sections_surface_mesh(sections, meta, name: str = "sections"):
+    """The drape surface through a scan's sections (Bezier + Catmull-Rom, ``scanner_io.surface``), as a
+    mesh, so that a scan folder is fitted like a mesh: measured at the fit levels, which are not the
+    scan's. On the demo drape's 6-level virtual scan the fit-level mean radii come within 0.8 mm of the
+    demo mesh's own (coefficient rms 0.17 mm; docs/audit_session13.md)."""
+    from scanner_io.measure import analyse_sections
+
+    return analyse_sections(None, sections, meta, name=name).surface.to_trimesh()
+
+
 def check_capture(capture: dict, name: str = "capture") -> dict:
     """Validate a capture dict from JSON (``workbench measure`` output): at least 2 finite levels below the
     pedestal top, a DC and a node count. Raises InputError naming the problem."""

@@ -47,7 +47,7 @@ def load_captures(path: Path, max_captures: int):
     """(captures at the fit levels, meta): a measure JSON as given, anything else measured here."""
     from scanner_io.meshio import SampleMeta, load_sample_set
     from sim.discovery.placement import measure_placed_capture
-    from sim.fitting.capture import check_capture
+    from sim.fitting.capture import check_capture, sections_surface_mesh
 
     if path.suffix.lower() == ".json" and path.is_file():
         try:
@@ -63,10 +63,9 @@ def load_captures(path: Path, max_captures: int):
     sample = load_sample_set(path)
     out = []
     for cap in _spread(sample.captures, max_captures):
-        if cap.mesh is None:
-            raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and "
-                             "discover on its JSON instead")
-        measured = measure_placed_capture(cap.mesh, sample.meta, cap.name)
+        # a scan folder has sections, not a mesh (DESIGN §4: a valid INPUT all the same): its surface is measured
+        mesh = cap.mesh if cap.mesh is not None else sections_surface_mesh(cap.sections, sample.meta, cap.name)
+        measured = measure_placed_capture(mesh, sample.meta, cap.name)
         specimen = SPECIMEN_IN_NAME.search(cap.name)  # e.g. the shared npz: Fabric_1_Sample_3_Capture_2.obj
         if specimen:
             measured["specimen"] = int(specimen.group(1))

@@ -79,7 +79,7 @@ def _density_known(path: Path) -> float | None:
 def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool = True):
     """(captures, meta) of INPUT: a measure JSON as given, anything else measured at the fit levels."""
     from scanner_io.meshio import SampleMeta, load_sample_set
-    from sim.fitting.capture import check_capture, measure_at_levels
+    from sim.fitting.capture import check_capture, measure_at_levels, sections_surface_mesh
 
     if path.suffix.lower() == ".json" and path.is_file():
         try:
@@ -96,10 +96,9 @@ def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool 
     out = []
     t0 = time.perf_counter()
     for k, cap in enumerate(captures):
-        if cap.mesh is None:
-            raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and fit "
-                             "its JSON instead")
-        out.append(measure_at_levels(cap.mesh, sample.meta, levels_z_m, name=cap.name, check=False))
+        # a scan folder has sections, not a mesh (DESIGN §4: a valid INPUT all the same): its surface is measured
+        mesh = cap.mesh if cap.mesh is not None else sections_surface_mesh(cap.sections, sample.meta, cap.name)
+        out.append(measure_at_levels(mesh, sample.meta, levels_z_m, name=cap.name, check=False))
         if progress:
             sys.stderr.write(f"fit: measured {k + 1}/{len(captures)} captures ({time.perf_counter() - t0:.0f} s)\r")
     if progress:
