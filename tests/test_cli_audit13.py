@@ -209,3 +209,20 @@ def test_fit_and_discover_take_a_scan_folder(tmp_path):
     assert captured["nodes"] == truth["nodes"]
     (placed,), _ = discover.load_captures(scan, 0)
     assert len(placed["levels"]) == len(FIT_LEVELS_Z_M)
+
+
+def test_discover_passes_its_progress_to_the_simulations(monkeypatch):
+    # discover printed one line and then nothing for ~50 s: its response batches ran without progress
+    import sim.drape
+    from sim.discovery.response import SimSettings, simulate_captures
+
+    seen = {}
+
+    def fake_simulate_drapes(params, seeds, **kwargs):
+        seen.update(kwargs)
+        return sim.drape.BatchResult(drapes=[], seconds=0.0, cpu_seconds=0.0, compile_seconds=0.0,
+                                     measure_seconds=0.0, particles_per_drape=0, spacing=0.01, device="cpu")
+
+    monkeypatch.setattr(sim.drape, "simulate_drapes", fake_simulate_drapes)
+    assert simulate_captures([], [], [-0.01, -0.02], None, SimSettings(progress=True)) == []
+    assert seen.get("progress") is True

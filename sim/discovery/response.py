@@ -99,7 +99,8 @@ def simulate_captures(params: Sequence[ClothParams], seeds: Sequence[int], level
 
     with contextlib.redirect_stdout(sys.stderr):  # Warp logs to stdout, where '--json -' writes
         batch = simulate_drapes(list(params), list(seeds), spacing=settings.spacing, device=settings.device,
-                                max_steps=settings.max_steps, measure_meshes=False, raise_on_failure=False)
+                                max_steps=settings.max_steps, measure_meshes=False, raise_on_failure=False,
+                                progress=settings.progress)  # a line every 2 s: discover was silent for ~50 s
     out = []
     for d in batch.drapes:
         if d.failure is not None:
