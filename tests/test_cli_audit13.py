@@ -226,3 +226,19 @@ def test_discover_passes_its_progress_to_the_simulations(monkeypatch):
     monkeypatch.setattr(sim.drape, "simulate_drapes", fake_simulate_drapes)
     assert simulate_captures([], [], [-0.01, -0.02], None, SimSettings(progress=True)) == []
     assert seen.get("progress") is True
+
+
+def test_the_scan_progress_shows_no_empty_bar_before_the_levels_are_planned():
+    import io
+
+    from workbench.commands.scan import ProgressBar
+
+    stream = io.StringIO()
+    bar = ProgressBar(stream=stream)
+    bar({"stage": "prepass", "message": "pre-pass: z = -3.0 mm", "done": 0, "total": 0})
+    bar({"stage": "error", "message": "", "done": 0, "total": 0})
+    bar({"stage": "level", "message": "level 0 captured", "done": 1, "total": 4})
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "scan: prepass: pre-pass: z = -3.0 mm"  # was "scan [------------------------] 0/0 prepass: ..."
+    assert lines[1] == "scan: error"  # was "scan [---...] 0/0 error: " with nothing after it
+    assert lines[2] == "scan [######------------------] 1/4 level: level 0 captured"

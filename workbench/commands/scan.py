@@ -74,10 +74,14 @@ class ProgressBar:
         if self.quiet:
             return
         total, done = event.get("total") or 0, event.get("done") or 0
-        width = 24
-        filled = int(round(width * done / total)) if total else 0
-        bar = "#" * filled + "-" * (width - filled)
-        text = f"scan [{bar}] {done}/{total} {event.get('stage')}: {event.get('message', '')}"
+        message = event.get("message") or ""
+        if total:
+            width = 24
+            filled = int(round(width * done / total))
+            text = f"scan [{'#' * filled + '-' * (width - filled)}] {done}/{total} {event.get('stage')}: {message}"
+        else:  # before the plan has its levels (calibration, homing, the hem pre-pass): no "0/0" bar
+            text = f"scan: {event.get('stage')}: {message}"
+        text = text.rstrip(": ")
         if self.tty:
             self.stream.write("\r\x1b[2K" + text[:200] + ("\n" if event.get("stage") in ("done", "error") else ""))
         else:
