@@ -232,7 +232,8 @@ def good_case(name: str, argv: list[str], files: tuple = (), timeout: float = 60
             loaded = trimesh.load(path, process=False)
             opened[path] = (f"{type(loaded).__name__}: " +
                             (f"{len(loaded.vertices)} vertices" if hasattr(loaded, "vertices") else
-                             f"{len(loaded.geometry)} meshes, {sum(len(g.vertices) for g in loaded.geometry.values())} vertices"))
+                             f"{len(loaded.geometry)} meshes, "
+                             f"{sum(len(g.vertices) for g in loaded.geometry.values())} vertices"))
         except Exception as exc:  # noqa: BLE001 - report any failure to open
             opened[path] = f"FAILED {type(exc).__name__}: {exc}"
     rec["files"] = opened
@@ -271,7 +272,8 @@ def good_cases(work: Path, scan: Path) -> list[tuple]:
         ("tryon/skirt-fitjson-ply", ["tryon", "--params", f"{w}/fit_good.json", "--out", f"{w}/tryon.ply",
                                      "--max-steps", "300", "--json", "-"], (f"{w}/tryon.ply",)),
         ("bench/measure-quick", ["bench", "measure", "--quick", "--json", "-"], ()),
-        ("discover/fabric_01", ["discover", fab, "--json", f"{w}/discover_good.json", "--report", f"{w}/disc_report"], ()),
+        ("discover/fabric_01", ["discover", fab, "--json", f"{w}/discover_good.json",
+                                "--report", f"{w}/disc_report"], ()),
     ]
 
 
@@ -305,7 +307,8 @@ def bad_cases(f: dict, work: Path) -> list[tuple]:
     base = ["simulate", "--bending-length", "0.03", "--max-steps", "50", "--json", "-"]
     for v in ("0", "-0.01", "nan", "inf"):
         c.append((f"simulate/bending-length={v}", ["simulate", "--bending-length", v, "--json", "-"]))
-        c.append((f"simulate/bending-rigidity={v}", ["simulate", "--bending-rigidity", v, "--density", "0.2", "--json", "-"]))
+        c.append((f"simulate/bending-rigidity={v}", ["simulate", "--bending-rigidity", v, "--density", "0.2",
+                                                      "--json", "-"]))
         c.append((f"simulate/density={v}", ["simulate", "--bending-rigidity", "1e-5", "--density", v, "--json", "-"]))
         for flag in ("--anisotropy", "--sample-diameter", "--pedestal-diameter", "--spacing", "--dt"):
             c.append((f"simulate/{flag[2:]}={v}", [*base, flag, v]))
@@ -336,7 +339,8 @@ def bad_cases(f: dict, work: Path) -> list[tuple]:
                                        f["json_dir"]]))
     c.append(("simulate/bending-length=abc", ["simulate", "--bending-length", "abc", "--json", "-"]))
     c.append(("simulate/seed=abc", [*base, "--seed", "abc"]))
-    c.append(("simulate/huge-bending-length", ["simulate", "--bending-length", "5", "--max-steps", "50", "--json", "-"]))
+    c.append(("simulate/huge-bending-length", ["simulate", "--bending-length", "5", "--max-steps", "50",
+                                               "--json", "-"]))
     # fit (bad input only: each must be refused before any simulation)
     for key in ("png", "png_as_npz", "empty_npz", "empty_json", "png_as_json", "trunc_npz", "off_pedestal",
                 "nan_npz", "flat_disc", "plain_dir", "nan_sections", "one_level"):
@@ -393,11 +397,13 @@ def bad_cases(f: dict, work: Path) -> list[tuple]:
     c.append(("tryon/garment=nonsense", ["tryon", "--params", ex, "--garment", "trousers", "--out", t_ok]))
     c.append(("tryon/out-bad-ext", ["tryon", "--params", ex, "--out", str(work / "t.png")]))
     c.append(("tryon/out-missing-dir", ["tryon", "--params", ex, "--out", str(work / "no_dir" / "t.glb")]))
-    c.append(("tryon/out-readonly", ["tryon", "--params", ex, "--out", str(Path(f["ro"]) / "t.glb"), "--max-steps", "20"]))
+    c.append(("tryon/out-readonly", ["tryon", "--params", ex, "--out", str(Path(f["ro"]) / "t.glb"),
+                                     "--max-steps", "20"]))
     c.append(("tryon/out-is-dir", ["tryon", "--params", ex, "--out", f["glb_dir"], "--max-steps", "20"]))
     c.append(("tryon/json-readonly", ["tryon", "--params", ex, "--out", t_ok, "--max-steps", "20", "--json",
                                       str(Path(f["ro"]) / "t.json")]))
-    c.append(("tryon/json-is-dir", ["tryon", "--params", ex, "--out", t_ok, "--max-steps", "20", "--json", f["json_dir"]]))
+    c.append(("tryon/json-is-dir", ["tryon", "--params", ex, "--out", t_ok, "--max-steps", "20",
+                                    "--json", f["json_dir"]]))
     for flag in ("--length", "--spacing", "--membrane-stiffness"):
         for v in ("0", "-1", "nan"):
             c.append((f"tryon/{flag[2:]}={v}", ["tryon", "--params", ex, "--out", t_ok, flag, v]))
@@ -439,7 +445,8 @@ def bad_cases(f: dict, work: Path) -> list[tuple]:
     c.append(("scan/camera=nonsense", ["scan", "--out", str(work / "s_cam"), "--camera", "webcam", "--scale", "0.1"]))
     c.append(("scan/serial-no-port", ["scan", "--out", str(work / "s_ser"), "--rig", "serial", "--camera", "virtual"]))
     c.append(("scan/serial-bad-port", ["scan", "--out", str(work / "s_ser2"), "--rig", "serial", "--port",
-                                       str(work / "no_such_tty"), "--camera", "virtual", "--levels", "2", "--scale", "0.1"]))
+                                       str(work / "no_such_tty"), "--camera", "virtual", "--levels", "2",
+                                       "--scale", "0.1"]))
     c.append(("scan/resume-nothing", ["scan", "--out", str(work / "s_res"), "--resume"]))
     c.append(("scan/rig-file-png", ["scan", "--out", str(work / "s_rf"), "--rig-file", f["png"], "--levels", "2"]))
     c.append(("scan/json-is-dir", ["scan", "--out", str(work / "s_jd"), "--levels", "2", "--scale", "0.1",
