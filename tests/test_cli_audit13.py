@@ -242,3 +242,11 @@ def test_the_scan_progress_shows_no_empty_bar_before_the_levels_are_planned():
     assert lines[0] == "scan: prepass: pre-pass: z = -3.0 mm"  # was "scan [------------------------] 0/0 prepass: ..."
     assert lines[1] == "scan: error"  # was "scan [---...] 0/0 error: " with nothing after it
     assert lines[2] == "scan [######------------------] 1/4 level: level 0 captured"
+
+
+def test_workbench_version(capsys):
+    # 'workbench --version' was "the following arguments are required: COMMAND", exit 2
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.startswith("workbench ")

@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Drape workbench: scan a Cusick drape, measure it, simulate it and fit cloth parameters.",
     )
     parser.add_argument("--debug", action="store_true", help="show the Python traceback on failure")
+    from workbench import __version__
+
+    parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:
