@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -164,6 +165,7 @@ def load_mesh(path: str | Path, meta: SampleMeta | None = None, check: bool = Tr
         loaded.merge_vertices(merge_tex=True, merge_norm=True)
     if check:
         check_drape_mesh(loaded, meta or SampleMeta(), name=str(path))
+        check_drape_hangs(loaded, name=str(path))
     return loaded
 
 
@@ -229,6 +231,24 @@ def check_drape_mesh(mesh: trimesh.Trimesh, meta: SampleMeta | None = None, name
     _check_topology(f, len(v), name)
 
 
+HANG_MIN_M = 0.005  # a measured drape hangs centimetres; a file whose cloth hangs less is not a drape
+
+
+def check_drape_hangs(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
+    """Raise ``InputError`` if no cloth of a measured drape (a file) hangs 5 mm below the pedestal top.
+
+    A flat sheet (or one sagging a few mm) is not a drape: ``measure`` refused it, but ``fit`` added its hem
+    curtain and fitted it (DC 100 %) as if it were one. Only files are checked (load_mesh, load_npz_set):
+    a simulated drape early in its settle, or on a short step budget, hangs less and is still measured.
+    """
+    v = np.asarray(mesh.vertices, dtype=float)
+    used = v[np.unique(np.asarray(mesh.faces))] if len(mesh.faces) else v
+    if len(used) and float(used[:, 2].min()) > -HANG_MIN_M:
+        raise InputError(f"{name}: no cloth hangs more than {1000 * HANG_MIN_M:.0f} mm below the pedestal top "
+                         f"(lowest point z = {1000 * float(used[:, 2].min()):.1f} mm); a drape hangs down from the "
+                         f"pedestal (pedestal frame: top at z = 0, z up)")
+
+
 def _inner_circle_centre(points: np.ndarray, bins: int = 72) -> tuple[float, float]:
     """Centre of the circle through the innermost hanging point per angular bin (the pedestal edge the
     cloth hangs from), by an algebraic least-squares circle fit. Only used to suggest a fix."""
@@ -273,6 +293,10 @@ def mesh_from_arrays(vertices, faces) -> trimesh.Trimesh:
 def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool = True) -> SampleSet:
     """Read the shared ``fabric_NN.npz`` format (all captures of one fabric; see ../shared/data/README.md)."""
     path = Path(path)
+    if path.is_file() and not zipfile.is_zipfile(path):
+        # else numpy tries it as a pickle and advises loading it "unsafely" with allow_pickle=True
+        raise InputError(f"{path} is not an npz file (an npz is a zip archive of arrays; this one is truncated or "
+                         f"another kind of file)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in ("vertices", "faces", "v_start", "f_start", "names")}
@@ -291,6 +315,7 @@ def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool =
         name = str(names[k])
         if check:
             check_drape_mesh(mesh, meta, name=f"{path.name}:{name}")
+            check_drape_hangs(mesh, name=f"{path.name}:{name}")
         captures.append(Capture(name=name, mesh=mesh))
     return SampleSet(captures=captures, meta=meta, source=str(path))
 

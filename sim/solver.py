@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -129,6 +131,49 @@ def quiet_warp() -> None:
         wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.19
     else:
         wp.config.quiet = True
+    _init_without_cuda_notice(wp)
+
+
+# printed by Warp's C library straight to file descriptor 2 by every start on a machine without an NVIDIA driver
+_NO_CUDA_NOTICE = b"Could not find or load the NVIDIA CUDA driver"
+_WARP_START_LOCK = threading.Lock()
+_WARP_STARTED = False
+
+
+def _init_without_cuda_notice(wp) -> None:
+    """``wp.init()`` with Warp's no-CUDA-driver line dropped from stderr (the rest passes through).
+
+    The line came with every command on a CPU machine, so a bad input's ``error: ...`` was two lines, not the
+    one line of DESIGN §5, and a ``--device cpu`` run does not need it; ``--device cuda`` without a GPU still
+    says so in its own error. Done once per process, under a lock: fd 2 is process-wide, and two threads (the
+    GUI's jobs) swapping it in turn could leave it pointing at a deleted temporary file.
+    """
+    global _WARP_STARTED
+    with _WARP_START_LOCK:
+        if not _WARP_STARTED:
+            _init_with_stderr_filtered(wp)
+            _WARP_STARTED = True
+
+
+def _init_with_stderr_filtered(wp) -> None:
+    """``wp.init()`` with fd 2 caught in a temporary file, then passed on without the no-CUDA line."""
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        kept = [line for line in captured.read().splitlines(keepends=True) if _NO_CUDA_NOTICE not in line]
+    if kept:
+        sys.stderr.write(b"".join(kept).decode(errors="replace"))
+        sys.stderr.flush()
 
 
 def load_kernels(device: str) -> float:

@@ -47,7 +47,7 @@ def load_captures(path: Path, max_captures: int):
     """(captures at the fit levels, meta): a measure JSON as given, anything else measured here."""
     from scanner_io.meshio import SampleMeta, load_sample_set
     from sim.discovery.placement import measure_placed_capture
-    from sim.fitting.capture import check_capture
+    from sim.fitting.capture import check_capture, sections_surface_mesh
 
     if path.suffix.lower() == ".json" and path.is_file():
         try:
@@ -63,10 +63,9 @@ def load_captures(path: Path, max_captures: int):
     sample = load_sample_set(path)
     out = []
     for cap in _spread(sample.captures, max_captures):
-        if cap.mesh is None:
-            raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and "
-                             "discover on its JSON instead")
-        measured = measure_placed_capture(cap.mesh, sample.meta, cap.name)
+        # a scan folder has sections, not a mesh (DESIGN §4: a valid INPUT all the same): its surface is measured
+        mesh = cap.mesh if cap.mesh is not None else sections_surface_mesh(cap.sections, sample.meta, cap.name)
+        measured = measure_placed_capture(mesh, sample.meta, cap.name)
         specimen = SPECIMEN_IN_NAME.search(cap.name)  # e.g. the shared npz: Fabric_1_Sample_3_Capture_2.obj
         if specimen:
             measured["specimen"] = int(specimen.group(1))
@@ -88,7 +87,10 @@ def _base_from_fit(path: Path) -> float:
 def run(args):
     import contextlib
 
+    from sim.solver import quiet_warp
+
     with contextlib.redirect_stdout(sys.stderr):  # Warp logs to stdout, where '--json -' writes
+        quiet_warp()  # else its start-up banner (5 lines) and no-CUDA notice opened every discovery's stderr
         return _run(args)
 
 
@@ -103,6 +105,8 @@ def _run(args):
                          "or measure JSON)")
     if args.seeds < 1:
         raise InputError("--seeds must be at least 1")
+    if args.max_captures < 0:
+        raise InputError(f"--max-captures must be 0 (all) or more, got {args.max_captures}")
     if not (0.004 <= args.spacing <= 0.02):
         raise InputError(f"--spacing {args.spacing} m is outside 0.004-0.02 m")
     if args.bending_length is not None and not (math.isfinite(args.bending_length) and 0.003 <= args.bending_length <= 0.1):
@@ -111,6 +115,9 @@ def _run(args):
         report = Path(args.report)
         if report.exists() and not report.is_dir():
             raise InputError(f"--report {report} exists and is not a folder")
+        from workbench.cli import check_output_folder
+
+        check_output_folder(args.report, "--report")
     c, source = args.bending_length, "--bending-length" if args.bending_length else None
     if args.base_fit:
         c, source = _base_from_fit(Path(args.base_fit)), f"workbench fit ({args.base_fit})"

@@ -79,7 +79,7 @@ def _density_known(path: Path) -> float | None:
 def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool = True):
     """(captures, meta) of INPUT: a measure JSON as given, anything else measured at the fit levels."""
     from scanner_io.meshio import SampleMeta, load_sample_set
-    from sim.fitting.capture import check_capture, measure_at_levels
+    from sim.fitting.capture import check_capture, measure_at_levels, sections_surface_mesh
 
     if path.suffix.lower() == ".json" and path.is_file():
         try:
@@ -96,10 +96,9 @@ def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool 
     out = []
     t0 = time.perf_counter()
     for k, cap in enumerate(captures):
-        if cap.mesh is None:
-            raise InputError(f"{path}: capture {cap.name} has sections but no mesh; run 'workbench measure' and fit "
-                             "its JSON instead")
-        out.append(measure_at_levels(cap.mesh, sample.meta, levels_z_m, name=cap.name, check=False))
+        # a scan folder has sections, not a mesh (DESIGN §4: a valid INPUT all the same): its surface is measured
+        mesh = cap.mesh if cap.mesh is not None else sections_surface_mesh(cap.sections, sample.meta, cap.name)
+        out.append(measure_at_levels(mesh, sample.meta, levels_z_m, name=cap.name, check=False))
         if progress:
             sys.stderr.write(f"fit: measured {k + 1}/{len(captures)} captures ({time.perf_counter() - t0:.0f} s)\r")
     if progress:
@@ -119,7 +118,10 @@ def run(args, solve_callback=None, on_evaluation=None):
     import contextlib
 
     # Warp logs to stdout, where '--json -' writes the result: send the logs to stderr
+    from sim.solver import quiet_warp
+
     with contextlib.redirect_stdout(sys.stderr):
+        quiet_warp()  # Warp's start-up banner and no-CUDA notice, before anything starts it
         return _run(args, solve_callback, on_evaluation)
 
 
@@ -139,6 +141,17 @@ def _run(args, solve_callback=None, on_evaluation=None):
     density = _positive(args.density, "--density") or _density_known(path)
     if not (math.isfinite(args.shadow_weight) and args.shadow_weight >= 0):
         raise InputError(f"--shadow-weight must be a number >= 0, got {args.shadow_weight}")
+    if not (math.isfinite(args.mean_weight) and args.mean_weight >= 0):
+        raise InputError(f"--mean-weight must be a number >= 0, got {args.mean_weight}")
+    if args.axis_deg is not None and not math.isfinite(args.axis_deg):
+        raise InputError(f"--axis-deg must be a finite angle in degrees, got {args.axis_deg}")
+    if args.max_simulations < 1:
+        raise InputError(f"--max-simulations must be at least 1, got {args.max_simulations}")
+    if args.max_captures < 0:
+        raise InputError(f"--max-captures must be 0 (all) or more, got {args.max_captures}")
+    from workbench.cli import check_output_file
+
+    check_output_file(args.export, "--export")
     if not (math.isfinite(args.refine_below) and args.refine_below >= 0):
         raise InputError(f"--refine-below must be a number >= 0, got {args.refine_below}")
     if args.fine_spacing is not None and not (math.isfinite(args.fine_spacing) and 0.002 <= args.fine_spacing <= 0.02):
