@@ -181,7 +181,8 @@ def test_simulate_drapes_threads_the_callback():
 
     p = ClothParams.from_bending_length(0.02)
     models = []
-    batch = simulate_drapes([p, p, p], [0, 1, 2], spacing=COARSE, max_steps=400, batch_size=2,
+    # one thread: spread over threads, each group's solve has its own model (tests/test_sim_batch.py tests that)
+    batch = simulate_drapes([p, p, p], [0, 1, 2], spacing=COARSE, max_steps=400, batch_size=2, threads=1,
                             measure_meshes=False, callback=lambda progress: models.append(progress.model))
     assert len(batch.drapes) == 3
     firsts = [m for k, m in enumerate(models) if k == 0 or m is not models[k - 1]]
