@@ -15,6 +15,9 @@ import math
 
 GRAVITY = 9.81  # m/s^2
 DEFAULT_DENSITY = 0.2  # kg/m^2: DESIGN §4 default areal density, used when only a bending length is given
+# beyond this the 0.3 m sample is a flat plate (DC ~100 %) and the float32 explicit solve breaks down: at c = 5 m
+# and a 6 mm grid its bending forces' round-off blows a drape up within 50 steps (docs/audit_session13.md)
+MAX_BENDING_LENGTH = 0.5  # m
 
 
 SHEAR_MODELS = ("springs", "cell")  # ClothParams.shear_model
@@ -171,6 +174,11 @@ class ClothParams:
             raise _input_error(f"edge radius {self.edge_radius} m must be smaller than the pedestal radius")
         if math.hypot(self.offset_x, self.offset_y) > 0.5 * (self.sample_diameter - self.pedestal_diameter):
             raise _input_error("placement offset is so large that the pedestal is not covered by the sample")
+        if self.bending_length > MAX_BENDING_LENGTH:
+            raise _input_error(
+                f"bending length {self.bending_length:.3g} m is beyond what the simulator handles "
+                f"(at most {MAX_BENDING_LENGTH:g} m, where a 0.3 m sample is already a flat plate; real fabrics "
+                f"0.008-0.04 m): check the units (metres) of the bending length, rigidity (N m) and density (kg/m^2)")
         ct = self.stencil_weights()[2]
         if ct < 0:
             r = self.bending_ratio

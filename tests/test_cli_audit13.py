@@ -81,6 +81,8 @@ def test_report_under_a_file_is_refused(capsys, tmp_path):
     (["simulate", "--bending-length", "0.03", "--max-steps", "-5", "--json", "-"], "--max-steps"),
     (["simulate", "--bending-length", "0.03", "--sample-diameter", "300", "--pedestal-diameter", "180",
       "--json", "-"], "metres"),
+    (["simulate", "--bending-length", "5", "--max-steps", "50", "--json", "-"], "bending length 5 m"),
+    (["simulate", "--bending-rigidity", "2e-5", "--density", "1e-7", "--json", "-"], "bending length 2.73 m"),
     (["measure", DEMO, "--smoothing", "nan", "--json", "-"], "--smoothing"),
     (["measure", DEMO, "--smoothing", "inf", "--json", "-"], "--smoothing"),
     (["fit", DEMO, "--mean-weight", "-1", "--json", "-"], "--mean-weight"),
