@@ -135,6 +135,9 @@ def param_row(p: ClothParams, h: float, dt: float | None = None, pedestal: bool 
     angle = math.radians(p.bending_axis_deg + p.grid_angle_deg)
     row[K.P_COS], row[K.P_SIN] = math.cos(angle), math.sin(angle)
     row[K.P_OX], row[K.P_OY] = p.offset_x, p.offset_y
+    # the lowered support plate (opt-in): it starts at the pedestal's top, where the flat sample lies
+    row[K.P_SUPV] = p.support_speed if pedestal else 0.0
+    row[K.P_SUPZ] = 0.0
     return row
 
 

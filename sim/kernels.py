@@ -42,7 +42,11 @@ P_OY = 18  # placement offset y (m)
 P_FROZEN = 19  # 1 = converged or failed: hold the state
 P_KC = 20  # cell-shear stiffness (N/m): the angle between each cell's midlines (shear_model "cell")
 P_BANGLE = 21  # 1 = the bending stencils' large-angle "angle" form (ClothParams.bend_form), 0 = the shipped chord form
-NPARAM = 22
+# The lowered support plate (ClothParams.support_speed; docs/simulator.md, "A lowered support plate"): a horizontal
+# plane under the overhang (r > P_RP) at height P_SUPZ, going down at P_SUPV; 0 = no plate (the default drop)
+P_SUPV = 22  # plate speed (m/s), 0 = no plate; the solver sets it to 0 once the plate is below anything it can touch
+P_SUPZ = 23  # plate height (m) this step (support_advance_kernel lowers it each step; the solver re-syncs it)
+NPARAM = 24
 
 # Columns of the per-cloth statistics written on "record" steps.
 S_RESID = 0  # max |net force| / (m g) over nodes (net force includes the contact reaction)
@@ -189,6 +193,44 @@ def pedestal_sdf(p: wp.vec3, rp: float, re: float):
         ux = p[0] / r
         uy = p[1] / r
     return wp.vec4(nr * ux, nr * uy, nz, dist)
+
+
+@wp.func
+def support_contact_v(xn: wp.vec3, vn: wp.vec3, zs: float, vs: float, rp: float, mu: float, dt: float):
+    """The lowered support plate's contact (the pedestal's, against a plane at height ``zs`` moving down at ``vs``),
+    for a node outside the pedestal radius ``rp`` that the step put below it: returns the velocity after the
+    contact (the normal velocity relative to the plate made >= 0, Coulomb friction ``mu`` on the removed part);
+    support_contact_x gives the position. Two functions (not one returning both) keep the kernels' code plain."""
+    vz_rel = vn[2] + vs
+    removed = wp.max(-vz_rel, 0.0)
+    vt = wp.vec3(vn[0], vn[1], 0.0)
+    vt_len = wp.length(vt)
+    vt_new = wp.vec3(0.0)
+    if vt_len > mu * removed:
+        vt_new = vt * (1.0 - mu * removed / vt_len)
+    return wp.vec3(vt_new[0], vt_new[1], wp.max(vz_rel, 0.0) - vs)
+
+
+@wp.func
+def support_contact_x(xn: wp.vec3, vn: wp.vec3, vn_new: wp.vec3, zs: float, dt: float):
+    """Position after the plate's contact: projected onto the plane, and moved by the friction's change of the
+    tangential velocity over the step (as the pedestal contact does)."""
+    return wp.vec3(xn[0] + (vn_new[0] - vn[0]) * dt, xn[1] + (vn_new[1] - vn[1]) * dt, zs)
+
+
+@wp.func
+def below_support(xn: wp.vec3, zs: float, rp: float):
+    """Whether the plate holds this node: outside the pedestal radius and below the plane."""
+    return xn[2] < zs and xn[0] * xn[0] + xn[1] * xn[1] > rp * rp
+
+
+@wp.kernel
+def support_advance_kernel(prm: wp.array2d(dtype=wp.float32)):
+    """Lower each running cloth's support plate by one step (one thread per cloth; launched only where a cloth
+    has a plate, so the default drop runs no extra launch)."""
+    b = wp.tid()
+    if prm[b, P_SUPV] > 0.0 and prm[b, P_FROZEN] < 0.5:
+        prm[b, P_SUPZ] = prm[b, P_SUPZ] - prm[b, P_SUPV] * prm[b, P_DT]
 
 
 @wp.func
@@ -388,6 +430,13 @@ def step_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
             vt_new = vt * (1.0 - prm[b, P_MU] * removed / vt_len)
         xn = xn + (vt_new - vt) * dt
         vn = vt_new + n * wp.max(vnn, 0.0)
+    vs = prm[b, P_SUPV]
+    if vs > 0.0:  # the lowered support plate (opt-in, ClothParams.support_speed)
+        zs = prm[b, P_SUPZ]
+        if below_support(xn, zs, rp):
+            v_c = support_contact_v(xn, vn, zs, vs, rp, prm[b, P_MU], dt)
+            xn = support_contact_x(xn, vn, v_c, zs, dt)
+            vn = v_c
 
     x_out[tid] = xn
     v_out[tid] = vn
@@ -870,6 +919,13 @@ def step_kernel_fast(nodes: wp.array(dtype=wp.int32), x: Any, v: Any, x_out: Any
             vt_new = vt * (1.0 - mu * removed / vt_len)
         xn = xn + (vt_new - vt) * dt
         vn = vt_new + n * wp.max(vnn, 0.0)
+    vs = prm[b, P_SUPV]
+    if vs > 0.0:  # the lowered support plate, as in step_kernel
+        zs = prm[b, P_SUPZ]
+        if below_support(xn, zs, rp):
+            v_c = support_contact_v(xn, vn, zs, vs, rp, prm[b, P_MU], dt)
+            xn = support_contact_x(xn, vn, v_c, zs, dt)
+            vn = v_c
 
     st3(x_out, tid, xn)
     st3(v_out, tid, vn)

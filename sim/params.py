@@ -100,6 +100,10 @@ class ClothParams:
     grid_angle_deg: float = 0.0  # extra rotation of the grid (and the material axes) about the sample centre
     perturbation: float = 2e-3  # m, amplitude of the seeded symmetry-breaking perturbation
     gravity: float = GRAVITY
+    # m/s: a support plate under the overhang (r > pedestal radius), starting at the pedestal's top (z = 0) and going
+    # down at this speed, so that the sample is lowered instead of dropped (docs/simulator.md, "A lowered support
+    # plate"); 0 = no plate, the flat sample is released at t = 0 (the default). Measured, not adopted.
+    support_speed: float = 0.0
 
     @classmethod
     def from_bending_length(cls, bending_length: float, areal_density: float = DEFAULT_DENSITY, **kw) -> "ClothParams":
@@ -145,7 +149,7 @@ class ClothParams:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise _input_error(f"{name} must be a positive finite number, got {value!r}")
         for name in ("shear_stiffness", "shear_ratio", "friction", "damping", "edge_radius", "softening",
-                     "perturbation"):
+                     "perturbation", "support_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise _input_error(f"{name} must be a finite number >= 0, got {value!r}")

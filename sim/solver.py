@@ -54,6 +54,11 @@ DEFAULT_KERNEL = "reference"
 # 0.1 mm/s, -18 / -26 / -27 % steps against the earlier 1 mm/s without tail damping.
 DEFAULT_SPEED_TOL = 2e-3  # m/s
 DEFAULT_TAIL_DAMPING = "auto"  # halve the damping of an overdamped creeping tail (see solve)
+# The lowered support plate (ClothParams.support_speed, opt-in): a check at which some overhang node lies less than
+# this above the plate counts as "the plate holds the cloth", and the cloth may not converge (it moves with the
+# plate, slowly enough to pass the speed test) nor switch its tail damping. A node resting on the plate lies on it
+# (0); the plate goes down vs * check_every * dt between checks (0.5-1.5 mm at 0.03 m/s and 200 steps).
+SUPPORT_TOUCH = 1e-3  # m
 
 
 class InstabilityError(RuntimeError):
@@ -116,6 +121,8 @@ class SolveResult:
     compile_seconds: float  # Warp module compile (or kernel-cache load) time
     sim_time: np.ndarray  # (B,) simulated seconds
     damping: np.ndarray | None = None  # (B,) damping (1/s) each cloth ended with (differs where tail_damping switched it)
+    # (B,) simulated seconds of the last check at which the lowered support plate held the cloth (NaN: no plate)
+    support_release_s: np.ndarray | None = None
 
 
 _COMPILED: set = set()
@@ -287,8 +294,19 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
 
     pack_launches()
 
+    # the lowered support plate (opt-in): one more launch per step, only where some cloth has one
+    support = bool(np.any(prm[:, K.P_SUPV] > 0.0))
+    if support:
+        support_advance = wp.launch(K.support_advance_kernel, dim=B, device=device, record_cmd=True,
+                                    inputs=[model.prm_wp])
+        support_drop = 0.5 * np.array([q.sample_diameter - q.pedestal_diameter for q in model.params])  # R_s - R_p
+        support_release = np.where(prm[:, K.P_SUPV] > 0.0, 0.0, np.nan)
+        moving_nodes = model.moving_nodes()
+
     def chunk(n: int):
         for s in range(n):
+            if support:
+                support_advance.launch()
             if angle_bending:
                 angle_terms[s % 2].launch()
             launches[s % 2, int(s == n - 1)].launch()
@@ -311,6 +329,9 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     next_report = t0 + 2.0
     while done < max_steps:
         n = check_every if max_steps - done >= check_every else max(2, (max_steps - done) // 2 * 2)
+        if support:  # the plate's height at the chunk's start, from each cloth's own simulated time
+            prm[:, K.P_SUPZ] = np.where(prm[:, K.P_SUPV] > 0.0, -prm[:, K.P_SUPV] * (steps * model.dt()), 0.0)
+            model.prm_wp.assign(prm)
         stats.zero_()
         if use_graph and n == check_every:
             if graph is None:
@@ -329,6 +350,13 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         steps[live] += n
         changed = False
         retuned = False
+        held = np.zeros(B, dtype=bool)
+        if support and np.any(prm[live, K.P_SUPV] > 0.0):
+            held, plate_gone = support_contact(model, a, prm, steps, moving_nodes, support_drop)
+            support_release[held] = (steps * model.dt())[held]
+            if np.any(plate_gone & live):  # below anything the cloth can reach: the drop's physics from now on
+                prm[plate_gone & live, K.P_SUPV] = 0.0
+                retuned = True
         for b in np.flatnonzero(live):
             last[b] = st[b]
             why = None
@@ -346,7 +374,10 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             window_speed = st[b, K.S_DISP] / (n * model.prm[b, K.P_DT])
             last[b, K.S_SPEED] = window_speed
             quiet[b] = quiet[b] + 1 if window_speed < speed_tol else 0
-            if tail_damping is not None and not tail_on[b]:
+            if held[b]:  # the support plate holds it: moving with the plate, not converging; no tail damping yet
+                quiet[b] = 0
+                falling[b], prev_speed[b] = 0, -np.inf
+            elif tail_damping is not None and not tail_on[b]:
                 if window_speed < prev_speed[b]:
                     falling[b] += 1
                 else:
@@ -403,4 +434,23 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                        speed=last[:, K.S_SPEED].copy(), residual=last[:, K.S_RESID].copy(),
                        strain=last[:, K.S_STRAIN].copy(), seconds=seconds, cpu_seconds=cpu_seconds,
                        compile_seconds=compile_s,
-                       sim_time=steps * model.dt(), damping=prm[:, K.P_DAMP].astype(np.float64))
+                       sim_time=steps * model.dt(), damping=prm[:, K.P_DAMP].astype(np.float64),
+                       support_release_s=support_release if support else None)
+
+
+def support_contact(model: Model, state: State, prm: np.ndarray, steps: np.ndarray, moving: np.ndarray,
+                    drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the lowered support plate stands after a chunk: (held, gone), (B,) bool each. ``held``: the plate is on
+    and some moving overhang node (r > R_p) lies less than SUPPORT_TOUCH above it. ``gone``: the plate is below
+    -(R_s - R_p) (``drop``), where no node of the sample can reach it, so the solver switches it off."""
+    g = model.grid
+    on = prm[:, K.P_SUPV] > 0.0
+    zs = -prm[:, K.P_SUPV].astype(np.float64) * steps * model.dt()
+    gone = on & (zs < -drop)
+    x = state.positions().reshape(model.n_cloths, g.ncell, 3)
+    held = np.zeros(model.n_cloths, dtype=bool)
+    for b in np.flatnonzero(on & ~gone):
+        p = x[b][moving[b]]
+        outer = np.hypot(p[:, 0], p[:, 1]) > prm[b, K.P_RP]
+        held[b] = bool(np.any(p[outer, 2] < zs[b] + SUPPORT_TOUCH))
+    return held, gone
