@@ -6,7 +6,8 @@
     PYTHONPATH=. python benchmarks/sim_support15.py summary OUT.jsonl [OUT.json]               # the docs' tables
 
 CASE: "fabric3" (fabric 3's fit, benchmarks/results/fit_cpu_clamp3.json: isotropic, c = 6.648 mm, the default
-density, fitted on the 4 mm grid) or a bending length in metres ("0.02": the default model at that c). H: grid
+density, fitted on the 4 mm grid) or a bending length in metres ("0.02": the default model at that c), either
+with "@Dmm" for a sample placed D mm off centre in a seed's direction (case_params). H: grid
 spacing (m). VS: ClothParams.support_speed (m/s; 0 = today's drop from flat). Each drape is its own solve (one
 cloth, one thread), from flat with the seed's perturbation, check every 200 steps, the default speed tolerance,
 and a step budget of sim.drape's 40000 x (6 mm / H) plus the plate's travel (R_s - R_p) / VS in steps. Per drape:
@@ -29,12 +30,20 @@ from study_log import append_row
 FABRIC3_C = 0.006647548522947655  # m: fit_cpu_clamp3.json / fit_cpu_threads10.json, fabric_03, isotropic
 
 
-def case_params(case: str, vs: float):
-    """The ClothParams of CASE with support speed ``vs``."""
+def case_params(case: str, vs: float, seed: int = 0):
+    """The ClothParams of CASE with support speed ``vs``. CASE "NAME@Dmm": the sample also placed D mm off the
+    pedestal axis, in a direction drawn from the seed (a persistent imperfection, which the plate cannot flatten
+    as it does the seeded 2 mm perturbation of the flat sample)."""
     from sim.params import ClothParams
 
-    c = FABRIC3_C if case == "fabric3" else float(case)
-    return ClothParams.from_bending_length(c, support_speed=vs)
+    name, _, off = case.partition("@")
+    c = FABRIC3_C if name == "fabric3" else float(name)
+    kw = {}
+    if off:
+        d = float(off.removesuffix("mm")) * 1e-3
+        phi = 2.0 * np.pi * np.random.default_rng(1000 + seed).uniform()
+        kw = {"offset_x": d * np.cos(phi), "offset_y": d * np.sin(phi)}
+    return ClothParams.from_bending_length(c, support_speed=vs, **kw)
 
 
 def step_budget(p, h: float, dt: float) -> int:
@@ -53,7 +62,7 @@ def drape(out: str, case: str, h: float, vs: float, seed: int, check_every: int 
     from sim.mesh import grid_mesh
     from sim.solver import solve
 
-    p = case_params(case, vs)
+    p = case_params(case, vs, seed)
     model, init = build_drape_model([p], [seed], spacing=h)
     dt = float(model.dt()[0])
     budget = step_budget(p, h, dt)
