@@ -42,7 +42,7 @@ def case_params(case: str, vs: float, seed: int = 0):
     if off:
         d = float(off.removesuffix("mm")) * 1e-3
         phi = 2.0 * np.pi * np.random.default_rng(1000 + seed).uniform()
-        kw = {"offset_x": d * np.cos(phi), "offset_y": d * np.sin(phi)}
+        kw = {"offset_x": float(d * np.cos(phi)), "offset_y": float(d * np.sin(phi))}
     return ClothParams.from_bending_length(c, support_speed=vs, **kw)
 
 
@@ -80,7 +80,7 @@ def drape(out: str, case: str, h: float, vs: float, seed: int, check_every: int 
     release = None if res.support_release_s is None else float(res.support_release_s[0])
     row = {"case": case, "c": p.bending_length, "h": h, "support_speed": vs, "seed": seed, "dt_s": dt,
            "check_every": check_every, "max_steps": budget, "steps": d.steps, "converged": d.converged, "failure": d.failure,
-           "sim_time_s": d.sim_time_s, "support_release_s": release, "lowest_overhang_z": float(x[outer, 2].min())}
+           "sim_time_s": d.sim_time_s, "support_release_s": release, "offset_m": [p.offset_x, p.offset_y], "lowest_overhang_z": float(x[outer, 2].min())}
     if d.failure is None:
         d.metrics = measure(d)
         row.update(dc=d.dc_percent, nodes=d.nodes)
