@@ -107,7 +107,14 @@ def table(rows: list[dict]) -> dict:
         if r.get("check_every", 200) != 200:  # the check-interval control (subcommand check), reported apart
             continue
         cells.setdefault((r["case"], round(r["h"], 6), r["support_speed"]), {})[r["seed"]] = r  # last row wins
-    out = {"cells": [], "refinement": []}
+    out = {"cells": [], "refinement": [], "check_interval": []}
+    for r in rows:  # the check-interval control against the same drape at the default 200 steps
+        base = cells.get((r["case"], round(r["h"], 6), r["support_speed"]), {}).get(r["seed"])
+        if r.get("check_every", 200) != 200 and base is not None:
+            out["check_interval"].append({"case": r["case"], "h": r["h"], "support_speed": r["support_speed"],
+                                          "seed": r["seed"], "check_every": [200, r["check_every"]],
+                                          "nodes": [base["nodes"], r["nodes"]],
+                                          "dc": [round(base["dc"], 3), round(r["dc"], 3)]})
     for (case, h, vs), by in sorted(cells.items()):
         seeds = sorted(by)
         ok = [by[s] for s in seeds if by[s].get("nodes") is not None]
@@ -117,6 +124,7 @@ def table(rows: list[dict]) -> dict:
             "nodes_hist": _hist(r["nodes"] for r in ok), "dc_mean": float(np.mean([r["dc"] for r in ok])),
             "dc_se": _se([r["dc"] for r in ok]), "all_converged": all(r["converged"] for r in ok),
             "cpu_s_mean": float(np.mean([r["process_cpu_s"] for r in ok])),
+            "sim_time_s_mean": float(np.mean([r["sim_time_s"] for r in ok])),
             "release_s_mean": (float(np.mean([r["support_release_s"] for r in ok])) if vs > 0 else None)})
     for (case, h, vs), by in sorted(cells.items()):
         if h != 0.006 or (case, 0.003, vs) not in cells:
@@ -138,6 +146,9 @@ def summary(path: str, out: str | None = None) -> None:
         print(f"{c['case']:>8} h={c['h'] * 1e3:.0f}mm vs={c['support_speed']:<5g} n={len(c['nodes']):2d} "
               f"nodes {c['nodes_mean']:.2f} {c['nodes_hist']} DC {c['dc_mean']:.2f} +- {c['dc_se']:.2f} "
               f"cpu {c['cpu_s_mean']:.1f}s conv {c['all_converged']} release {c['release_s_mean']}")
+    for r in tab["check_interval"]:
+        print(f"check interval {r['check_every']}: {r['case']} vs={r['support_speed']} seed {r['seed']}: "
+              f"nodes {r['nodes']} DC {r['dc']}")
     for r in tab["refinement"]:
         print(f"{r['case']:>8} vs={r['support_speed']:<5g} 6->3 mm over {len(r['seeds'])} seeds: "
               f"DC {r['dc_change_6_to_3mm']:+.2f} +- {r['dc_change_se']:.2f}, "
