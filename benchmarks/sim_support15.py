@@ -3,6 +3,7 @@
 
     PYTHONPATH=. python benchmarks/sim_support15.py drape OUT.jsonl CASE H VS SEED [SEED ...]  # one JSON line a drape
     PYTHONPATH=. python benchmarks/sim_support15.py check OUT.jsonl CHECK CASE H VS SEED [SEED ...]  # other interval
+    PYTHONPATH=. python benchmarks/sim_support15.py symmetry OUT.jsonl CASE H VS SEED [SEED ...]  # 4-fold symmetric?
     PYTHONPATH=. python benchmarks/sim_support15.py summary OUT.jsonl [OUT.json]               # the docs' tables
 
 CASE: "fabric3" (fabric 3's fit, benchmarks/results/fit_cpu_clamp3.json: isotropic, c = 6.648 mm, the default
@@ -89,6 +90,39 @@ def drape(out: str, case: str, h: float, vs: float, seed: int, check_every: int 
     return row
 
 
+def quarter_turn_asymmetry(grid, x: np.ndarray) -> float:
+    """How far a cloth's positions ``x`` (ncell, 3) are from 4-fold symmetric about the grid's centre: the largest
+    distance (m) over the sample's nodes between a node's position and its quarter-turn partner's position turned back,
+    the smaller of the two turning senses (a mirror-free D4 check; the square grid is symmetric under both)."""
+    assert grid.nx == grid.ny and abs(grid.icx - (grid.nx - 1) / 2) < 1e-9 and abs(grid.icy - grid.icx) < 1e-9
+    X = x.reshape(grid.ny, grid.nx, 3)
+    R = np.rot90(X, k=1, axes=(0, 1))
+    act = grid.active.reshape(grid.ny, grid.nx)
+    best = np.inf
+    for sign in (1.0, -1.0):
+        turned = np.stack([-sign * R[..., 1], sign * R[..., 0], R[..., 2]], axis=-1)
+        best = min(best, float(np.linalg.norm(X - turned, axis=-1)[act].max()))
+    return best
+
+
+def symmetry(out: str, case: str, h: float, vs: float, seed: int) -> dict:
+    """The final drape's quarter-turn asymmetry (and the initial state's), one JSON line: does a slow plate leave
+    only the lattice's 4-fold symmetry to choose the count?"""
+    from sim.builder import build_drape_model
+    from sim.solver import solve
+
+    p = case_params(case, vs, seed)
+    model, init = build_drape_model([p], [seed], spacing=h)
+    dt = float(model.dt()[0])
+    res = solve(model, init, max_steps=step_budget(p, h, dt), check_every=200, raise_on_failure=False)
+    row = {"part": "symmetry", "case": case, "h": h, "support_speed": vs, "seed": seed,
+           "converged": bool(res.converged[0]), "steps": int(res.steps[0]),
+           "initial_asymmetry_m": quarter_turn_asymmetry(model.grid, init),
+           "final_asymmetry_m": quarter_turn_asymmetry(model.grid, res.positions[0])}
+    append_row(out, row)
+    return row
+
+
 def _se(x) -> float:
     x = np.asarray(x, dtype=float)
     return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
@@ -104,11 +138,17 @@ def table(rows: list[dict]) -> dict:
     support speed) with both 6 and 3 mm rows: the paired 6 -> 3 mm change of DC and nodes over the common seeds."""
     cells: dict = {}
     for r in rows:
+        if r.get("part") == "symmetry":  # subcommand symmetry, listed apart
+            continue
         if r.get("check_every", 200) != 200:  # the check-interval control (subcommand check), reported apart
             continue
         cells.setdefault((r["case"], round(r["h"], 6), r["support_speed"]), {})[r["seed"]] = r  # last row wins
-    out = {"cells": [], "refinement": [], "check_interval": []}
+    out = {"cells": [], "refinement": [], "check_interval": [],
+           "symmetry": [{k: r[k] for k in ("case", "h", "support_speed", "seed", "initial_asymmetry_m",
+                                           "final_asymmetry_m")} for r in rows if r.get("part") == "symmetry"]}
     for r in rows:  # the check-interval control against the same drape at the default 200 steps
+        if r.get("part") == "symmetry":
+            continue
         base = cells.get((r["case"], round(r["h"], 6), r["support_speed"]), {}).get(r["seed"])
         if r.get("check_every", 200) != 200 and base is not None:
             out["check_interval"].append({"case": r["case"], "h": r["h"], "support_speed": r["support_speed"],
@@ -146,6 +186,9 @@ def summary(path: str, out: str | None = None) -> None:
         print(f"{c['case']:>8} h={c['h'] * 1e3:.0f}mm vs={c['support_speed']:<5g} n={len(c['nodes']):2d} "
               f"nodes {c['nodes_mean']:.2f} {c['nodes_hist']} DC {c['dc_mean']:.2f} +- {c['dc_se']:.2f} "
               f"cpu {c['cpu_s_mean']:.1f}s conv {c['all_converged']} release {c['release_s_mean']}")
+    for r in tab["symmetry"]:
+        print(f"quarter-turn asymmetry {r['case']} h={r['h']} vs={r['support_speed']} seed {r['seed']}: "
+              f"initial {r['initial_asymmetry_m'] * 1e3:.3f} mm, final {r['final_asymmetry_m'] * 1e3:.3f} mm")
     for r in tab["check_interval"]:
         print(f"check interval {r['check_every']}: {r['case']} vs={r['support_speed']} seed {r['seed']}: "
               f"nodes {r['nodes']} DC {r['dc']}")
@@ -166,6 +209,10 @@ def main(argv: list[str]) -> int:
     if len(argv) >= 7 and argv[0] == "check":
         for s in argv[6:]:
             drape(argv[1], argv[3], float(argv[4]), float(argv[5]), int(s), check_every=int(argv[2]))
+        return 0
+    if len(argv) >= 6 and argv[0] == "symmetry":
+        for s in argv[5:]:
+            symmetry(argv[1], argv[2], float(argv[3]), float(argv[4]), int(s))
         return 0
     if len(argv) in (2, 3) and argv[0] == "summary":
         summary(argv[1], argv[2] if len(argv) == 3 else None)
