@@ -431,7 +431,10 @@ def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
 
 def perturbation(rest: np.ndarray, p: ClothParams, seed: int, max_order: int = 12) -> np.ndarray:
     """Seeded smooth out-of-plane perturbation (m) of the overhanging part: random angular harmonics 2..12
-    with a radial ramp, scaled to amplitude ``p.perturbation``. Breaks the axial symmetry so that the
+    with a radial ramp, scaled so that its peak over ALL of ``rest`` (the square grid, corners outside the disc
+    included, where the ramp reaches ~4) is ``p.perturbation``: on the sample itself the peak is only 0.4-0.75 mm
+    for the default 2 mm (docs/status.md, issue 3, session 13; kept until the next database rebuild, since the
+    fix changes every drape). Breaks the axial symmetry so that the
     buckling mode (node count) is chosen by the seed, as a real drape's is by its handling."""
     rng = np.random.default_rng(seed)
     x, y = rest[:, 0], rest[:, 1]
