@@ -40,7 +40,7 @@ from scanner_io.fourier import (DEFAULT_SMOOTHING, FourierSeries, choose_order, 
 from scanner_io.meshio import SampleMeta, SampleSet, check_drape_mesh
 from scanner_io.metrics import (drape_coefficient, drape_distance_ratio, find_nodes, polar_area,
                                 shadow_area_mesh)
-from scanner_io.sections import DEFAULT_BINS, Section, choose_levels, hem_edges, slice_levels
+from scanner_io.sections import DEFAULT_BINS, TWO_PI, Section, choose_levels, hem_edges, slice_levels
 from scanner_io.surface import DrapeSurface, build_surface
 
 DEFAULT_LEVELS = 10
@@ -307,14 +307,22 @@ def _as_sections(z_levels, sections) -> list[Section]:
 
 def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: int | None = None,
                      smoothing: float = DEFAULT_SMOOTHING, name: str = "sections",
-                     extrapolate_hem: bool = True) -> CaptureAnalysis:
+                     extrapolate_hem: bool = True, curtain: np.ndarray | None = None) -> CaptureAnalysis:
     """Measure a drape known only by its sections (the scanner). ``sections``: one ``(phi, r)`` pair of
     arrays (rad, m) or :class:`Section` per level; ``z_levels`` their heights (m, < 0; None to take
     ``Section.z``). The shadow is the outline of the surface, continued below the lowest level to the
-    hem by the inextensible-meridian rule when the levels stop above it (see the module notes)."""
+    hem by the inextensible-meridian rule when the levels stop above it (see the module notes).
+    ``curtain``: (levels, bins) bool, in the order of ``z_levels``, the angles phi_k = (k + 1/2) 2 pi / bins
+    of each level that the hem's curtain closed (the scanner's open arcs below the hem); the surface's
+    area then leaves the curtain out (:func:`cloth_area`)."""
     t0 = time.perf_counter()
     meta = meta or SampleMeta()
     secs = _as_sections(z_levels, sections)
+    top_down = np.argsort([-s.z for s in secs], kind="stable")  # the order of secs after the sort below
+    if curtain is not None:
+        curtain = np.asarray(curtain, dtype=bool)
+        if curtain.ndim != 2 or len(curtain) != len(secs):
+            raise InputError(f"curtain mask: need one row per level ({len(secs)}), got shape {curtain.shape}")
     r_all = np.concatenate([s.r for s in secs])
     if r_all.max() > 1.5 * meta.sample_radius_m:
         raise InputError(f"section radii reach {r_all.max():.4g}, beyond the sample radius {meta.sample_radius_m} m: "
@@ -328,7 +336,10 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
     if extended is not None:
         surface, hem_z, lowest = extended
         height = -lowest
-    area = surface.area()
+    if curtain is None:
+        area = surface.area()
+    else:
+        area = cloth_area(surface, z_levels, curtain[top_down])
     raw = np.vstack([binned_profile(sec.phi, sec.r) for sec in secs])  # secs are sorted top to bottom
     env_phi, env_r = _grid(ENVELOPE_PHI), surface_outline(surface, raw, extra_rows=int(extended is not None))
     dc = drape_coefficient(polar_area(env_r), meta.sample_diameter_m, meta.pedestal_diameter_m)
@@ -338,6 +349,31 @@ def analyse_sections(z_levels, sections, meta: SampleMeta | None = None, order: 
         drape_height_m=height, surface_area_m2=area, hem_extrapolated_to_z_m=hem_z)
     analysis.seconds = time.perf_counter() - t0
     return analysis
+
+
+def cloth_area(surface: DrapeSurface, z_levels: np.ndarray, curtain: np.ndarray, n_phi: int = 720,
+               samples_per_cell: int = 8) -> float:
+    """The surface's area (m^2) without the hem's curtain: the scanner closes a level's open arcs below the hem
+    with a vertical wall hanging from it (``merge.curtain_profiles``), which the surface passes through but which
+    is not cloth. ``z_levels`` (L,) top down and ``curtain`` (L, bins) bool at phi_k = (k + 1/2) 2 pi / bins say
+    which angles of each measured level are curtain; between two levels the curtain's share is interpolated
+    linearly in z (the hem lies somewhere between a cloth angle and the curtain angle below it), above the first
+    measured level (the rim, the flat top) there is none, and below the last it is the last level's. The demo
+    scan's six levels, 0-82 % curtain at the bottom three, counted about 7 % of the sample's area as cloth."""
+    z_levels = np.asarray(z_levels, dtype=float)
+    curtain = np.asarray(curtain, dtype=float)
+    mesh = surface.to_trimesh(n_phi, samples_per_cell, top_disc=True)
+    centres = mesh.triangles_center
+    phi = np.mod(np.arctan2(centres[:, 1], centres[:, 0]), TWO_PI)
+    k = np.minimum((phi / (TWO_PI / curtain.shape[1])).astype(int), curtain.shape[1] - 1)
+    # the share of curtain at each face: 0 above the first measured level, linear between levels, flat below
+    zs = np.concatenate([[0.0], z_levels])
+    share_rows = np.vstack([np.zeros((1, curtain.shape[1])), curtain])
+    z = np.clip(centres[:, 2], zs[-1], 0.0)
+    j = np.clip(np.searchsorted(-zs, -z, side="right") - 1, 0, len(zs) - 2)
+    t = np.where(zs[j + 1] < zs[j], (zs[j] - z) / (zs[j] - zs[j + 1]), 0.0)
+    share = (1.0 - t) * share_rows[j, k] + t * share_rows[j + 1, k]
+    return float(np.sum(mesh.area_faces * (1.0 - share)))
 
 
 def _extend_meridians(surface: DrapeSurface, meta: SampleMeta) -> tuple[DrapeSurface, float, float] | None:

@@ -384,7 +384,7 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
         for p in per_level:
             if abs(p["z_m"] - m.z) < 1e-9:
                 p["curtain_fraction"] = float(ff.mean())
-    analysis = analyse_sections([m.z for m in usable], sections, meta,
+    analysis = analyse_sections([m.z for m in usable], sections, meta, curtain=filled,
                                 name=str(s.get("name") or scan_dir.resolve().name))
     write_sections(scan_dir / sf.SECTIONS_NPZ, merged, analysis, ([m.z for m in usable], phi_c, r_c, filled))
     atomic_write(scan_dir / sf.SURFACE_PLY, lambda tmp: analysis.surface.to_trimesh().export(str(tmp), file_type="ply"))

@@ -90,6 +90,21 @@ def test_dc_and_nodes_match_the_mesh(scan, drape):
     assert cap["nodes"] == len(ref.nodes)
 
 
+def test_surface_area_leaves_the_hem_curtain_out(scan, drape):
+    """The section-only surface's area is the cloth's: the hem curtain that closes the levels below the hem is
+    not counted (it put the README's demo scan 7.5 % over the sample and failed its own area check)."""
+    from scanner_io.measure import analyse_mesh
+
+    out, metrics = scan
+    cap = metrics["captures"][0]
+    curtain = np.load(out / sf.SECTIONS_NPZ)["profile_curtain"]
+    assert curtain.any()  # the premise: this scan's lowest levels reach below the hem
+    ref = analyse_mesh(drape)
+    mesh_ratio = ref.mesh_area_m2 / ref.meta.sample_area_m2
+    assert abs(cap["area_ratio_surface"] - mesh_ratio) < 0.03, (cap["area_ratio_surface"], mesh_ratio)
+    assert cap["area_check_ok"] is True
+
+
 def _variant(scan_dir, tmp_path):
     """A copy of the scan folder whose images are links, so that single files can be replaced cheaply."""
     new = tmp_path / "variant"
