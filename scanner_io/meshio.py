@@ -325,6 +325,8 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
 
     - mesh file: one capture (meta from ``meta.json`` beside it if present, else ``meta`` or defaults);
     - ``*.npz`` in the shared format: every capture of one fabric;
+    - ``*.csv``: one drape's sections from another scanner (:mod:`scanner_io.sectionscsv`: an angle column and
+      one radius column per level, units in the header), a capture with sections and no mesh;
     - folder with ``scan.json``: a scan folder, read by :func:`scanner_io.scanread.load_scan_folder`
       (the hook for the scanner: it yields captures with sections and no mesh);
     - other folder: every mesh file in it (sorted by name) plus ``meta.json``, which must exist (``{}``
@@ -332,8 +334,8 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
     """
     path = Path(path)
     if not path.exists():
-        raise InputError(f"{path} does not exist (expected a mesh file, a sample-set folder, a fabric_NN.npz "
-                         f"or a scan folder)")
+        raise InputError(f"{path} does not exist (expected a mesh file, a sample-set folder, a fabric_NN.npz, "
+                         f"a sections CSV or a scan folder)")
     if path.is_dir():
         from scanner_io.scanfolder import is_scan_folder
         if is_scan_folder(path):
@@ -357,6 +359,12 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
             raise InputError(f"{path}: no mesh files ({', '.join(MESH_SUFFIXES)}) in this folder")
         captures = [Capture(p.stem, load_mesh(p, folder_meta, check)) for p in files]
         return SampleSet(captures=captures, meta=folder_meta, source=str(path))
+    if path.suffix.lower() == ".csv":  # sections from another scanner (scanner_io.sectionscsv)
+        from scanner_io.sectionscsv import read_sections_csv
+
+        meta_path = path.parent / "meta.json"
+        file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta())
+        return SampleSet([Capture(path.stem, sections=read_sections_csv(path))], file_meta, str(path))
     if path.suffix.lower() == ".npz":
         meta_path = path.parent / "meta.json"
         return load_npz_set(path, read_meta(meta_path) if meta is None and meta_path.exists() else meta, check)

@@ -16,7 +16,7 @@ from pathlib import Path
 def add_parser(sub):
     p = sub.add_parser("measure", help="measure drapes: DC, nodes, Fourier levels, repeatability",
                        description=__doc__)
-    p.add_argument("input", metavar="INPUT", help="mesh file, sample-set folder, fabric_NN.npz or scan folder")
+    p.add_argument("input", metavar="INPUT", help="mesh file, sample-set folder, fabric_NN.npz, sections CSV (scanner_io/sectionscsv.py) or scan folder")
     p.add_argument("--json", metavar="OUT", default=None, help="write the result as JSON here ('-' = stdout)")
     p.add_argument("--levels", type=int, default=10,
                    help="number of levels per capture, evenly spaced down to the lowest point (default 10)")
