@@ -54,7 +54,7 @@ import time
 import numpy as np
 
 from sim.params import ClothParams
-from study_log import append_row
+from study_log import append_row, histogram, standard_error
 
 C = 0.02  # m, the bending length where the refinement goal fails
 STRETCH, SHEAR = 60.0, 30.0  # N/m, ClothParams' defaults (x 1)
@@ -137,25 +137,39 @@ def ring_folds(grid, positions: np.ndarray, radius: float, samples: int = 720, m
             "peak_to_peak_m": float(zs.max() - zs.min())}
 
 
-class RingTrace:
-    """solve()'s callback: at the check nearest each RING_TIMES, the measured DC and nodes and :func:`ring_folds` on
-    every RING_RADII."""
+class TimedCallback:
+    """solve()'s callback that records the one cloth at the check nearest each of ``times`` (the first check past
+    the time less half a check interval; checks every ``check_every`` steps); subclasses say what :meth:`record`
+    keeps."""
 
-    def __init__(self, p: ClothParams, dt: float, check_every: int = 200):
-        self.p, self.dt, self.left = p, dt, list(RING_TIMES)
+    def __init__(self, p: ClothParams, dt: float, times, check_every: int = 200):
+        self.p, self.dt, self.left = p, dt, list(times)
         self.slack = 0.5 * check_every * dt
-        self.rows: list[dict] = []
+        self.rows: list = []
 
     def __call__(self, prog):
         t = prog.steps * self.dt
         if self.left and t >= self.left[0] - self.slack and not (prog.converged[0] or prog.failed[0]):
             while self.left and t >= self.left[0] - self.slack:
                 self.left.pop(0)
-            pos = prog.positions(0)
-            dc, nodes = _measure_positions(prog.model.grid, pos, self.p)
-            self.rows.append({"t_s": round(t, 4), "steps": prog.steps, "dc": dc, "nodes": nodes,
-                              "rings": {f"{r * 100:g}cm": ring_folds(prog.model.grid, pos, r) for r in RING_RADII}})
+            self.record(prog, t)
         return True
+
+    def record(self, prog, t: float) -> None:
+        raise NotImplementedError
+
+
+class RingTrace(TimedCallback):
+    """At the check nearest each RING_TIMES, the measured DC and nodes and :func:`ring_folds` on every RING_RADII."""
+
+    def __init__(self, p: ClothParams, dt: float, check_every: int = 200):
+        super().__init__(p, dt, RING_TIMES, check_every)
+
+    def record(self, prog, t: float) -> None:
+        pos = prog.positions(0)
+        dc, nodes = _measure_positions(prog.model.grid, pos, self.p)
+        self.rows.append({"t_s": round(t, 4), "steps": prog.steps, "dc": dc, "nodes": nodes,
+                          "rings": {f"{r * 100:g}cm": ring_folds(prog.model.grid, pos, r) for r in RING_RADII}})
 
 
 def rings(out: str, scale: float, h: float, seed: int) -> dict:
@@ -212,23 +226,15 @@ def carry(out: str, scale: float, seed: int, src_h: float = 0.003, dst_h: float 
     return row
 
 
-class Snapshots:
-    """solve()'s callback: DC and node count of the one cloth at the check nearest each SNAPSHOT_TIMES (the first
-    check past the time less half a check interval; checks every ``check_every`` steps)."""
+class Snapshots(TimedCallback):
+    """DC and node count of the one cloth at the check nearest each SNAPSHOT_TIMES."""
 
     def __init__(self, p: ClothParams, dt: float, check_every: int = 200):
-        self.p, self.dt, self.left = p, dt, list(SNAPSHOT_TIMES)
-        self.slack = 0.5 * check_every * dt
-        self.rows: list[list] = []
+        super().__init__(p, dt, SNAPSHOT_TIMES, check_every)
 
-    def __call__(self, prog):
-        t = prog.steps * self.dt
-        if self.left and t >= self.left[0] - self.slack and not (prog.converged[0] or prog.failed[0]):
-            while self.left and t >= self.left[0] - self.slack:
-                self.left.pop(0)
-            dc, nodes = _measure_positions(prog.model.grid, prog.positions(0), self.p)
-            self.rows.append([round(t, 4), prog.steps, dc, nodes])
-        return True
+    def record(self, prog, t: float) -> None:
+        dc, nodes = _measure_positions(prog.model.grid, prog.positions(0), self.p)
+        self.rows.append([round(t, 4), prog.steps, dc, nodes])
 
 
 def drape(out: str, scale: float, h: float, seed: int) -> dict:
@@ -268,16 +274,6 @@ def drape(out: str, scale: float, h: float, seed: int) -> dict:
     return row
 
 
-def _se(x) -> float:
-    x = np.asarray(x, dtype=float)
-    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
-
-
-def _hist(values) -> dict:
-    values = list(values)
-    return {str(v): values.count(v) for v in sorted(set(values))}
-
-
 def _nodes_over_the_drop(rows: list[dict]) -> dict:
     """Mean measured node count over ``rows`` at each SNAPSHOT_TIMES (each snapshot stands for the time it was taken
     for; a drape converged before a time counts with its final nodes; a snapshot of an unmeasurable, still nearly flat
@@ -312,7 +308,8 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
             got = [r for r in col if r and r.get("dc") is not None]
             if got:
                 entry[name] = {"n": len(got), "dc_mean": float(np.mean([r["dc"] for r in got])),
-                               "dc_se": _se([r["dc"] for r in got]), "nodes": _hist(r["nodes"] for r in got),
+                               "dc_se": standard_error([r["dc"] for r in got]),
+                               "nodes": histogram(r["nodes"] for r in got),
                                "nodes_mean": float(np.mean([r["nodes"] for r in got])),
                                # the DC within each node count: the shift's within-mode part, apart from selection
                                "dc_by_nodes": {str(n): float(np.mean([r["dc"] for r in got if r["nodes"] == n]))
@@ -328,8 +325,8 @@ def table(rows: list[dict], seeds=range(12)) -> list[dict]:
         if pairs:
             dd = np.array([b["dc"] - a["dc"] for a, b in pairs])
             dn = np.array([b["nodes"] - a["nodes"] for a, b in pairs])
-            entry["change_6_to_3mm"] = [float(dd.mean()), _se(dd)]
-            entry["node_change_6_to_3mm"] = [float(dn.mean()), _se(dn)]
+            entry["change_6_to_3mm"] = [float(dd.mean()), standard_error(dd)]
+            entry["node_change_6_to_3mm"] = [float(dn.mean()), standard_error(dn)]
             entry["same_nodes"] = int((dn == 0).sum())
         out.append(entry)
     return out

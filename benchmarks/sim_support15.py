@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from study_log import append_row
+from study_log import append_row, histogram, standard_error
 
 FABRIC3_C = 0.006647548522947655  # m: fit_cpu_clamp3.json / fit_cpu_threads10.json, fabric_03, isotropic
 
@@ -123,16 +123,6 @@ def symmetry(out: str, case: str, h: float, vs: float, seed: int) -> dict:
     return row
 
 
-def _se(x) -> float:
-    x = np.asarray(x, dtype=float)
-    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
-
-
-def _hist(values) -> dict:
-    values = list(values)
-    return {str(v): values.count(v) for v in sorted(set(values))}
-
-
 def table(rows: list[dict]) -> dict:
     """Per (case, h, support speed): per-seed nodes and DC, their means, histograms and mean CPU; and per (case,
     support speed) with both 6 and 3 mm rows: the paired 6 -> 3 mm change of DC and nodes over the common seeds."""
@@ -161,8 +151,8 @@ def table(rows: list[dict]) -> dict:
         out["cells"].append({
             "case": case, "h": h, "support_speed": vs, "seeds": seeds, "nodes": [r["nodes"] for r in ok],
             "dc": [round(r["dc"], 3) for r in ok], "nodes_mean": float(np.mean([r["nodes"] for r in ok])),
-            "nodes_hist": _hist(r["nodes"] for r in ok), "dc_mean": float(np.mean([r["dc"] for r in ok])),
-            "dc_se": _se([r["dc"] for r in ok]), "all_converged": all(r["converged"] for r in ok),
+            "nodes_hist": histogram(r["nodes"] for r in ok), "dc_mean": float(np.mean([r["dc"] for r in ok])),
+            "dc_se": standard_error([r["dc"] for r in ok]), "all_converged": all(r["converged"] for r in ok),
             "cpu_s_mean": float(np.mean([r["process_cpu_s"] for r in ok])),
             "sim_time_s_mean": float(np.mean([r["sim_time_s"] for r in ok])),
             "release_s_mean": (float(np.mean([r["support_release_s"] for r in ok])) if vs > 0 else None)})
@@ -174,8 +164,8 @@ def table(rows: list[dict]) -> dict:
         ddc = [fine[s]["dc"] - by[s]["dc"] for s in common]
         dn = [fine[s]["nodes"] - by[s]["nodes"] for s in common]
         out["refinement"].append({"case": case, "support_speed": vs, "seeds": common,
-                                  "dc_change_6_to_3mm": float(np.mean(ddc)), "dc_change_se": _se(ddc),
-                                  "nodes_change_6_to_3mm": float(np.mean(dn)), "nodes_change_se": _se(dn)})
+                                  "dc_change_6_to_3mm": float(np.mean(ddc)), "dc_change_se": standard_error(ddc),
+                                  "nodes_change_6_to_3mm": float(np.mean(dn)), "nodes_change_se": standard_error(dn)})
     return out
 
 
