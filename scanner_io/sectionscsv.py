@@ -60,13 +60,17 @@ def read_sections_csv(path: str | Path) -> list[Section]:
         levels.append((depth, TO_METRES[m.group(1).lower()]))
     if not levels:
         raise InputError(f"{path}: no level columns after {header[0]!r}")
+    short = next((k for k, r in enumerate(rows[1:], start=2) if len(r) != len(header)), None)
+    if short is not None:
+        raise InputError(f"{path}: row {short} has {len(rows[short - 1])} cells; every row needs {len(header)}, "
+                         f"like the header")
     try:
         values = np.array([[float(c) if c.strip() and c.strip().lower() != "nan" else np.nan for c in r]
                            for r in rows[1:]], dtype=float)
     except ValueError as exc:
         raise InputError(f"{path}: not a number in the data ({exc})") from None
-    if values.ndim != 2 or values.shape[1] != len(header):
-        raise InputError(f"{path}: every row needs {len(header)} cells, like the header")
+    if len(values) == 0:
+        raise InputError(f"{path}: a header but no data rows")
     phi = values[:, 0] * ANGLE_COLUMNS[angle]
     if not np.all(np.isfinite(phi)):
         raise InputError(f"{path}: every row needs its angle")

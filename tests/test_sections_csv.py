@@ -34,6 +34,8 @@ def test_units_come_from_the_header(tmp_path):
     ("angle,R_mm_depth_15mm\n1,100\n", "first column must be the angle"),
     ("theta_rad,R_depth_15\n1,100\n", "is not a level"),
     ("theta_rad,R_mm_depth_15mm\n1,abc\n", "not a number"),
+    ("theta_rad,R_mm_depth_15mm\n1,100\n2\n", "row 3 has 1 cells"),
+    ("theta_rad,R_mm_depth_15mm\n", "no data rows"),
     ("theta_rad,R_mm_depth_15mm\n" + "".join(f"{k},100\n" for k in range(5)), "at least 8"),
     ("theta_rad,R_mm_depth_15mm\n" + "".join(f"{k},-1\n" for k in range(9)), "<= 0"),
 ])
