@@ -41,12 +41,24 @@ AXIS_TOLERANCE_M = 0.01
 
 @dataclass
 class SampleMeta:
-    """Sample description of a sample set (``meta.json``); every field may be missing, with these defaults."""
+    """Sample description of a sample set (``meta.json``); every field may be missing, with these defaults.
+
+    ``areal_density_assumed`` says that the density is DESIGN §4's default, filled in because the INPUT gave
+    none (no meta.json, or one without ``areal_density_kg_m2``): measure reports it so that a reader does not
+    take 0.2 kg/m² for a measured value. A density given (or given as null, unknown) is not assumed. Loaders
+    make "nothing given" with :meth:`assumed_defaults`; ``SampleMeta()`` in code states its values.
+    """
 
     sample_diameter_m: float = 0.30
     pedestal_diameter_m: float = 0.18
     areal_density_kg_m2: float | None = 0.2
     warp_angle_deg: float = 0.0
+    areal_density_assumed: bool = field(default=False, compare=False)
+
+    @classmethod
+    def assumed_defaults(cls) -> "SampleMeta":
+        """The defaults for an INPUT that states nothing (a mesh file without meta.json beside it)."""
+        return cls.from_dict({}, "defaults")
 
     @property
     def sample_radius_m(self) -> float:
@@ -65,8 +77,11 @@ class SampleMeta:
         return math.pi * self.pedestal_radius_m ** 2
 
     def to_dict(self) -> dict:
+        """The meta.json fields, plus ``areal_density_assumed``; :meth:`from_dict` reads it back (a measure
+        JSON's ``meta`` is an INPUT of fit and discover)."""
         return {"sample_diameter_m": self.sample_diameter_m, "pedestal_diameter_m": self.pedestal_diameter_m,
-                "areal_density_kg_m2": self.areal_density_kg_m2, "warp_angle_deg": self.warp_angle_deg}
+                "areal_density_kg_m2": self.areal_density_kg_m2, "warp_angle_deg": self.warp_angle_deg,
+                "areal_density_assumed": self.areal_density_assumed}
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "meta.json") -> "SampleMeta":
@@ -74,7 +89,8 @@ class SampleMeta:
         if not isinstance(data, dict):
             raise InputError(f"{source}: expected a JSON object like {{\"sample_diameter_m\": 0.30}}, "
                              f"got {type(data).__name__}")
-        known = {"sample_diameter_m", "pedestal_diameter_m", "areal_density_kg_m2", "warp_angle_deg"}
+        known = {"sample_diameter_m", "pedestal_diameter_m", "areal_density_kg_m2", "warp_angle_deg",
+                 "areal_density_assumed"}
         unknown = sorted(set(data) - known)
         if unknown:
             raise InputError(f"{source}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
@@ -87,6 +103,12 @@ class SampleMeta:
             meta.areal_density_kg_m2 = None if value is None else _finite_number(value, f"{source}: areal_density_kg_m2")
             if meta.areal_density_kg_m2 is not None and meta.areal_density_kg_m2 <= 0:
                 raise InputError(f"{source}: areal_density_kg_m2 must be positive or null, got {value}")
+            assumed = data.get("areal_density_assumed", False)
+            if not isinstance(assumed, bool):
+                raise InputError(f"{source}: areal_density_assumed must be true or false, got {assumed!r}")
+            meta.areal_density_assumed = assumed and meta.areal_density_kg_m2 is not None
+        else:  # not given: the default density is filled in, and said to be
+            meta.areal_density_assumed = True
         if not 0 < meta.pedestal_diameter_m < meta.sample_diameter_m:
             raise InputError(f"{source}: need 0 < pedestal_diameter_m < sample_diameter_m, got "
                              f"{meta.pedestal_diameter_m} and {meta.sample_diameter_m}")
@@ -305,7 +327,7 @@ def load_npz_set(path: str | Path, meta: SampleMeta | None = None, check: bool =
                          f"f_start, names") from None
     except Exception as exc:
         raise InputError(f"cannot read {path}: {type(exc).__name__}: {exc}") from None
-    meta = meta or SampleMeta()
+    meta = meta or SampleMeta.assumed_defaults()
     vs, fs, names = arrays["v_start"], arrays["f_start"], arrays["names"]
     if len(vs) != len(fs) or len(vs) != len(names) + 1:
         raise InputError(f"{path}: v_start, f_start and names disagree on the number of captures")
@@ -363,11 +385,11 @@ def load_sample_set(path: str | Path, meta: SampleMeta | None = None, check: boo
         from scanner_io.sectionscsv import read_sections_csv
 
         meta_path = path.parent / "meta.json"
-        file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta())
+        file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta.assumed_defaults())
         return SampleSet([Capture(path.stem, sections=read_sections_csv(path))], file_meta, str(path))
     if path.suffix.lower() == ".npz":
         meta_path = path.parent / "meta.json"
         return load_npz_set(path, read_meta(meta_path) if meta is None and meta_path.exists() else meta, check)
     meta_path = path.parent / "meta.json"
-    file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta())
+    file_meta = meta or (read_meta(meta_path) if meta_path.exists() else SampleMeta.assumed_defaults())
     return SampleSet([Capture(path.stem, load_mesh(path, file_meta, check))], file_meta, str(path))

@@ -47,6 +47,34 @@ from scanner_io.stripes import FrameProblem, check_frame, stripe_points
 
 Progress = Callable[[str], None] | None
 
+# The largest fall of angular coverage between two adjacent levels of the surface above which the hem is
+# sampled too coarsely for the DC. Measured on the demo drape (mesh: DC 43.3 %; benchmarks/scan_coarse16.py,
+# docs/audit_session13.md "Session 16"), hem plan at --scale 0.25: 4 / 5 / 6 levels fall by 0.73 / 0.63 / 0.54
+# between the two lowest levels and read DC 4.1 / 2.3 / 1.2 points low; 8 / 10 / 12 / 20 levels fall by
+# 0.42 / 0.33 / 0.28 / 0.16 and read 0.45 / 0.38 / 0.36 / 0.04 low. The resolution costs less: 6 levels at
+# --scale 0.1 / 0.25 / 0.5 read 1.6 / 1.2 / 1.1 low.
+COARSE_COVERAGE_STEP = 0.5
+
+
+def coarse_levels_warning(z_m: list[float], coverage: list[float]) -> tuple[float, str | None]:
+    """(largest coverage fall between adjacent levels, a warning or None) for the surface's levels.
+
+    The DC is the shadow of the surface between the levels; where the hem's node tips fall from most of the
+    turn to a few tips between two levels, the surface cuts across them and the shadow comes out small."""
+    order = np.argsort(-np.asarray(z_m, dtype=float))
+    z, c = np.asarray(z_m, dtype=float)[order], np.asarray(coverage, dtype=float)[order]
+    if len(c) < 2:
+        return 0.0, None
+    falls = c[:-1] - c[1:]
+    k = int(np.argmax(falls))
+    step = float(falls[k])
+    if step <= COARSE_COVERAGE_STEP:
+        return step, None
+    return step, (f"the levels sample the hem coarsely: coverage falls from {100 * c[k]:.0f} % to {100 * c[k + 1]:.0f} % "
+                  f"between z = {1000 * z[k]:.1f} and {1000 * z[k + 1]:.1f} mm (over {100 * COARSE_COVERAGE_STEP:.0f} % "
+                  f"between two levels), so dc_percent reads low (the demo drape: 1.2 points at 6 levels, 4.1 at 4); "
+                  f"scan more levels (--levels 8 or more)")
+
 
 def _say(progress: Progress, message: str) -> None:
     if progress is None:
@@ -395,10 +423,14 @@ def process_scan(scan_dir, progress: Progress = None, method: str = "improved", 
     seen = np.isfinite(r_c).any(axis=0).mean()
     if seen < 1.0:
         warnings.append(f"the levels cover only {100 * seen:.0f} % of the turn; dc_percent interpolates the rest")
+    coverage_step, coarse = coarse_levels_warning([m.z for m in usable], [m.coverage for m in usable])
+    if coarse:
+        warnings.append(coarse)
     metrics = {"captures": [capture], "summary": summarise([capture]),
                "scan": {"calibration_method": cal_doc["method"], "levels": per_level,
                         "level_plan": record.get("level_plan", "rig"), "curtain_bins": curtain_bins,
                         "coverage_median": float(np.median([p["coverage"] for p in per_level])),
+                        "coverage_step_max": coverage_step,  # > COARSE_COVERAGE_STEP: the coarse-levels warning
                         "warnings": warnings,
                         "seconds": {"calibration": t_cal, "stripes_and_merge": t_stripes,
                                     "total": time.perf_counter() - t0},

@@ -151,8 +151,16 @@ class ClothParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise _input_error(f"{name} must be a positive finite number, got {value!r}")
-        for name in ("shear_stiffness", "shear_ratio", "friction", "damping", "edge_radius", "softening",
-                     "perturbation", "support_speed"):
+        for name in ("shear_stiffness", "shear_ratio"):
+            # the in-plane shear stiffness is shear_stiffness x shear_ratio; at 0 the square lattice keeps only its
+            # axial springs, which have zero-energy shear modes besides the rigid motions (a mechanism:
+            # tests/test_sim_physics_shear.py), so the membrane is singular and the drape's folds are not the cloth's
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise _input_error(f"{name} must be a positive finite number, got {value!r} (at 0 the lattice has "
+                                   f"no in-plane shear stiffness: a mechanism; soft bias shear is a small "
+                                   f"positive shear_ratio, e.g. 0.03)")
+        for name in ("friction", "damping", "edge_radius", "softening", "perturbation", "support_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise _input_error(f"{name} must be a finite number >= 0, got {value!r}")

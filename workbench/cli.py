@@ -66,44 +66,57 @@ def json_text(result) -> str:
     return json.dumps(_clean_nonfinite(json.loads(json.dumps(result, default=json_default))), indent=2)
 
 
+def _nearest_existing(path: Path) -> Path:
+    """The nearest part of ``path`` (itself or a parent) that exists."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    return existing
+
+
+def _probe_write(folder: Path) -> None:
+    """OSError unless ``folder`` takes a new file: a probe file, not os.access, which says yes to root for
+    folders that refuse every write (a read-only mount)."""
+    fd, probe = tempfile.mkstemp(prefix=".probe.", dir=folder)
+    os.close(fd)
+    os.unlink(probe)
+
+
 def check_output_file(out: str | None, flag: str = "--json") -> None:
-    """Refuse, before any work, an output file that could not be written: an existing folder, a folder that
-    does not exist, or one that takes no new file (read-only, no permission). A fit or a discovery takes
-    a minute; finding this only when the result is written threw that minute away. ``-`` (stdout) and
+    """Refuse, before any work, an output file that could not be written: an existing folder, a path under a
+    file, or a folder that takes no new file (read-only, no permission). A fit or a discovery takes a minute;
+    finding this only when the result is written threw that minute away. Missing folders on the way are
+    fine: every writer makes them (scanner_io.atomic), as the folder outputs (scan --out, --report) do, so
+    the nearest folder that exists is what must take a file. Nothing is created here. ``-`` (stdout) and
     ``None`` (not asked for) pass."""
     if out is None or out == "-":
         return
     path = Path(out)
     if path.is_dir():
         raise InputError(f"{flag} {out} is a folder; give a file name")
-    folder = path.parent
-    if not folder.is_dir():
-        raise InputError(f"cannot write {out}: folder {folder} does not exist")
-    try:  # a probe file, not os.access: as root, access() says yes to folders that refuse every write
-        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
+    existing = _nearest_existing(path.parent)
+    if not existing.is_dir():
+        raise InputError(f"cannot write {out}: {existing} is a file, not a folder")
+    try:
+        _probe_write(existing)
     except OSError as exc:
         raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None
 
 
 def check_output_folder(folder: str | None, flag: str) -> None:
     """Refuse, before any work, an output folder that could not be made or would take no new file: the
-    nearest part of its path that exists must be a folder that takes a file. Nothing is created here."""
+    nearest part of its path that exists must be a folder that takes a file (missing parents are made, as for
+    an output file). Nothing is created here."""
     if folder is None:
         return
     path = Path(folder)
     if path.exists() and not path.is_dir():
         raise InputError(f"{flag} {folder} is a file, not a folder")
-    existing = path
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
+    existing = _nearest_existing(path)
     if not existing.is_dir():
         raise InputError(f"cannot make {flag} folder {folder}: {existing} is a file")
     try:
-        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=existing)
-        os.close(fd)
-        os.unlink(probe)
+        _probe_write(existing)
     except OSError as exc:
         raise InputError(f"cannot write {flag} folder {folder}: {exc.strerror or exc}") from None
 

@@ -76,6 +76,7 @@ def _open_db(out: str | Path, plan: dict, append: bool):
     out = Path(out)
     if out.exists() and not append:
         raise InputError(f"{out} exists; remove it first or pass --append to add to it")
+    out.parent.mkdir(parents=True, exist_ok=True)  # as every other output of the CLI (scanner_io.atomic)
     db = ExpertDatabase(out, create=True)
     meta = db.meta()
     if "levels_z_m" in meta and np.max(np.abs(np.subtract(meta["levels_z_m"], plan["levels_z_m"]))) > 1e-9:

@@ -117,6 +117,10 @@ class ExpertDatabase:
             with self._db:
                 self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
         except sqlite3.DatabaseError as exc:
+            if create and isinstance(exc, sqlite3.OperationalError):
+                # "unable to open database file", "attempt to write a readonly database": the database is an
+                # output here (db build/ingest), and the folder or file takes no write
+                raise InputError(f"cannot write expert database {self.path} ({exc})") from None
             raise InputError(f"{self.path} is not a readable expert database ({exc})") from None
 
     def __enter__(self):

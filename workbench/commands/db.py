@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from scanner_io.errors import InputError
 
@@ -70,7 +69,11 @@ def run(args):
 
 def _run(args):
     from sim.fitting.plan import read_plan, write_plan
+    from workbench.cli import check_output_file
 
+    if args.db_command in ("plan", "build", "ingest"):
+        # an output, not an input: a read-only folder is said as such, before the plan or the simulations
+        check_output_file(args.out, "--out")
     if args.db_command == "plan":
         plan = _make_plan(args)
         write_plan(plan, args.out)
@@ -79,8 +82,6 @@ def _run(args):
         from sim.fitting.build import build_database
 
         plan = read_plan(args.plan) if args.plan else _make_plan(args)
-        if not Path(args.out).parent.exists():
-            raise InputError(f"cannot write {args.out}: folder {Path(args.out).parent} does not exist")
         return build_database(plan, args.out, scheduler=args.scheduler, workers=args.workers,
                               batch_size=args.batch_size, device=args.device, append=args.append)
     if args.db_command == "ingest":
