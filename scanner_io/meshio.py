@@ -57,7 +57,7 @@ class SampleMeta:
 
     @classmethod
     def assumed_defaults(cls) -> "SampleMeta":
-        """The defaults for an INPUT that states nothing (a mesh file without meta.json beside it)."""
+        """The defaults for an INPUT that states nothing (a mesh file, npz or sections CSV without a meta.json)."""
         return cls.from_dict({}, "defaults")
 
     @property
