@@ -1,10 +1,10 @@
-"""Session-16 study: what makes a coarse virtual scan's DC low, the level count or the camera resolution?
+"""Session-14 study: what makes a coarse virtual scan's DC low, the level count or the camera resolution?
 
 Runs ``workbench scan`` of the shipped demo drape (hem plan) at a few (--levels, --scale) pairs, one process at
 a time under ``nice -n 5``, and records per run: DC, nodes, drape height, each level's z and angular coverage,
 the child's CPU seconds (getrusage) and the load average. The demo mesh itself measures DC 43.3 %, 9 nodes
 (``workbench measure assets/demo_drape.ply``). Results: benchmarks/results/scan_coarse16.jsonl;
-docs/audit_session13.md, "Session 16".
+docs/audit_session13.md, "Session 14".
 
     PYTHONPATH=$PWD python benchmarks/scan_coarse16.py --out benchmarks/results/scan_coarse16.jsonl \
         --runs 4:0.25 6:0.25 10:0.25 6:0.1 6:0.5

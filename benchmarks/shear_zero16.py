@@ -1,8 +1,8 @@
-"""Session-16 check of ``simulate --shear-ratio 0``: what a drape does with no in-plane shear stiffness.
+"""Session-14 check of ``simulate --shear-ratio 0``: what a drape does with no in-plane shear stiffness.
 
 Drapes c = 3 cm (the audit's ``simulate --bending-length 0.03``) at shear_ratio 1, 0.1, 0.03 and 0, one seed, the
 default grid and step budget, and records DC, nodes, steps, convergence and the largest in-plane cell shear angle
-(``sim.validate.max_cell_shear_deg``). Since session 16 ``ClothParams.validate`` refuses 0, so the 0 row is run on
+(``sim.validate.max_cell_shear_deg``). Since session 14 ``ClothParams.validate`` refuses 0, so the 0 row is run on
 the tree before that check (the branch's base):
 
     git archive cd005e8 | tar -x -C /tmp/base && cd /tmp/base && \\

@@ -49,7 +49,7 @@ Progress = Callable[[str], None] | None
 
 # The largest fall of angular coverage between two adjacent levels of the surface above which the hem is
 # sampled too coarsely for the DC. Measured on the demo drape (mesh: DC 43.3 %; benchmarks/scan_coarse16.py,
-# docs/audit_session13.md "Session 16"), hem plan at --scale 0.25: 4 / 5 / 6 levels fall by 0.73 / 0.63 / 0.54
+# docs/audit_session13.md "Session 14"), hem plan at --scale 0.25: 4 / 5 / 6 levels fall by 0.73 / 0.63 / 0.54
 # between the two lowest levels and read DC 4.1 / 2.3 / 1.2 points low; 8 / 10 / 12 / 20 levels fall by
 # 0.42 / 0.33 / 0.28 / 0.16 and read 0.45 / 0.38 / 0.36 / 0.04 low. The resolution costs less: 6 levels at
 # --scale 0.1 / 0.25 / 0.5 read 1.6 / 1.2 / 1.1 low.

@@ -1,4 +1,4 @@
-"""The open findings of the session-13 command-line audit, closed in session 16 (docs/audit_session13.md).
+"""The open findings of the session-13 command-line audit, closed in session 14 (docs/audit_session13.md).
 
 Each test failed before its fix: measure said nothing of an assumed density; a coarse scan's low DC came without
 a warning; ``simulate --shear-ratio 0`` ran a lattice without shear stiffness; ``db build --out`` into a place
