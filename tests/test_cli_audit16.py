@@ -124,7 +124,7 @@ def test_scan_help_says_what_the_defaults_cost(capsys):
         main(["scan", "--help"])
     assert done.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert "tens of minutes" in text and "--scale 0.25 --levels 6 is the quick run" in text
+    assert "tens of minutes" in text and "--scale 0.25 --levels 8 is the quick run" in text
     assert "24 MP" in text and "25 s of CPU" in text
 
 

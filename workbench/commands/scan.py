@@ -13,8 +13,8 @@ Cost on the virtual rig: the resolution is what costs time. The defaults (--scal
 20 levels after a 30-height pre-pass; about 200 frames at ~9 s each to render, docs/hardware.md) take tens
 of minutes (an estimate, not timed; 10 levels at --scale 0.5 took 429 s). At --scale 0.25 (1500x1000 px)
 the default 20 levels take 25 s of CPU (DC 43.26 % against the demo mesh's 43.3 %); the quick run,
---scale 0.25 --levels 6, 17 s (DC 42.1 %: fewer levels sample the hem coarsely and the DC reads low, which
-the JSON's "warnings" and stderr then say).
+--scale 0.25 --levels 8, 18 s (DC 42.85 %); 6 levels take 17 s but read 1.2 points low (fewer levels sample
+the hem coarsely and the DC reads low, which the JSON's "warnings" and stderr then say).
 
 Exit codes: 0 done, 2 bad input (nothing moved), 3 the hardware failed mid-scan (ALARM, lost response,
 disconnect, camera): the finished levels are kept and ``--resume`` continues the scan.
@@ -46,8 +46,8 @@ def add_parser(sub):
                                                          "level down to the hem (default 20), with the rig "
                                                          "plan spread over the rig's range; each level is 8 "
                                                          "frames (4 cameras, laser on and off); at --scale 0.25 "
-                                                         "20 levels take 25 s of CPU, 6 (the quick run) 17 s "
-                                                         "but their DC reads about a point low")
+                                                         "20 levels take 25 s of CPU, 8 (the quick run) 18 s; "
+                                                         "6 read the DC about a point low")
     p.add_argument("--level-plan", choices=("hem", "rig"), default=None,
                    help="hem (default): pre-pass to find the hem, then levels down to it; rig: the rig's "
                         "fixed levels")
@@ -66,7 +66,7 @@ def add_parser(sub):
     p.add_argument("--scale", type=float, default=1.0, metavar="F",
                    help="virtual cameras: scale the resolution by F (default 1: 24 MP per camera, ~9 s a "
                         "frame to render, tens of minutes for a default scan; 0.25 (1500x1000 px): 25 s of "
-                        "CPU at 20 levels, and --scale 0.25 --levels 6 is the quick run, 17 s)")
+                        "CPU at 20 levels, and --scale 0.25 --levels 8 is the quick run, 18 s)")
     p.add_argument("--timeout", type=float, default=2.0, metavar="S", help="frame response timeout (s)")
     p.add_argument("--no-process", action="store_true", help="capture only; do not run the pipeline")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
