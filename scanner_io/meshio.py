@@ -148,6 +148,28 @@ class SampleSet:
         return len(self.captures)
 
 
+def input_warnings(sample_set: "SampleSet") -> list[str]:
+    """What a result measured from ``sample_set`` rests on that its INPUT did not say, or said was doubtful:
+    an areal density filled in from DESIGN §4's default (the drape's shape fixes only B/w, so the density
+    matters to anything that reads B from it), and, for a processed scan folder, the warnings its processing
+    recorded in metrics.json (e.g. levels that sample the hem too coarsely for the DC). ``workbench measure``
+    prints them and the browser workbench shows them when the input is opened."""
+    out = []
+    meta = sample_set.meta
+    if meta.areal_density_assumed:
+        out.append(f"areal_density_kg_m2 {meta.areal_density_kg_m2:g} is assumed (DESIGN's default): "
+                   f"{sample_set.source} states no density; state it as areal_density_kg_m2 in meta.json "
+                   f"(null if unknown; a scan: --density)")
+    metrics = Path(sample_set.source) / "metrics.json"
+    if metrics.is_file():
+        try:
+            scan = json.loads(metrics.read_text()).get("scan") or {}
+        except (OSError, ValueError, AttributeError):
+            scan = {}
+        out += [f"scan: {w}" for w in scan.get("warnings", []) if isinstance(w, str)]
+    return out
+
+
 def read_meta(path: str | Path) -> SampleMeta:
     """Read and validate a ``meta.json`` file."""
     path = Path(path)

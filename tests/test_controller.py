@@ -182,6 +182,29 @@ def test_open_real_drape_shows_sections_surface_and_metrics(ctl):
     assert state["loaded"] == f"cusick_bdp/{OBJ}" and state["has"]["surface"] and not state["busy"]
 
 
+def test_opening_says_what_the_input_did_not(tmp_path):
+    """An input without a density is measured with DESIGN's default, and the browser says so (as
+    `workbench measure` does); with meta.json stating the density, nothing is said."""
+    import shutil
+    from pathlib import Path
+
+    for folder, meta in (("bare", None), ("stated", {"areal_density_kg_m2": 0.15})):
+        data = tmp_path / folder
+        data.mkdir()
+        shutil.copy(Path(__file__).resolve().parents[1] / "assets" / "demo_drape.ply", data / "drape.ply")
+        if meta is not None:
+            (data / "meta.json").write_text(json.dumps(meta))
+        ctl = Controller(data_dirs=[data], work_dir=tmp_path / f"work-{folder}")
+        rec = Recorder(ctl)
+        assert ctl.open_file(f"{folder}/drape.ply") is not None
+        assert ctl.wait(120).status == "done"
+        said = [n["body"] for n in rec.notes("warning")]
+        if meta is None:
+            assert len(said) == 1 and "areal_density_kg_m2 0.2 is assumed" in said[0]
+        else:
+            assert said == []
+
+
 def test_exports(ctl):
     with pytest.raises(Exception, match="nothing to report"):
         ctl.export("report")

@@ -324,6 +324,8 @@ class Controller:
                                dc_history=self.session.dc_history, tryon=self.session.tryon, **loaded)
         ctx.emit("measured", {"name": name, "mesh": loaded["mesh"], "levels": loaded["levels"],
                               "metrics": loaded["measurement"]})
+        for warning in loaded["measurement"].get("warnings", []):  # as `workbench measure` prints them
+            self.notify("warning", f"Opened {name}", warning)
         dc = _first_dc(loaded["measurement"])
         if dc is not None:
             self.session.dc_history.append((f"measured {name}", dc))

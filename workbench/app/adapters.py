@@ -90,7 +90,7 @@ def list_catalogue(catalogue) -> dict[str, Path]:
 def load_measured(path: Path, progress, capture: int = 0) -> dict:
     """Load an INPUT and analyse one of its captures for the views: sections per level with their Fourier
     series, the Bezier surface and the ``measure`` JSON of that capture (``workbench measure`` does all)."""
-    meshio = need("scanner_io.meshio", "load_sample_set", what="Opening meshes and sample sets")
+    meshio = need("scanner_io.meshio", "load_sample_set", "input_warnings", what="Opening meshes and sample sets")
     measure = need("scanner_io.measure", "analyse_mesh", "analyse_sections", "summarise",
                    what="Measuring drapes (DC, nodes, sections)")
     if (Path(path) / "scan.json").is_file():
@@ -110,7 +110,8 @@ def load_measured(path: Path, progress, capture: int = 0) -> dict:
     if (Path(path) / "sections.npz").is_file():
         _camera_points(Path(path) / "sections.npz", levels)
     return {"sample_set": sample_set, "capture": capture, "levels": levels,
-            "measurement": {"source": str(path), "captures": [result], "summary": measure.summarise([result])},
+            "measurement": {"source": str(path), "captures": [result], "summary": measure.summarise([result]),
+                            "warnings": meshio.input_warnings(sample_set)},
             "surface": analysis.surface.to_trimesh(), "mesh": cap.mesh}
 
 

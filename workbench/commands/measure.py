@@ -38,20 +38,11 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", Path(name).stem) or "capture"
 
 
-def meta_warnings(meta, source) -> list[str]:
-    """What the result rests on that the INPUT did not say: the areal density, where DESIGN §4's default was
-    filled in (the drape's shape fixes only B/w, so the density matters to anything that reads B from it)."""
-    if not meta.areal_density_assumed:
-        return []
-    return [f"areal_density_kg_m2 {meta.areal_density_kg_m2:g} is assumed (DESIGN's default): {source} states no "
-            f"density; state it as areal_density_kg_m2 in meta.json (null if unknown; a scan: --density)"]
-
-
 def run(args):
     from scanner_io.errors import InputError
     from scanner_io.fourier import DEFAULT_SMOOTHING
     from scanner_io.measure import analyse_mesh, analyse_sections, summarise
-    from scanner_io.meshio import load_sample_set
+    from scanner_io.meshio import input_warnings, load_sample_set
 
     if args.levels < 2:
         raise InputError(f"--levels must be at least 2, got {args.levels}")
@@ -93,7 +84,7 @@ def run(args):
             sys.stderr.write(f"[{k + 1}/{len(sample_set)}] {cap.name}: DC {result['dc_percent']:.1f} %, "
                              f"{result['nodes']} nodes\n")
     out = {"input": str(args.input), "meta": sample_set.meta.to_dict(), "captures": captures,
-           "summary": summarise(captures), "warnings": meta_warnings(sample_set.meta, args.input)}
+           "summary": summarise(captures), "warnings": input_warnings(sample_set)}
     for warning in out["warnings"]:
         sys.stderr.write(f"measure: warning: {warning}\n")
     if report is not None:
