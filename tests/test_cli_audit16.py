@@ -198,3 +198,25 @@ def test_a_read_only_folder_is_refused(capsys, tmp_path):
     finally:
         ro.chmod(0o700)
 
+
+
+def test_fit_takes_the_density_the_input_states(tmp_path, capsys):
+    """fit's known density is the loaded input's (meta.json, a measure JSON's meta); it used to look only for a
+    meta.json file beside the input, so a measure JSON or a scan made with --density counted as unknown."""
+    from sim.fitting.capture import FIT_LEVELS_Z_M
+    from workbench.commands.fit import load_captures, stated_density
+
+    stated, bare = tmp_path / "stated", tmp_path / "bare"
+    for folder in (stated, bare):
+        folder.mkdir()
+        (folder / "drape.ply").write_bytes(Path(DEMO).read_bytes())
+    (stated / "meta.json").write_text(json.dumps({"areal_density_kg_m2": 0.15}))
+    assert stated_density(load_captures(stated / "drape.ply", FIT_LEVELS_Z_M, progress=False)[1]) == 0.15
+    assert stated_density(load_captures(bare / "drape.ply", FIT_LEVELS_Z_M, progress=False)[1]) is None
+
+    measured, _ = _measure(capsys, stated / "drape.ply")
+    (tmp_path / "m.json").write_text(json.dumps(measured))
+    assert stated_density(load_captures(tmp_path / "m.json", FIT_LEVELS_Z_M, progress=False)[1]) == 0.15
+    del measured["meta"]["areal_density_assumed"]  # a measure JSON written before the flag: 0.2 may be assumed
+    (tmp_path / "old.json").write_text(json.dumps(measured))
+    assert stated_density(load_captures(tmp_path / "old.json", FIT_LEVELS_Z_M, progress=False)[1]) is None

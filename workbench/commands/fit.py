@@ -64,16 +64,10 @@ def _positive(value, name):
     return value
 
 
-def _density_known(path: Path) -> float | None:
-    """A density counts as known only where a meta.json states it (SampleMeta fills in 0.2 otherwise)."""
-    for candidate in (path / "meta.json", path.parent / "meta.json"):
-        if candidate.is_file():
-            try:
-                value = json.loads(candidate.read_text()).get("areal_density_kg_m2")
-            except (OSError, ValueError, AttributeError):
-                return None
-            return float(value) if isinstance(value, (int, float)) and value > 0 else None
-    return None
+def stated_density(meta) -> float | None:
+    """The areal density the INPUT states (meta.json, a scan's --density, a measure JSON's meta), or None
+    where SampleMeta filled in DESIGN's default (``areal_density_assumed``) or the input says null."""
+    return None if meta.areal_density_assumed else meta.areal_density_kg_m2
 
 
 def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool = True):
@@ -90,7 +84,10 @@ def load_captures(path: Path, levels_z_m, max_captures: int = 0, progress: bool 
         if not isinstance(caps, list) or not caps:
             raise InputError(f"{path}: a measure JSON needs a non-empty 'captures' list")
         caps = [check_capture(c, c.get("name", f"capture {k}")) for k, c in enumerate(caps)]
-        return _spread(caps, max_captures), SampleMeta.from_dict(data.get("meta", {})) if "meta" in data else SampleMeta()
+        meta = SampleMeta.from_dict(data["meta"], f"{path}: meta") if "meta" in data else SampleMeta.assumed_defaults()
+        if "meta" in data and "areal_density_assumed" not in data["meta"]:
+            meta.areal_density_assumed = True  # written before measure recorded it: its 0.2 may be the default
+        return _spread(caps, max_captures), meta
     sample = load_sample_set(path)
     captures = _spread(sample.captures, max_captures)
     out = []
@@ -138,7 +135,7 @@ def _run(args, solve_callback=None, on_evaluation=None):
     if not path.exists():
         raise InputError(f"{path} does not exist (expected a mesh, sample-set folder, fabric_NN.npz, scan folder "
                          "or measure JSON)")
-    density = _positive(args.density, "--density") or _density_known(path)
+    _positive(args.density, "--density")
     if not (math.isfinite(args.shadow_weight) and args.shadow_weight >= 0):
         raise InputError(f"--shadow-weight must be a number >= 0, got {args.shadow_weight}")
     if not (math.isfinite(args.mean_weight) and args.mean_weight >= 0):
@@ -174,6 +171,7 @@ def _run(args, solve_callback=None, on_evaluation=None):
         levels = db_meta.get("levels_z_m", list(FIT_LEVELS_Z_M))
         # the input first: a bad one is refused before the ~1100 stored drapes are unpacked (seconds)
         captures, meta = load_captures(path, levels, args.max_captures)
+        density = args.density or stated_density(meta)
         db_model_note = model_mismatch(db_meta)
         if db_model_note:  # after the input's checks: a bad input is refused with its own error alone
             sys.stderr.write(f"fit: warning: {db_model_note}\n")
