@@ -429,13 +429,20 @@ def rest_positions(grid: Grid, row: np.ndarray) -> np.ndarray:
     return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
 
 
+# the angular profile's peak is taken on this many equally spaced angles: with harmonics up to 12 the sampled
+# maximum is within ~1e-5 of the true one, far below anything a drape resolves
+PERTURBATION_PHI_SAMPLES = 8192
+
+
 def perturbation(rest: np.ndarray, p: ClothParams, seed: int, max_order: int = 12) -> np.ndarray:
     """Seeded smooth out-of-plane perturbation (m) of the overhanging part: random angular harmonics 2..12
-    with a radial ramp, scaled so that its peak over ALL of ``rest`` (the square grid, corners outside the disc
-    included, where the ramp reaches ~4) is ``p.perturbation``: on the sample itself the peak is only 0.4-0.75 mm
-    for the default 2 mm (docs/status.md, issue 3, session 13; kept until the next database rebuild, since the
-    fix changes every drape). Breaks the axial symmetry so that the
-    buckling mode (node count) is chosen by the seed, as a real drape's is by its handling."""
+    times the radial ramp ((r - R_p)/(R_s - R_p))^2, scaled so that its peak at the sample's free edge
+    (r = R_s, ramp 1) is ``p.perturbation``. The scale comes from the seed's coefficients alone (the angular
+    profile's maximum over a fixed fine sampling of phi), not from the nodes of ``rest``, so the field is a
+    function of position, seed and sample only: the same on every grid, peak <= A on the sample. (Before session
+    14 the peak was taken over all nodes of the square grid, whose corners outside the disc reach ramp ~4: the
+    sample got only 0.36-0.96 mm of the default 2 mm, and 10-20 % more on 3 mm than on 6 mm.) Breaks the axial
+    symmetry so that the buckling mode (node count) is chosen by the seed, as a real drape's is by its handling."""
     rng = np.random.default_rng(seed)
     x, y = rest[:, 0], rest[:, 1]
     r = np.hypot(x, y)
@@ -445,9 +452,13 @@ def perturbation(rest: np.ndarray, p: ClothParams, seed: int, max_order: int = 1
     orders = np.arange(2, max_order + 1)
     a = rng.standard_normal(len(orders))
     phase = rng.uniform(0, 2 * np.pi, len(orders))
-    field = (a[None, :] * np.cos(orders[None, :] * phi[:, None] + phase[None, :])).sum(axis=1) * ramp
-    peak = np.abs(field).max()
-    return field * (p.perturbation / peak) if peak > 0 else field
+
+    def angular(angles: np.ndarray) -> np.ndarray:
+        return (a[None, :] * np.cos(orders[None, :] * angles[:, None] + phase[None, :])).sum(axis=1)
+
+    edge_peak = np.abs(angular(np.linspace(0.0, 2 * np.pi, PERTURBATION_PHI_SAMPLES, endpoint=False))).max()
+    field = angular(phi) * ramp
+    return field * (p.perturbation / edge_peak) if edge_peak > 0 else field
 
 
 def build_drape_model(params: list[ClothParams], seeds: list[int], spacing: float = DEFAULT_SPACING,
