@@ -31,6 +31,10 @@ CLAMP_ORDER_NAMES = {
 # the fields that choose the discrete model rather than a material: drapes made with other values of them are
 # another simulator, so the expert database records them (model_settings) and a fit compares them
 MODEL_FIELDS = ("shear_model", "bend_form", "clamp_order")
+# how builder.perturbation scales the seed's field: "edge" = peak ClothParams.perturbation at the sample's free edge
+# (session 14). The earlier scaling (peak over the whole square grid, "grid" in words; no entry in a database's
+# model) gave other initial conditions, so a database without this entry is another simulator's.
+PERTURBATION_SCALE = "edge"
 
 
 class ParameterError(ValueError):
@@ -198,8 +202,10 @@ class ClothParams:
 
 
 def model_settings(params: "ClothParams | None" = None) -> dict:
-    """The discrete-model choices (MODEL_FIELDS) of ``params``, or of the defaults: what a stored drape's
-    simulator was, beyond the material parameters."""
+    """The discrete-model choices (MODEL_FIELDS) of ``params``, or of the defaults, and the seed field's scaling
+    (PERTURBATION_SCALE): what a stored drape's simulator was, beyond the material parameters."""
     if params is None:
-        return {f.name: f.default for f in dataclasses.fields(ClothParams) if f.name in MODEL_FIELDS}
-    return {name: getattr(params, name) for name in MODEL_FIELDS}
+        settings = {f.name: f.default for f in dataclasses.fields(ClothParams) if f.name in MODEL_FIELDS}
+    else:
+        settings = {name: getattr(params, name) for name in MODEL_FIELDS}
+    return {**settings, "perturbation_scale": PERTURBATION_SCALE}

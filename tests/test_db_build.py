@@ -90,6 +90,9 @@ def test_a_database_of_another_model_is_flagged_and_not_extended(tiny_plan, tmp_
     assert "does not record" in model_mismatch({})
     other = {**model_settings(), "shear_model": "springs"}
     assert "another simulator" in model_mismatch({"model": other})
+    # a database simulated before the seed field was scaled at the sample edge (session 14) records no scaling
+    grid_scaled = {k: v for k, v in model_settings().items() if k != "perturbation_scale"}
+    assert "another simulator" in model_mismatch({"model": grid_scaled})
     db = tmp_path / "old.sqlite"
     with ExpertDatabase(db, create=True) as opened:
         opened.set_meta("model", other)
