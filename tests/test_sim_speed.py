@@ -65,19 +65,19 @@ def test_default_time_step_uses_the_exact_membrane_bound():
 
 def test_tail_damping_changes_the_path_not_the_equilibrium():
     # The equilibrium of a damped static problem does not depend on the damping where it is unique. A Cusick
-    # drape is multistable in general (at c = 3 cm on this grid seeds 0-5 rest in 6-8 nodes), so the premise is
-    # checked where every seed rests in one mode: c = 2 cm on a 10 mm grid (seeds 0-5: 8 nodes, DC 64.78-64.79 %
-    # at this test's 0.1 mm/s, 64.71-64.72 % at the default 2 mm/s in benchmarks/results/adopt8t_tail_damping_10mm.json,
-    # which has the 6-8 nodes of c = 3 cm too). Whether the default "auto" moves multistable drapes:
-    # benchmarks/tail_damping_multistable.py (docs/simulator.md, "Tail damping and multistable drapes").
+    # drape is multistable in general (at c = 2 cm on this 10 mm grid seeds 12-35 rest in 7-9 nodes at DC 61.3-64.8 %),
+    # so the premise is checked on seeds that rest in one mode: 8 nodes, DC 64.53-64.55 % (seeds 18, 19, 24, 27, 29,
+    # 32-34). Whether the default "auto" moves multistable drapes: benchmarks/tail_damping_multistable.py
+    # (docs/simulator.md, "Tail damping and multistable drapes").
     from sim.drape import DrapeResult, measure
     from sim.mesh import grid_mesh
 
-    # clamp_order 1 (the default until session 8): the seeds were chosen on its drapes, where some creep and switch and
-    # seed 2 is kept; with the balanced clamp (order 3) none of the three switches, so both branches are not exercised
-    # (the property under test is the solver's, not the clamp's)
-    p = ClothParams.from_bending_length(0.02, clamp_order=1)
-    seeds = [0, 1, 2]
+    # The seeds are chosen so that both branches are exercised under each tail damping (measured with the seed field
+    # scaled at the sample edge, session 14: seed 18 switches under 6.0 and "auto", 19 under 6.0 only, 24 under
+    # neither). Before session 14 the test ran seeds 0-2 with clamp_order 1; with today's field every one of seeds
+    # 0-19 switches under 6.0 there, so the default clamp is used (the property under test is the solver's).
+    p = ClothParams.from_bending_length(0.02)
+    seeds = [18, 19, 24]
     runs = {}
     for tail in (None, 6.0, "auto"):
         model, init = build_drape_model([p] * len(seeds), seeds, spacing=0.01)
@@ -100,7 +100,7 @@ def test_tail_damping_changes_the_path_not_the_equilibrium():
         res = runs[tail]
         switched = res.damping != p.damping
         assert set(res.damping) <= {p.damping, 0.5 * p.damping}
-        assert switched.any() and not switched.all(), res.damping  # both branches are exercised (seed 2 is kept)
+        assert switched.any() and not switched.all(), res.damping  # both branches are exercised (seed 24 is kept)
         for b in range(len(seeds)):
             if switched[b]:
                 assert not np.array_equal(res.positions[b], base.positions[b])  # a different path ...

@@ -28,14 +28,16 @@ def _overhang_min_z(x: np.ndarray, moving: np.ndarray, rp: float) -> float:
 def test_default_drop_unchanged_beside_a_plate(kernel):
     # a default cloth solved alone and in one launch with a plate-lowered cloth (the plate's code path, its extra
     # launch and the per-chunk parameter upload all active) ends bit-identical; the plate cloth took another path
-    # (on this coarse grid it can end in the same mode, i.e. the same rest shape to the convergence tolerance)
+    # (on this coarse grid it can end in the same mode, i.e. the same rest shape to the convergence tolerance).
+    # Seed 0: both cloths converge within the budget (2850 and 3300 steps); seed 3, used before the seed field was
+    # scaled at the sample edge (session 14), now creeps to 9200 steps
     p = ClothParams.from_bending_length(C)
-    model, init = build_drape_model([p], [3], spacing=COARSE)
+    model, init = build_drape_model([p], [0], spacing=COARSE)
     assert model.prm[0, K.P_SUPV] == 0.0
     alone = solve(model, init, max_steps=4000, kernel=kernel)
     assert alone.support_release_s is None
     lowered = dataclasses.replace(p, support_speed=0.1)
-    model2, init2 = build_drape_model([lowered, p], [3, 3], spacing=COARSE)
+    model2, init2 = build_drape_model([lowered, p], [0, 0], spacing=COARSE)
     both = solve(model2, init2, max_steps=4000, kernel=kernel)
     assert alone.converged[0] and both.converged.all()
     assert np.array_equal(alone.positions[0], both.positions[1])
