@@ -36,14 +36,15 @@ def test_simulate_rigidity_and_density(cli, tmp_path):
 
 def test_simulate_selects_the_model(cli, tmp_path):
     # the earlier model stays one option away, and the JSON says which model made the drape
-    from sim.params import model_settings
+    from sim.params import MODEL_FIELDS, model_settings
 
     runs = {}
     for name, extra in (("default", []), ("earlier", ["--shear-model", "springs", "--bend-form", "chord"])):
         r = cli("simulate", "--bending-length", "0.015", "--spacing", "0.012", "--json", "-", *extra)
         assert r.returncode == 0, r.stderr
         runs[name] = json.loads(r.stdout)
-    assert {k: runs["default"]["params"][k] for k in model_settings()} == model_settings()
+    # (the ClothParams fields of the model; model_settings' perturbation_scale is the builder's, not a parameter)
+    assert {k: runs["default"]["params"][k] for k in MODEL_FIELDS} == {k: model_settings()[k] for k in MODEL_FIELDS}
     assert runs["earlier"]["params"]["shear_model"] == "springs" and runs["earlier"]["params"]["bend_form"] == "chord"
     assert runs["earlier"]["dc_percent"] != runs["default"]["dc_percent"]  # another discrete model, another drape
     bad = cli("simulate", "--bending-length", "0.015", "--json", "-", "--bend-form", "exact")

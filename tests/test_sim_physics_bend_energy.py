@@ -130,7 +130,9 @@ def test_angle_form_drape_converges_on_the_fast_kernel():
     from sim.solver import solve
 
     params = [ClothParams.from_bending_length(c, bend_form="angle") for c in (0.01, 0.035)]
-    model, init = build_drape_model(params, [0, 1], spacing=0.012)
+    # seeds 3 and 1: 3800 and 2400 steps (with the seed field scaled at the sample edge, session 14; the seeds 0 and 1
+    # used before now both converge at 2400, and nothing would be frozen while the other runs)
+    model, init = build_drape_model(params, [3, 1], spacing=0.012)
     ref = solve(model, init, check_every=200, kernel="reference")
     fast = solve(model, init, check_every=200, kernel="fast")
     assert ref.converged.all() and ref.steps[0] != ref.steps[1]
