@@ -9,7 +9,8 @@ form, balanced second-order clamp).
     PYTHONPATH=. python benchmarks/sim_pert11.py single OUT.jsonl A C SEED [A C SEED ...]  # one-drape CPU, 6 mm
     PYTHONPATH=. python benchmarks/sim_pert11.py summary OUT.json                         # the docs' tables
 
-A in metres. Every part appends one JSON line with the process CPU time, the wall time and the load average, so
+A in metres: since session 14 the seed field's peak at the sample edge (sim.builder.perturbation); the session-9 rows
+in sim_pert11_*.jsonl ran with the earlier grid-scaled field (0.18-0.48 A on the sample). Every part appends one JSON line with the process CPU time, the wall time and the load average, so
 that the study runs in chunks of a few minutes each.
 """
 
