@@ -100,7 +100,7 @@ def refinement_table() -> list[dict]:
     table = []
     for c in (0.012, 0.02, 0.03):
         coarse, fine = _by_seed(rows, c, 0.006), _by_seed(rows, c, 0.003)
-        for seeds in (range(12), range(24)):
+        for seeds in (range(12), range(24), range(48)):
             if not all(s in coarse and s in fine for s in seeds):
                 continue
             a = np.array([coarse[s][0] for s in seeds])
