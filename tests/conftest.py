@@ -148,6 +148,20 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subpro
     )
 
 
+def refused_in_process(capsys, argv: list[str]) -> str:
+    """Run ``workbench.cli.main(argv)`` in-process and assert DESIGN §5's answer to bad input: exit 2 and a
+    single ``error:`` line on stderr, no traceback. Returns that line."""
+    from workbench.cli import main
+
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2, err
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
 @pytest.fixture
 def cli():
     return run_cli

@@ -14,20 +14,10 @@ import pytest
 import trimesh
 
 from tests.conftest import REPO, run_cli
+from tests.conftest import refused_in_process as _refused
 from workbench.cli import main
 
 DEMO = str(REPO / "assets" / "demo_drape.ply")
-
-
-def _refused(capsys, argv: list[str]) -> str:
-    """Run the CLI in-process; assert exit 2 and a single ``error:`` line on stderr; return that line."""
-    rc = main(argv)
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert rc == 2, err
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    assert "Traceback" not in err
-    return lines[0]
 
 
 @pytest.fixture

@@ -16,20 +16,11 @@ import pytest
 
 from scanner_io.meshio import SampleMeta
 from tests.conftest import REPO, SHARED_DATA, run_cli
+from tests.conftest import refused_in_process as _refused
 from workbench.cli import check_output_file, check_output_folder, main
 
 DEMO = str(REPO / "assets" / "demo_drape.ply")
 STUDY = REPO / "benchmarks" / "results" / "scan_coarse16.jsonl"
-
-
-def _refused(capsys, argv: list[str]) -> str:
-    """Run the CLI in-process; assert exit 2 and a single ``error:`` line on stderr; return that line."""
-    rc = main(argv)
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert rc == 2, err
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    return lines[0]
 
 
 def _measure(capsys, path: Path) -> tuple[dict, str]:
