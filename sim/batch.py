@@ -5,7 +5,8 @@ uses one core of the machine. The cloths of a batch never interact (each has its
 convergence test and freezing; the kernels index every array by cloth), so the batch can be cut into groups
 solved concurrently, one Python thread per group: Warp calls its compiled CPU kernels through ctypes, which
 releases the interpreter lock for the call, so the groups' kernels run in parallel. Each cloth's result is
-bit-identical to the one-launch solve (tests/test_sim_batch.py).
+bit-identical to the one-launch solve (tests/test_sim_batch.py). A batch of one cloth is spread the other way: its
+nodes are cut into bands stepped on two threads (sim.solver.solve's ``node_threads``), also bit-identical.
 
 The number of threads: ``threads`` if given, else the ``WORKBENCH_THREADS`` environment variable, else the cores
 this process may run on. Processes that already share the cores use fewer: the test suite's xdist workers set
@@ -28,6 +29,9 @@ import numpy as np
 from scanner_io.errors import InputError
 
 THREADS_ENV = "WORKBENCH_THREADS"
+# a single drape's node bands (sim.solver.solve's node_threads): measured to pay on this 2-core box only (1.2x);
+# more bands wait on more threads at every step
+MAX_NODE_THREADS = 2
 
 
 def cpu_threads(threads: int | None = None) -> int:
@@ -132,8 +136,13 @@ def solve_drapes(params: Sequence, seeds: Sequence[int], spacing: float, device:
     warm_from = [None] * len(params) if warm_from is None else list(warm_from)
     if not (len(params) == len(seeds) == len(warm_from)):
         raise ValueError("one seed and one warm start (or None) per parameter set")
-    parts = 1 if wp.get_device(device).is_cuda else min(cpu_threads(threads), len(params))
+    cuda = wp.get_device(device).is_cuda
+    usable = 1 if cuda else cpu_threads(threads)
+    parts = min(usable, len(params))
     groups = interleaved_groups(len(params), parts) if params else [np.arange(0)]
+    if len(groups) == 1 and usable > 1:
+        # one cloth, several cores: band its nodes over them instead (bit-identical; only measured on 2 cores)
+        solve_kwargs.setdefault("node_threads", min(usable, MAX_NODE_THREADS))
 
     def run(idx: np.ndarray, group_callback, group_progress: bool):
         model, init = build_drape_model([params[i] for i in idx], [seeds[i] for i in idx], spacing=spacing,

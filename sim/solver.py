@@ -41,6 +41,7 @@ import time
 import numpy as np
 
 from sim import kernels as K
+from sim.bands import BandBarrier, BandPace, gathered_elements, node_bands, run_in_threads
 from sim.model import Model
 from sim.state import State
 
@@ -125,6 +126,8 @@ class SolveResult:
     damping: np.ndarray | None = None  # (B,) damping (1/s) each cloth ended with (differs where tail_damping switched it)
     # (B,) simulated seconds of the last check at which the lowered support plate held the cloth (NaN: no plate)
     support_release_s: np.ndarray | None = None
+    # node_threads > 1: the fraction of the steps that ran banded (the rest ran serially, where that was faster)
+    banded_fraction: float | None = None
 
 
 _COMPILED: set = set()
@@ -238,7 +241,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
           history: list | None = None, use_graph: bool | None = None, callback=None, kernel: str | None = None,
           block_dim: int | None = None, skip_held: bool = True, soa: bool | None = None,
           wide: bool = False, tail_damping: float | str | None = DEFAULT_TAIL_DAMPING, tail_checks: int = 5,
-          tail_speed: float = 2e-2) -> SolveResult:
+          tail_speed: float = 2e-2, node_threads: int = 1) -> SolveResult:
     """Run every cloth of ``model`` from positions ``init`` ((B*ncell, 3), at rest) to static equilibrium.
 
     ``history``, if given, receives (steps, max speed per cloth, max residual per cloth) at every check.
@@ -261,7 +264,11 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     speed decaying at the rate r (1/s) under damping c (an overdamped mode of frequency w decays at
     r = c/2 - sqrt(c^2/4 - w^2)), kept within [c/4, c]; ``"auto"``: c/2 for such a tail. With either, a run
     that decays at r >= 0.4 c (ringing down, not an overdamped creep) keeps c, and the next falling run is
-    judged afresh; a cloth switches at most once."""
+    judged afresh; a cloth switches at most once.
+    ``node_threads`` (CPU only): step the nodes on that many threads, each a band of the moving nodes, one barrier
+    per step (:func:`node_bands`). Every node's arithmetic is unchanged, so the result is bit-identical to one thread
+    (the step uses the fast kernel, bit-identical to the reference kernel on the CPU); it is for a solve of fewer
+    cloths than idle cores (a single drape). Not with the lowered support plate, which advances once per step."""
     import warp as wp
 
     if tail_damping is not None and tail_damping not in ("auto", "critical") and not (
@@ -273,9 +280,15 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         kernel = DEFAULT_KERNEL
     if kernel not in ("fast", "reference"):
         raise ValueError(f"kernel must be 'fast' or 'reference', got {kernel!r}")
-    fast = kernel == "fast"
-
     device = model.device
+    node_threads = int(node_threads)
+    if node_threads < 1:
+        raise ValueError(f"node_threads must be at least 1, got {node_threads}")
+    if node_threads > 1 and wp.get_device(device).is_cuda:
+        raise ValueError("node_threads is for the CPU (a CUDA launch already spreads the nodes over the GPU)")
+    if np.any(model.prm[:, K.P_SUPV] > 0.0):
+        node_threads = 1  # the lowered support plate's height advances once per step, before every node's step
+    fast = kernel == "fast" or node_threads > 1
     compile_s = load_kernels(device)
     if soa is None:
         soa = wp.get_device(device).is_cuda
@@ -303,39 +316,61 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
     angle_terms = {}
     terms = wp.zeros((K.ANGLE_TERMS, dim if angle_bending else 1), dtype=wp.vec3, device=device)
 
+    # node_threads: the moving nodes cut into bands, one per thread, each with its own element terms (its nodes and the
+    # halo its gather reads) and its own statistics (the kernels' atomic maxima are not atomic across CPU threads),
+    # merged after each chunk. A chunk runs either banded or serially (the serial launches below), whichever the
+    # last timings say is faster (the other core may be busy); both give the same bits.
+    bands = node_threads
+    band_terms = [terms] + [wp.zeros_like(terms) for _ in range(bands - 1)]
+    band_stats = [stats] + [wp.zeros_like(stats) for _ in range(bands - 1)]
+    band_launches = [dict() for _ in range(bands)]
+    band_angle = [dict() for _ in range(bands)]
+
+    def pack(step_nodes, terms_nodes, terms_arr, stats_arr, angle_out: dict, step_out: dict):
+        """Record the element pass over ``terms_nodes`` and the step over ``step_nodes`` (the fast kernel; None: the
+        reference kernel over the grid) for both buffer directions and record flags."""
+        as_wp = lambda idx: wp.array(idx.astype(np.int32), dtype=wp.int32, device=device)  # noqa: E731
+        step_wp = as_wp(step_nodes) if step_nodes is not None else None
+        terms_wp = as_wp(terms_nodes) if terms_nodes is not None else None
+        for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
+            if terms_nodes is not None:
+                angle_out[direction] = wp.launch(
+                    K.angle_terms_kernel, dim=len(terms_nodes), device=device, record_cmd=True, **launch_opts,
+                    inputs=[terms_wp, src.x, model.mask_wp, model.prm_wp,
+                            model.clamp_soa_wp if a.soa else model.clamp_wp, g.nx, g.ncell, terms_arr])
+            for record in (0, 1):
+                if step_nodes is not None:
+                    step_out[direction, record] = wp.launch(
+                        K.step_kernel_fast, dim=len(step_nodes), device=device, record_cmd=True, **launch_opts,
+                        inputs=[step_wp, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp,
+                                model.clamp_soa_wp if a.soa else model.clamp_wp,
+                                g.nx, g.ncell, record, stats_arr, terms_arr])
+                else:
+                    step_out[direction, record] = wp.launch(
+                        K.step_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
+                        inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny,
+                                g.ncell, float(g.icx), float(g.icy), record, stats_arr, terms_arr])
+
     def pack_launches():
         """Pre-packed launches (Warp's record_cmd): the CPU path is bound by per-launch Python overhead at
         small batches, so the argument packing is done once, for both buffer directions and record flags.
         The fast kernel's node list holds the moving nodes of the cloths that still run (the angle form's element
-        pass, for either kernel, the nodes of angle_element_nodes of those cloths)."""
+        pass, for either kernel, the nodes of angle_element_nodes of those cloths); with node_threads, also cut into
+        bands."""
         nonlocal window
-        if angle_bending:  # the element pass's nodes, of the cloths that still run
-            terms_nodes = wp.array(np.flatnonzero(element_nodes & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
-                                   dtype=wp.int32, device=device)
+        running = (prm[:, K.P_FROZEN] < 0.5)[:, None]
+        node_list = np.flatnonzero(listed & running) if fast else None
+        element_list = np.flatnonzero(element_nodes & running) if angle_bending else None
         if fast:
-            nodes = wp.array(np.flatnonzero(listed & (prm[:, K.P_FROZEN] < 0.5)[:, None]).astype(np.int32),
-                             dtype=wp.int32, device=device)
-            window = (K.window_kernel_fast, len(nodes), [nodes, a.x, snap, g.ncell, stats])
+            window = (K.window_kernel_fast, len(node_list),
+                      [wp.array(node_list.astype(np.int32), dtype=wp.int32, device=device), a.x, snap, g.ncell, stats])
         else:
             window = (K.window_kernel, dim, [a.x, snap, model.mask_wp, g.ncell, stats])
-        for direction, (src, dst) in enumerate(((a, b_state), (b_state, a))):
-            if angle_bending:
-                angle_terms[direction] = wp.launch(
-                    K.angle_terms_kernel, dim=len(terms_nodes), device=device, record_cmd=True, **launch_opts,
-                    inputs=[terms_nodes, src.x, model.mask_wp, model.prm_wp,
-                            model.clamp_soa_wp if a.soa else model.clamp_wp, g.nx, g.ncell, terms])
-            for record in (0, 1):
-                if fast:
-                    launches[direction, record] = wp.launch(
-                        K.step_kernel_fast, dim=len(nodes), device=device, record_cmd=True, **launch_opts,
-                        inputs=[nodes, src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp,
-                                model.clamp_soa_wp if a.soa else model.clamp_wp,
-                                g.nx, g.ncell, record, stats, terms])
-                else:
-                    launches[direction, record] = wp.launch(
-                        K.step_kernel, dim=dim, device=device, record_cmd=True, **launch_opts,
-                        inputs=[src.x, src.v, dst.x, dst.v, model.mask_wp, model.prm_wp, model.clamp_wp, g.nx, g.ny,
-                                g.ncell, float(g.icx), float(g.icy), record, stats, terms])
+        pack(node_list, element_list, terms, stats, angle_terms, launches)
+        if bands > 1:
+            for t, band in enumerate(node_bands(node_list, bands)):
+                pack(band, gathered_elements(band, element_list, g.nx, dim) if angle_bending else None,
+                     band_terms[t], band_stats[t], band_angle[t], band_launches[t])
 
     pack_launches()
 
@@ -348,13 +383,40 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         support_release = np.where(prm[:, K.P_SUPV] > 0.0, 0.0, np.nan)
         moving_nodes = model.moving_nodes()
 
+    barrier = BandBarrier(bands) if bands > 1 else None
+    band_cpu = [0.0]  # the band threads' CPU time (the main thread's is thread_time's)
+    pace = BandPace() if bands > 1 else None
+
+    def band_steps(t: int, n: int) -> float:
+        """n steps of band t; each step ends at the barrier, since the next one reads every band's new positions.
+        Returns the thread's CPU seconds."""
+        c = time.thread_time()
+        angle, step = band_angle[t], band_launches[t]
+        try:
+            for s in range(n):
+                if angle_bending:
+                    angle[s % 2].launch()
+                step[s % 2, int(s == n - 1)].launch()
+                barrier.wait(t)
+        except BaseException:
+            barrier.abort(t)  # release the other bands rather than leave them waiting
+            raise
+        return time.thread_time() - c
+
     def chunk(n: int):
-        for s in range(n):
-            if support:
-                support_advance.launch()
-            if angle_bending:
-                angle_terms[s % 2].launch()
-            launches[s % 2, int(s == n - 1)].launch()
+        banded = pace is not None and pace.next_banded()
+        start = time.perf_counter()
+        if banded:
+            band_cpu[0] += sum(run_in_threads([lambda t=t: band_steps(t, n) for t in range(bands)])[1:])
+        else:
+            for s in range(n):
+                if support:
+                    support_advance.launch()
+                if angle_bending:
+                    angle_terms[s % 2].launch()
+                launches[s % 2, int(s == n - 1)].launch()
+        if pace is not None:
+            pace.record(banded, (time.perf_counter() - start) / n, n)
 
     graph = None
     if use_graph is None:
@@ -377,7 +439,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
         if support:  # the plate's height at the chunk's start, from each cloth's own simulated time
             prm[:, K.P_SUPZ] = np.where(prm[:, K.P_SUPV] > 0.0, -prm[:, K.P_SUPV] * (steps * model.dt()), 0.0)
             model.prm_wp.assign(prm)
-        stats.zero_()
+        for band_stat in band_stats:
+            band_stat.zero_()
         if use_graph and n == check_every:
             if graph is None:
                 with wp.ScopedCapture(device=device) as cap:
@@ -388,7 +451,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             chunk(n)
         wp.launch(window[0], dim=window[1], device=device, inputs=window[2])
         done += n
-        st = stats.numpy()
+        st = np.maximum.reduce([band_stat.numpy() for band_stat in band_stats])
         live = (prm[:, K.P_FROZEN] < 0.5)
         if history is not None:
             history.append((done, st[:, K.S_DISP] / (n * model.prm[:, K.P_DT]), st[:, K.S_RESID].copy()))
@@ -470,7 +533,7 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
             break
     positions = a.positions().reshape(B, g.ncell, 3)
     seconds = time.perf_counter() - t0
-    cpu_seconds = time.thread_time() - c0
+    cpu_seconds = time.thread_time() - c0 + band_cpu[0]
     if raise_on_failure:
         bad = [f for f in failure if f]
         if bad:
@@ -480,7 +543,8 @@ def solve(model: Model, init: np.ndarray, max_steps: int = 20000, check_every: i
                        strain=last[:, K.S_STRAIN].copy(), seconds=seconds, cpu_seconds=cpu_seconds,
                        compile_seconds=compile_s,
                        sim_time=steps * model.dt(), damping=prm[:, K.P_DAMP].astype(np.float64),
-                       support_release_s=support_release if support else None)
+                       support_release_s=support_release if support else None,
+                       banded_fraction=None if pace is None else pace.banded_steps / max(1, done))
 
 
 def support_contact(model: Model, state: State, prm: np.ndarray, steps: np.ndarray, moving: np.ndarray,

@@ -113,28 +113,56 @@ def _single(device, seeds, spacing):
 
 def _every_seed(device, lengths, seeds, spacing):
     """One drape per solve to equilibrium for every (bending length, seed): the slowest seed, not the mean,
-    decides whether "one drape in under 2 s" holds (issue #3, goal B)."""
+    decides whether "one drape in under 2 s" holds (issue #3, goal B). On a CPU with two cores or more each drape
+    also runs with its nodes banded over two threads (solve's node_threads, what `workbench simulate` does for one
+    drape), side by side with the one-thread solve (their order alternating), and must give the same bits."""
+    from sim.batch import MAX_NODE_THREADS, cpu_threads
     from sim.builder import build_drape_model
     from sim.solver import solve
 
+    bands = 1 if wp_is_cuda(device) else min(cpu_threads(), MAX_NODE_THREADS)
     rows = []
     for c in lengths:
         for seed in seeds:
-            model, init = build_drape_model([_params(c)], [seed], spacing=spacing, device=device)
-            res = solve(model, init, check_every=200)
-            rows.append({"bending_length_m": c, "seed": seed, "steps": int(res.steps[0]),
-                         "converged": bool(res.converged[0]), "seconds": res.seconds, "cpu_seconds": res.cpu_seconds})
+            row = {"bending_length_m": c, "seed": seed}
+            ways = [1, bands] if bands > 1 else [1]
+            for node_threads in (ways if seed % 2 == 0 else ways[::-1]):
+                model, init = build_drape_model([_params(c)], [seed], spacing=spacing, device=device)
+                res = solve(model, init, check_every=200, node_threads=node_threads)
+                if node_threads == 1:
+                    one = res
+                    row.update(steps=int(res.steps[0]), converged=bool(res.converged[0]), seconds=res.seconds,
+                               cpu_seconds=res.cpu_seconds)
+                else:
+                    banded = res
+                    row.update(banded_seconds=res.seconds, banded_cpu_seconds=res.cpu_seconds,
+                               banded_fraction=res.banded_fraction)
+            if bands > 1:
+                row["banded_identical"] = bool(np.array_equal(one.positions, banded.positions)
+                                               and np.array_equal(one.steps, banded.steps))
+            rows.append(row)
         done = [r for r in rows if r["bending_length_m"] == c]
         _log(f"every seed, c = {c * 100:g} cm: max {max(r['cpu_seconds'] for r in done):.2f} CPU-s, "
-             f"max {max(r['steps'] for r in done)} steps")
+             f"max {max(r['steps'] for r in done)} steps"
+             + (f", banded max {max(r['banded_seconds'] for r in done):.2f} s wall" if bands > 1 else ""))
     cpu = np.array([r["cpu_seconds"] for r in rows])
-    return {"bending_lengths_m": list(lengths), "seeds": list(seeds), "runs": rows,
-            "converged": int(sum(r["converged"] for r in rows)), "drapes": len(rows),
-            "cpu_seconds_mean": float(cpu.mean()), "cpu_seconds_max": float(cpu.max()),
-            "seconds_max": float(max(r["seconds"] for r in rows)),
-            "steps_mean": float(np.mean([r["steps"] for r in rows])), "steps_max": int(max(r["steps"] for r in rows)),
-            "cpu_seconds_per_step": float(cpu.sum() / sum(r["steps"] for r in rows)),
-            "drapes_over_2_cpu_s": int((cpu > 2.0).sum())}
+    out = {"bending_lengths_m": list(lengths), "seeds": list(seeds), "runs": rows,
+           "converged": int(sum(r["converged"] for r in rows)), "drapes": len(rows),
+           "cpu_seconds_mean": float(cpu.mean()), "cpu_seconds_max": float(cpu.max()),
+           "seconds_max": float(max(r["seconds"] for r in rows)),
+           "steps_mean": float(np.mean([r["steps"] for r in rows])), "steps_max": int(max(r["steps"] for r in rows)),
+           "cpu_seconds_per_step": float(cpu.sum() / sum(r["steps"] for r in rows)),
+           "drapes_over_2_cpu_s": int((cpu > 2.0).sum()),
+           "drapes_over_2_s": int(sum(r["seconds"] > 2.0 for r in rows))}
+    if bands > 1:
+        wall = np.array([r["seconds"] for r in rows])
+        banded = np.array([r["banded_seconds"] for r in rows])
+        out["node_threads"] = {"threads": bands, "seconds_max": float(banded.max()),
+                               "drapes_over_2_s": int((banded > 2.0).sum()),
+                               "median_wall_speedup": float(np.median(wall / banded)),
+                               "banded_fraction_median": float(np.median([r["banded_fraction"] for r in rows])),
+                               "identical": all(r["banded_identical"] for r in rows)}
+    return out
 
 
 def _throughput(device, batches, steps, spacing):
