@@ -45,9 +45,9 @@ def gathered_elements(band: np.ndarray, elements: np.ndarray, nx: int, dim: int)
 
 
 def run_in_threads(tasks: Sequence[Callable[[], object]]) -> list:
-    """Run ``tasks[0]`` on this thread and the others on new threads; their results in order. The first exception
-    raised by any task is raised here, after every thread has ended (a task that fails must release the others, as
-    band_steps does by aborting its barrier)."""
+    """Run ``tasks[0]`` on this thread and the others on new threads; their results in order. An exception raised
+    by a task is raised here, after every thread has ended (a task that fails must release the others, as band_steps
+    does by aborting its barrier); the broken barrier the others then see is not the one raised."""
     results: list = [None] * len(tasks)
     errors: list = []
 
@@ -63,8 +63,8 @@ def run_in_threads(tasks: Sequence[Callable[[], object]]) -> list:
     call(0)
     for t in threads:
         t.join()
-    if errors:
-        raise errors[0]
+    if errors:  # the cause, not the BrokenBarrierError it set off in the other threads
+        raise next((e for e in errors if not isinstance(e, threading.BrokenBarrierError)), errors[0])
     return results
 
 

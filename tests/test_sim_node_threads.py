@@ -2,6 +2,7 @@
 the barrier that holds the bands in step, and the pace that picks banded or serial chunks."""
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -141,3 +142,29 @@ def test_node_threads_must_be_a_positive_count():
     model, init = _drape(0)
     with pytest.raises(ValueError, match="node_threads"):
         solve(model, init, max_steps=10, node_threads=0)
+
+
+def test_a_failing_band_stops_the_others_and_its_error_is_the_one_raised():
+    from sim.bands import run_in_threads
+
+    barrier = BandBarrier(2)
+
+    def failing():
+        try:
+            barrier.wait(0)
+            raise KeyError("band 0 failed")
+        except BaseException:
+            barrier.abort(0)
+            time.sleep(0.2)  # the other band's BrokenBarrierError comes first
+            raise
+
+    def waiting():
+        try:
+            for _ in range(3):
+                barrier.wait(1)
+        except BaseException:
+            barrier.abort(1)
+            raise
+
+    with pytest.raises(KeyError, match="band 0 failed"):
+        run_in_threads([failing, waiting])
