@@ -61,6 +61,8 @@ class BatchResult:
     particles_per_drape: int
     spacing: float
     device: str
+    # a one-drape batch on two cores: the fraction of its steps run with the nodes banded (sim.bands); None otherwise
+    banded_fraction: float | None = None
 
     @property
     def vertex_steps(self) -> int:
@@ -102,6 +104,7 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
     drapes: list[DrapeResult] = []
     seconds = cpu_s = compile_s = measure_s = 0.0
     n_particles = 0
+    banded = None
     for start in range(0, len(params), batch_size):
         ps, ss = params[start:start + batch_size], seeds[start:start + batch_size]
         grid, res = solve_drapes(ps, ss, spacing, device=device, dt=dt, threads=threads, callback=callback,
@@ -111,6 +114,7 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
         seconds += res.seconds
         cpu_s += res.cpu_seconds
         compile_s += res.compile_seconds
+        banded = res.banded_fraction if res.banded_fraction is not None else banded
         for b, (p, seed) in enumerate(zip(ps, ss)):
             v, f = grid_mesh(grid, res.positions[b], 0.5 * p.sample_diameter)
             drapes.append(DrapeResult(params=p, seed=seed, vertices=v, faces=f, converged=bool(res.converged[b]),
@@ -128,4 +132,4 @@ def simulate_drapes(params: list[ClothParams], seeds: list[int] | None = None, s
             sys.stderr.write("\n")
         measure_s = time.perf_counter() - t0
     return BatchResult(drapes=drapes, seconds=seconds, cpu_seconds=cpu_s, compile_seconds=compile_s, measure_seconds=measure_s,
-                       particles_per_drape=n_particles, spacing=spacing, device=device)
+                       particles_per_drape=n_particles, spacing=spacing, device=device, banded_fraction=banded)

@@ -168,3 +168,14 @@ def test_a_failing_band_stops_the_others_and_its_error_is_the_one_raised():
 
     with pytest.raises(KeyError, match="band 0 failed"):
         run_in_threads([failing, waiting])
+
+
+def test_simulate_drapes_reports_the_banded_share(always_banded):
+    from sim.drape import simulate_drapes
+
+    one = simulate_drapes([ClothParams.from_bending_length(0.02)], [0], spacing=SPACING, threads=1, max_steps=STEPS,
+                          measure_meshes=False, raise_on_failure=False)
+    two = simulate_drapes([ClothParams.from_bending_length(0.02)], [0], spacing=SPACING, threads=2, max_steps=STEPS,
+                          measure_meshes=False, raise_on_failure=False)
+    assert one.banded_fraction is None and two.banded_fraction == 1.0
+    assert np.array_equal(one.drapes[0].vertices, two.drapes[0].vertices)

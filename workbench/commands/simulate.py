@@ -112,6 +112,8 @@ def run(args):
         "dc_percent": m["dc_percent"], "nodes": m["nodes"], "converged": drape.converged, "steps": drape.steps,
         "seconds": time.perf_counter() - t0, "simulation_seconds": batch.seconds,
         "simulation_cpu_seconds": batch.cpu_seconds,
+        # on two cores a drape's nodes are stepped on two threads (sim.bands): CPU seconds then exceed the wall's
+        "simulation_banded_fraction": batch.banded_fraction,
         "compile_seconds": batch.compile_seconds, "measure_seconds": batch.measure_seconds,
         "sim_time_s": drape.sim_time_s, "final_speed_m_s": drape.speed, "final_residual": drape.residual,
         "max_strain": drape.strain, "particles": batch.particles_per_drape, "spacing_m": batch.spacing,
