@@ -7,7 +7,6 @@ x 12 seeds at the default 6 mm, both ways per drape, their order alternating).
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -15,13 +14,14 @@ import time
 from sim.builder import DEFAULT_SPACING
 from sim.solver import load_kernels
 from workbench.bench.sim import _every_seed
+from workbench.commands.bench import machine_info
 
 
 def main(out: str) -> None:
     load_kernels("cpu")
     start = {"load_average": os.getloadavg(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     result = _every_seed("cpu", [0.012, 0.02, 0.03], range(12), DEFAULT_SPACING)
-    result.update(machine=platform.processor() or platform.machine(), cores=os.cpu_count(), start=start,
+    result.update(machine=machine_info(), start=start,
                   load_average_at_end=os.getloadavg(),
                   commit=subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip())
     with open(out, "w") as f:
